@@ -1,0 +1,18 @@
+"""Reading and writing ROS 2 recordings (MCAP, rosbag2 folders)."""
+
+from guider_viz.recording.profile import RoleAssignment, TopicProfile, detect_profile
+from guider_viz.recording.recording import Recording, TopicInfo, open_recording
+from guider_viz.recording.tf import TfBuffer, TfLookupError
+from guider_viz.recording.writer import RecordingWriter
+
+__all__ = [
+    "Recording",
+    "RecordingWriter",
+    "RoleAssignment",
+    "TfBuffer",
+    "TfLookupError",
+    "TopicInfo",
+    "TopicProfile",
+    "detect_profile",
+    "open_recording",
+]
