@@ -69,11 +69,12 @@ def _clean_depth(depth_m: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(0)).astype(np.float32)
 
 
-def decode_depth(msg: Any) -> np.ndarray:
-    """Depth in metres (float32 HxW) from a raw sensor_msgs/Image (16UC1 mm or 32FC1 m)."""
+def decode_depth(msg: Any, depth_unit_m: float = 0.001) -> np.ndarray:
+    """Depth in metres (float32 HxW) from a raw sensor_msgs/Image: 16UC1 in ``depth_unit_m``
+    steps (millimetres by ROS convention) or 32FC1 metres."""
     encoding = msg.encoding.upper()
     if encoding in ("16UC1", "MONO16"):
-        return _pixels(msg, np.uint16, 1)[:, :, 0].astype(np.float32) * np.float32(0.001)
+        return _pixels(msg, np.uint16, 1)[:, :, 0].astype(np.float32) * np.float32(depth_unit_m)
     if encoding == "32FC1":
         return _clean_depth(_pixels(msg, np.float32, 1)[:, :, 0])
     raise ImageDecodeError(f"unsupported depth encoding {msg.encoding!r} (supported: {', '.join(DEPTH_ENCODINGS)})")
@@ -95,13 +96,17 @@ def decode_compressed_color(msg: Any) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def decode_compressed_depth(msg: Any) -> np.ndarray:
-    """Depth in metres from a ``compressedDepth`` CompressedImage (12-byte header + PNG)."""
+def decode_compressed_depth(msg: Any, depth_unit_m: float = 0.001) -> np.ndarray:
+    """Depth in metres from a ``compressedDepth`` CompressedImage (12-byte header + PNG), or from
+    a plain 16-bit PNG CompressedImage in ``depth_unit_m`` steps."""
     fmt = msg.format.replace(" ", "")
     data = np.asarray(msg.data, dtype=np.uint8)
     if "compressedDepth" not in fmt:
         # Plain PNG depth (some drivers): 16-bit millimetres.
-        return _imdecode(data, cv2.IMREAD_UNCHANGED).astype(np.float32) * np.float32(0.001)
+        raw = _imdecode(data, cv2.IMREAD_UNCHANGED)
+        if raw.dtype != np.uint16 or raw.ndim != 2:
+            raise ImageDecodeError(f"depth image format {msg.format!r} is not a single-channel 16-bit PNG")
+        return raw.astype(np.float32) * np.float32(depth_unit_m)
     if "rvl" in fmt.lower():
         raise ImageDecodeError("compressedDepth RVL is not supported (only the PNG variant)")
     if data.size <= _COMPRESSED_DEPTH_HEADER.size:
@@ -116,7 +121,7 @@ def decode_compressed_depth(msg: Any) -> np.ndarray:
         with np.errstate(divide="ignore"):
             depth = np.where(raw > 0, quant_a / (values - quant_b), 0)
         return _clean_depth(depth)
-    return raw.astype(np.float32) * np.float32(0.001)
+    return raw.astype(np.float32) * np.float32(depth_unit_m)
 
 
 # -- encoders (for the writer) -------------------------------------------------------

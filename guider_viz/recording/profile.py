@@ -84,6 +84,8 @@ def _fits(role: str, topic: str, type_name: str) -> bool:
         return "depth" not in lowered and "infra" not in lowered
     if role == "depth":
         return "depth" in lowered
+    if role == "robot_description":
+        return "description" in lowered
     if role in ("tf", "tf_static"):
         return lowered.endswith("static") == (role == "tf_static")
     return True

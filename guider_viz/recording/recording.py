@@ -262,3 +262,17 @@ class Recording:
 def open_recording(path: str | Path, config: RecordingConfig | None = None) -> Recording:
     """Open a rosbag2 folder or a bare .mcap for replay (reads only the summary)."""
     return Recording(path, config)
+
+
+def find_recordings(folder: str | Path) -> list[Path]:
+    """Recordings under ``folder``: rosbag2 folders (with metadata.yaml) and bare .mcap files, sorted."""
+    folder = Path(folder)
+    bags = sorted(p.parent for p in folder.rglob("metadata.yaml"))
+    loose = sorted(p for p in folder.rglob("*.mcap") if not any(b in p.parents for b in bags))
+    return sorted(bags + loose)
+
+
+def is_recording(path: str | Path) -> bool:
+    """True when ``path`` itself is a recording (a file, or a folder with metadata.yaml or one .mcap)."""
+    path = Path(path)
+    return path.is_file() or (path / "metadata.yaml").exists() or len(list(path.glob("*.mcap"))) == 1

@@ -1,0 +1,61 @@
+"""Shared fixtures: paths to the real data beside the project, small recordings written per test."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from guider_viz.geometry import make_transform, rotation_about_axis
+from guider_viz.recording import RecordingWriter
+from guider_viz.types import CameraIntrinsics, StampedTransform
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+REAL_DATA = PROJECT_ROOT.parent / "shared" / "data" / "real"
+
+
+def real_data(*parts: str) -> Path:
+    """A path under ../shared/data/real, or skip the test (with the reason) when it is absent."""
+    path = REAL_DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"real data not available: {path}")
+    return path
+
+
+SMALL = CameraIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)
+T0 = 1_700_000_000_000_000_000
+
+
+def write_small_recording(path: Path, n: int = 10, period_ns: int = 100_000_000, *, color_encoding: str = "rgb8",
+                          depth_encoding: str = "16UC1", compression: str = "zstd",
+                          color_topic: str = "/camera/camera/color/image_raw",
+                          depth_topic: str = "/camera/camera/aligned_depth_to_color/image_raw",
+                          chunk_size: int = 1 << 20) -> dict:
+    """A recording with every role: images, camera info, joint states, Joy, TF; returns what was written."""
+    rng = np.random.default_rng(0)
+    written = {"rgb": [], "depth": [], "times": []}
+    with RecordingWriter(path, compression=compression, chunk_size=chunk_size) as w:
+        for i in range(n):
+            t = T0 + i * period_ns
+            rgb = rng.integers(0, 255, (SMALL.height, SMALL.width, 3), dtype=np.uint8)
+            depth = (0.3 + 0.01 * i + rng.random((SMALL.height, SMALL.width)) * 0.5).astype(np.float32)
+            w.write_color(color_topic, t, "camera_color_optical_frame", rgb, color_encoding)
+            w.write_depth(depth_topic, t, "camera_color_optical_frame", depth, depth_encoding)
+            w.write_camera_info("/camera/camera/color/camera_info", t, "camera_color_optical_frame", SMALL)
+            w.write_joint_state("/joint_states", t, ["j1", "j2"], [0.1 * i, -0.2 * i])
+            w.write_joy("/joy", t, [0.0, 0.0], [1 if i in (3, 4) else 0, 1 if i == 7 else 0])
+            T = make_transform(rotation_about_axis([0, 0, 1], 0.1 * i), [0.05 * i, 0, 0.5])
+            w.write_transforms("/tf", t, [StampedTransform(t, "base", "hand", T)])
+            written["rgb"].append(rgb)
+            written["depth"].append(depth)
+            written["times"].append(t)
+        w.write_transforms("/tf_static", T0, [StampedTransform(T0, "hand", "camera", make_transform(np.eye(3), [0, 0, 0.1]))])
+        w.write_string("/robot_description", T0, "<robot name='r'/>")
+    return written
+
+
+@pytest.fixture
+def small_recording(tmp_path: Path) -> tuple[Path, dict]:
+    path = tmp_path / "small_bag"
+    return path, write_small_recording(path)
