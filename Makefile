@@ -1,0 +1,37 @@
+# The two commands of the README: `make demo` and `make test`. Both install what they need.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+SAMPLES := sample_data/generated
+
+.PHONY: demo test sample bench system-deps clean
+
+system-deps:
+	@bash scripts/system-deps.sh
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+$(VENV)/.installed: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q -e .
+	@touch $@
+
+$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install -q -e ".[test]"
+	@touch $@ $(VENV)/.installed
+
+sample: system-deps $(VENV)/.installed
+	$(BIN)/guider-viz sample --out $(SAMPLES)
+
+demo: sample
+	$(BIN)/guider-viz info $(SAMPLES)
+
+test: system-deps $(VENV)/.installed-test
+	$(BIN)/python -m pytest -p no:cacheprovider
+
+bench: system-deps $(VENV)/.installed
+	for script in benchmarks/bench_*.py; do $(BIN)/python $$script || exit 1; done
+
+clean:
+	rm -rf $(VENV) $(SAMPLES) .guider_cache

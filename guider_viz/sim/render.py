@@ -1,0 +1,333 @@
+"""RGB-D rendering of a :class:`Scene` by ray casting, with D405-like sensor noise.
+
+The camera frame is the optical frame (z forward, x right, y down) with the pinhole model
+of :class:`CameraIntrinsics`; depth is the z coordinate of the hit point in that frame.
+Colour is Lambertian shading (fixed light, ambient term, soft shadows cast at half
+resolution) of per-part base colours with procedural textures evaluated in each object's
+own frame, a wood-plank table texture, slight blur, vignetting and Gaussian noise.
+
+Depth noise model: the standard deviation of depth is ``0.0005 + 0.002 * z**2`` metres
+(0.9 mm at 0.45 m, 2.5 mm at 1 m), roughly the D405's RMS error in its 7-50 cm sweet spot
+growing quadratically like any stereo camera. Depth is zero (no data) where nothing is
+hit, nearer than 0.07 m or farther than 1.5 m, on the pixel next to a jump of more than
+2 cm on the far side of the edge (and at random on half of the second pixel), and at
+0.2 % of pixels at random. Values are rounded to uint16 millimetres.
+
+Per-frame noise is a random window of a fixed bank of Gaussian samples (drawing fresh
+Gaussians costs as much as the ray cast); the window start comes from the caller's
+generator, so frames are reproducible from its seed. The hot path avoids BLAS calls,
+whose spinning threads compete with the ray caster's on small machines.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import open3d as o3d
+
+from guider_viz.sim.scene import Mesh, Scene, Table, Vec3, vertex_normals
+from guider_viz.types import CameraIntrinsics
+
+MIN_RANGE_M = 0.07
+MAX_RANGE_M = 1.5
+EDGE_JUMP_M = 0.02
+SPARSE_DROPOUT = 0.002
+SECOND_BAND_DROPOUT = 0.5
+RGB_NOISE_LEVELS = 2.5
+LIGHT_DIR = (np.array([-0.35, 0.3, 1.0]) / np.linalg.norm([-0.35, 0.3, 1.0])).astype(np.float32)
+AMBIENT = 0.42
+DIFFUSE = 0.58
+SHADOW_KEEP = 0.3
+VIGNETTE = 0.22
+BACKGROUND = np.array([0.16, 0.16, 0.17], np.float32)
+GRAIN = 0.03
+MOTTLE = {"plain": 0.0, "mottled": 0.08, "stripes": 0.0}
+STRIPE_PERIOD_M = 0.03
+STRIPE_DUTY = 0.35
+PLANK_WIDTH_M = 0.16
+TABLE_TEXEL_M = 0.001
+_BANK_SEED = 0x5EED
+_BLUR_SIGMA = 0.6
+
+
+def depth_noise_std(depth_m: np.ndarray) -> np.ndarray:
+    """Standard deviation (metres) of the simulated depth noise at true depth ``depth_m``."""
+    return 0.0005 + 0.002 * np.square(depth_m)
+
+
+@dataclass(frozen=True, eq=False)
+class RenderedFrame:
+    """One rendered RGB-D frame: rgb HxWx3 uint8, depth_mm HxW uint16 (0 = no data), object_ids HxW int16.
+
+    ``object_ids`` is 0 for the table and -1 where nothing is hit; it is read-only and
+    shared between frames rendered from the same pose.
+    """
+
+    rgb: np.ndarray
+    depth_mm: np.ndarray
+    object_ids: np.ndarray
+    T_base_camera: np.ndarray
+    intrinsics: CameraIntrinsics
+
+
+@dataclass(frozen=True, eq=False)
+class _Surface:
+    """One ray-cast geometry: a part's mesh (base frame) with its object and look."""
+
+    mesh: Mesh
+    object_id: int
+    color: Vec3
+    accent: Vec3
+    texture: str
+    T_object_base: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _PixelGrid:
+    """Per-intrinsics constants: normalised pixel coordinates, vignetting (x255) and the noise bank."""
+
+    x: np.ndarray
+    y: np.ndarray
+    vignette255: np.ndarray
+    noise_bank: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _Trace:
+    """Noise-free result of one ray cast: radiance (0..255, +0.5 for rounding), depth, its noise std, edge band, ids."""
+
+    radiance: np.ndarray
+    depth_m: np.ndarray
+    depth_std: np.ndarray
+    second_band: np.ndarray
+    object_ids: np.ndarray
+
+
+def _pixel_grid(intrinsics: CameraIntrinsics) -> _PixelGrid:
+    """Pixel ray coordinates, vignetting factor and a Gaussian bank for one image geometry."""
+    w, h = intrinsics.width, intrinsics.height
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    r2 = (u - intrinsics.cx) ** 2 + (v - intrinsics.cy) ** 2
+    vignette = 255.0 * (1.0 - VIGNETTE * r2 / r2.max())
+    bank = np.random.default_rng(_BANK_SEED).standard_normal(9 * w * h, dtype=np.float32)
+    x = ((u - intrinsics.cx) / intrinsics.fx).ravel()
+    y = ((v - intrinsics.cy) / intrinsics.fy).ravel()
+    return _PixelGrid(x, y, vignette[..., None].astype(np.float32), bank)
+
+
+def _hash01(cells: np.ndarray) -> np.ndarray:
+    """A uniform value in [0, 1) per row of integer cell coordinates (Nx3), stable across calls."""
+    c = cells.astype(np.int64).astype(np.uint32)
+    h = c[:, 0] * np.uint32(0x8DA6B343) ^ c[:, 1] * np.uint32(0xD8163841) ^ c[:, 2] * np.uint32(0xCB1AB31F)
+    h ^= h >> np.uint32(15)
+    h *= np.uint32(0x2C1B3C6D)
+    h ^= h >> np.uint32(12)
+    h *= np.uint32(0x297A2D39)
+    h ^= h >> np.uint32(15)
+    return (h >> np.uint32(8)).astype(np.float32) / np.float32(1 << 24)
+
+
+def _grain(points: np.ndarray, cell_m: float) -> np.ndarray:
+    """Fine surface grain in [-1, 1): hashed value of the ``cell_m`` voxel holding each point."""
+    return 2.0 * _hash01(np.floor(points / cell_m)) - 1.0
+
+
+def _mottle(p: np.ndarray) -> np.ndarray:
+    """Smooth blotches in about [-1, 1] (periods of 1-4 cm) of object-frame points."""
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    return (
+        0.5 * np.sin(170 * x + 110 * y + 60 * z + 1.3)
+        + 0.3 * np.sin(-130 * x + 240 * y + 150 * z + 0.4)
+        + 0.2 * np.sin(420 * x - 350 * y + 500 * z + 2.1)
+    )
+
+
+def _wood_tone(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Brightness factor of wood planks along x at table-frame points (``y`` from the table edge)."""
+    q = y / PLANK_WIDTH_M
+    plank = np.floor(q)
+    frac = q - plank
+    seed = _hash01(np.column_stack([plank, plank, plank]))
+    warp = 1.2 * np.sin(2.5 * x + 40.0 * seed) + 0.35 * np.sin(11.0 * x + 9.0 * seed) + 0.1 * np.sin(37.0 * x + seed)
+    rings = np.sin(2 * np.pi * (frac * PLANK_WIDTH_M * (40.0 + 25.0 * seed) + warp))
+    fibres = _hash01(np.column_stack([np.floor(y / 0.0008), plank, np.floor(x / 0.03 + seed)])) - 0.5
+    tone = 1.0 + 0.16 * (seed - 0.5) - 0.12 * np.maximum(rings, 0.0) ** 3 + 0.05 * fibres
+    tone += 0.03 * np.sin(3.0 * x + 7.0 * y) + 0.015 * _grain(np.column_stack([x, y, y]), TABLE_TEXEL_M)
+    return tone * np.where(np.minimum(frac, 1.0 - frac) * PLANK_WIDTH_M < 0.0012, 0.55, 1.0)
+
+
+def _table_texture(table: Table) -> np.ndarray:
+    """Albedo image of the table top (rows along y, columns along x, ``TABLE_TEXEL_M`` per texel)."""
+    cols, rows = (int(np.ceil(s / TABLE_TEXEL_M)) for s in table.size)
+    x, y = np.meshgrid(np.arange(cols) * TABLE_TEXEL_M, np.arange(rows) * TABLE_TEXEL_M)
+    tone = _wood_tone(x.ravel(), y.ravel()).reshape(rows, cols, 1)
+    return (tone * np.array(table.color)).astype(np.float32)
+
+
+def _has_nearer_neighbour(z: np.ndarray, step: int, jump: float) -> np.ndarray:
+    """Pixels with a 4-neighbour ``step`` pixels away more than ``jump`` nearer (far side of an edge)."""
+    far = z - jump
+    out = np.zeros(z.shape, bool)
+    out[step:] |= z[:-step] < far[step:]
+    out[:-step] |= z[step:] < far[:-step]
+    out[:, step:] |= z[:, :-step] < far[:, step:]
+    out[:, :-step] |= z[:, step:] < far[:, :-step]
+    return out
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of Nx3 arrays (or Nx3 with a 3-vector) without BLAS."""
+    return a[:, 0] * b[..., 0] + a[:, 1] * b[..., 1] + a[:, 2] * b[..., 2]
+
+
+def _surfaces(scene: Scene) -> list[_Surface]:
+    """The table, then one surface per part of every object."""
+    table = scene.table
+    surfaces = [_Surface(table.mesh(), 0, table.color, table.color, "plain", np.eye(4))]
+    for obj in scene.objects:
+        T_object_base = np.linalg.inv(obj.T_base_object)
+        for part, mesh in zip(obj.parts, obj.part_meshes()):
+            surfaces.append(_Surface(mesh, obj.object_id, obj.part_color(part), obj.accent, obj.texture, T_object_base))
+    return surfaces
+
+
+class SceneRenderer:
+    """Ray-casting RGB-D renderer of one scene; geometry id -> object id (table 0, nothing -1)."""
+
+    def __init__(self, scene: Scene) -> None:
+        """Build the ray-casting scene (the table, then every part of every object) and lookup tables once."""
+        self.scene = scene
+        self._raycaster = o3d.t.geometry.RaycastingScene()
+        self._grids: dict[CameraIntrinsics, _PixelGrid] = {}
+        self._last: tuple[bytes, CameraIntrinsics, _Trace] | None = None
+        self._table_texture = _table_texture(scene.table)
+        self._table_origin = tuple(float(c - s / 2) for c, s in zip(scene.table.center, scene.table.size))
+        surfaces = _surfaces(scene)
+        count = len(surfaces)
+        self._object_of = np.full(count + 1, -1, np.int16)
+        self._color = np.zeros((count, 3), np.float32)
+        self._accent = np.zeros((count, 3), np.float32)
+        self._mottle = np.zeros(count, np.float32)
+        self._stripes = np.zeros(count, np.float32)
+        self._T_object_base = np.zeros((count, 3, 4), np.float32)
+        self._tri_offset = np.zeros(count, np.int64)
+        corner_normals = []
+        for s in surfaces:
+            vertices, faces = s.mesh
+            gid = self._raycaster.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+            self._object_of[gid] = s.object_id
+            self._color[gid], self._accent[gid] = s.color, s.accent
+            self._mottle[gid] = MOTTLE[s.texture]
+            self._stripes[gid] = float(s.texture == "stripes")
+            self._T_object_base[gid] = s.T_object_base[:3]
+            self._tri_offset[gid] = sum(len(c) for c in corner_normals)
+            corner_normals.append(vertex_normals(vertices, faces)[faces].astype(np.float32))
+        self._corner_normals = np.concatenate(corner_normals)
+
+    def render(self, T_base_camera: np.ndarray, intrinsics: CameraIntrinsics, rng: np.random.Generator) -> RenderedFrame:
+        """Render from ``T_base_camera`` (optical frame); reuses the last ray cast when the pose is unchanged."""
+        T = np.array(T_base_camera, dtype=float)
+        grid = self._grids.get(intrinsics)
+        if grid is None:
+            grid = self._grids[intrinsics] = _pixel_grid(intrinsics)
+        key = T.tobytes()
+        if self._last is not None and self._last[0] == key and self._last[1] == intrinsics:
+            trace = self._last[2]
+        else:
+            trace = self._trace(T, intrinsics, grid)
+            self._last = (key, intrinsics, trace)
+        rgb, depth_mm = _add_noise(trace, grid.noise_bank, rng)
+        return RenderedFrame(rgb, depth_mm, trace.object_ids, T, intrinsics)
+
+    def _trace(self, T: np.ndarray, intrinsics: CameraIntrinsics, grid: _PixelGrid) -> _Trace:
+        """Cast one ray per pixel and compute the noise-free colour and depth."""
+        h, w = intrinsics.height, intrinsics.width
+        R = T[:3, :3].astype(np.float32)
+        rays = np.empty((h * w, 6), np.float32)
+        rays[:, :3] = T[:3, 3]
+        for k in range(3):
+            rays[:, 3 + k] = grid.x * R[k, 0] + grid.y * R[k, 1] + R[k, 2]
+        hits = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays))
+        t_hit = hits["t_hit"].numpy()
+        gids = hits["geometry_ids"].numpy()
+        valid = np.isfinite(t_hit)
+        object_ids = self._object_of[np.minimum(gids, len(self._object_of) - 1)].reshape(h, w)
+        object_ids.setflags(write=False)
+        points = rays[:, :3] + rays[:, 3:] * np.where(valid, t_hit, 0.0)[:, None]
+        on_object = np.flatnonzero(valid & (gids > 0))
+        normals = hits["primitive_normals"].numpy()
+        normals[on_object] = self._smooth_normals(
+            gids[on_object], hits["primitive_ids"].numpy()[on_object], hits["primitive_uvs"].numpy()[on_object]
+        )
+        albedo = self._table_albedo(points, h, w)
+        albedo[on_object] = self._object_albedo(np.take(points, on_object, axis=0), gids[on_object])
+        radiance = albedo * self._light(points, normals, h, w)[:, None]
+        radiance[~valid] = BACKGROUND
+        radiance = cv2.GaussianBlur(radiance.reshape(h, w, 3), (3, 3), _BLUR_SIGMA)
+        radiance *= grid.vignette255
+        radiance += 0.5
+        depth, second_band = _depth_truth(np.where(valid, t_hit, np.inf).reshape(h, w))
+        return _Trace(radiance, depth, depth_noise_std(depth).astype(np.float32), second_band, object_ids)
+
+    def _light(self, points: np.ndarray, normals: np.ndarray, h: int, w: int) -> np.ndarray:
+        """Ambient plus Lambertian light per pixel, the direct part dimmed where a half-resolution shadow ray is blocked."""
+        sub_points = points.reshape(h, w, 3)[::2, ::2]
+        sub_normals = normals.reshape(h, w, 3)[::2, ::2]
+        rays = np.empty(sub_points.shape[:2] + (6,), np.float32)
+        rays[..., :3] = sub_points + 1e-3 * sub_normals
+        rays[..., 3:] = LIGHT_DIR
+        blocked = self._raycaster.test_occlusions(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6))).numpy()
+        lit = cv2.resize((~blocked).astype(np.float32).reshape(rays.shape[:2]), (w, h), interpolation=cv2.INTER_LINEAR).ravel()
+        lambert = np.clip(_dot3(normals, LIGHT_DIR), 0.0, 1.0)
+        return AMBIENT + DIFFUSE * lambert * (SHADOW_KEEP + (1.0 - SHADOW_KEEP) * lit)
+
+    def _table_albedo(self, points: np.ndarray, h: int, w: int) -> np.ndarray:
+        """Table texture looked up (bilinear) at every pixel's hit point; Nx3."""
+        map_x = ((points[:, 0] - self._table_origin[0]) / TABLE_TEXEL_M).astype(np.float32).reshape(h, w)
+        map_y = ((points[:, 1] - self._table_origin[1]) / TABLE_TEXEL_M).astype(np.float32).reshape(h, w)
+        albedo = cv2.remap(self._table_texture, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return albedo.reshape(-1, 3)
+
+    def _smooth_normals(self, gids: np.ndarray, prims: np.ndarray, uvs: np.ndarray) -> np.ndarray:
+        """Vertex normals interpolated at the hit barycentric coordinates."""
+        corners = np.take(self._corner_normals, self._tri_offset[gids] + prims, axis=0)
+        u, v = uvs[:, :1], uvs[:, 1:]
+        n = (1.0 - u - v) * corners[:, 0] + u * corners[:, 1] + v * corners[:, 2]
+        return n / np.maximum(np.sqrt(_dot3(n, n)), 1e-9)[:, None]
+
+    def _object_albedo(self, points: np.ndarray, gids: np.ndarray) -> np.ndarray:
+        """Textured albedo of object hit points; the texture is a function of object-frame coordinates."""
+        M = np.take(self._T_object_base, gids, axis=0)
+        p = np.stack([_dot3(points, M[:, k, :3]) + M[:, k, 3] for k in range(3)], axis=1)
+        stripe = (np.mod(p[:, 0] / STRIPE_PERIOD_M, 1.0) < STRIPE_DUTY) * self._stripes[gids]
+        base = self._color[gids]
+        albedo = base + (self._accent[gids] - base) * stripe[:, None]
+        return albedo * (1.0 + GRAIN * _grain(p, 0.0015) + self._mottle[gids] * _mottle(p))[:, None]
+
+
+def _depth_truth(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """True depth with range limits and first-band edge holes applied (0 = none), and the second edge band."""
+    first = _has_nearer_neighbour(z, 1, EDGE_JUMP_M)
+    second = _has_nearer_neighbour(z, 2, EDGE_JUMP_M) & ~first
+    keep = (z >= MIN_RANGE_M) & (z <= MAX_RANGE_M) & ~first
+    return np.where(keep, z, 0.0).astype(np.float32), second & keep
+
+
+def _add_noise(trace: _Trace, bank: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Noisy uint8 colour and uint16 millimetre depth from a noise-free trace."""
+    h, w = trace.depth_m.shape
+    n = 3 * h * w
+    start = int(rng.integers(0, len(bank) - n + 1))
+    rgb = np.multiply(bank[start : start + n].reshape(h, w, 3), RGB_NOISE_LEVELS)
+    rgb += trace.radiance
+    rgb = np.clip(rgb, 0.0, 255.0, out=rgb).astype(np.uint8)
+    start = int(rng.integers(0, len(bank) - h * w + 1))
+    depth = trace.depth_std * bank[start : start + h * w].reshape(h, w)
+    depth += trace.depth_m
+    u = rng.random((h, w), dtype=np.float32)
+    drop = (trace.depth_m == 0) | (u < SPARSE_DROPOUT) | (trace.second_band & (u < SECOND_BAND_DROPOUT))
+    depth_mm = np.rint(depth * 1000.0)
+    depth_mm[drop] = 0
+    return rgb, depth_mm.astype(np.uint16)
