@@ -110,3 +110,21 @@ def test_sample_spec_follows_the_paper_protocol():
     assert [s.name for s in by_scenario["finding_belongings"][0].steps] == [
         "medicine", "cellphone", "glue stick", "tape", "lens cleaner", "bag handle"]
     assert settings.camera_rate_hz > 0
+
+
+def test_recorded_robot_description_wins(trial, tmp_path):
+    from guider_viz.robot import panda_urdf_path, robot_for_recording
+
+    folder, _ = trial
+    with open_recording(folder) as rec:
+        recorded = robot_for_recording(rec.robot_description, load_meshes=True, source=f"{folder}:/robot_description")
+    assert recorded.source.endswith(":/robot_description") and not recorded.missing_meshes
+    q = np.array([0.1, -0.5, 0.2, -2.0, 0.1, 1.6, 0.5])
+    np.testing.assert_allclose(recorded.T_base_tcp(q), RobotModel.panda(load_meshes=False).T_base_tcp(q), atol=1e-12)
+    # A URDF given by path wins over the recording's; here a Panda with a longer first link.
+    longer = tmp_path / "panda_long.urdf"
+    text = panda_urdf_path().read_text().replace('xyz="0 0 0.333"', 'xyz="0 0 0.433"', 1)
+    assert text != panda_urdf_path().read_text()
+    longer.write_text(text)
+    chosen = robot_for_recording(rec.robot_description, longer, load_meshes=False)
+    assert chosen.T_base_hand(q)[2, 3] != pytest.approx(recorded.T_base_hand(q)[2, 3])

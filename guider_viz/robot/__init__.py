@@ -1,5 +1,6 @@
 """Robot model (URDF), fast forward kinematics and inverse kinematics of the arm."""
 
+from guider_viz.robot.choice import robot_for_recording
 from guider_viz.robot.kinematics import IKResult, KinematicChain, pose_error, rotation_log, solve_ik
 from guider_viz.robot.model import (
     DEFAULT_T_HAND_CAMERA,
@@ -24,6 +25,7 @@ __all__ = [
     "panda_urdf_path",
     "pose_error",
     "resolve_mesh_path",
+    "robot_for_recording",
     "rotation_log",
     "solve_ik",
 ]
