@@ -22,12 +22,13 @@ whose spinning threads compete with the ray caster's on small machines.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
 import open3d as o3d
 
-from guider_viz.sim.scene import Mesh, Scene, Table, Vec3, vertex_normals
+from guider_viz.sim.scene import Box, Mesh, Scene, Table, Vec3, vertex_normals
 from guider_viz.types import CameraIntrinsics
 
 MIN_RANGE_M = 0.07
@@ -81,15 +82,14 @@ class _Surface:
     color: Vec3
     accent: Vec3
     texture: str
-    T_object_base: np.ndarray
+    smooth: bool
 
 
 @dataclass(frozen=True, eq=False)
 class _PixelGrid:
-    """Per-intrinsics constants: normalised pixel coordinates, vignetting (x255) and the noise bank."""
+    """Per-intrinsics constants: camera-frame ray directions (z = 1, Nx1x3), vignetting (x255) and the noise bank."""
 
-    x: np.ndarray
-    y: np.ndarray
+    directions: np.ndarray
     vignette255: np.ndarray
     noise_bank: np.ndarray
 
@@ -105,22 +105,25 @@ class _Trace:
     object_ids: np.ndarray
 
 
+@lru_cache(maxsize=4)
 def _pixel_grid(intrinsics: CameraIntrinsics) -> _PixelGrid:
-    """Pixel ray coordinates, vignetting factor and a Gaussian bank for one image geometry."""
+    """Ray directions, vignetting factor and a Gaussian bank (read-only, shared) for one image geometry."""
     w, h = intrinsics.width, intrinsics.height
     u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     r2 = (u - intrinsics.cx) ** 2 + (v - intrinsics.cy) ** 2
     vignette = 255.0 * (1.0 - VIGNETTE * r2 / r2.max())
     bank = np.random.default_rng(_BANK_SEED).standard_normal(9 * w * h, dtype=np.float32)
-    x = ((u - intrinsics.cx) / intrinsics.fx).ravel()
-    y = ((v - intrinsics.cy) / intrinsics.fy).ravel()
-    return _PixelGrid(x, y, vignette[..., None].astype(np.float32), bank)
+    x, y = (u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy
+    directions = np.stack([x, y, np.ones_like(x)], axis=-1).reshape(-1, 1, 3)
+    grid = _PixelGrid(directions, vignette[..., None].astype(np.float32), bank)
+    for array in (grid.directions, grid.vignette255, grid.noise_bank):
+        array.setflags(write=False)
+    return grid
 
 
-def _hash01(cells: np.ndarray) -> np.ndarray:
-    """A uniform value in [0, 1) per row of integer cell coordinates (Nx3), stable across calls."""
-    c = cells.astype(np.int64).astype(np.uint32)
-    h = c[:, 0] * np.uint32(0x8DA6B343) ^ c[:, 1] * np.uint32(0xD8163841) ^ c[:, 2] * np.uint32(0xCB1AB31F)
+def _hash01(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """A uniform value in [0, 1) per integer cell ``(a, b, c)`` (integer-valued float arrays), stable across calls."""
+    h = _as_u32(a) * np.uint32(0x8DA6B343) ^ _as_u32(b) * np.uint32(0xD8163841) ^ _as_u32(c) * np.uint32(0xCB1AB31F)
     h ^= h >> np.uint32(15)
     h *= np.uint32(0x2C1B3C6D)
     h ^= h >> np.uint32(12)
@@ -129,9 +132,15 @@ def _hash01(cells: np.ndarray) -> np.ndarray:
     return (h >> np.uint32(8)).astype(np.float32) / np.float32(1 << 24)
 
 
+def _as_u32(values: np.ndarray) -> np.ndarray:
+    """Integer-valued floats as wrapped uint32 (for hashing)."""
+    return np.asarray(values).astype(np.int32).view(np.uint32)
+
+
 def _grain(points: np.ndarray, cell_m: float) -> np.ndarray:
-    """Fine surface grain in [-1, 1): hashed value of the ``cell_m`` voxel holding each point."""
-    return 2.0 * _hash01(np.floor(points / cell_m)) - 1.0
+    """Fine surface grain in [-1, 1): hashed value of the ``cell_m`` voxel holding each point (Nx3)."""
+    cells = np.floor(points / cell_m)
+    return 2.0 * _hash01(cells[:, 0], cells[:, 1], cells[:, 2]) - 1.0
 
 
 def _mottle(p: np.ndarray) -> np.ndarray:
@@ -149,21 +158,27 @@ def _wood_tone(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     q = y / PLANK_WIDTH_M
     plank = np.floor(q)
     frac = q - plank
-    seed = _hash01(np.column_stack([plank, plank, plank]))
+    seed = _hash01(plank, plank, plank)
     warp = 1.2 * np.sin(2.5 * x + 40.0 * seed) + 0.35 * np.sin(11.0 * x + 9.0 * seed) + 0.1 * np.sin(37.0 * x + seed)
     rings = np.sin(2 * np.pi * (frac * PLANK_WIDTH_M * (40.0 + 25.0 * seed) + warp))
-    fibres = _hash01(np.column_stack([np.floor(y / 0.0008), plank, np.floor(x / 0.03 + seed)])) - 0.5
-    tone = 1.0 + 0.16 * (seed - 0.5) - 0.12 * np.maximum(rings, 0.0) ** 3 + 0.05 * fibres
-    tone += 0.03 * np.sin(3.0 * x + 7.0 * y) + 0.015 * _grain(np.column_stack([x, y, y]), TABLE_TEXEL_M)
-    return tone * np.where(np.minimum(frac, 1.0 - frac) * PLANK_WIDTH_M < 0.0012, 0.55, 1.0)
+    fibres = _hash01(np.floor(y / 0.0008), plank, np.floor(x / 0.03 + seed)) - 0.5
+    speckle = _hash01(np.floor(x / TABLE_TEXEL_M), np.floor(y / TABLE_TEXEL_M), plank) - 0.5
+    tone = 1.0 + 0.16 * (seed - 0.5) - 0.12 * np.maximum(rings, 0.0) ** 3 + 0.05 * fibres + 0.03 * speckle
+    tone += 0.03 * np.sin(3.0 * x + 7.0 * y)
+    seam = np.minimum(frac, 1.0 - frac) * PLANK_WIDTH_M < 0.0012
+    return np.where(seam, 0.55 * tone, tone)
 
 
+@lru_cache(maxsize=4)
 def _table_texture(table: Table) -> np.ndarray:
-    """Albedo image of the table top (rows along y, columns along x, ``TABLE_TEXEL_M`` per texel)."""
+    """Albedo image (read-only, shared) of the table top: rows along y, columns along x, ``TABLE_TEXEL_M`` per texel."""
     cols, rows = (int(np.ceil(s / TABLE_TEXEL_M)) for s in table.size)
-    x, y = np.meshgrid(np.arange(cols) * TABLE_TEXEL_M, np.arange(rows) * TABLE_TEXEL_M)
+    texel = np.float32(TABLE_TEXEL_M)
+    x, y = np.meshgrid(np.arange(cols, dtype=np.float32) * texel, np.arange(rows, dtype=np.float32) * texel)
     tone = _wood_tone(x.ravel(), y.ravel()).reshape(rows, cols, 1)
-    return (tone * np.array(table.color)).astype(np.float32)
+    texture = (tone * np.array(table.color)).astype(np.float32)
+    texture.setflags(write=False)
+    return texture
 
 
 def _has_nearer_neighbour(z: np.ndarray, step: int, jump: float) -> np.ndarray:
@@ -183,13 +198,13 @@ def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _surfaces(scene: Scene) -> list[_Surface]:
-    """The table, then one surface per part of every object."""
+    """The table, then one surface per part of every object (curved parts shaded smooth)."""
     table = scene.table
-    surfaces = [_Surface(table.mesh(), 0, table.color, table.color, "plain", np.eye(4))]
+    surfaces = [_Surface(table.mesh(), 0, table.color, table.color, "plain", False)]
     for obj in scene.objects:
-        T_object_base = np.linalg.inv(obj.T_base_object)
         for part, mesh in zip(obj.parts, obj.part_meshes()):
-            surfaces.append(_Surface(mesh, obj.object_id, obj.part_color(part), obj.accent, obj.texture, T_object_base))
+            smooth = not isinstance(part, Box)
+            surfaces.append(_Surface(mesh, obj.object_id, obj.part_color(part), obj.accent, obj.texture, smooth))
     return surfaces
 
 
@@ -200,38 +215,35 @@ class SceneRenderer:
         """Build the ray-casting scene (the table, then every part of every object) and lookup tables once."""
         self.scene = scene
         self._raycaster = o3d.t.geometry.RaycastingScene()
-        self._grids: dict[CameraIntrinsics, _PixelGrid] = {}
         self._last: tuple[bytes, CameraIntrinsics, _Trace] | None = None
         self._table_texture = _table_texture(scene.table)
         self._table_origin = tuple(float(c - s / 2) for c, s in zip(scene.table.center, scene.table.size))
+        self._T_object_base = [np.linalg.inv(o.T_base_object)[:3].astype(np.float32) for o in scene.objects]
+        index_of = {o.object_id: k for k, o in enumerate(scene.objects)}
         surfaces = _surfaces(scene)
-        count = len(surfaces)
-        self._object_of = np.full(count + 1, -1, np.int16)
-        self._color = np.zeros((count, 3), np.float32)
-        self._accent = np.zeros((count, 3), np.float32)
-        self._mottle = np.zeros(count, np.float32)
-        self._stripes = np.zeros(count, np.float32)
-        self._T_object_base = np.zeros((count, 3, 4), np.float32)
-        self._tri_offset = np.zeros(count, np.int64)
-        corner_normals = []
-        for s in surfaces:
+        self._object_of = np.array([s.object_id for s in surfaces] + [-1], np.int16)
+        self._owner = np.array([index_of.get(s.object_id, -1) for s in surfaces])
+        self._smooth = np.array([s.smooth for s in surfaces] + [False])
+        self._color = np.array([s.color for s in surfaces], np.float32)
+        self._accent = np.array([s.accent for s in surfaces], np.float32)
+        self._mottle = np.array([MOTTLE[s.texture] for s in surfaces], np.float32)
+        self._stripes = np.array([s.texture == "stripes" for s in surfaces], np.float32)
+        self._tri_offset = np.cumsum([0] + [len(s.mesh[1]) for s in surfaces[:-1]])
+        for gid, s in enumerate(surfaces):
             vertices, faces = s.mesh
-            gid = self._raycaster.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
-            self._object_of[gid] = s.object_id
-            self._color[gid], self._accent[gid] = s.color, s.accent
-            self._mottle[gid] = MOTTLE[s.texture]
-            self._stripes[gid] = float(s.texture == "stripes")
-            self._T_object_base[gid] = s.T_object_base[:3]
-            self._tri_offset[gid] = sum(len(c) for c in corner_normals)
-            corner_normals.append(vertex_normals(vertices, faces)[faces].astype(np.float32))
-        self._corner_normals = np.concatenate(corner_normals)
+            added = self._raycaster.add_triangles(
+                o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32))
+            )
+            assert added == gid, "open3d numbers geometries in insertion order"
+        self._corner_normals = np.concatenate([vertex_normals(*s.mesh)[s.mesh[1]] for s in surfaces]).astype(np.float32)
 
-    def render(self, T_base_camera: np.ndarray, intrinsics: CameraIntrinsics, rng: np.random.Generator) -> RenderedFrame:
+    def render(
+        self, T_base_camera: np.ndarray, intrinsics: CameraIntrinsics, rng: np.random.Generator
+    ) -> RenderedFrame:
         """Render from ``T_base_camera`` (optical frame); reuses the last ray cast when the pose is unchanged."""
         T = np.array(T_base_camera, dtype=float)
-        grid = self._grids.get(intrinsics)
-        if grid is None:
-            grid = self._grids[intrinsics] = _pixel_grid(intrinsics)
+        T.setflags(write=False)
+        grid = _pixel_grid(intrinsics)
         key = T.tobytes()
         if self._last is not None and self._last[0] == key and self._last[1] == intrinsics:
             trace = self._last[2]
@@ -244,42 +256,44 @@ class SceneRenderer:
     def _trace(self, T: np.ndarray, intrinsics: CameraIntrinsics, grid: _PixelGrid) -> _Trace:
         """Cast one ray per pixel and compute the noise-free colour and depth."""
         h, w = intrinsics.height, intrinsics.width
-        R = T[:3, :3].astype(np.float32)
+        T32 = T[:3].astype(np.float32)
         rays = np.empty((h * w, 6), np.float32)
-        rays[:, :3] = T[:3, 3]
-        for k in range(3):
-            rays[:, 3 + k] = grid.x * R[k, 0] + grid.y * R[k, 1] + R[k, 2]
+        rays[:, :3] = T32[:, 3]
+        rays[:, 3:] = cv2.transform(grid.directions, T32[:, :3]).reshape(-1, 3)
         hits = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays))
         t_hit = hits["t_hit"].numpy()
         gids = hits["geometry_ids"].numpy()
         valid = np.isfinite(t_hit)
-        object_ids = self._object_of[np.minimum(gids, len(self._object_of) - 1)].reshape(h, w)
-        object_ids.setflags(write=False)
-        points = rays[:, :3] + rays[:, 3:] * np.where(valid, t_hit, 0.0)[:, None]
-        on_object = np.flatnonzero(valid & (gids > 0))
+        geometry = np.minimum(gids, len(self._object_of) - 1)
+        object_ids = self._object_of[geometry]
+        points = cv2.transform(grid.directions * np.where(valid, t_hit, 0.0)[:, None, None], T32).reshape(-1, 3)
         normals = hits["primitive_normals"].numpy()
-        normals[on_object] = self._smooth_normals(
-            gids[on_object], hits["primitive_ids"].numpy()[on_object], hits["primitive_uvs"].numpy()[on_object]
-        )
+        smooth = np.flatnonzero(self._smooth[geometry])
+        prims, uvs = hits["primitive_ids"].numpy()[smooth], hits["primitive_uvs"].numpy()[smooth]
+        normals[smooth] = self._smooth_normals(gids[smooth], prims, uvs)
         albedo = self._table_albedo(points, h, w)
+        on_object = np.flatnonzero(object_ids > 0)
         albedo[on_object] = self._object_albedo(np.take(points, on_object, axis=0), gids[on_object])
         radiance = albedo * self._light(points, normals, h, w)[:, None]
-        radiance[~valid] = BACKGROUND
+        radiance[np.flatnonzero(~valid)] = BACKGROUND
         radiance = cv2.GaussianBlur(radiance.reshape(h, w, 3), (3, 3), _BLUR_SIGMA)
         radiance *= grid.vignette255
         radiance += 0.5
         depth, second_band = _depth_truth(np.where(valid, t_hit, np.inf).reshape(h, w))
+        object_ids = object_ids.reshape(h, w)
+        object_ids.setflags(write=False)
         return _Trace(radiance, depth, depth_noise_std(depth).astype(np.float32), second_band, object_ids)
 
     def _light(self, points: np.ndarray, normals: np.ndarray, h: int, w: int) -> np.ndarray:
-        """Ambient plus Lambertian light per pixel, the direct part dimmed where a half-resolution shadow ray is blocked."""
+        """Ambient plus Lambertian light; direct light is dimmed where a half-resolution shadow ray is blocked."""
         sub_points = points.reshape(h, w, 3)[::2, ::2]
         sub_normals = normals.reshape(h, w, 3)[::2, ::2]
         rays = np.empty(sub_points.shape[:2] + (6,), np.float32)
         rays[..., :3] = sub_points + 1e-3 * sub_normals
         rays[..., 3:] = LIGHT_DIR
         blocked = self._raycaster.test_occlusions(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6))).numpy()
-        lit = cv2.resize((~blocked).astype(np.float32).reshape(rays.shape[:2]), (w, h), interpolation=cv2.INTER_LINEAR).ravel()
+        lit = (~blocked).astype(np.float32).reshape(rays.shape[:2])
+        lit = cv2.resize(lit, (w, h), interpolation=cv2.INTER_LINEAR).ravel()
         lambert = np.clip(_dot3(normals, LIGHT_DIR), 0.0, 1.0)
         return AMBIENT + DIFFUSE * lambert * (SHADOW_KEEP + (1.0 - SHADOW_KEEP) * lit)
 
@@ -292,18 +306,21 @@ class SceneRenderer:
 
     def _smooth_normals(self, gids: np.ndarray, prims: np.ndarray, uvs: np.ndarray) -> np.ndarray:
         """Vertex normals interpolated at the hit barycentric coordinates."""
-        corners = np.take(self._corner_normals, self._tri_offset[gids] + prims, axis=0)
+        corners = np.take(self._corner_normals, np.take(self._tri_offset, gids) + prims, axis=0)
         u, v = uvs[:, :1], uvs[:, 1:]
         n = (1.0 - u - v) * corners[:, 0] + u * corners[:, 1] + v * corners[:, 2]
         return n / np.maximum(np.sqrt(_dot3(n, n)), 1e-9)[:, None]
 
     def _object_albedo(self, points: np.ndarray, gids: np.ndarray) -> np.ndarray:
         """Textured albedo of object hit points; the texture is a function of object-frame coordinates."""
-        M = np.take(self._T_object_base, gids, axis=0)
-        p = np.stack([_dot3(points, M[:, k, :3]) + M[:, k, 3] for k in range(3)], axis=1)
+        p = np.empty_like(points)
+        owners = self._owner[gids]
+        for k, T_object_base in enumerate(self._T_object_base):
+            sel = np.flatnonzero(owners == k)
+            p[sel] = cv2.transform(np.take(points, sel, axis=0)[:, None], T_object_base)[:, 0]
         stripe = (np.mod(p[:, 0] / STRIPE_PERIOD_M, 1.0) < STRIPE_DUTY) * self._stripes[gids]
-        base = self._color[gids]
-        albedo = base + (self._accent[gids] - base) * stripe[:, None]
+        base = np.take(self._color, gids, axis=0)
+        albedo = base + (np.take(self._accent, gids, axis=0) - base) * stripe[:, None]
         return albedo * (1.0 + GRAIN * _grain(p, 0.0015) + self._mottle[gids] * _mottle(p))[:, None]
 
 

@@ -5,6 +5,14 @@ the table top is the plane ``z = table.height``. Each object has its own frame w
 the origin on the table under the object, z up; its parts (boxes, cylinders, rings)
 are given in that frame. Meshes keep separate vertices on either side of sharp
 edges, so area-weighted vertex normals give flat faces and smooth curved walls.
+
+Scenario TOML: ``name``, optional ``description``, ``[table]`` (``size`` [x, y], ``center``
+[x, y], ``height``, ``color``) and ``[[objects]]`` with ``id`` (1..32767), ``name``, ``color``,
+optional ``accent`` and ``texture`` (plain | mottled | stripes), ``pose`` [x, y, yaw],
+optional ``jitter`` [dx, dy, dyaw] (uniform half-widths) and ``[[objects.parts]]``: ``shape``
+box (``size``) | cylinder (``radius``, ``height``, ``axis``) | ring (also ``inner_radius``),
+optional ``center`` (default: resting on the table), ``color`` and ``grip`` (the handle).
+Metres, radians, RGB in 0..1.
 """
 
 from __future__ import annotations
@@ -71,7 +79,9 @@ def _strip(lower: int, upper: int, outward: bool) -> np.ndarray:
     """Triangles joining two closed vertex rings starting at indices ``lower`` and ``upper``."""
     i = np.arange(_SEGMENTS)
     j = (i + 1) % _SEGMENTS
-    tris = np.vstack([np.column_stack([lower + i, lower + j, upper + j]), np.column_stack([lower + i, upper + j, upper + i])])
+    tris = np.vstack(
+        [np.column_stack([lower + i, lower + j, upper + j]), np.column_stack([lower + i, upper + j, upper + i])]
+    )
     return tris if outward else tris[:, ::-1]
 
 
@@ -85,7 +95,9 @@ def _fan(center: int, ring: int, up: bool) -> np.ndarray:
 def _cylinder_mesh(radius: float, height: float) -> Mesh:
     """Closed cylinder along z centred at the origin."""
     h = height / 2
-    verts = np.vstack([_circle(radius, -h), _circle(radius, h), [[0, 0, -h]], _circle(radius, -h), [[0, 0, h]], _circle(radius, h)])
+    wall = [_circle(radius, -h), _circle(radius, h)]
+    caps = [[[0, 0, -h]], _circle(radius, -h), [[0, 0, h]], _circle(radius, h)]
+    verts = np.vstack(wall + caps)
     n = _SEGMENTS
     faces = np.vstack([_strip(0, n, True), _fan(2 * n, 2 * n + 1, False), _fan(3 * n + 1, 3 * n + 2, True)])
     return verts, faces.astype(np.int32)
@@ -290,6 +302,11 @@ class SceneObject:
         return mesh
 
     @property
+    def local_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounds ``(lo, hi)`` of the parts in the object frame."""
+        return _parts_bounds(self.parts)
+
+    @property
     def aabb_base(self) -> tuple[np.ndarray, np.ndarray]:
         """World-space axis-aligned bounding box ``(lo, hi)`` of the object's mesh."""
         v, _ = self.mesh()
@@ -420,7 +437,10 @@ def _parse_part(raw: dict[str, Any], where: str) -> Part:
             raise _SpecProblem(f"{where}: 'inner_radius' must be in (0, radius), got {inner}")
         lift = height / 2 if axis == "z" else radius
         center = _vector(raw, "center", where, 3, (0.0, 0.0, lift))
-        part = Cylinder(radius, height, center, axis, color, grip) if shape == "cylinder" else Ring(radius, inner, height, center, axis, color, grip)
+        if shape == "cylinder":
+            part = Cylinder(radius, height, center, axis, color, grip)
+        else:
+            part = Ring(radius, inner, height, center, axis, color, grip)
     else:
         raise _SpecProblem(f"{where}: 'shape' must be box, cylinder or ring, got {shape!r}")
     _no_extra(raw, where)
@@ -460,7 +480,8 @@ def _parse_table(raw: Any) -> Table:
         raise _SpecProblem("table: must be a table")
     size = _vector(raw, "size", "table", 2)
     _positive(size, "size", "table")
-    table = Table(size, _vector(raw, "center", "table", 2), _take(raw, "height", "table", float), _color(raw, "color", "table"))
+    center = _vector(raw, "center", "table", 2)
+    table = Table(size, center, _take(raw, "height", "table", float), _color(raw, "color", "table"))
     _no_extra(raw, "table")
     return table
 
@@ -508,7 +529,8 @@ def load_scenario(name_or_path: str) -> ScenarioSpec:
 
 def _pose_transform(pose: np.ndarray, table: Table) -> np.ndarray:
     """Object pose ``(x, y, yaw)`` on the table top as a 4x4 transform."""
-    return make_transform(rotation_about_axis(np.array([0.0, 0.0, 1.0]), pose[2]), np.array([pose[0], pose[1], table.height]))
+    rotation = rotation_about_axis(np.array([0.0, 0.0, 1.0]), pose[2])
+    return make_transform(rotation, np.array([pose[0], pose[1], table.height]))
 
 
 def _footprint(spec: ObjectSpec, T: np.ndarray) -> np.ndarray:
@@ -548,7 +570,7 @@ def _place(spec: ScenarioSpec, rng: np.random.Generator) -> list[np.ndarray] | N
 
 
 def build_scene(spec: ScenarioSpec, seed: int) -> Scene:
-    """Place the objects of ``spec`` with jitter from ``default_rng(seed)``, redrawing overlaps; ConfigError if impossible."""
+    """Place the objects of ``spec`` with jitter from ``default_rng(seed)``, redrawing overlaps; else ConfigError."""
     rng = np.random.default_rng(seed)
     for _ in range(_MAX_LAYOUT_TRIES):
         poses = _place(spec, rng)
