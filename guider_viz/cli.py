@@ -13,27 +13,47 @@ from pathlib import Path
 from guider_viz.config import load_recording_config
 from guider_viz.errors import GuiderVizError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
+from guider_viz.sim.ground_truth import load_ground_truth
 
 DEFAULT_SAMPLE_DIR = Path("sample_data") / "generated"
 
 
+def _seconds(rec: Recording, t_ns: int) -> str:
+    return f"{(t_ns - rec.start_ns) / 1e9:.1f} s"
+
+
 def _format_info(rec: Recording) -> str:
     roles = {a.topic: a.role for a in rec.profile.assignments if a.topic}
+    topics = rec.topics()
+    width = max([len("topic")] + [len(t.topic) for t in topics])
+    type_width = max([len("type")] + [len(t.type_name) for t in topics])
     start = datetime.fromtimestamp(rec.start_ns / 1e9, tz=timezone.utc).isoformat(timespec="milliseconds")
     lines = [
         f"recording: {rec.path}",
         f"  file:     {rec.mcap_path.name} ({rec.mcap_path.stat().st_size / 1e6:.1f} MB)",
         f"  start:    {start}   duration: {rec.duration_s:.2f} s",
         "",
-        f"  {'topic':<52} {'type':<32} {'count':>7} {'rate Hz':>8}  role",
+        f"  {'topic':<{width}} {'type':<{type_width}} {'count':>7} {'rate Hz':>8}  role",
     ]
-    for t in rec.topics():
-        lines.append(f"  {t.topic:<52} {t.type_name:<32} {t.count:>7} {t.rate_hz:>8.2f}  {roles.get(t.topic, '-')}")
+    for t in topics:
+        lines.append(f"  {t.topic:<{width}} {t.type_name:<{type_width}} {t.count:>7} {t.rate_hz:>8.2f}  {roles.get(t.topic, '-')}")
     lines += ["", "  roles:"]
     for a in rec.profile.assignments:
-        lines.append(f"    {a.role:<18} {a.topic or '(none)':<52} {a.reason}")
+        lines.append(f"    {a.role:<18} {a.topic or '(none)':<{width}} {a.reason}")
     missing = rec.profile.missing_for_replay()
     lines.append("  replay:   " + ("ready" if not missing else "missing " + "; ".join(missing)))
+    if rec.profile.topic("joy"):
+        triggers = ", ".join(_seconds(rec, t) for t in rec.trigger_times_ns()) or "none"
+        lines.append(f"  triggers: {triggers} (Joy button {rec.config.trigger_button})")
+    truth = load_ground_truth(rec.path)
+    if truth is not None:
+        lines.append(f"  ground truth: {truth.scenario} trial {truth.trial}, {len(truth.steps)} steps")
+        for step in truth.steps:
+            lines.append(
+                f"    step {step.index + 1} {step.name!r}: target {step.target_name} (id {step.target_object_id}), "
+                f"trigger {_seconds(rec, step.trigger_ns)}, first grasp {_seconds(rec, step.grasp_ns)}, "
+                f"human time {(step.grasp_ns - step.trigger_ns) / 1e9:.1f} s"
+            )
     lines += [f"  warning:  {w}" for w in rec.warnings]
     return "\n".join(lines)
 
@@ -91,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # e.g. `guider-viz info DIR | head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

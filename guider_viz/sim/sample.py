@@ -73,6 +73,7 @@ def generate_sample_data(spec_path: Path, out_dir: Path, *, force: bool = False,
         folder = out_dir / spec.recording_name
         if force or not _is_current(folder, spec, settings):
             todo.append((spec, folder, settings.start_ns + i * _TRIAL_SPACING_NS))
+    todo.sort(key=lambda item: -len(item[0].steps))  # longest first, so the last worker does not finish alone
     workers = min(len(todo), jobs or os.cpu_count() or 1)
     if todo:
         with ProcessPoolExecutor(max_workers=max(workers, 1)) as pool, tqdm(total=len(todo), desc="simulating trials", unit="trial") as bar:
