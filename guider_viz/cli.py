@@ -11,7 +11,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from guider_viz.config import load_recording_config
-from guider_viz.errors import GuiderVizError
+from guider_viz.errors import GuiderVizError, RecordingError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
 from guider_viz.sim.ground_truth import load_ground_truth
 
@@ -60,6 +60,8 @@ def _format_info(rec: Recording) -> str:
 
 def cmd_info(args: argparse.Namespace) -> int:
     config = load_recording_config(args.config)
+    if not args.path.exists():
+        raise RecordingError(args.path, "no such file or folder")
     paths = [args.path] if is_recording(args.path) else find_recordings(args.path)
     if not paths:
         raise GuiderVizError(f"{args.path}: no recordings found (rosbag2 folders or .mcap files)")

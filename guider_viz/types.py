@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 
@@ -90,3 +91,52 @@ class StampedTransform:
     parent: str
     child: str
     T_parent_child: np.ndarray = field(repr=False)
+
+
+class CandidateKind(str, Enum):
+    """What a candidate stands for: a whole object (Object Mode) or one feasible grasp region (Grasping Mode)."""
+
+    OBJECT = "object"
+    GRASP_REGION = "grasp_region"
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One retained candidate o_k of a step, fixed for the whole evolving phase.
+
+    ``object_id`` names the object hypothesis the candidate belongs to (a grasp
+    region knows its object; an object candidate is its own object). Points are
+    in the robot base frame at the trigger time.
+    """
+
+    candidate_id: int
+    kind: CandidateKind
+    object_id: int
+    mask: np.ndarray = field(repr=False)  # HxW bool, in the trigger frame's image
+    points_base: np.ndarray = field(repr=False)  # (M, 3) metres
+    anchor_base: np.ndarray = field(repr=False)  # (3,) grasp centre c_k
+    approach_base: np.ndarray = field(repr=False)  # (3,) unit approach axis
+    grasp_width_m: float
+    probability: float  # p_k(t0); the candidates of a step sum to 1
+
+
+@dataclass(frozen=True)
+class StageTiming:
+    """Wall time of one pipeline stage, under the paper's stage name."""
+
+    name: str
+    seconds: float
+
+
+@dataclass(frozen=True)
+class BeliefTrace:
+    """Probabilities of a step's candidates over time: ``probabilities[i, k]`` = p_k(times_ns[i])."""
+
+    candidate_ids: tuple[int, ...]
+    times_ns: np.ndarray = field(repr=False)  # (T,) int64
+    probabilities: np.ndarray = field(repr=False)  # (T, N) float64, rows sum to 1
+
+    @property
+    def predictions(self) -> np.ndarray:
+        """Index (into ``candidate_ids``) of the most probable candidate at each time."""
+        return np.argmax(self.probabilities, axis=1)

@@ -273,6 +273,6 @@ def find_recordings(folder: str | Path) -> list[Path]:
 
 
 def is_recording(path: str | Path) -> bool:
-    """True when ``path`` itself is a recording (a file, or a folder with metadata.yaml or one .mcap)."""
+    """True when ``path`` itself is one recording (a file, or a rosbag2 folder with metadata.yaml)."""
     path = Path(path)
-    return path.is_file() or (path / "metadata.yaml").exists() or len(list(path.glob("*.mcap"))) == 1
+    return path.is_file() or (path / "metadata.yaml").exists()
