@@ -1,0 +1,1 @@
+"""GUIDER's static perception pipeline F_static."""
