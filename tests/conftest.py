@@ -59,3 +59,13 @@ def write_small_recording(path: Path, n: int = 10, period_ns: int = 100_000_000,
 def small_recording(tmp_path: Path) -> tuple[Path, dict]:
     path = tmp_path / "small_bag"
     return path, write_small_recording(path)
+
+
+@pytest.fixture(scope="session")
+def sample_dir() -> Path:
+    """The bundled sample recordings (sample_data/generated), generated on first use in about two minutes."""
+    from guider_viz.sim.sample import generate_sample_data
+
+    out = PROJECT_ROOT / "sample_data" / "generated"
+    generate_sample_data(PROJECT_ROOT / "sample_data" / "trials.toml", out)
+    return out
