@@ -61,16 +61,21 @@ def _build(cls: type, values: dict[str, Any], where: str) -> Any:
         raise ConfigError(f"{where}: {exc}") from None
 
 
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """The parsed TOML file; ConfigError naming the file when it cannot be read or parsed."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read file: {exc.strerror}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+
+
 def load_recording_config(path: str | Path | None) -> RecordingConfig:
     """Read the ``[topics]`` and ``[recording]`` sections of a TOML file (defaults when None)."""
     if path is None:
         return RecordingConfig()
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+    data = read_toml(path)
     values = dict(data.get("recording", {}))
     topics = data.get("topics", {})
     if not isinstance(topics, dict) or not all(isinstance(v, str) for v in topics.values()):

@@ -8,13 +8,13 @@ truth) or when asked to.
 from __future__ import annotations
 
 import os
-import tomllib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import fields
 from pathlib import Path
 
 from tqdm import tqdm
 
+from guider_viz.config import read_toml
 from guider_viz.errors import ConfigError
 from guider_viz.sim.ground_truth import load_ground_truth
 from guider_viz.sim.trial import SimSettings, StepSpec, TrialSpec, simulate_trial, spec_hash
@@ -24,12 +24,7 @@ _TRIAL_SPACING_NS = 3600 * 10**9  # each trial starts an hour after the previous
 
 def load_trials(path: Path) -> tuple[SimSettings, tuple[TrialSpec, ...]]:
     """Read ``[settings]`` and the ``[[trial]]`` list of a sample spec file."""
-    try:
-        raw = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read trial list: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+    raw = read_toml(path)
     settings_raw = raw.get("settings", {})
     known = {f.name for f in fields(SimSettings)} - {"intrinsics", "start_ns"}
     unknown = set(settings_raw) - known
