@@ -1,0 +1,1 @@
+"""The viser dashboard: trials replayed in 3D on a scrubbable timeline, overlays, labelling."""
