@@ -10,6 +10,7 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
+from guider_viz.annotations.cli import register as register_labels
 from guider_viz.config import load_recording_config
 from guider_viz.errors import GuiderVizError, RecordingError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
@@ -101,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     sample.add_argument("--force", action="store_true", help="regenerate recordings that already exist")
     sample.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
     sample.set_defaults(func=cmd_sample)
+    register_labels(sub)
     return parser
 
 

@@ -1,0 +1,179 @@
+"""Labels in and out of the store: a versioned JSON format, and the simulator's ground truth.
+
+The JSON format (``"format": "guider-viz-labels/1"``)::
+
+    {"format": "guider-viz-labels/1",
+     "recordings": [
+       {"fingerprint": "3f2a...",            # content fingerprint of the .mcap (the key)
+        "path": "/data/bags/trial1",         # last path seen where the file was exported
+        "scenario": "making_tea",            # or null
+        "trial": "1",                        # a string, or null
+        "steps": [
+          {"index": 0,                       # step index, >= 0
+           "name": "tea bag",                # or null
+           "trigger_ns": 1772445610800000000,        # t0, integer ns on the recording's clock, or null
+           "first_grasp_ns": 1772445650940000000,    # t_g >= t0, or null
+           "target": {"point_base": [0.51, -0.07, 0.025],  # metres, robot base frame
+                      "candidate_id": null,                # perception candidate it was picked on, or null
+                      "object_name": "tea_bag_2"}}]}]}     # or null; the whole target may be null
+
+Times are integers (JavaScript readers need BigInt or a string-preserving
+parser for values above 2**53). Importing merges: a label that is null in the
+file leaves the stored label alone, steps and recordings not in the file are
+kept, and a recording the store already knows keeps its stored path. Unknown
+keys are refused, so a misspelt field cannot pass silently.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from guider_viz.annotations.store import LabelStore, RecordingLabels, StepLabels, Target
+from guider_viz.errors import LabelError
+from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
+from guider_viz.sim.ground_truth import GroundTruth
+
+FORMAT = "guider-viz-labels/1"
+GROUND_TRUTH_ACTOR = "import:ground-truth"
+_RECORDING_KEYS = {"fingerprint", "path", "scenario", "trial", "steps"}
+_STEP_KEYS = {"index", "name", "trigger_ns", "first_grasp_ns", "target"}
+_TARGET_KEYS = {"point_base", "candidate_id", "object_name"}
+
+
+def _target_json(target: Target | None) -> dict[str, Any] | None:
+    if target is None:
+        return None
+    return {"point_base": list(target.point_base), "candidate_id": target.candidate_id, "object_name": target.object_name}
+
+
+def export_data(store: LabelStore, fingerprints: Iterable[str] | None = None) -> dict[str, Any]:
+    """The labels of all recordings (or of ``fingerprints``) as a ``guider-viz-labels/1`` document."""
+    wanted = None if fingerprints is None else list(dict.fromkeys(fingerprints))
+    recordings = store.recordings(wanted)
+    if wanted is not None:
+        unknown = sorted(set(wanted) - {r.fingerprint for r in recordings})
+        if unknown:
+            raise LabelError(f"no labels for recording {', '.join(unknown)} in {store.path}")
+    return {
+        "format": FORMAT,
+        "recordings": [
+            {
+                "fingerprint": r.fingerprint, "path": r.path, "scenario": r.scenario, "trial": r.trial,
+                "steps": [
+                    {"index": s.index, "name": s.name, "trigger_ns": s.trigger_ns, "first_grasp_ns": s.first_grasp_ns,
+                     "target": _target_json(s.target)}
+                    for s in r.steps
+                ],
+            }
+            for r in recordings
+        ],
+    }
+
+
+def export_json(store: LabelStore, out: str | Path, fingerprints: Iterable[str] | None = None) -> Path:
+    """Write :func:`export_data` to ``out`` atomically (a temporary file beside it, synced, then renamed)."""
+    out = Path(out)
+    text = json.dumps(export_data(store, fingerprints), indent=1) + "\n"
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # one per writer
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise LabelError(f"{out}: cannot write labels: {exc.strerror or exc}") from None
+    return out
+
+
+def _object(value: Any, where: str, keys: set[str], required: set[str]) -> Mapping[str, Any]:
+    if not isinstance(value, dict):
+        raise LabelError(f"{where}: expected an object, got {type(value).__name__}")
+    unknown = sorted(set(value) - keys)
+    if unknown:
+        raise LabelError(f"{where}: unknown keys {', '.join(unknown)} (known: {', '.join(sorted(keys))})")
+    absent = sorted(required - set(value))
+    if absent:
+        raise LabelError(f"{where}: missing keys {', '.join(absent)}")
+    return value
+
+
+def _list(value: Any, where: str) -> list[Any]:
+    if not isinstance(value, list):
+        raise LabelError(f"{where}: expected a list, got {type(value).__name__}")
+    return value
+
+
+def _step(raw: Any, where: str) -> StepLabels:
+    s = _object(raw, where, _STEP_KEYS, {"index"})
+    target = s.get("target")
+    if target is not None:
+        t = _object(target, f"{where}.target", _TARGET_KEYS, {"point_base"})
+        target = Target(t["point_base"], t.get("candidate_id"), t.get("object_name"))
+    return StepLabels(s["index"], s.get("name"), s.get("trigger_ns"), s.get("first_grasp_ns"), target)
+
+
+def parse_labels(document: Any) -> list[RecordingLabels]:
+    """The recordings of a decoded ``guider-viz-labels/1`` document; LabelError names the first problem.
+
+    Only the structure is checked here; values are validated by :meth:`LabelStore.merge`.
+    """
+    doc = _object(document, "document", {"format", "recordings"}, {"format", "recordings"})
+    if doc["format"] != FORMAT:
+        raise LabelError(f"format is {doc['format']!r}, expected {FORMAT!r}")
+    recordings = []
+    for i, raw in enumerate(_list(doc["recordings"], "recordings")):
+        where = f"recordings[{i}]"
+        r = _object(raw, where, _RECORDING_KEYS, {"fingerprint", "path"})
+        steps = tuple(_step(s, f"{where}.steps[{j}]") for j, s in enumerate(_list(r.get("steps", []), f"{where}.steps")))
+        recordings.append(RecordingLabels(r["fingerprint"], r["path"], r.get("scenario"), r.get("trial"), steps))
+    return recordings
+
+
+def import_json(store: LabelStore, path: str | Path, actor: str | None = None) -> int:
+    """Merge a labels file into the store in one transaction; returns the audit rows written (0 on a re-import).
+
+    The actor defaults to ``import:<file name>``. An invalid file changes nothing and raises LabelError naming
+    the file and the problem.
+    """
+    path = Path(path)
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise LabelError(f"{path}: cannot read labels: {exc.strerror or exc}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise LabelError(f"{path}: not a JSON file: {exc}") from None
+    try:
+        return store.merge(parse_labels(document), actor or f"import:{path.name}")
+    except LabelError as exc:
+        raise LabelError(f"{path}: {exc}") from None
+
+
+def ground_truth_labels(recording_path: str | Path, truth: GroundTruth) -> RecordingLabels:
+    """The labels a simulated trial's ground truth gives: names, triggers, first grasps, targets' grasp points."""
+    steps = []
+    for step in truth.steps:
+        try:
+            target = truth.object(step.target_object_id)
+        except StopIteration:
+            raise LabelError(
+                f"{recording_path}: ground truth step {step.index} names object {step.target_object_id}, "
+                "which is not among its objects"
+            ) from None
+        steps.append(StepLabels(step.index, step.name, step.trigger_ns, step.grasp_ns,
+                                Target(target.grasp_point_base, None, step.target_name)))
+    fingerprint = content_fingerprint(resolve_mcap_path(recording_path))
+    return RecordingLabels(fingerprint, os.path.abspath(recording_path), truth.scenario, str(truth.trial), tuple(steps))
+
+
+def import_ground_truth(store: LabelStore, recording_path: str | Path, truth: GroundTruth,
+                        actor: str = GROUND_TRUTH_ACTOR) -> int:
+    """Write a recording's ground truth into the store (one transaction, path updated); returns audit rows written."""
+    return store.merge([ground_truth_labels(recording_path, truth)], actor, update_paths=True)

@@ -1,0 +1,656 @@
+"""The label store: ground-truth labels of recordings in one SQLite file, with an audit trail.
+
+Labels belong to a recording's content fingerprint (so a moved file keeps
+them) and to its steps: the trigger time t0, the first grasp attempt t_g
+(integer nanoseconds on the recording's clock), the true target (a point in
+the robot base frame, the perception candidate it was picked on and an object
+name) and the step's name. The file is in WAL mode and every change is one
+``BEGIN IMMEDIATE`` transaction, so the dashboard, the web app and the CLI can
+write at the same time from several threads and processes, and a crash never
+leaves half a change behind. Every changed field gets an audit row (who, when,
+old and new value as JSON); :meth:`LabelStore.undo` walks a step's changes
+back through those rows.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sqlite3
+import threading
+import time
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
+from numbers import Integral, Real
+from pathlib import Path
+from typing import Any, cast
+
+from guider_viz.errors import LabelError
+
+#: The label fields of a step, as ``clear`` and the audit trail name them.
+FIELDS = ("name", "trigger", "first_grasp", "target")
+_ATTRIBUTES = {"name": "name", "trigger": "trigger_ns", "first_grasp": "first_grasp_ns", "target": "target"}
+#: Fields of a recording itself (audit rows with no step).
+RECORDING_FIELDS = ("path", "scenario", "trial")
+_STEP = "step"  # audit field of a step's existence: true when created, null when removed
+
+# _MIGRATIONS[v] brings a database from schema version v to v + 1; version 2 is one more tuple.
+_MIGRATIONS: tuple[tuple[str, ...], ...] = (
+    (
+        """CREATE TABLE recordings (
+            fingerprint TEXT PRIMARY KEY CHECK (length(fingerprint) > 0),
+            path TEXT NOT NULL,
+            scenario TEXT,
+            trial TEXT
+        )""",
+        """CREATE TABLE steps (
+            fingerprint TEXT NOT NULL REFERENCES recordings (fingerprint),
+            step_index INTEGER NOT NULL CHECK (typeof(step_index) = 'integer' AND step_index >= 0),
+            name TEXT,
+            trigger_ns INTEGER CHECK (trigger_ns IS NULL OR (typeof(trigger_ns) = 'integer' AND trigger_ns >= 0)),
+            first_grasp_ns INTEGER
+                CHECK (first_grasp_ns IS NULL OR (typeof(first_grasp_ns) = 'integer' AND first_grasp_ns >= 0)),
+            target_x REAL,
+            target_y REAL,
+            target_z REAL,
+            target_candidate_id INTEGER,
+            target_object_name TEXT,
+            PRIMARY KEY (fingerprint, step_index),
+            CHECK (trigger_ns IS NULL OR first_grasp_ns IS NULL OR first_grasp_ns >= trigger_ns),
+            CHECK ((target_x IS NULL) = (target_y IS NULL) AND (target_y IS NULL) = (target_z IS NULL)),
+            CHECK (target_x IS NOT NULL OR (target_candidate_id IS NULL AND target_object_name IS NULL))
+        )""",
+        """CREATE TABLE changes (
+            id INTEGER PRIMARY KEY AUTOINCREMENT,
+            at_ns INTEGER NOT NULL,
+            actor TEXT NOT NULL
+        )""",
+        """CREATE TABLE audit (
+            id INTEGER PRIMARY KEY,
+            change_id INTEGER NOT NULL REFERENCES changes (id),
+            fingerprint TEXT NOT NULL REFERENCES recordings (fingerprint),
+            step_index INTEGER,
+            field TEXT NOT NULL,
+            old_json TEXT NOT NULL,
+            new_json TEXT NOT NULL,
+            undoes INTEGER REFERENCES audit (id)
+        )""",
+        "CREATE INDEX audit_by_step ON audit (fingerprint, step_index, change_id)",
+        "CREATE INDEX audit_by_recording ON audit (fingerprint, change_id)",
+        "CREATE INDEX audit_by_change ON audit (change_id)",
+        "CREATE INDEX audit_undoes ON audit (undoes) WHERE undoes IS NOT NULL",
+        """CREATE VIEW audit_trail AS
+            SELECT a.id, a.change_id, c.at_ns, c.actor, a.fingerprint, a.step_index, a.field,
+                   a.old_json, a.new_json, a.undoes
+            FROM audit a JOIN changes c ON c.id = a.change_id""",
+        "PRAGMA user_version = 1",
+    ),
+)
+SCHEMA_VERSION = len(_MIGRATIONS)
+
+
+@dataclass(frozen=True)
+class Target:
+    """The true target of a step: a point in the robot base frame (m), the candidate it was picked on, a name."""
+
+    point_base: tuple[float, float, float]
+    candidate_id: int | None = None
+    object_name: str | None = None
+
+
+@dataclass(frozen=True)
+class StepLabels:
+    """The labels of one step; a label nobody set is None and listed in :attr:`missing`."""
+
+    index: int
+    name: str | None = None
+    trigger_ns: int | None = None
+    first_grasp_ns: int | None = None
+    target: Target | None = None
+
+    @property
+    def missing(self) -> tuple[str, ...]:
+        """The fields (of :data:`FIELDS`) that have no label."""
+        return tuple(f for f in FIELDS if getattr(self, _ATTRIBUTES[f]) is None)
+
+
+@dataclass(frozen=True)
+class RecordingLabels:
+    """A recording (by content fingerprint, with the last path seen, scenario and trial) and its steps."""
+
+    fingerprint: str
+    path: str
+    scenario: str | None = None
+    trial: str | None = None
+    steps: tuple[StepLabels, ...] = ()
+
+
+@dataclass(frozen=True)
+class AuditEntry:
+    """One changed field: which change (who, when), where, old and new value; ``undoes`` names the entry reverted."""
+
+    id: int
+    change_id: int
+    at_ns: int
+    actor: str
+    fingerprint: str
+    step_index: int | None
+    field: str
+    old: Any
+    new: Any
+    undoes: int | None
+
+
+@dataclass(frozen=True)
+class ChangeSet:
+    """What :meth:`LabelStore.changed_since` found: the current token and the recordings changed after the given one."""
+
+    token: int
+    fingerprints: tuple[str, ...]
+
+
+# -- validation: every value that reaches SQL passes one of these ------------------------------------------------
+
+def _text(what: str, value: object) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise LabelError(f"{what} must be a non-empty string, got {value!r}")
+    return value
+
+
+def _optional_text(what: str, value: object) -> str | None:
+    return None if value is None else _text(what, value)
+
+
+def _index(value: object) -> int:
+    if not isinstance(value, Integral) or isinstance(value, bool) or value < 0:
+        raise LabelError(f"step index must be an integer >= 0, got {value!r}")
+    return int(value)
+
+
+def _time(what: str, value: object) -> int:
+    if not isinstance(value, Integral) or isinstance(value, bool) or value < 0:
+        raise LabelError(f"{what} must be an integer number of nanoseconds >= 0, got {value!r}")
+    return int(value)
+
+
+def _target(point_base: object, candidate_id: object, object_name: object) -> Target:
+    try:
+        coords = tuple(point_base)  # type: ignore[call-overload]
+    except TypeError:
+        coords = ()
+    if len(coords) != 3 or not all(isinstance(c, Real) and not isinstance(c, bool) and math.isfinite(c) for c in coords):
+        raise LabelError(f"target point must be 3 finite numbers (x, y, z in the base frame), got {point_base!r}")
+    if candidate_id is not None and (not isinstance(candidate_id, Integral) or isinstance(candidate_id, bool)):
+        raise LabelError(f"target candidate id must be an integer or None, got {candidate_id!r}")
+    return Target(
+        (float(coords[0]), float(coords[1]), float(coords[2])),
+        None if candidate_id is None else int(candidate_id),
+        _optional_text("target object name", object_name),
+    )
+
+
+def _checked_step(step: StepLabels) -> StepLabels:
+    checked = StepLabels(
+        _index(step.index),
+        _optional_text("step name", step.name),
+        None if step.trigger_ns is None else _time("trigger time", step.trigger_ns),
+        None if step.first_grasp_ns is None else _time("first grasp time", step.first_grasp_ns),
+        None if step.target is None else _target(step.target.point_base, step.target.candidate_id, step.target.object_name),
+    )
+    if checked.trigger_ns is not None and checked.first_grasp_ns is not None and checked.first_grasp_ns < checked.trigger_ns:
+        raise LabelError(f"first grasp at {checked.first_grasp_ns} ns is before the trigger at {checked.trigger_ns} ns")
+    return checked
+
+
+def _checked_recording(rec: RecordingLabels) -> RecordingLabels:
+    fingerprint = _text("fingerprint", rec.fingerprint)
+    try:
+        steps = []
+        for step in rec.steps:
+            try:
+                steps.append(_checked_step(step))
+            except LabelError as exc:
+                raise LabelError(f"step {step.index!r}: {exc}") from None
+        indexes = [s.index for s in steps]
+        if len(set(indexes)) != len(indexes):
+            raise LabelError(f"step indexes repeat: {sorted(indexes)}")
+        return RecordingLabels(fingerprint, _text("recording path", rec.path), _optional_text("scenario", rec.scenario),
+                               _optional_text("trial", rec.trial), tuple(steps))
+    except LabelError as exc:
+        raise LabelError(f"recording {fingerprint}: {exc}") from None
+
+
+# -- values in the audit trail -------------------------------------------------------------------------------------
+
+def _dump(value: Any) -> str:
+    if isinstance(value, Target):
+        value = {"point_base": list(value.point_base), "candidate_id": value.candidate_id, "object_name": value.object_name}
+    return json.dumps(value)
+
+
+def _load(field: str, text: str) -> Any:
+    value = json.loads(text)
+    if field == "target" and value is not None:
+        return Target(tuple(value["point_base"]), value["candidate_id"], value["object_name"])
+    return value
+
+
+def _step_from_row(row: Sequence[Any]) -> StepLabels:
+    index, name, trigger_ns, first_grasp_ns, x, y, z, candidate_id, object_name = row
+    target = None if x is None else Target((x, y, z), candidate_id, object_name)
+    return StepLabels(index, name, trigger_ns, first_grasp_ns, target)
+
+
+def _step_values(step: StepLabels) -> tuple[Any, ...]:
+    t = step.target
+    return (
+        step.name, step.trigger_ns, step.first_grasp_ns,
+        *(t.point_base if t else (None, None, None)),
+        t.candidate_id if t else None, t.object_name if t else None,
+    )
+
+
+class _Change:
+    """The audit side of one transaction: allocates the change id on the first changed field."""
+
+    def __init__(self, conn: sqlite3.Connection, actor: str | None) -> None:
+        self.conn = conn
+        self.actor = actor
+        self.id: int | None = None
+        self.rows = 0
+
+    def audit(self, fingerprint: str, step_index: int | None, field: str, old: Any, new: Any,
+              undoes: int | None = None) -> None:
+        if self.id is None:
+            cur = self.conn.execute("INSERT INTO changes (at_ns, actor) VALUES (?, ?)", (time.time_ns(), self.actor))
+            self.id = cur.lastrowid
+        self.conn.execute(
+            "INSERT INTO audit (change_id, fingerprint, step_index, field, old_json, new_json, undoes)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?)",
+            (self.id, fingerprint, step_index, field, _dump(old), _dump(new), undoes),
+        )
+        self.rows += 1
+
+
+class LabelStore:
+    """Labels of recordings in one SQLite file (created with its folders); share it between threads, open one per process."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._lock = threading.Lock()
+        self._pid = os.getpid()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise LabelError(f"label store {self.path}: cannot create its folder: {exc.strerror}") from None
+        self._conn: sqlite3.Connection | None = None
+        try:
+            self._conn = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
+            self._conn.execute("PRAGMA busy_timeout = 10000")  # ms; waits for other writers, see _error
+            self._conn.execute("PRAGMA foreign_keys = ON")
+            mode = self._conn.execute("PRAGMA journal_mode").fetchone()[0]
+            if mode != "wal":
+                mode = self._conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+            if mode != "wal":
+                raise LabelError(f"label store {self.path}: cannot switch to WAL mode (journal mode stays {mode!r})")
+            self._conn.execute("PRAGMA synchronous = FULL")
+            self._migrate()
+        except sqlite3.Error as exc:
+            self.close()
+            raise self._error(exc) from None
+        except LabelError:
+            self.close()
+            raise
+
+    def _migrate(self) -> None:
+        with self._transaction("schema") as change:
+            version = change.conn.execute("PRAGMA user_version").fetchone()[0]
+            if version > SCHEMA_VERSION:
+                raise LabelError(
+                    f"label store {self.path}: schema version {version} is newer than this guider-viz understands "
+                    f"({SCHEMA_VERSION}); upgrade guider-viz"
+                )
+            for statements in _MIGRATIONS[version:]:
+                for sql in statements:
+                    change.conn.execute(sql)
+
+    def _error(self, exc: sqlite3.Error) -> LabelError:
+        text = str(exc)
+        if "locked" in text or "busy" in text:
+            text += " (another writer held it for more than the 10 s busy timeout)"
+        elif "not a database" in text:
+            text = "not a label database (file is not SQLite)"
+        return LabelError(f"label store {self.path}: {text}")
+
+    def close(self) -> None:
+        """Close the connection; later calls raise LabelError."""
+        with self._lock:
+            if self._conn is not None:
+                self._conn.close()
+                self._conn = None
+
+    def __enter__(self) -> "LabelStore":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _connection(self) -> sqlite3.Connection:
+        if self._conn is None:
+            raise LabelError(f"label store {self.path} is closed")
+        return self._conn
+
+    def _check_process(self) -> None:
+        if os.getpid() != self._pid:
+            raise LabelError(f"label store {self.path} was opened in another process; open a LabelStore in each process")
+
+    @contextmanager
+    def _transaction(self, actor: str | None) -> Iterator[_Change]:
+        """One write transaction (BEGIN IMMEDIATE): committed when the block ends, rolled back when it raises."""
+        self._check_process()
+        with self._lock:
+            conn = self._connection()
+            try:
+                conn.execute("BEGIN IMMEDIATE")
+            except sqlite3.Error as exc:
+                raise self._error(exc) from None
+            try:
+                yield _Change(conn, actor)
+                conn.execute("COMMIT")
+            except BaseException as exc:
+                if conn.in_transaction:
+                    conn.rollback()
+                if isinstance(exc, sqlite3.Error):
+                    raise self._error(exc) from None
+                raise
+
+    @contextmanager
+    def _read(self) -> Iterator[sqlite3.Connection]:
+        """One read transaction: every query in the block sees the same snapshot."""
+        self._check_process()
+        with self._lock:
+            conn = self._connection()
+            try:
+                conn.execute("BEGIN")
+                yield conn
+                conn.execute("COMMIT")
+            except BaseException as exc:
+                if conn.in_transaction:
+                    conn.rollback()
+                if isinstance(exc, sqlite3.Error):
+                    raise self._error(exc) from None
+                raise
+
+    # -- reading -----------------------------------------------------------------------------------------------
+
+    @staticmethod
+    def _get_step(conn: sqlite3.Connection, fingerprint: str, index: int) -> StepLabels | None:
+        row = conn.execute(
+            "SELECT step_index, name, trigger_ns, first_grasp_ns, target_x, target_y, target_z, target_candidate_id,"
+            " target_object_name FROM steps WHERE fingerprint = ? AND step_index = ?",
+            (fingerprint, index),
+        ).fetchone()
+        return None if row is None else _step_from_row(row)
+
+    @staticmethod
+    def _get_steps(conn: sqlite3.Connection, fingerprint: str) -> list[StepLabels]:
+        rows = conn.execute(
+            "SELECT step_index, name, trigger_ns, first_grasp_ns, target_x, target_y, target_z, target_candidate_id,"
+            " target_object_name FROM steps WHERE fingerprint = ? ORDER BY step_index",
+            (fingerprint,),
+        ).fetchall()
+        return [_step_from_row(r) for r in rows]
+
+    def _get_recording(self, conn: sqlite3.Connection, fingerprint: str) -> RecordingLabels | None:
+        row = conn.execute(
+            "SELECT fingerprint, path, scenario, trial FROM recordings WHERE fingerprint = ?", (fingerprint,)
+        ).fetchone()
+        return None if row is None else RecordingLabels(*row, steps=tuple(self._get_steps(conn, fingerprint)))
+
+    def recording(self, fingerprint: str) -> RecordingLabels | None:
+        """A recording with all its steps, or None when the store does not know it."""
+        fingerprint = _text("fingerprint", fingerprint)
+        with self._read() as conn:
+            return self._get_recording(conn, fingerprint)
+
+    def recordings(self, fingerprints: Iterable[str] | None = None) -> list[RecordingLabels]:
+        """All recordings (or those of ``fingerprints`` the store knows), with steps, from one snapshot."""
+        with self._read() as conn:
+            if fingerprints is None:
+                fingerprints = [r[0] for r in conn.execute("SELECT fingerprint FROM recordings ORDER BY fingerprint")]
+            found = (self._get_recording(conn, _text("fingerprint", fp)) for fp in fingerprints)
+            return [r for r in found if r is not None]
+
+    def steps(self, fingerprint: str) -> list[StepLabels]:
+        """The steps of a recording by index (empty when it has none or is unknown)."""
+        fingerprint = _text("fingerprint", fingerprint)
+        with self._read() as conn:
+            return self._get_steps(conn, fingerprint)
+
+    def step(self, fingerprint: str, index: int) -> StepLabels | None:
+        """One step's labels, or None when the step does not exist."""
+        fingerprint, index = _text("fingerprint", fingerprint), _index(index)
+        with self._read() as conn:
+            return self._get_step(conn, fingerprint, index)
+
+    def history(self, fingerprint: str, index: int) -> list[AuditEntry]:
+        """Every audited change of one step, oldest first (undos included)."""
+        fingerprint, index = _text("fingerprint", fingerprint), _index(index)
+        with self._read() as conn:
+            rows = conn.execute(
+                "SELECT id, change_id, at_ns, actor, fingerprint, step_index, field, old_json, new_json, undoes"
+                " FROM audit_trail WHERE fingerprint = ? AND step_index = ? ORDER BY id",
+                (fingerprint, index),
+            ).fetchall()
+        return [AuditEntry(*r[:7], _load(r[6], r[7]), _load(r[6], r[8]), r[9]) for r in rows]
+
+    def change_token(self) -> int:
+        """A number that grows with every change anyone makes (0 for an empty store); reads leave it alone."""
+        with self._read() as conn:
+            return conn.execute("SELECT COALESCE(MAX(id), 0) FROM changes").fetchone()[0]
+
+    def version(self, fingerprint: str) -> int:
+        """The token of the latest change to a recording (0 when it never changed): poll it to see edits by others."""
+        fingerprint = _text("fingerprint", fingerprint)
+        with self._read() as conn:
+            return conn.execute(
+                "SELECT COALESCE(MAX(change_id), 0) FROM audit WHERE fingerprint = ?", (fingerprint,)
+            ).fetchone()[0]
+
+    def changed_since(self, token: int) -> ChangeSet:
+        """The current token and the recordings changed after ``token`` (from :meth:`change_token` or a ChangeSet)."""
+        if not isinstance(token, Integral) or isinstance(token, bool) or token < 0:
+            raise LabelError(f"change token must be an integer >= 0, got {token!r}")
+        with self._read() as conn:
+            current = conn.execute("SELECT COALESCE(MAX(id), 0) FROM changes").fetchone()[0]
+            rows = conn.execute(
+                "SELECT DISTINCT fingerprint FROM audit WHERE change_id > ? ORDER BY fingerprint", (int(token),)
+            ).fetchall()
+        return ChangeSet(current, tuple(r[0] for r in rows))
+
+    # -- writing -----------------------------------------------------------------------------------------------
+
+    def _put_recording(self, change: _Change, fingerprint: str, path: str | None, scenario: str | None,
+                       trial: str | None) -> None:
+        """Create a recording or update the fields given (None leaves a field as it is)."""
+        row = change.conn.execute(
+            "SELECT path, scenario, trial FROM recordings WHERE fingerprint = ?", (fingerprint,)
+        ).fetchone()
+        new = {"path": path, "scenario": scenario, "trial": trial}
+        if row is None:
+            if path is None:
+                raise LabelError(f"recording {fingerprint} is not in the label store and has no path")
+            change.conn.execute(
+                "INSERT INTO recordings (fingerprint, path, scenario, trial) VALUES (?, ?, ?, ?)",
+                (fingerprint, path, scenario, trial),
+            )
+            old = dict.fromkeys(RECORDING_FIELDS)
+        else:
+            old = dict(zip(RECORDING_FIELDS, row))
+        merged = {f: old[f] if new[f] is None else new[f] for f in RECORDING_FIELDS}
+        if row is not None and merged != old:
+            change.conn.execute(
+                "UPDATE recordings SET path = ?, scenario = ?, trial = ? WHERE fingerprint = ?",
+                (merged["path"], merged["scenario"], merged["trial"], fingerprint),
+            )
+        for f in RECORDING_FIELDS:
+            if merged[f] != old[f]:
+                change.audit(fingerprint, None, f, old[f], merged[f])
+
+    def _put_step(self, change: _Change, fingerprint: str, index: int, values: Mapping[str, Any],
+                  undoes: Mapping[str, int] | None = None) -> StepLabels | None:
+        """Set fields of one step, validated together and audited one row per changed field.
+
+        ``values`` maps fields of :data:`FIELDS` to their new value (None clears); ``"step": True`` makes sure the
+        step exists, ``"step": None`` clears every field and removes it. A step is created when a value is set.
+        Returns the step as it is now (None once removed or when it never existed).
+        """
+        undoes = undoes or {}
+        conn = change.conn
+        old = self._get_step(conn, fingerprint, index)
+        if old is None:
+            if all(v is None for v in values.values()):
+                return None
+            if conn.execute("SELECT 1 FROM recordings WHERE fingerprint = ?", (fingerprint,)).fetchone() is None:
+                raise LabelError(f"unknown recording {fingerprint}: register it with upsert_recording first")
+            conn.execute("INSERT INTO steps (fingerprint, step_index) VALUES (?, ?)", (fingerprint, index))
+            change.audit(fingerprint, index, _STEP, None, True, undoes.get(_STEP))
+            old = StepLabels(index)
+        remove = _STEP in values and values[_STEP] is None
+        if remove:
+            new = StepLabels(index)
+        else:
+            new = _checked_step(replace(old, **{_ATTRIBUTES[f]: v for f, v in values.items() if f != _STEP}))
+        if new != old:
+            conn.execute(
+                "UPDATE steps SET name = ?, trigger_ns = ?, first_grasp_ns = ?, target_x = ?, target_y = ?,"
+                " target_z = ?, target_candidate_id = ?, target_object_name = ? WHERE fingerprint = ? AND step_index = ?",
+                (*_step_values(new), fingerprint, index),
+            )
+            for f in FIELDS:
+                before, after = getattr(old, _ATTRIBUTES[f]), getattr(new, _ATTRIBUTES[f])
+                if before != after:
+                    change.audit(fingerprint, index, f, before, after, undoes.get(f))
+        if remove:
+            conn.execute("DELETE FROM steps WHERE fingerprint = ? AND step_index = ?", (fingerprint, index))
+            change.audit(fingerprint, index, _STEP, True, None, undoes.get(_STEP))
+            return None
+        return new
+
+    def _set(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str) -> StepLabels | None:
+        fingerprint, index, actor = _text("fingerprint", fingerprint), _index(index), _text("actor", actor)
+        with self._transaction(actor) as change:
+            return self._put_step(change, fingerprint, index, values)
+
+    def _label(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str) -> StepLabels:
+        # a value that is set (not None) always leaves the step in place
+        return cast(StepLabels, self._set(fingerprint, index, values, actor))
+
+    def upsert_recording(self, fingerprint: str, path: str | Path, scenario: str | None = None,
+                         trial: str | None = None, *, actor: str = "api") -> bool:
+        """Register a recording or update its last path seen (and scenario, trial when given); True if anything changed."""
+        fingerprint, actor = _text("fingerprint", fingerprint), _text("actor", actor)
+        if not isinstance(path, (str, Path)) or not str(path):
+            raise LabelError(f"recording path must be a path, got {path!r}")
+        path = os.path.abspath(path)
+        scenario, trial = _optional_text("scenario", scenario), _optional_text("trial", trial)
+        with self._transaction(actor) as change:
+            self._put_recording(change, fingerprint, path, scenario, trial)
+            return change.rows > 0
+
+    def add_step(self, fingerprint: str, index: int, actor: str, name: str | None = None) -> StepLabels:
+        """Make sure a step exists (optionally naming it) and return it."""
+        values: dict[str, Any] = {_STEP: True}
+        if name is not None:
+            values["name"] = _text("step name", name)
+        return self._label(fingerprint, index, values, actor)
+
+    def remove_step(self, fingerprint: str, index: int, actor: str) -> bool:
+        """Remove a step and its labels (audited, so undo brings them back); False when there was none."""
+        fingerprint, index, actor = _text("fingerprint", fingerprint), _index(index), _text("actor", actor)
+        with self._transaction(actor) as change:
+            if self._get_step(change.conn, fingerprint, index) is None:
+                return False
+            self._put_step(change, fingerprint, index, {_STEP: None})
+            return True
+
+    def set_step_name(self, fingerprint: str, index: int, name: str, actor: str) -> StepLabels:
+        """Name a step (e.g. "tea bag"); returns the step."""
+        return self._label(fingerprint, index, {"name": _text("step name", name)}, actor)
+
+    def set_trigger(self, fingerprint: str, index: int, t_ns: int, actor: str) -> StepLabels:
+        """Set the trigger time t0 (ns); LabelError if it is after the step's first grasp."""
+        return self._label(fingerprint, index, {"trigger": _time("trigger time", t_ns)}, actor)
+
+    def set_first_grasp(self, fingerprint: str, index: int, t_ns: int, actor: str) -> StepLabels:
+        """Set the first grasp attempt time t_g (ns); LabelError if it is before the step's trigger."""
+        return self._label(fingerprint, index, {"first_grasp": _time("first grasp time", t_ns)}, actor)
+
+    def set_target(self, fingerprint: str, index: int, point_base: Sequence[float], candidate_id: int | None,
+                   object_name: str | None, actor: str) -> StepLabels:
+        """Set the true target: a base-frame point, the candidate id it was picked on, an object name."""
+        target = _target(point_base, candidate_id, object_name)
+        return self._label(fingerprint, index, {"target": target}, actor)
+
+    def clear(self, fingerprint: str, index: int, field: str | None, actor: str) -> StepLabels | None:
+        """Clear one field of :data:`FIELDS` (None: all of them); the step stays. Returns it (None if it does not exist)."""
+        if field is not None and field not in FIELDS:
+            raise LabelError(f"unknown label field {field!r} (one of {', '.join(FIELDS)})")
+        return self._set(fingerprint, index, dict.fromkeys([field] if field else FIELDS), actor)
+
+    def undo(self, fingerprint: str, index: int, actor: str | None = None) -> bool:
+        """Revert the latest change to a step that is not undone yet; False when nothing is left to undo.
+
+        Repeated undos walk the step back change by change. The undo is audited under ``actor`` (by default the
+        actor of the change it reverts), each row naming the row it reverts in ``undoes``.
+        """
+        fingerprint, index = _text("fingerprint", fingerprint), _index(index)
+        actor = _optional_text("actor", actor)
+        with self._transaction(actor) as change:
+            conn = change.conn
+            (change_id,) = conn.execute(
+                "SELECT MAX(a.change_id) FROM audit a WHERE a.fingerprint = ? AND a.step_index = ? AND a.undoes IS NULL"
+                " AND NOT EXISTS (SELECT 1 FROM audit u WHERE u.undoes = a.id)",
+                (fingerprint, index),
+            ).fetchone()
+            if change_id is None:
+                return False
+            rows = conn.execute(
+                "SELECT id, actor, field, old_json FROM audit_trail"
+                " WHERE change_id = ? AND fingerprint = ? AND step_index = ? ORDER BY id",
+                (change_id, fingerprint, index),
+            ).fetchall()
+            if change.actor is None:
+                change.actor = rows[0][1]
+            values = {field: _load(field, old_json) for _, _, field, old_json in rows}
+            self._put_step(change, fingerprint, index, values, {field: audit_id for audit_id, _, field, _ in rows})
+            return True
+
+    def merge(self, recordings: Iterable[RecordingLabels], actor: str, *, update_paths: bool = False) -> int:
+        """Merge recordings and their steps in one transaction; returns the number of audit rows written.
+
+        A label that is None in ``recordings`` leaves the stored one alone, steps and recordings not named stay
+        as they are, and a known recording keeps its stored path unless ``update_paths``. Everything is
+        validated first; on any LabelError nothing changes.
+        """
+        actor = _text("actor", actor)
+        checked = [_checked_recording(rec) for rec in recordings]
+        fingerprints = [r.fingerprint for r in checked]
+        if len(set(fingerprints)) != len(fingerprints):
+            raise LabelError("a recording appears more than once")
+        with self._transaction(actor) as change:
+            for rec in checked:
+                known = change.conn.execute(
+                    "SELECT 1 FROM recordings WHERE fingerprint = ?", (rec.fingerprint,)
+                ).fetchone() is not None
+                path = rec.path if update_paths or not known else None
+                self._put_recording(change, rec.fingerprint, path, rec.scenario, rec.trial)
+                for s in rec.steps:
+                    values = {f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS if getattr(s, _ATTRIBUTES[f]) is not None}
+                    try:
+                        self._put_step(change, rec.fingerprint, s.index, {_STEP: True, **values})
+                    except LabelError as exc:
+                        raise LabelError(f"recording {rec.fingerprint}: step {s.index}: {exc}") from None
+            return change.rows
