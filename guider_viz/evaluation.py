@@ -1,0 +1,189 @@
+"""Evaluating estimators on recordings: replay every step, join its labels, score it.
+
+Labels come from the label store; a recording the store knows nothing about
+falls back to its simulator ground truth (read, not written). Triggers are the
+labelled ones where set, else the recording's trigger-button presses. Replays
+are cached by recording content and configuration.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Target
+from guider_viz.annotations.io import ground_truth_labels
+from guider_viz.cache import ResultCache, config_hash
+from guider_viz.config import RecordingConfig
+from guider_viz.intent import IntentConfig
+from guider_viz.metrics import StepMetrics, step_metrics
+from guider_viz.perception.config import PerceptionConfig
+from guider_viz.perception.pipeline import Pipeline
+from guider_viz.perception.products import PerceptionMode
+from guider_viz.replay import ReplayConfig, StepReplay, StepWindow, replay_step, step_windows
+from guider_viz.session import Session
+from guider_viz.types import BeliefTrace, Candidate
+
+#: The object id of a labelled target that lies on no candidate (matches none).
+NO_OBJECT = -1
+#: A labelled target point belongs to the object of the nearest candidate point within this distance.
+TARGET_RADIUS_M = 0.03
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """Everything that decides an evaluation's results (and so its cache key)."""
+
+    estimators: tuple[str, ...] = ("guider",)
+    mode: PerceptionMode = PerceptionMode.GRASP
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    intent: IntentConfig = field(default_factory=IntentConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
+    target_radius_m: float = TARGET_RADIUS_M
+
+
+@dataclass(frozen=True)
+class StepEvaluation:
+    """One step scored for one estimator, with what the report plots."""
+
+    recording: str
+    scenario: str
+    trial: str
+    step_index: int
+    step: str
+    estimator: str
+    mode: PerceptionMode
+    metrics: StepMetrics
+    trace: BeliefTrace
+    candidate_object_ids: tuple[int, ...]
+    target_object_id: int | None
+    trigger_ns: int
+    start_ns: int
+    grasp_ns: int | None
+
+
+def resolve_target(candidates: Sequence[Candidate], target: Target | None, radius_m: float) -> int | None:
+    """The perception object a labelled target stands for: the labelled candidate's if it lies within
+    ``radius_m`` of the point, else the object of the nearest candidate point within ``radius_m``."""
+    if target is None or not candidates:
+        return None
+    point = np.asarray(target.point_base, dtype=float)
+    nearest = [float(np.min(np.linalg.norm(c.points_base - point, axis=1))) if len(c.points_base) else np.inf
+               for c in candidates]
+    for c, d in zip(candidates, nearest):
+        if c.candidate_id == target.candidate_id and d <= radius_m:
+            return c.object_id
+    best = int(np.argmin(nearest))
+    return candidates[best].object_id if nearest[best] <= radius_m else None
+
+
+def recording_labels(session: Session, store: LabelStore | None) -> RecordingLabels | None:
+    """The store's labels of this recording, else its ground truth as labels, else None."""
+    stored = store.recording(session.recording.fingerprint) if store is not None else None
+    if stored is not None and stored.steps:
+        return stored
+    truth = session.ground_truth
+    return ground_truth_labels(session.path, truth) if truth is not None else stored
+
+
+def windows_for(session: Session, labels: RecordingLabels | None) -> tuple[StepWindow, ...]:
+    """Step windows from the labelled triggers where set, else from the trigger button."""
+    pressed = list(session.recording.trigger_times_ns())
+    by_index = {s.index: s for s in labels.steps} if labels else {}
+    count = max(len(pressed), max(by_index, default=-1) + 1)
+    triggers = []
+    for i in range(count):
+        labelled = by_index.get(i)
+        if labelled is not None and labelled.trigger_ns is not None:
+            triggers.append(labelled.trigger_ns)
+        elif i < len(pressed):
+            triggers.append(int(pressed[i]))
+    return step_windows(triggers, session.recording.end_ns)
+
+
+def _score(session: Session, replay: StepReplay, labels: StepLabels | None, scenario: str, trial: str,
+           config: EvaluationConfig) -> list[StepEvaluation]:
+    target = labels.target if labels else None
+    target_object = resolve_target(replay.candidates, target, config.target_radius_m)
+    if target is not None and target_object is None:
+        target_object = NO_OBJECT  # labelled, but on no candidate: scored as never correct
+    grasp_ns = labels.first_grasp_ns if labels else None
+    name = (labels.name if labels and labels.name else f"step {replay.window.index + 1}")
+    eef = session.tcp.between(replay.start_ns, replay.window.end_ns)
+    out = []
+    for estimator, trace in replay.traces.items():
+        metrics = step_metrics(
+            trace, replay.candidates, start_ns=replay.start_ns, grasp_ns=grasp_ns, target_object_id=target_object,
+            eef_times_ns=eef.times_ns, eef_positions=eef.positions,
+            target_point=None if target is None else np.asarray(target.point_base),
+            stage_timings=replay.timings, scenario=scenario, step=name, estimator=estimator,
+        )
+        out.append(StepEvaluation(
+            recording=session.name, scenario=scenario, trial=trial, step_index=replay.window.index, step=name,
+            estimator=estimator, mode=replay.mode, metrics=metrics, trace=trace,
+            candidate_object_ids=tuple(c.object_id for c in replay.candidates),
+            target_object_id=None if target_object == NO_OBJECT else target_object,
+            trigger_ns=replay.window.trigger_ns, start_ns=replay.start_ns, grasp_ns=grasp_ns,
+        ))
+    return out
+
+
+def replay_cached(session: Session, window: StepWindow, pipeline: Pipeline, config: EvaluationConfig,
+                  cache: ResultCache) -> StepReplay:
+    """The replay of one step, from the cache when this recording and configuration ran before."""
+    key = config_hash(config.estimators, config.mode, config.perception, config.intent, config.replay)
+    name = f"step_{window.trigger_ns}_{window.end_ns}"
+    hit = cache.get(session.recording.fingerprint, key, name)
+    if isinstance(hit, StepReplay):
+        return hit
+    replay = replay_step(session, window, pipeline, config.mode, config.estimators, config.intent, config.replay)
+    cache.put(session.recording.fingerprint, key, name, replay)
+    return replay
+
+
+def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | None, cache: ResultCache) -> list[StepEvaluation]:
+    """Every step of one recording, scored for every estimator."""
+    session = Session(path, config.recording)
+    store = LabelStore(db_path) if db_path is not None and Path(db_path).exists() else None
+    try:
+        labels = recording_labels(session, store)
+        scenario = (labels.scenario if labels and labels.scenario else None) or (
+            session.ground_truth.scenario if session.ground_truth else session.name)
+        trial = (labels.trial if labels and labels.trial else None) or (
+            str(session.ground_truth.trial) if session.ground_truth else session.name)
+        perception = config.perception.for_scenario(scenario) if scenario in config.perception.scenarios else config.perception
+        pipeline = Pipeline(perception)
+        by_index = {s.index: s for s in labels.steps} if labels else {}
+        out: list[StepEvaluation] = []
+        for window in windows_for(session, labels):
+            replay = replay_cached(session, window, pipeline, config, cache)
+            out.extend(_score(session, replay, by_index.get(window.index), scenario, trial, config))
+        return out
+    finally:
+        if store is not None:
+            store.close()
+        session.close()
+
+
+def evaluate(paths: Sequence[Path], config: EvaluationConfig, db_path: Path | None, cache: ResultCache,
+             jobs: int = 1, progress: Callable[[Path], None] | None = None) -> list[StepEvaluation]:
+    """Evaluate recordings (in ``jobs`` processes), results in the order of ``paths``."""
+    results: dict[Path, list[StepEvaluation]] = {}
+    if jobs <= 1:
+        for path in paths:
+            results[path] = evaluate_recording(path, config, db_path, cache)
+            if progress:
+                progress(path)
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = {pool.submit(evaluate_recording, p, config, db_path, cache): p for p in paths}
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                if progress:
+                    progress(futures[future])
+    return [e for p in paths for e in results[p]]
