@@ -1,18 +1,22 @@
 """The ``guider-viz`` command line: thin wiring over the library.
 
-Every user-facing error is a GuiderVizError: printed as one line, exit code 2.
+Every user-facing error is a GuiderVizError: printed as one line, exit code 2. Heavy modules
+(perception, reports, servers) are imported inside the commands that need them, so `info` starts fast.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-from guider_viz.annotations.cli import register as register_labels
+from tqdm import tqdm
+
+from guider_viz.annotations.cli import default_db_path, register as register_labels
 from guider_viz.config import load_recording_config
-from guider_viz.errors import GuiderVizError, RecordingError
+from guider_viz.errors import ConfigError, GuiderVizError, RecordingError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
 from guider_viz.sim.ground_truth import load_ground_truth
 
@@ -87,6 +91,52 @@ def cmd_sample(args: argparse.Namespace) -> int:
     return 0
 
 
+def default_cache_dir() -> Path:
+    """Where replayed steps are cached: $GUIDER_VIZ_CACHE, else the XDG cache folder."""
+    if os.environ.get("GUIDER_VIZ_CACHE"):
+        return Path(os.environ["GUIDER_VIZ_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "guider-viz"
+
+
+def _recording_paths(paths: list[Path]) -> list[Path]:
+    out: list[Path] = []
+    for path in paths:
+        if not path.exists():
+            raise RecordingError(path, "no such file or folder")
+        out.extend([path] if is_recording(path) else find_recordings(path))
+    if not out:
+        raise GuiderVizError(f"no recordings found in {', '.join(map(str, paths))}")
+    return out
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from guider_viz.evaluation import EvaluationConfig, evaluate
+    from guider_viz.intent import ESTIMATOR_NAMES, load_intent_config
+    from guider_viz.perception.config import load_perception_config
+    from guider_viz.perception.products import PerceptionMode
+    from guider_viz.replay import Latency, ReplayConfig
+    from guider_viz.report import write_report
+    from guider_viz.cache import ResultCache
+
+    names = ESTIMATOR_NAMES if args.estimator == "all" else tuple(n.strip() for n in args.estimator.split(",") if n.strip())
+    unknown = [n for n in names if n not in ESTIMATOR_NAMES]
+    if unknown:
+        raise ConfigError(f"unknown estimators {', '.join(unknown)}; choose from {', '.join(ESTIMATOR_NAMES)} or all")
+    paths = _recording_paths(args.paths)
+    config = EvaluationConfig(
+        estimators=names, mode=PerceptionMode(args.mode), perception=load_perception_config(args.config),
+        intent=load_intent_config(args.config), recording=load_recording_config(args.config),
+        replay=ReplayConfig(Latency(args.latency), args.fixed_latency),
+    )
+    db = args.db if args.db is not None else default_db_path(paths)
+    cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
+    with tqdm(total=len(paths), desc="evaluating", unit="recording") as bar:
+        evaluations = evaluate(paths, config, db, cache, jobs=args.jobs, progress=lambda p: (bar.set_postfix_str(p.name), bar.update()))
+    report = write_report(evaluations, args.out)
+    print(f"{len(evaluations)} step evaluations ({len(names)} estimators) -> {report}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="guider-viz", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -102,6 +152,20 @@ def build_parser() -> argparse.ArgumentParser:
     sample.add_argument("--force", action="store_true", help="regenerate recordings that already exist")
     sample.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
     sample.set_defaults(func=cmd_sample)
+    evaluate = sub.add_parser("evaluate", help="replay recordings, run estimators, score them with the paper's metrics, write a report")
+    evaluate.add_argument("paths", type=Path, nargs="+", help="recordings or folders of recordings")
+    evaluate.add_argument("--estimator", default="guider", help="comma-separated estimator names, or all (default: guider)")
+    evaluate.add_argument("--mode", choices=("grasp", "object"), default="grasp", help="Grasping Mode (default) or Object Mode")
+    evaluate.add_argument("--out", type=Path, required=True, help="report folder")
+    evaluate.add_argument("--jobs", type=int, default=1, help="recordings evaluated in parallel processes")
+    evaluate.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
+    evaluate.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections")
+    evaluate.add_argument("--latency", choices=("faithful", "fixed"), default="faithful",
+                          help="evolving start t_s = trigger + measured F_static runtime (faithful) or + --fixed-latency")
+    evaluate.add_argument("--fixed-latency", type=float, default=0.5, help="seconds, with --latency fixed")
+    evaluate.add_argument("--no-cache", action="store_true", help="recompute every step instead of using cached replays")
+    evaluate.set_defaults(func=cmd_evaluate)
+
     register_labels(sub)
     return parser
 

@@ -114,7 +114,7 @@ def _score(session: Session, replay: StepReplay, labels: StepLabels | None, scen
         target_object = NO_OBJECT  # labelled, but on no candidate: scored as never correct
     grasp_ns = labels.first_grasp_ns if labels else None
     name = (labels.name if labels and labels.name else f"step {replay.window.index + 1}")
-    eef = session.tcp.between(replay.start_ns, replay.window.end_ns)
+    eef = session.tcp.between(replay.window.trigger_ns, replay.window.end_ns)  # includes the sample before t_s
     out = []
     for estimator, trace in replay.traces.items():
         metrics = step_metrics(

@@ -1,0 +1,96 @@
+"""Report figures with matplotlib (Agg): belief over time per step, the distance figure of the
+paper's Fig. 5, runtime per stage. Each is saved as PNG and SVG without timestamps, so the same
+inputs give the same files.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from guider_viz.evaluation import StepEvaluation  # noqa: E402
+from guider_viz.report.tables import PAPER_STAGE_SECONDS, stage_medians  # noqa: E402
+
+plt.rcParams.update({"svg.hashsalt": "guider-viz", "font.size": 9, "figure.dpi": 100})
+_METADATA = {"png": {"Software": None}, "svg": {"Date": None, "Creator": None}}
+
+
+def save(figure: plt.Figure, stem: Path) -> tuple[Path, Path]:
+    """Write ``stem``.png and ``stem``.svg; returns both paths."""
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = (stem.with_suffix(".png"), stem.with_suffix(".svg"))
+    figure.savefig(paths[0], metadata=_METADATA["png"], bbox_inches="tight")
+    figure.savefig(paths[1], metadata=_METADATA["svg"], bbox_inches="tight")
+    plt.close(figure)
+    return paths
+
+
+def belief_figure(evaluation: StepEvaluation) -> plt.Figure:
+    """p_k(t) of one step for one estimator: target-object candidates solid, others dashed;
+    t_s, t_s + TCP and t_g marked."""
+    e = evaluation
+    figure, ax = plt.subplots(figsize=(6.4, 2.6))
+    t = (np.asarray(e.trace.times_ns) - e.start_ns) / 1e9
+    end_s = ((e.grasp_ns - e.start_ns) / 1e9) if e.grasp_ns is not None else (t[-1] if len(t) else 0.0)
+    for k, object_id in enumerate(e.candidate_object_ids):
+        is_target = object_id == e.target_object_id
+        ax.step(t, e.trace.probabilities[:, k], where="post", lw=1.6 if is_target else 0.9,
+                ls="-" if is_target else "--", label=f"#{e.trace.candidate_ids[k]} (object {object_id})" + (" target" if is_target else ""))
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.text(0.0, 1.02, "t_s", fontsize=8, ha="center")
+    if e.metrics.tcp_ns is not None:
+        ax.axvline(e.metrics.tcp_ns / 1e9, color="tab:green", lw=1.0)
+        ax.text(e.metrics.tcp_ns / 1e9, 1.02, "TCP", fontsize=8, ha="center", color="tab:green")
+    if e.grasp_ns is not None:
+        ax.axvline(end_s, color="tab:red", lw=1.0)
+        ax.text(end_s, 1.02, "t_g", fontsize=8, ha="center", color="tab:red")
+    ax.set_xlim(min(-0.5, t[0] if len(t) else 0.0), max(end_s * 1.02, 1.0))
+    ax.set_ylim(0, 1.08)
+    ax.set_xlabel("time since the evolving start t_s (s)")
+    ax.set_ylabel("p_k(t)")
+    ax.set_title(f"{e.recording} · {e.step} · {e.estimator}", fontsize=9)
+    if len(e.candidate_object_ids) <= 8:
+        ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    return figure
+
+
+def distance_figure(evaluations: Sequence[StepEvaluation], estimator: str) -> plt.Figure:
+    """Like the paper's Fig. 5: distance to the target and the target's max-normalised probability, at t_s and at TCP."""
+    mine = [e for e in evaluations if e.estimator == estimator and e.metrics.distance_at_start_m is not None]
+    figure, ax = plt.subplots(figsize=(4.8, 3.4))
+    for key, label, marker in (("start", "at t_s", "o"), ("tcp", "at TCP", "^")):
+        d = [getattr(e.metrics, f"distance_at_{key}_m") for e in mine]
+        p = [getattr(e.metrics, f"target_probability_at_{key}") for e in mine]
+        pairs = [(x, y) for x, y in zip(d, p) if x is not None and y is not None]
+        if pairs:
+            x, y = zip(*pairs)
+            ax.scatter(x, y, marker=marker, label=f"{label} (mean {np.mean(x):.3f} m)", alpha=0.8)
+    ax.set_xlabel("end-effector distance to the target (m)")
+    ax.set_ylabel("target probability / max probability")
+    ax.set_ylim(0, 1.05)
+    ax.set_title(f"distance and normalised probability · {estimator}", fontsize=9)
+    ax.legend(fontsize=7)
+    return figure
+
+
+def runtime_figure(evaluations: Sequence[StepEvaluation]) -> plt.Figure:
+    """Median seconds per stage, this run beside the paper's Table I (log scale)."""
+    stages = stage_medians(evaluations)
+    names = list(stages)
+    figure, ax = plt.subplots(figsize=(6.4, 3.6))
+    y = np.arange(len(names))
+    ax.barh(y - 0.2, [stages[n][1] for n in names], height=0.4, label="this run (median)")
+    ax.barh(y + 0.2, [PAPER_STAGE_SECONDS[n][1] for n in names], height=0.4, label="paper (median)")
+    ax.set_yticks(y, names, fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xscale("log")
+    ax.set_xlabel("seconds (log scale)")
+    ax.legend(fontsize=7)
+    ax.set_title("static pipeline runtime per stage", fontsize=9)
+    return figure

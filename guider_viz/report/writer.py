@@ -1,0 +1,77 @@
+"""Write a whole evaluation report into one folder.
+
+    steps.csv      one row per step and estimator
+    summary.json   aggregates per scenario, per estimator and overall, stage runtimes, the paper's figures
+    summary.md     the same as Markdown tables
+    tables.tex     booktabs tables shaped like the paper's Tables I and II
+    figures/       belief over time per step and estimator, distance figure, runtime per stage (PNG + SVG)
+    report.html    the tables and figures on one page
+"""
+
+from __future__ import annotations
+
+import html
+import re
+from pathlib import Path
+from typing import Sequence
+
+from guider_viz.evaluation import StepEvaluation
+from guider_viz.report import figures, tables
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower()
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _html_table(rows: list[dict[str, str]]) -> str:
+    if not rows:
+        return "<p>No steps.</p>"
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in rows[0])
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(v))}</td>" for v in r.values()) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def write_report(evaluations: Sequence[StepEvaluation], out: Path) -> Path:
+    """Write every report file into ``out``; returns the path of report.html."""
+    out.mkdir(parents=True, exist_ok=True)
+    figure_dir = out / "figures"
+    _write(out / "steps.csv", tables.steps_csv(evaluations))
+    _write(out / "summary.json", tables.summary_json(evaluations))
+    _write(out / "summary.md", tables.markdown(evaluations))
+    _write(out / "tables.tex", tables.latex(evaluations))
+    estimators = list(dict.fromkeys(e.estimator for e in evaluations))
+    belief_images = []
+    for e in evaluations:
+        stem = figure_dir / f"belief_{_slug(e.recording)}_step{e.step_index + 1}_{_slug(e.estimator)}"
+        figures.save(figures.belief_figure(e), stem)
+        if e.estimator == estimators[0]:
+            belief_images.append((e, stem.with_suffix(".svg").relative_to(out)))
+    distance = [figures.save(figures.distance_figure(evaluations, name), figure_dir / f"distance_{_slug(name)}")[1]
+                for name in estimators]
+    runtime = figures.save(figures.runtime_figure(evaluations), figure_dir / "runtime_per_stage")[1]
+    sections = [
+        "<h2>Comparison</h2><p>Cells are mean / median over the scored steps.</p>",
+        _html_table(tables.comparison_rows(evaluations)),
+        "<h2>Steps</h2>", _html_table([{k: str(v) for k, v in r.items()} for r in tables.step_rows(evaluations)]),
+        "<h2>Runtime per stage</h2>", f'<img src="{runtime.relative_to(out)}" alt="runtime per stage">',
+        "<h2>Distance and normalised probability (Fig. 5)</h2>",
+        "".join(f'<img src="{p.relative_to(out)}" alt="distance figure">' for p in distance),
+        f"<h2>Belief over time ({html.escape(estimators[0]) if estimators else ''})</h2>",
+        "".join(f'<figure><img src="{src}" alt="belief"><figcaption>{html.escape(e.recording)} · '
+                f'{html.escape(e.step)}</figcaption></figure>' for e, src in belief_images),
+    ]
+    page = (
+        "<!doctype html><html><head><meta charset='utf-8'><title>guider-viz report</title><style>"
+        "body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;font-size:12px}"
+        "td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}th{background:#f3f3f3}"
+        "img{max-width:100%}figure{display:inline-block;margin:4px;width:48%}</style></head><body>"
+        "<h1>guider-viz evaluation report</h1>" + "".join(sections) + "</body></html>"
+    )
+    _write(out / "report.html", page)
+    return out / "report.html"
