@@ -1,0 +1,204 @@
+"""Properties every estimator keeps under arbitrary motion, and the behaviours guider must have.
+
+Moving straight at a candidate makes it the top candidate on arrival for every estimator;
+dragan and javdani (path-length costs) even raise it at every step. guider does not
+promise every step: its log-distance progress can favour a nearer neighbour for a
+while, and its transition pulls toward uniform. Exceptions, from the published rules:
+* velocity-angle scores only the direction of motion, so a candidate right behind the
+  target on the same line gets the same likelihood: straight approach makes the target
+  *a* top candidate (ties allowed), not *the* top candidate;
+* vosa is memoryless and compares confidences near 1 m scale, so only the final
+  approach (where the direction term of the target is maximal) makes it top.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from guider_viz.intent import ESTIMATOR_NAMES, make_estimator
+from guider_viz.types import Candidate, CandidateKind
+
+PERIOD_NS = 20_000_000  # 50 Hz
+SPACING_M = 0.04
+FEW = settings(max_examples=25, deadline=None)
+
+
+def candidates(anchors: np.ndarray) -> list[Candidate]:
+    n = len(anchors)
+    return [Candidate(k, CandidateKind.GRASP_REGION, 100 + k, np.zeros((1, 1), bool), np.zeros((1, 3)),
+                      np.asarray(a, dtype=float), np.array([0.0, 0.0, -1.0]), 0.04, 1.0 / n)
+            for k, a in enumerate(anchors)]
+
+
+@st.composite
+def scenes(draw, min_n: int = 2, max_n: int = 6) -> np.ndarray:
+    """Grasp centres on a table patch, on a 4 cm grid with +-4 mm jitter (so >= 3.2 cm apart)."""
+    n = draw(st.integers(min_n, max_n))
+    cells = draw(st.lists(st.tuples(st.integers(0, 7), st.integers(0, 7)), min_size=n, max_size=n, unique=True))
+    jitter = draw(st.lists(st.tuples(*[st.floats(-0.004, 0.004)] * 2, st.floats(0.0, 0.06)), min_size=n, max_size=n))
+    return np.array([[0.35 + SPACING_M * i + jx, -0.15 + SPACING_M * j + jy, 0.02 + z]
+                     for (i, j), (jx, jy, z) in zip(cells, jitter)])
+
+
+def priors(n: int):
+    return st.one_of(st.none(), st.lists(st.floats(0.01, 1.0), min_size=n, max_size=n).map(np.array))
+
+
+def line(a: np.ndarray, b: np.ndarray, speed_mps: float) -> list[np.ndarray]:
+    """Samples at 50 Hz from a (excluded) to b (included) at constant speed."""
+    n = max(int(np.ceil(np.linalg.norm(b - a) / (speed_mps * PERIOD_NS * 1e-9))), 1)
+    return [a + (b - a) * (i / n) for i in range(1, n + 1)]
+
+
+def feed(estimator, path: list[np.ndarray], t0: int = 0) -> tuple[int, np.ndarray]:
+    """Feed ``path`` at 50 Hz after ``t0``; return the last time and probabilities."""
+    t, p = t0, estimator.probabilities
+    for x in path:
+        t += PERIOD_NS
+        p = estimator.update(t, x)
+    return t, p
+
+
+def hold(x: np.ndarray, seconds: float) -> list[np.ndarray]:
+    return [x.copy() for _ in range(int(seconds * 1e9 / PERIOD_NS))]
+
+
+def assert_distribution(p: np.ndarray, n: int) -> None:
+    assert p.shape == (n,)
+    assert np.all(np.isfinite(p)) and np.all(p >= 0)
+    assert p.sum() == pytest.approx(1.0, abs=1e-9)
+
+
+coordinates = st.floats(-2.0, 2.0, allow_nan=False)
+moves = st.lists(st.tuples(st.integers(1, 300_000_000), st.tuples(coordinates, coordinates, coordinates),
+                           st.booleans()), min_size=1, max_size=80)
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+@FEW
+@given(data=st.data(), anchors=scenes(1, 6), motion=moves)
+def test_probabilities_stay_a_distribution(name, data, anchors, motion):
+    est = make_estimator(name)
+    est.reset(candidates(anchors), data.draw(priors(len(anchors))), 0)
+    assert_distribution(est.probabilities, len(anchors))
+    t, x = 0, np.array([0.5, 0.0, 0.3])
+    for dt, target, jump in motion:
+        t += dt
+        # either jump anywhere or take a small step toward the drawn point
+        x = np.array(target) if jump else x + 0.01 * (np.array(target) - x)
+        p = est.update(t, x)
+        assert_distribution(p, len(anchors))
+        assert not p.flags.writeable
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+@FEW
+@given(anchors=scenes(2, 6), k=st.integers(0, 5),
+       start=st.tuples(st.floats(0.25, 0.75), st.floats(-0.3, 0.3), st.floats(0.25, 0.4)))
+def test_moving_straight_at_a_candidate_makes_it_top(name, anchors, k, start):
+    k %= len(anchors)
+    est = make_estimator(name)
+    est.reset(candidates(anchors), None, 0)
+    before = est.probabilities[k]
+    _, p = feed(est, line(np.array(start), anchors[k], 0.05) + hold(anchors[k], 1.0))
+    if name == "velocity-angle":
+        assert p[k] >= p.max() - 1e-9
+    else:
+        assert int(np.argmax(p)) == k
+        assert p[k] > before
+
+
+@pytest.mark.parametrize("name", ["dragan", "javdani"])
+@FEW
+@given(anchors=scenes(2, 6), k=st.integers(0, 5), data=st.data(),
+       start=st.tuples(st.floats(0.25, 0.75), st.floats(-0.3, 0.3), st.floats(0.25, 0.4)))
+def test_path_length_rules_raise_the_goal_at_every_step(name, anchors, k, data, start):
+    """With path length as cost, a step straight at g is optimal for g only, so p_g never drops (cap included)."""
+    k %= len(anchors)
+    est = make_estimator(name)
+    est.reset(candidates(anchors), data.draw(priors(len(anchors))), 0)
+    t, previous = 0, est.probabilities[k]
+    for x in line(np.array(start), anchors[k], 0.05) + hold(anchors[k], 1.0):
+        t += PERIOD_NS
+        p = est.update(t, x)[k]
+        assert p >= previous - 1e-12
+        previous = p
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+@FEW
+@given(anchors=scenes(2, 6), data=st.data(), waypoint=st.tuples(st.floats(0.3, 0.7), st.floats(-0.2, 0.2), st.floats(0.1, 0.4)))
+def test_holding_still_changes_nothing(name, anchors, data, waypoint):
+    est = make_estimator(name)
+    est.reset(candidates(anchors), data.draw(priors(len(anchors))), 0)
+    start = np.array([0.5, 0.0, 0.3])
+    t, p0 = feed(est, hold(start, 3.0))
+    if name != "vosa":  # vosa is memoryless: its first sample replaces the prior by confidences
+        np.testing.assert_array_equal(p0, est.probabilities)
+    t, _ = feed(est, line(start, np.array(waypoint), 0.04) + hold(np.array(waypoint), 1.0), t)
+    settled = est.probabilities
+    _, p = feed(est, hold(np.array(waypoint), 20.0), t)
+    np.testing.assert_array_equal(p, settled)
+
+
+@FEW
+@given(anchors=scenes(2, 6), data=st.data(), seed=st.integers(0, 2**32 - 1))
+def test_guider_ignores_millimetre_noise_at_standstill(anchors, data, seed):
+    rng = np.random.default_rng(seed)
+    est = make_estimator("guider")
+    est.reset(candidates(anchors), data.draw(priors(len(anchors))), 0)
+    prior = est.probabilities.copy()
+    rest = np.array([0.5, 0.05, 0.3])
+    _, p = feed(est, [rest + rng.uniform(-0.001, 0.001, 3) for _ in range(1500)])  # 30 s of +-1 mm
+    np.testing.assert_array_equal(p, prior)
+    # after moving and stopping, the anchor may sit a few mm from the rest point: at most one small step
+    target = anchors[0] + np.array([0.0, 0.0, 0.1])
+    t, _ = feed(est, line(rest, target, 0.04) + hold(target, 1.0), 30 * 10**9)
+    settled = est.probabilities.copy()
+    _, p = feed(est, [target + rng.uniform(-0.001, 0.001, 3) for _ in range(1500)], t)
+    assert np.max(np.abs(p - settled)) < 0.02
+
+
+@FEW
+@given(anchors=scenes(2, 6), k=st.integers(0, 5), offset=st.integers(0, 4), fraction=st.floats(0.5, 0.9))
+def test_guider_recovers_after_a_detour(anchors, k, offset, fraction):
+    """Toward a distractor (favoured by the prior), a pause, then straight at the target: the target wins."""
+    n = len(anchors)
+    k = k % n
+    j = (k + 1 + offset % (n - 1)) % n
+    prior = np.full(n, 0.5 / (n - 1))
+    prior[j] = 0.5
+    est = make_estimator("guider")
+    est.reset(candidates(anchors), prior, 0)
+    start = np.array([0.45, 0.0, 0.35])
+    aside = start + fraction * (anchors[j] + np.array([0.0, 0.0, 0.1]) - start)
+    path = line(start, aside, 0.05) + hold(aside, 3.0) + line(aside, anchors[k] + np.array([0.0, 0.0, 0.1]), 0.05)
+    path += line(path[-1], anchors[k], 0.01) + hold(anchors[k], 1.0)
+    _, p = feed(est, path)
+    assert int(np.argmax(p)) == k
+
+
+@FEW
+@given(n=st.integers(2, 4), k=st.integers(0, 3), wrong=st.integers(0, 3), y0=st.floats(-0.1, 0.1),
+       error=st.tuples(st.floats(-0.012, 0.012), st.floats(-0.012, 0.012)), speed=st.floats(0.003, 0.012))
+def test_guider_separates_candidates_4cm_apart_on_the_final_approach(n, k, wrong, y0, error, speed):
+    """Align 10 cm above the target with a 1 cm error, correct it slowly, descend: the target ends on top."""
+    k, wrong = k % n, wrong % n
+    anchors = np.array([[0.5, y0 + 0.04 * i, 0.03] for i in range(n)])
+    prior = np.full(n, 1.0 / n)
+    if wrong != k:  # perception favours a neighbour
+        prior = np.full(n, 0.5 / (n - 1))
+        prior[wrong] = 0.5
+    est = make_estimator("guider")
+    est.reset(candidates(anchors), prior, 0)
+    above = anchors[k] + np.array([error[0], error[1], 0.1])
+    start = np.array([0.42, 0.0, 0.33])
+    path = line(start, above, 0.04) + hold(above, 1.0)
+    path += line(above, anchors[k] + np.array([0.0, 0.0, 0.1]), speed)  # slow lateral alignment
+    path += line(path[-1], anchors[k], speed) + hold(anchors[k], 0.5)  # slow vertical descent
+    _, p = feed(est, path)
+    assert int(np.argmax(p)) == k
+    assert p[k] > 0.5
