@@ -106,7 +106,7 @@ def windows_for(session: Session, labels: RecordingLabels | None) -> tuple[StepW
     return step_windows(triggers, session.recording.end_ns)
 
 
-def _score(session: Session, replay: StepReplay, labels: StepLabels | None, scenario: str, trial: str,
+def score_step(session: Session, replay: StepReplay, labels: StepLabels | None, scenario: str, trial: str,
            config: EvaluationConfig) -> list[StepEvaluation]:
     target = labels.target if labels else None
     target_object = resolve_target(replay.candidates, target, config.target_radius_m)
@@ -162,7 +162,7 @@ def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | Non
         out: list[StepEvaluation] = []
         for window in windows_for(session, labels):
             replay = replay_cached(session, window, pipeline, config, cache)
-            out.extend(_score(session, replay, by_index.get(window.index), scenario, trial, config))
+            out.extend(score_step(session, replay, by_index.get(window.index), scenario, trial, config))
         return out
     finally:
         if store is not None:

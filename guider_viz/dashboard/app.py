@@ -10,15 +10,21 @@ from __future__ import annotations
 import ipaddress
 import logging
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import viser
 
-from guider_viz.config import RecordingConfig
+from guider_viz.annotations import LabelStore
+from guider_viz.annotations.cli import default_db_path
+from guider_viz.cache import ResultCache
 from guider_viz.dashboard.scene import SceneOptions, SceneView
+from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
+from guider_viz.dashboard.trial import TrialState
 from guider_viz.errors import ConfigError, GuiderVizError
+from guider_viz.evaluation import EvaluationConfig
+from guider_viz.intent import ESTIMATOR_NAMES
 from guider_viz.session import Session
 
 log = logging.getLogger(__name__)
@@ -44,93 +50,125 @@ class DashboardOptions:
     host: str = "127.0.0.1"
     port: int = 8080
     scene: SceneOptions = SceneOptions()
-    recording: RecordingConfig = RecordingConfig()
+    evaluation: EvaluationConfig = field(default_factory=lambda: EvaluationConfig(estimators=ESTIMATOR_NAMES))
+    db_path: Path | None = None  # label store (default: labels.sqlite beside the recordings)
+    cache_dir: Path | None = None  # replay cache (None: no cache)
 
 
-class SessionPool:
+class TrialPool:
     """Opens each recording once, on first use, for every tab; remembers failures as messages."""
 
-    def __init__(self, paths: list[Path], config: RecordingConfig) -> None:
+    def __init__(self, paths: list[Path], store: LabelStore, options: DashboardOptions) -> None:
         self.paths = list(paths)
-        self._config = config
-        self._sessions: dict[Path, Session] = {}
+        self.store = store
+        self._options = options
+        self._cache = ResultCache(options.cache_dir or Path(), enabled=options.cache_dir is not None)
+        self._trials: dict[Path, TrialState] = {}
         self._errors: dict[Path, str] = {}
         self._lock = threading.Lock()
 
-    def get(self, path: Path) -> Session | str:
-        """The session of ``path``, or the error message that opening it gave."""
+    def get(self, path: Path) -> TrialState | str:
+        """The trial of ``path``, or the error message that opening it gave."""
         with self._lock:
-            if path in self._sessions:
-                return self._sessions[path]
+            if path in self._trials:
+                return self._trials[path]
             if path in self._errors:
                 return self._errors[path]
             try:
-                session = Session(path, self._config)
+                session = Session(path, self._options.evaluation.recording)
                 session.tcp  # fail now, not inside a scene update
-                self._sessions[path] = session
-                return session
+                self._trials[path] = TrialState(session, self.store, self._options.evaluation, self._cache)
+                return self._trials[path]
             except GuiderVizError as exc:
                 self._errors[path] = str(exc)
                 return self._errors[path]
 
     def close(self) -> None:
-        for session in self._sessions.values():
-            session.close()
+        for trial in self._trials.values():
+            trial.close()
+            trial.session.close()
 
 
 class TabView:
-    """What one browser tab shows: a recording picker, then that recording's scene and timeline."""
+    """What one browser tab shows: a recording picker, then that recording's scene, timeline and step panel."""
 
-    def __init__(self, client: viser.ClientHandle, pool: SessionPool, options: DashboardOptions) -> None:
+    def __init__(self, client: viser.ClientHandle, pool: TrialPool, options: DashboardOptions) -> None:
         self.client = client
         self.pool = pool
         self.options = options
         self._scene: SceneView | None = None
         self._timeline: Timeline | None = None
-        self._panel: list = []
+        self._panel: StepPanel | None = None
         names = [p.name for p in pool.paths]
         self.picker = client.gui.add_dropdown("recording", names, initial_value=names[0])
         self.status = client.gui.add_markdown("")
         self.picker.on_update(lambda _: self.show(self.pool.paths[names.index(self.picker.value)]))
         self.show(pool.paths[0])
 
-    def show(self, path: Path) -> None:
-        """Replace the view with recording ``path`` (or its error)."""
-        if self._timeline is not None:
-            self._timeline.close()
-        for handle in self._panel:
-            handle.remove()
-        self._panel, self._scene, self._timeline = [], None, None
+    def _teardown(self) -> None:
+        for part in (self._timeline, self._panel):
+            if part is not None:
+                part.close()
+                part.folder.remove()
+        self._scene = self._timeline = self._panel = None
         self.client.scene.reset()
-        session = self.pool.get(path)
-        if isinstance(session, str):
-            self.status.content = f"**Cannot open {path.name}:** {session}"
+
+    def show(self, path: Path, step: int | None = None) -> None:
+        """Replace the view with recording ``path`` (or its error), at the trigger of ``step`` if given."""
+        self._teardown()
+        trial = self.pool.get(path)
+        if isinstance(trial, str):
+            self.status.content = f"**Cannot open {path.name}:** {trial}"
             return
-        self.status.content = f"**{session.name}** · {session.recording.duration_s:.1f} s"
+        rec = trial.session.recording
+        self.status.content = f"**{trial.session.name}** · {rec.duration_s:.1f} s"
         try:
-            self._scene = SceneView(self.client, session, self.options.scene)
-            rec = session.recording
+            self._scene = SceneView(self.client, trial.session, self.options.scene)
             self._timeline = Timeline(self.client, rec.start_ns, rec.end_ns, rec.color.times_ns,
-                                      lambda: self.events(session), self._scene.update)
-            self._panel.append(self._timeline.folder)
-            self._timeline.seek(rec.start_ns)
+                                      lambda: self.events(trial), self._moved)
+            self._panel = StepPanel(self.client, trial, f"dashboard:{self.client.client_id}", lambda: self._timeline.t_ns,
+                                    self._timeline.seek, self._project, lambda: (self.pool.paths, self._folder_report()))
+            windows = trial.windows()
+            self._timeline.seek(windows[step].trigger_ns if step is not None and 0 <= step < len(windows) else rec.start_ns)
         except GuiderVizError as exc:
             self.status.content = f"**Cannot show {path.name}:** {exc}"
         except Exception:  # a bug must not take the tab (or the server) down; it is logged in full
             log.exception("showing %s failed", path)
             self.status.content = f"**Cannot show {path.name}:** internal error (see the server log)"
 
+    def _folder_report(self) -> Path:
+        return self.pool.paths[0].parent / "reports" / "all"
+
+    def _moved(self, t_ns: int) -> None:
+        if self._scene is not None:
+            self._scene.update(t_ns)
+        if self._panel is not None:
+            self._panel.refresh()
+
+    def _project(self, colors, frame_ns) -> None:
+        if self._scene is not None and self._timeline is not None:
+            self._scene.project(colors, frame_ns, self._timeline.t_ns)
+
     @staticmethod
-    def events(session: Session) -> list[tuple[int, str]]:
-        """Times the event buttons jump between: triggers and first grasp attempts."""
-        rec = session.recording
-        events = [(int(t), "trigger") for t in rec.trigger_times_ns()]
-        events += [(int(t), "first grasp") for t in rec.gripper_times_ns()]
+    def events(trial: TrialState) -> list[tuple[int, str]]:
+        """Times the event buttons jump between: triggers, evolving starts, TCPs and first grasps."""
+        events = []
+        for window in trial.windows():
+            events.append((window.trigger_ns, "trigger"))
+            view = trial.step(window.index)
+            if view is None:
+                continue
+            if view.replay is not None:
+                events.append((view.replay.start_ns, "evolving start"))
+                for e in view.evaluations[:1]:
+                    if e.metrics.tcp_ns is not None:
+                        events.append((view.replay.start_ns + e.metrics.tcp_ns, "TCP"))
+            if view.labels is not None and view.labels.first_grasp_ns is not None:
+                events.append((view.labels.first_grasp_ns, "first grasp"))
         return events
 
     def close(self) -> None:
-        if self._timeline is not None:
-            self._timeline.close()
+        self._teardown()
 
 
 class Dashboard:
@@ -141,7 +179,9 @@ class Dashboard:
             raise ConfigError("no recordings to show")
         check_loopback(options.host)
         self.options = options
-        self.pool = SessionPool(paths, options.recording)
+        db = options.db_path or default_db_path(paths)
+        self.store = LabelStore(db)
+        self.pool = TrialPool(paths, self.store, options)
         self.server = viser.ViserServer(host=options.host, port=options.port, verbose=False)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
         self._tabs: dict[int, TabView] = {}
@@ -161,7 +201,8 @@ class Dashboard:
             tab.close()
 
     def stop(self) -> None:
-        for tab in self._tabs.values():
+        for tab in list(self._tabs.values()):
             tab.close()
         self.server.stop()
         self.pool.close()
+        self.store.close()

@@ -43,6 +43,7 @@ class SceneView:
         self.session = session
         self.options = options
         self._frame_index: int | None = None
+        self._projection: tuple[np.ndarray, int] | None = None
         scene = client.scene
         scene.set_up_direction("+z")
         client.camera.position = (1.25, -0.85, 0.85)
@@ -61,17 +62,24 @@ class SceneView:
         self._trail = scene.add_spline_catmull_rom("/trail", np.zeros((2, 3)), color=(255, 140, 0), thickness=0.003)
         self._tcp = scene.add_icosphere("/tcp", radius=0.008, color=(255, 140, 0))
 
+    def project(self, colors: np.ndarray | None, frame_ns: int | None, t_ns: int) -> None:
+        """Show the cloud of the frame at ``frame_ns`` coloured by ``colors`` (HxWx3) whatever the playhead; None: normal."""
+        self._projection = None if colors is None or frame_ns is None else (colors, frame_ns)
+        self._frame_index = None
+        self.update(t_ns)
+
     def update(self, t_ns: int) -> None:
         """Show the recording at ``t_ns``: joints, camera pose and image, point cloud, trail."""
         session = self.session
         rec = session.recording
         state = rec.joint_states.at(t_ns).as_dict()
-        frame_index = rec.color.nearest(t_ns)
+        frame_index = rec.color.nearest(self._projection[1] if self._projection else t_ns)
         cloud = None
         if frame_index != self._frame_index:
             frame = rec.rgbd_at(int(rec.color.times_ns[frame_index]))
             T_base_camera = camera_pose(rec, session.robot, frame.stamp_ns)
-            points, colors = rgbd_to_points(frame.color.rgb, frame.depth.depth_m, rec.intrinsics, T_base_camera,
+            rgb = self._projection[0] if self._projection else frame.color.rgb
+            points, colors = rgbd_to_points(rgb, frame.depth.depth_m, rec.intrinsics, T_base_camera,
                                             self.options.max_points, self.options.max_range_m)
             cloud = (points, colors, frame.color.rgb, T_base_camera)
         trail = session.tcp.between(t_ns - int(self.options.trail_s * 1e9), t_ns + 1)
