@@ -137,6 +137,27 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    import time
+
+    from guider_viz.dashboard.app import Dashboard, DashboardOptions
+    from guider_viz.evaluation import EvaluationConfig
+    from guider_viz.intent import ESTIMATOR_NAMES, load_intent_config
+    from guider_viz.perception.config import load_perception_config
+
+    paths = _recording_paths([args.path])
+    evaluation = EvaluationConfig(estimators=ESTIMATOR_NAMES, perception=load_perception_config(args.config),
+                                  intent=load_intent_config(args.config), recording=load_recording_config(args.config))
+    dashboard = Dashboard(paths, DashboardOptions(host=args.host, port=args.port, evaluation=evaluation, db_path=args.db,
+                                                  cache_dir=None if args.no_cache else default_cache_dir()))
+    print(f"guider-viz dashboard on {dashboard.url} ({len(paths)} recordings, labels in {dashboard.store.path}); Ctrl+C stops it")
+    try:
+        while True:
+            time.sleep(3600)
+    finally:
+        dashboard.stop()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="guider-viz", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -165,6 +186,15 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--fixed-latency", type=float, default=0.5, help="seconds, with --latency fixed")
     evaluate.add_argument("--no-cache", action="store_true", help="recompute every step instead of using cached replays")
     evaluate.set_defaults(func=cmd_evaluate)
+
+    view = sub.add_parser("view", help="the 3D dashboard: replay, overlays, belief, labelling (viser, in the browser)")
+    view.add_argument("path", type=Path, help="a recording or a folder of recordings")
+    view.add_argument("--host", default="127.0.0.1", help="listen address (loopback only)")
+    view.add_argument("--port", type=int, default=8080)
+    view.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
+    view.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections")
+    view.add_argument("--no-cache", action="store_true", help="recompute replays instead of using the cache")
+    view.set_defaults(func=cmd_view)
 
     register_labels(sub)
     return parser

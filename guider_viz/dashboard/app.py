@@ -105,13 +105,15 @@ class TabView:
         self.picker.on_update(lambda _: self.show(self.pool.paths[names.index(self.picker.value)]))
         self.show(pool.paths[0])
 
-    def _teardown(self) -> None:
+    def _teardown(self, connected: bool = True) -> None:
         for part in (self._timeline, self._panel):
             if part is not None:
                 part.close()
-                part.folder.remove()
+                if connected:
+                    part.folder.remove()
         self._scene = self._timeline = self._panel = None
-        self.client.scene.reset()
+        if connected:
+            self.client.scene.reset()
 
     def show(self, path: Path, step: int | None = None) -> None:
         """Replace the view with recording ``path`` (or its error), at the trigger of ``step`` if given."""
@@ -168,7 +170,8 @@ class TabView:
         return events
 
     def close(self) -> None:
-        self._teardown()
+        """Stop this tab's threads (its browser has gone: nothing is sent to it)."""
+        self._teardown(connected=False)
 
 
 class Dashboard:
@@ -187,6 +190,10 @@ class Dashboard:
         self._tabs: dict[int, TabView] = {}
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
+
+    def tabs(self) -> list[TabView]:
+        """The open tabs, oldest first."""
+        return [self._tabs[k] for k in sorted(self._tabs)]
 
     @property
     def url(self) -> str:

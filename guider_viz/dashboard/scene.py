@@ -49,7 +49,7 @@ class SceneView:
         client.camera.position = (1.25, -0.85, 0.85)
         client.camera.look_at = (0.45, 0.0, 0.1)
         scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1, position=(0.5, 0.0, 0.0))
-        scene.add_frame("/robot", show_axes=False)
+        self.robot_frame = scene.add_frame("/robot", show_axes=False)
         robot = session.robot_with_meshes
         self._urdf = ViserUrdf(client, robot.urdf, root_node_name="/robot") if robot.urdf.scene is not None else None
         self._actuated = self._urdf.get_actuated_joint_names() if self._urdf else ()

@@ -250,5 +250,3 @@ class StepPanel:
 
     def close(self) -> None:
         self._closed.set()
-        self.layer.clear()
-        self.plot.show(None, 0, np.zeros((0, 3)), [])
