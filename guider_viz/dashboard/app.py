@@ -13,6 +13,7 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import viser
 
 from guider_viz.annotations import LabelStore
@@ -129,7 +130,8 @@ class TabView:
             self._timeline = Timeline(self.client, rec.start_ns, rec.end_ns, rec.color.times_ns,
                                       lambda: self.events(trial), self._moved)
             self._panel = StepPanel(self.client, trial, f"dashboard:{self.client.client_id}", lambda: self._timeline.t_ns,
-                                    self._timeline.seek, self._project, lambda: (self.pool.paths, self._folder_report()))
+                                    self._timeline.seek, self._project, lambda: (self.pool.paths, self._folder_report()),
+                                    lambda: self._scene.points if self._scene else np.zeros((0, 3)))
             windows = trial.windows()
             self._timeline.seek(windows[step].trigger_ns if step is not None and 0 <= step < len(windows) else rec.start_ns)
         except GuiderVizError as exc:

@@ -44,6 +44,7 @@ class SceneView:
         self.options = options
         self._frame_index: int | None = None
         self._projection: tuple[np.ndarray, int] | None = None
+        self.points = np.zeros((0, 3), np.float32)  # the cloud on show, base frame (for picking points)
         scene = client.scene
         scene.set_up_direction("+z")
         client.camera.position = (1.25, -0.85, 0.85)
@@ -91,6 +92,7 @@ class SceneView:
                 if len(points):
                     self._cloud.points = points
                     self._cloud.colors = colors
+                self.points = points
                 self._frustum.image = image[::4, ::4]
                 self._frustum.position = T_base_camera[:3, 3]
                 self._frustum.wxyz = wxyz(T_base_camera)
@@ -98,3 +100,16 @@ class SceneView:
             if len(trail.positions) >= 2:
                 self._trail.points = trail.positions[:: max(len(trail.positions) // 200, 1)].astype(np.float32)
             self._tcp.position = session.tcp.at(t_ns)
+
+
+def nearest_to_ray(points: np.ndarray, origin: np.ndarray, direction: np.ndarray, max_distance_m: float) -> np.ndarray | None:
+    """The point (in front of the origin) closest to a ray, if it lies within ``max_distance_m`` of it."""
+    if len(points) == 0:
+        return None
+    d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    rel = points - np.asarray(origin, dtype=float)
+    along = rel @ d
+    off = np.linalg.norm(rel - along[:, None] * d, axis=1)
+    off[along <= 0] = np.inf
+    best = int(np.argmin(off))
+    return points[best].astype(float) if off[best] <= max_distance_m else None

@@ -17,9 +17,11 @@ import viser
 from guider_viz.dashboard.belief_plot import BeliefPlot
 from guider_viz.dashboard.candidates import CandidateLayer
 from guider_viz.dashboard.overlays import Overlay, candidate_colors, overlay_colors
+from guider_viz.dashboard.scene import nearest_to_ray
 from guider_viz.dashboard.trial import StepView, TrialState
 from guider_viz.errors import GuiderVizError
 from guider_viz.evaluation import StepEvaluation, evaluate
+from guider_viz.metrics import aggregate
 from guider_viz.report import write_report
 from guider_viz.types import Candidate
 
@@ -69,7 +71,7 @@ class StepPanel:
 
     def __init__(self, client: viser.ClientHandle, trial: TrialState, actor: str, now: Callable[[], int],
                  seek: Callable[[int], None], project: Callable[[np.ndarray | None, int | None], None],
-                 export_folder: Callable[[], tuple[list[Path], Path]]) -> None:
+                 export_folder: Callable[[], tuple[list[Path], Path]], cloud_points: Callable[[], np.ndarray]) -> None:
         self.client = client
         self.trial = trial
         self.actor = actor
@@ -77,6 +79,7 @@ class StepPanel:
         self._seek = seek
         self._project = project
         self._export_folder = export_folder
+        self._cloud_points = cloud_points
         self._index: int | None = None
         self._view: StepView | None = None
         self._token = trial.store.change_token()
@@ -91,7 +94,9 @@ class StepPanel:
             self.estimator = gui.add_dropdown("estimator", trial.config.estimators, initial_value=trial.config.estimators[0])
             buttons = gui.add_button_group("label", ("trigger here", "first grasp here", "undo", "clear"))
             self.target = gui.add_dropdown("true target", ("(none)",), initial_value="(none)")
+            self.pick_point = gui.add_checkbox("pick target point in 3D", initial_value=False)
             self.metrics = gui.add_markdown("")
+            self.summary = gui.add_markdown("")
             self.overlay = gui.add_dropdown("overlay", tuple(o.value for o in Overlay), initial_value=Overlay.GRASP.value)
             self.on_cloud = gui.add_checkbox("overlay on point cloud", initial_value=False)
             self.image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="trigger frame")
@@ -100,6 +105,7 @@ class StepPanel:
             self.message = gui.add_markdown("")
         buttons.on_click(lambda event: self._label(event.target.value))
         self.target.on_update(lambda _: self._target_chosen())
+        self.pick_point.on_update(lambda _: self._arm_point_picking())
         self.estimator.on_update(lambda _: self.refresh(force=True))
         self.overlay.on_update(lambda _: self._draw_overlay())
         self.on_cloud.on_update(lambda _: self._draw_overlay())
@@ -139,6 +145,7 @@ class StepPanel:
         self.progress.visible = pending > 0
         self.progress.value = 100.0 * (1 - pending / max(len(self.trial.windows()), 1))
         self.metrics.content = "no steps: set a trigger" if view is None else metrics_markdown(self._evaluation(), view)
+        self.summary.content = self._trial_summary()
         if view is None or view.replay is None:
             self.layer.clear()
             self.plot.show(None, 0, np.zeros((0, 3)), [])
@@ -179,6 +186,20 @@ class StepPanel:
         self.image.image = colored[::2, ::2]
         self._project(colored if self.on_cloud.value else None, view.replay.frame_ns if self.on_cloud.value else None)
 
+    def _trial_summary(self) -> str:
+        """Aggregates over the trial's computed steps for the chosen estimator."""
+        metrics = []
+        for window in self.trial.windows():
+            view = self.trial.step(window.index)
+            metrics += [e.metrics for e in (view.evaluations if view else ()) if e.estimator == self.estimator.value]
+        if not metrics:
+            return ""
+        a = aggregate(metrics, None, self.estimator.value)
+        tcp = "–" if a.tcp_ns.mean is None else f"{a.tcp_ns.mean / 1e9:.2f} s"
+        stability = "–" if a.stability.mean is None else f"{100 * a.stability.mean:.1f} %"
+        return (f"**trial ({a.steps} steps, {a.scored} scored):** within {a.target_within}/{a.steps} · mean TCP {tcp} · "
+                f"mean stability {stability} · 100 % stable {a.full_stability} · TCP ≤ 8 s {a.tcp_within}")
+
     # -- labelling ------------------------------------------------------------------------
     def _label(self, action: str) -> None:
         index = self._index if self._index is not None else 0  # with no steps yet, a trigger makes step 1
@@ -209,6 +230,28 @@ class StepPanel:
         except GuiderVizError as exc:
             self.message.content = f"**target failed:** {exc}"
         self.refresh(force=True)
+
+    def _arm_point_picking(self) -> None:
+        scene = self.client.scene
+        if not self.pick_point.value:
+            scene.remove_click_callback()
+            return
+
+        @scene.on_click()
+        def _clicked(event: viser.SceneClickEvent) -> None:
+            if self._index is None:
+                return
+            point = nearest_to_ray(self._cloud_points(), np.array(event.ray_origin), np.array(event.ray_direction), 0.02)
+            if point is None:
+                self.message.content = "no point of the cloud under the click"
+                return
+            try:
+                self.trial.set_target(self._index, point, None, self.actor)
+                self.message.content = f"true target: point {np.round(point, 3).tolist()}"
+            except GuiderVizError as exc:
+                self.message.content = f"**target failed:** {exc}"
+            self.pick_point.value = False
+            self.refresh(force=True)
 
     def _target_chosen(self) -> None:
         view = self._view

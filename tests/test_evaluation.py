@@ -1,0 +1,133 @@
+"""Replay, cache, evaluation and reports on a simulated recording, end to end."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from guider_viz.annotations import LabelStore, Target
+from guider_viz.cache import ResultCache
+from guider_viz.cli import main
+from guider_viz.evaluation import EvaluationConfig, evaluate, resolve_target, windows_for
+from guider_viz.intent import ESTIMATOR_NAMES
+from guider_viz.metrics import StepStatus
+from guider_viz.perception.pipeline import Pipeline
+from guider_viz.perception.products import PerceptionMode
+from guider_viz.replay import Latency, ReplayConfig, replay_step, step_windows
+from guider_viz.report import write_report
+from guider_viz.session import Session
+
+FIXED = ReplayConfig(Latency.FIXED, 0.5)
+
+
+@pytest.fixture(scope="module")
+def recording(sample_dir: Path) -> Path:
+    return sample_dir / "fetching_medicine_trial1"
+
+
+def test_step_windows_end_at_the_next_trigger():
+    windows = step_windows([30, 10, 20], 50)
+    assert [(w.index, w.trigger_ns, w.end_ns) for w in windows] == [(0, 10, 20), (1, 20, 30), (2, 30, 50)]
+    assert step_windows([], 50) == ()
+
+
+def test_replay_latency_modes(recording):
+    session = Session(recording)
+    window = step_windows(session.recording.trigger_times_ns(), session.recording.end_ns)[0]
+    fixed = replay_step(session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent, FIXED)
+    assert fixed.start_ns == window.trigger_ns + 500_000_000
+    assert fixed.frame_ns <= window.trigger_ns  # the frame the system had at the trigger, not a later one
+    faithful = replay_step(session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent, ReplayConfig())
+    assert faithful.start_ns == window.trigger_ns + int(round(faithful.runtime_s * 1e9))
+    trace = faithful.traces["guider"]
+    assert trace.times_ns[0] == faithful.start_ns and trace.times_ns[-1] < window.end_ns
+    np.testing.assert_allclose(trace.probabilities.sum(axis=1), 1.0)
+    samples = session.tcp.between(faithful.start_ns, window.end_ns)
+    assert len(trace.times_ns) == len(samples.times_ns) + 1  # the prior row, then every recorded sample
+
+
+def test_evaluation_is_cached_and_deterministic(recording, tmp_path):
+    config = EvaluationConfig(estimators=("guider", "dragan"), replay=FIXED)
+    cache = ResultCache(tmp_path / "cache")
+    first = evaluate([recording], config, None, cache)
+    assert len(first) == 2 * 2  # two steps, two estimators
+    assert any((tmp_path / "cache").rglob("*.pkl.z"))
+    again = evaluate([recording], config, None, cache)
+    assert [e.metrics for e in again] == [e.metrics for e in first]
+    uncached = evaluate([recording], config, None, ResultCache(tmp_path / "other", enabled=False))
+    for a, b in zip(first, uncached):  # same inputs, same results, except the runtime
+        assert (a.metrics.tcp_ns, a.metrics.stability, a.metrics.target_within) == (b.metrics.tcp_ns, b.metrics.stability, b.metrics.target_within)
+    assert not (tmp_path / "other").exists()
+
+
+def test_labels_drive_the_evaluation(recording, tmp_path):
+    session = Session(recording)
+    db = tmp_path / "labels.sqlite"
+    config = EvaluationConfig(estimators=("guider",), replay=FIXED)
+    # No labels in the store: the simulator's ground truth is used.
+    scored = evaluate([recording], config, db, ResultCache(tmp_path / "c", enabled=False))
+    assert all(e.metrics.status is StepStatus.OK for e in scored)
+    # Labels in the store win; a step without a first-grasp label is reported as unlabelled, not a crash.
+    with LabelStore(db) as store:
+        fp = session.recording.fingerprint
+        store.upsert_recording(fp, str(recording), "fetching_medicine", "1")
+        truth = session.ground_truth
+        store.set_trigger(fp, 0, truth.steps[0].trigger_ns, "test")
+        target = truth.object(truth.steps[0].target_object_id)
+        store.set_target(fp, 0, target.grasp_point_base, None, target.name, "test")
+    scored = evaluate([recording], config, db, ResultCache(tmp_path / "c", enabled=False))
+    assert len(scored) == 2
+    assert scored[0].metrics.status is StepStatus.UNLABELLED
+    assert [m.value for m in scored[0].metrics.missing] == ["first_grasp"]
+    assert scored[0].metrics.target_within is True
+
+
+def test_resolve_target_needs_a_nearby_candidate(recording):
+    session = Session(recording)
+    window = windows_for(session, None)[0]
+    replay = replay_step(session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent, FIXED)
+    c = replay.candidates[0]
+    assert resolve_target(replay.candidates, Target(tuple(c.points_base[0])), 0.03) == c.object_id
+    far = tuple(c.points_base[0] + np.array([0.0, 0.0, 0.5]))
+    assert resolve_target(replay.candidates, Target(far), 0.03) is None
+    assert resolve_target(replay.candidates, None, 0.03) is None
+
+
+def test_report_files_and_determinism(recording, tmp_path):
+    config = EvaluationConfig(estimators=ESTIMATOR_NAMES, replay=FIXED)
+    cache = ResultCache(tmp_path / "cache")
+    evaluations = evaluate([recording], config, None, cache)
+    out_a, out_b = tmp_path / "a", tmp_path / "b"
+    write_report(evaluations, out_a)
+    write_report(evaluate([recording], config, None, ResultCache(tmp_path / "fresh", enabled=False)), out_b)
+    for name in ("steps.csv", "summary.json", "summary.md", "tables.tex", "report.html", "figures/runtime_per_stage.svg"):
+        assert (out_a / name).exists(), name
+    rows = list(csv.DictReader(io.StringIO((out_a / "steps.csv").read_text())))
+    assert len(rows) == 2 * len(ESTIMATOR_NAMES)
+    assert list(rows[0])[:13] == ["scenario", "trial", "step", "estimator", "mode", "target_within", "tcp_s", "rtcp_s",
+                                  "stability", "human_time_s", "runtime_s", "dist_trigger_m", "dist_tcp_m"]
+    strip = lambda text: [{k: v for k, v in r.items() if k != "runtime_s"} for r in csv.DictReader(io.StringIO(text))]  # noqa: E731
+    assert strip((out_a / "steps.csv").read_text()) == strip((out_b / "steps.csv").read_text())
+    belief = sorted(p.name for p in (out_a / "figures").glob("belief_*.svg"))
+    assert len(belief) == 2 * len(ESTIMATOR_NAMES)
+    assert all((out_a / "figures" / n).read_bytes() == (out_b / "figures" / n).read_bytes() for n in belief)
+    summary = json.loads((out_a / "summary.json").read_text())
+    overall = next(a for a in summary["aggregates"] if a["scenario"] == "overall" and a["estimator"] == "guider")
+    assert overall["steps"] == 2 and overall["target_within"] == 2
+    assert "\\toprule" in (out_a / "tables.tex").read_text()
+
+
+def test_evaluate_command(recording, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("GUIDER_VIZ_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "report"
+    assert main(["evaluate", str(recording), "--estimator", "guider,vosa", "--latency", "fixed", "--out", str(out),
+                 "--db", str(tmp_path / "labels.sqlite")]) == 0
+    assert "4 step evaluations" in capsys.readouterr().out
+    assert (out / "report.html").exists()
+    assert main(["evaluate", str(recording), "--estimator", "oracle", "--out", str(out)]) == 2
+    assert "unknown estimators oracle" in capsys.readouterr().err
