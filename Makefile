@@ -25,9 +25,10 @@ sample: system-deps $(VENV)/.installed
 	$(BIN)/guider-viz sample --out $(SAMPLES)
 
 demo: sample
-	$(BIN)/guider-viz info $(SAMPLES)
+	$(BIN)/guider-viz view $(SAMPLES)
 
-test: system-deps $(VENV)/.installed-test
+test: $(VENV)/.installed-test
+	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
 	$(BIN)/python -m pytest -p no:cacheprovider
 
 bench: system-deps $(VENV)/.installed
