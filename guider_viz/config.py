@@ -22,7 +22,7 @@ from typing import Any
 from guider_viz.errors import ConfigError
 
 #: The roles a topic can play in a GUIDER recording.
-ROLES = ("color", "depth", "camera_info", "joint_states", "tf", "tf_static", "joy", "robot_description")
+ROLES = ("color", "depth", "camera_info", "joint_states", "tf", "tf_static", "joy", "robot_description", "end_effector")
 
 
 @dataclass(frozen=True)

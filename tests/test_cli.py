@@ -43,4 +43,4 @@ def test_info_on_real_talker_recordings(capsys):
     assert main(["info", str(folder)]) == 0
     out = capsys.readouterr().out
     assert "std_msgs/msg/String" in out and "missing no colour image topic" in out
-    assert "sqlite3 storage is not supported yet" in out
+    assert "talker.db3" in out and "error:" not in out

@@ -325,8 +325,17 @@ def test_u2net_without_torch_asks_for_the_extra(tmp_path, monkeypatch, variant):
 
 
 def test_importing_the_neural_modules_needs_neither_torch_nor_onnxruntime():
-    code = ("import sys; sys.modules['torch'] = sys.modules['onnxruntime'] = sys.modules['onnx'] = None; "
-            "import guider_viz.perception.neural.u2net, guider_viz.perception.neural.fastsam")
+    # A finder that refuses the extras (not sys.modules[...] = None: scipy probes sys.modules for torch).
+    code = (
+        "import sys\n"
+        "class Refuse:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('torch', 'onnxruntime', 'onnx'):\n"
+        "            raise ModuleNotFoundError(name)\n"
+        "sys.meta_path.insert(0, Refuse())\n"
+        "import guider_viz.perception.neural.u2net, guider_viz.perception.neural.fastsam\n"
+        "assert 'torch' not in sys.modules and 'onnxruntime' not in sys.modules\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

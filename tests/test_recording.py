@@ -332,8 +332,8 @@ def test_real_talker_mcap_lists_topics():
 
 
 def test_real_talker_sqlite_is_refused_clearly():
-    with pytest.raises(RecordingError, match="sqlite3 storage is not supported yet"):
-        open_recording(real_data("rosbag2_talker", "sqlite3"))
+    with open_recording(real_data("rosbag2_talker", "sqlite3")) as rec, open_recording(real_data("rosbag2_talker", "mcap")) as ref:
+        assert [(t.topic, t.type_name, t.count) for t in rec.topics()] == [(t.topic, t.type_name, t.count) for t in ref.topics()]
 
 
 def test_real_tum_frame_through_converters():

@@ -1,11 +1,13 @@
 """Random access to the messages of one MCAP file through its index.
 
-Opening reads only the summary section (schemas, channels, chunk indexes) and,
-per channel on demand, the MessageIndex records that follow each chunk: that
-gives every message's log time and position without decompressing anything.
-A message's bytes are read by decompressing its chunk once (bounded LRU cache).
-Files without a usable summary (unindexed or cut short) fall back to one
-linear scan that builds the same index and reports what it had to skip.
+Opening reads only the summary section (schemas, channels, chunk indexes),
+after checking its CRC, and, per channel on demand, the MessageIndex records
+that follow each chunk: that gives every message's log time and position
+without decompressing anything. A message's bytes are read by decompressing
+its chunk once (bounded LRU cache, CRC checked). Files without a usable
+summary (unindexed, cut short, corrupt) fall back to one linear scan that
+builds the same index and reports what it had to skip. Every length read from
+the file is checked against the file size before anything is allocated.
 """
 
 from __future__ import annotations
@@ -15,55 +17,34 @@ import struct
 import threading
 import zlib
 from collections import OrderedDict
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, MessageIndex, Schema
+from mcap.records import Channel, Schema
 
 from guider_viz.errors import RecordingError
+from guider_viz.recording.decompress import DecompressError, decompress
+from guider_viz.recording.source import MAX_RECORD_BYTES, ChannelIndex, ChannelInfo, MessageSource
 
-_MAGIC = b"\x89MCAP0\r\n"
+__all__ = ["MAX_RECORD_BYTES", "UNCHUNKED", "McapIndex"]
+
+MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEADER = struct.Struct("<BQ")
 _MESSAGE_HEADER = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-#: Upper bound on a single record we agree to read (guards against corrupt lengths).
-MAX_RECORD_BYTES = 1 << 31
+_CHUNK_FIXED = struct.Struct("<QQQI")  # start time, end time, uncompressed size, uncompressed crc
+_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, summary crc
+_MESSAGE_INDEX_ENTRY = struct.Struct("<QQ")
 #: Unchunked messages have this chunk number in a :class:`ChannelIndex`.
 UNCHUNKED = -1
+_PARSE_ERRORS = (struct.error, EOFError, ValueError, OverflowError, MemoryError, UnicodeDecodeError, KeyError)
 
 
-@dataclass(frozen=True)
-class ChannelInfo:
-    """A channel (topic) with its schema name and encodings."""
-
-    channel_id: int
-    topic: str
-    schema_name: str
-    schema_encoding: str
-    schema_data: bytes
-    message_encoding: str
-    metadata: dict[str, str]
-
-
-@dataclass(frozen=True)
-class ChannelIndex:
-    """Where each message of one channel lives, sorted by log time.
-
-    ``chunk[i]`` is an index into the file's chunk list (or :data:`UNCHUNKED`,
-    then ``offset[i]`` is a file offset); ``offset[i]`` is the message record's
-    offset inside the decompressed chunk.
-    """
-
-    log_time_ns: np.ndarray
-    chunk: np.ndarray
-    offset: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.log_time_ns)
+class _Corrupt(ValueError):
+    """A record that does not parse; the text says where and why."""
 
 
 @dataclass(frozen=True)
@@ -72,72 +53,132 @@ class _ChunkLocation:
     message_index_offsets: dict[int, int]
 
 
-def _decompress(compression: str, data: bytes, uncompressed_size: int) -> bytes:
-    if compression == "zstd":
-        import zstandard
-
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
-    if compression == "lz4":
-        import lz4.frame
-
-        return lz4.frame.decompress(data)
-    if compression == "":
-        return data
-    raise McapError(f"unsupported chunk compression {compression!r}")
+@dataclass(frozen=True)
+class _ChunkBody:
+    compression: str
+    uncompressed_size: int
+    uncompressed_crc: int
+    records: memoryview
 
 
-class McapIndex:
-    """The index of one MCAP file: channels, per-channel message positions, raw reads.
+def _parse_chunk(body: bytes) -> _ChunkBody:
+    """The fields of a Chunk record body, each length checked against the body."""
+    view = memoryview(body)
+    if len(view) < _CHUNK_FIXED.size + 4:
+        raise _Corrupt("chunk record is too short")
+    _, _, size, crc = _CHUNK_FIXED.unpack_from(view, 0)
+    pos = _CHUNK_FIXED.size
+    (name_len,) = struct.unpack_from("<I", view, pos)
+    pos += 4
+    if pos + name_len + 8 > len(view):
+        raise _Corrupt("chunk compression name runs past the record")
+    compression = bytes(view[pos : pos + name_len]).decode("utf-8", errors="replace")
+    pos += name_len
+    (records_len,) = struct.unpack_from("<Q", view, pos)
+    pos += 8
+    if pos + records_len > len(view):
+        raise _Corrupt("chunk data runs past the record")
+    return _ChunkBody(compression, size, crc, view[pos : pos + records_len])
 
-    Thread-safe for reads. ``warnings`` lists what a fallback scan skipped.
-    """
+
+def _records(data: bytes) -> Iterator[tuple[int, int, int]]:
+    """(opcode, record start, body length) of the records packed in ``data``."""
+    p = 0
+    while p + 9 <= len(data):
+        opcode, length = _RECORD_HEADER.unpack_from(data, p)
+        if p + 9 + length > len(data):
+            raise _Corrupt(f"record at {p} runs past the end of its chunk")
+        yield opcode, p, length
+        p += 9 + length
+
+
+class McapIndex(MessageSource):
+    """The index of one MCAP file: channels, per-channel message positions, raw reads."""
+
+    format_name = "MCAP"
 
     def __init__(self, path: str | Path, chunk_cache_size: int = 8) -> None:
-        self.path = Path(path)
-        self.warnings: list[str] = []
-        self._lock = threading.Lock()
+        super().__init__(path)
+        self._lock = threading.RLock()
         self._chunk_cache: OrderedDict[int, bytes] = OrderedDict()
         self._chunk_cache_size = chunk_cache_size
+        self._bad_chunks: dict[int, str] = {}
         self._channel_indexes: dict[int, ChannelIndex] = {}
+        self._chunks: list[_ChunkLocation] = []
+        self._chunk_sizes: dict[int, int] = {}
         try:
             self._file = open(self.path, "rb")
         except OSError as exc:
-            raise RecordingError(self.path, f"cannot open file: {exc.strerror}") from None
+            raise self.error(f"cannot open file: {exc.strerror}") from None
         try:
-            if self._file.read(len(_MAGIC)) != _MAGIC:
-                raise RecordingError(self.path, "not an MCAP file (bad magic bytes)")
+            if self._file.read(len(MAGIC)) != MAGIC:
+                raise self.error("not an MCAP file (bad magic bytes)")
             if not self._load_summary():
                 self._scan_linearly()
-        except RecordingError:
+        except BaseException:
             self._file.close()
             raise
-        except (McapError, struct.error, EOFError, ValueError, OverflowError, MemoryError) as exc:
-            self._file.close()
-            raise RecordingError(self.path, f"corrupt MCAP file: {exc}") from None
 
     # -- opening -----------------------------------------------------------------
+    def _summary_is_intact(self) -> bool:
+        """Whether the footer points at a summary whose CRC (when written) matches."""
+        size = self.file_size
+        if size < len(MAGIC) * 2 + _FOOTER.size:
+            self.warn("no footer (file cut short): index rebuilt by a linear scan")
+            return False
+        self._file.seek(size - len(MAGIC) - _FOOTER.size)
+        tail = self._file.read(_FOOTER.size + len(MAGIC))
+        opcode, length, summary_start, _, summary_crc = _FOOTER.unpack_from(tail)
+        if tail[_FOOTER.size :] != MAGIC or opcode != Opcode.FOOTER or length != _FOOTER.size - 9:
+            self.warn("no footer (file cut short or corrupt): index rebuilt by a linear scan")
+            return False
+        if summary_start == 0:
+            self.warn("no summary section: index rebuilt by a linear scan")
+            return False
+        crc_end = size - len(MAGIC) - 4
+        if not len(MAGIC) <= summary_start < crc_end:
+            self.warn("footer points outside the file: index rebuilt by a linear scan")
+            return False
+        if summary_crc:
+            self._file.seek(summary_start)
+            crc, remaining = 0, crc_end - summary_start
+            while remaining:
+                block = self._file.read(min(remaining, 1 << 20))
+                crc = zlib.crc32(block, crc)
+                remaining -= len(block)
+            if crc != summary_crc:
+                self.warn("summary section fails its CRC: index rebuilt by a linear scan")
+                return False
+        return True
+
     def _load_summary(self) -> bool:
         """Read the summary section; False when the file has none we can use."""
+        if not self._summary_is_intact():
+            return False
         self._file.seek(0)
-        reader = SeekingReader(self._file, record_size_limit=MAX_RECORD_BYTES)
         try:
-            summary = reader.get_summary()
+            summary = SeekingReader(self._file, record_size_limit=self.record_limit).get_summary()
         except Exception:  # noqa: BLE001 - any failure here means "no usable summary"
             summary = None
-        if summary is None or (not summary.chunk_indexes and summary.statistics and summary.statistics.message_count):
-            if summary is None:
-                self.warnings.append("no summary section: index rebuilt by a linear scan")
+        if summary is None:
+            self.warn("summary section unreadable: index rebuilt by a linear scan")
             return False
-        self.start_time_ns = summary.statistics.message_start_time if summary.statistics else 0
-        self.end_time_ns = summary.statistics.message_end_time if summary.statistics else 0
-        self.message_counts = dict(summary.statistics.channel_message_counts) if summary.statistics else {}
+        stats = summary.statistics
+        if not summary.chunk_indexes and (stats is None or stats.message_count):
+            return False  # unchunked or unindexed: only a scan finds the messages
+        for ci in summary.chunk_indexes:
+            offsets = [ci.chunk_start_offset, *ci.message_index_offsets.values()]
+            if ci.compression not in ("", "zstd", "lz4") or not all(len(MAGIC) <= o < self.file_size for o in offsets):
+                self.warn(f"chunk index for byte {ci.chunk_start_offset} is implausible: index rebuilt by a linear scan")
+                return False
         self.channels = {cid: self._channel_info(ch, summary.schemas.get(ch.schema_id)) for cid, ch in summary.channels.items()}
-        self._chunks = [
-            _ChunkLocation(ci.chunk_start_offset, dict(ci.message_index_offsets))
-            for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-        ]
-        if summary.statistics is None:
-            self.message_counts = {cid: len(self.channel_index(cid)) for cid in self.channels}
+        ordered = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+        self._chunks = [_ChunkLocation(ci.chunk_start_offset, dict(ci.message_index_offsets)) for ci in ordered]
+        self._chunk_sizes = {n: ci.uncompressed_size for n, ci in enumerate(ordered)}
+        if stats is not None and stats.message_start_time <= stats.message_end_time:
+            self.start_time_ns, self.end_time_ns = stats.message_start_time, stats.message_end_time
+        else:
+            self._span_from_indexes()
         return True
 
     @staticmethod
@@ -147,146 +188,167 @@ class McapIndex:
             topic=channel.topic,
             schema_name=schema.name if schema else "",
             schema_encoding=schema.encoding if schema else "",
-            schema_data=schema.data if schema else b"",
+            schema_data=bytes(schema.data) if schema else b"",
             message_encoding=channel.message_encoding,
             metadata=dict(channel.metadata),
         )
+
+    def _read_record(self, pos: int) -> tuple[int, bytes]:
+        """Opcode and body of the record at file offset ``pos``, its length checked first."""
+        self._file.seek(pos)
+        head = self._file.read(9)
+        if len(head) < 9:
+            raise _Corrupt(f"file ends inside the record at byte {pos}")
+        opcode, length = _RECORD_HEADER.unpack(head)
+        if length > self.record_limit or pos + 9 + length > self.file_size:
+            raise _Corrupt(f"record at byte {pos} runs past the end of the file")
+        return opcode, self._file.read(length)
 
     def _scan_linearly(self) -> None:
         """Build channels and the full message index by walking every record once."""
         schemas: dict[int, Schema] = {}
         raw_channels: dict[int, Channel] = {}
-        entries: dict[int, list[tuple[int, int, int]]] = {}
+        rows: dict[int, list[tuple[int, int, int]]] = {}
         self._chunks = []
-        size = self.path.stat().st_size
-        pos = len(_MAGIC)
 
-        def take_records(data: bytes, chunk_number: int, base: int) -> None:
-            p = 0
-            while p + 9 <= len(data):
-                opcode, length = _RECORD_HEADER.unpack_from(data, p)
-                body = p + 9
-                if body + length > len(data):
-                    raise McapError("record runs past the end of its container")
+        def take(data: bytes, chunk_number: int, base: int) -> None:
+            for opcode, p, length in _records(data):
+                body = data[p + 9 : p + 9 + length]
                 if opcode == Opcode.SCHEMA:
-                    s = Schema.read(ReadDataStream(io.BytesIO(data[body : body + length])))
+                    s = Schema.read(ReadDataStream(io.BytesIO(body)))
                     schemas[s.id] = s
                 elif opcode == Opcode.CHANNEL:
-                    c = Channel.read(ReadDataStream(io.BytesIO(data[body : body + length])))
+                    c = Channel.read(ReadDataStream(io.BytesIO(body)))
                     raw_channels[c.id] = c
                 elif opcode == Opcode.MESSAGE and length >= _MESSAGE_HEADER.size:
-                    channel_id, _, log_time, _ = _MESSAGE_HEADER.unpack_from(data, body)
-                    where = p if chunk_number != UNCHUNKED else base + p
-                    entries.setdefault(channel_id, []).append((log_time, chunk_number, where))
-                p = body + length
+                    channel_id, _, log_time, _ = _MESSAGE_HEADER.unpack_from(body)
+                    rows.setdefault(channel_id, []).append((log_time, chunk_number, p if chunk_number != UNCHUNKED else base + p))
 
-        while pos + 9 <= size:
-            self._file.seek(pos)
-            opcode, length = _RECORD_HEADER.unpack(self._file.read(9))
-            if opcode == Opcode.FOOTER or length > MAX_RECORD_BYTES or pos + 9 + length > size:
-                if opcode != Opcode.FOOTER:
-                    self.warnings.append(f"file ends inside a record at byte {pos}: the rest was skipped")
+        pos = len(MAGIC)
+        while pos + 9 <= self.file_size:
+            try:
+                opcode, body = self._read_record(pos)
+            except _Corrupt as exc:
+                self.warn(f"{exc} (file cut short or corrupt): the rest was skipped")
                 break
-            if opcode == Opcode.CHUNK:
-                try:
-                    chunk = Chunk.read(ReadDataStream(self._file))
-                    data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
-                    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-                        raise McapError("chunk CRC mismatch")
+            if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                break  # the summary section repeats what the data section holds, unchecked
+            try:
+                if opcode == Opcode.CHUNK:
                     number = len(self._chunks)
-                    take_records(data, number, 0)
                     self._chunks.append(_ChunkLocation(pos, {}))
-                except (McapError, struct.error, EOFError, ValueError, zlib.error, RuntimeError) as exc:
-                    self.warnings.append(f"chunk at byte {pos} skipped: {exc}")
-                    self._chunks.append(_ChunkLocation(pos, {}))
-            elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
-                self._file.seek(pos)
-                take_records(self._file.read(9 + length), UNCHUNKED, pos)
-            pos += 9 + length
+                    take(self._decompress_chunk(body), number, 0)
+                elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
+                    take(_RECORD_HEADER.pack(opcode, len(body)) + body, UNCHUNKED, pos)
+            except (_Corrupt, DecompressError, *_PARSE_ERRORS) as exc:
+                self.warn(f"{'chunk' if opcode == Opcode.CHUNK else 'record'} at byte {pos} skipped: {exc}")
+            pos += 9 + len(body)
         if not raw_channels:
-            raise RecordingError(self.path, "no channels found (file empty or truncated before any data)")
+            raise self.error("no channels found (file empty, truncated or corrupt before any data)")
         self.channels = {cid: self._channel_info(ch, schemas.get(ch.schema_id)) for cid, ch in raw_channels.items()}
         for cid in self.channels:
-            rows = sorted(entries.get(cid, []))
-            arr = np.array(rows, dtype=np.int64).reshape(-1, 3)
-            self._channel_indexes[cid] = ChannelIndex(arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy())
-        self.message_counts = {cid: len(ix) for cid, ix in self._channel_indexes.items()}
-        times = [ix.log_time_ns for ix in self._channel_indexes.values() if len(ix)]
-        self.start_time_ns = int(min(t[0] for t in times)) if times else 0
-        self.end_time_ns = int(max(t[-1] for t in times)) if times else 0
+            self._channel_indexes[cid] = self._make_index(cid, rows.get(cid, []))
+        self._span_from_indexes()
+
+    # -- chunks ------------------------------------------------------------------
+    def _decompress_chunk(self, body: bytes) -> bytes:
+        chunk = _parse_chunk(body)
+        data = decompress(chunk.compression, chunk.records, chunk.uncompressed_size)
+        if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+            raise _Corrupt("chunk CRC mismatch")
+        return data
+
+    def _chunk_data(self, number: int) -> bytes:
+        """The decompressed records of chunk ``number`` (cached); RecordingError once it proved unreadable."""
+        data = self._chunk_cache.get(number)
+        if data is not None:
+            self._chunk_cache.move_to_end(number)
+            return data
+        start = self._chunks[number].start_offset
+        if number not in self._bad_chunks:
+            try:
+                opcode, body = self._read_record(start)
+                if opcode != Opcode.CHUNK:
+                    raise _Corrupt("no chunk record there")
+                data = self._decompress_chunk(body)
+            except (_Corrupt, DecompressError, *_PARSE_ERRORS) as exc:
+                self._bad_chunks[number] = str(exc)
+                self.warn(f"chunk at byte {start} skipped: {exc}")
+        if data is None:
+            raise self.error(f"chunk at byte {start} is unreadable: {self._bad_chunks[number]}")
+        self._chunk_cache[number] = data
+        if len(self._chunk_cache) > self._chunk_cache_size:
+            self._chunk_cache.popitem(last=False)
+        return data
 
     # -- index -------------------------------------------------------------------
+    def _message_index(self, number: int, channel_id: int, at: int) -> list[tuple[int, int, int]]:
+        """Rows of one chunk's MessageIndex record for a channel; the chunk itself is scanned when the record is corrupt."""
+        limit = self._chunk_sizes.get(number, 0)
+        try:
+            opcode, body = self._read_record(at)
+            if opcode != Opcode.MESSAGE_INDEX or len(body) < 6:
+                raise _Corrupt("not a message index record")
+            record_channel, length = struct.unpack_from("<HI", body)
+            if record_channel != channel_id or 6 + length > len(body) or length % _MESSAGE_INDEX_ENTRY.size:
+                raise _Corrupt("message index record does not fit")
+            rows = [(t, number, o) for t, o in _MESSAGE_INDEX_ENTRY.iter_unpack(body[6 : 6 + length])]
+            if any(o + 9 > limit for _, _, o in rows):
+                raise _Corrupt("message index points outside its chunk")
+            return rows
+        except (_Corrupt, *_PARSE_ERRORS) as exc:
+            self.warn(f"message index at byte {at} is corrupt ({exc}): its chunk was scanned instead")
+        try:
+            data = self._chunk_data(number)
+            return [
+                (_MESSAGE_HEADER.unpack_from(data, p + 9)[2], number, p)
+                for opcode, p, length in _records(data)
+                if opcode == Opcode.MESSAGE and length >= _MESSAGE_HEADER.size
+                and _MESSAGE_HEADER.unpack_from(data, p + 9)[0] == channel_id
+            ]
+        except (_Corrupt, *_PARSE_ERRORS) as exc:
+            self.warn(f"chunk at byte {self._chunks[number].start_offset} skipped: {exc}")
+        except RecordingError:
+            pass  # an unreadable chunk: already reported
+        return []
+
     def channel_index(self, channel_id: int) -> ChannelIndex:
         """Log time and position of every message of a channel (read from MessageIndex records)."""
         with self._lock:
             cached = self._channel_indexes.get(channel_id)
             if cached is not None:
                 return cached
-            times: list[int] = []
-            chunks: list[int] = []
-            offsets: list[int] = []
+            rows: list[tuple[int, int, int]] = []
             for number, chunk in enumerate(self._chunks):
                 at = chunk.message_index_offsets.get(channel_id)
-                if at is None:
-                    continue
-                self._file.seek(at)
-                opcode, length = _RECORD_HEADER.unpack(self._file.read(9))
-                if opcode != Opcode.MESSAGE_INDEX or length > MAX_RECORD_BYTES:
-                    raise RecordingError(self.path, f"corrupt message index at byte {at}")
-                record = MessageIndex.read(ReadDataStream(io.BytesIO(self._file.read(length))))
-                for log_time, offset in record.records:
-                    times.append(log_time)
-                    chunks.append(number)
-                    offsets.append(offset)
-            order = np.argsort(np.asarray(times, dtype=np.int64), kind="stable")
-            index = ChannelIndex(
-                np.asarray(times, dtype=np.int64)[order],
-                np.asarray(chunks, dtype=np.int64)[order],
-                np.asarray(offsets, dtype=np.int64)[order],
-            )
-            self._channel_indexes[channel_id] = index
+                if at is not None:
+                    rows.extend(self._message_index(number, channel_id, at))
+            index = self._channel_indexes[channel_id] = self._make_index(channel_id, rows)
             return index
 
     # -- reads -------------------------------------------------------------------
-    def _chunk_data(self, number: int) -> bytes:
-        data = self._chunk_cache.get(number)
-        if data is not None:
-            self._chunk_cache.move_to_end(number)
-            return data
-        start = self._chunks[number].start_offset
-        self._file.seek(start)
-        opcode, length = _RECORD_HEADER.unpack(self._file.read(9))
-        if opcode != Opcode.CHUNK or length > MAX_RECORD_BYTES:
-            raise RecordingError(self.path, f"corrupt chunk at byte {start}")
-        chunk = Chunk.read(ReadDataStream(self._file))
-        data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
-        self._chunk_cache[number] = data
-        if len(self._chunk_cache) > self._chunk_cache_size:
-            self._chunk_cache.popitem(last=False)
-        return data
-
     def read_message(self, channel_id: int, position: int, limit: int | None = None) -> bytes:
-        """The serialized payload of the ``position``-th message (log-time order) of a channel,
-        cut to its first ``limit`` bytes when given."""
         index = self.channel_index(channel_id)
         chunk_number = int(index.chunk[position])
         offset = int(index.offset[position])
+        where = f"message {position} of {self.channels[channel_id].topic}"
         with self._lock:
             try:
                 if chunk_number == UNCHUNKED:
-                    self._file.seek(offset)
-                    opcode, length = _RECORD_HEADER.unpack(self._file.read(9))
-                    data, body = self._file.read(length), 0
+                    opcode, body = self._read_record(offset)
+                    data, start, length = body, 0, len(body)
                 else:
                     data = self._chunk_data(chunk_number)
                     opcode, length = _RECORD_HEADER.unpack_from(data, offset)
-                    body = offset + 9
-            except (McapError, struct.error, EOFError, ValueError, zlib.error) as exc:
-                raise RecordingError(self.path, f"cannot read message {position} of channel {channel_id}: {exc}") from None
-            if opcode != Opcode.MESSAGE or body + length > len(data) or length < _MESSAGE_HEADER.size:
-                raise RecordingError(self.path, f"corrupt message {position} of channel {channel_id}")
-            end = body + length if limit is None else min(body + length, body + _MESSAGE_HEADER.size + limit)
-            return bytes(data[body + _MESSAGE_HEADER.size : end])
+                    start = offset + 9
+            except (_Corrupt, *_PARSE_ERRORS) as exc:
+                raise self.error(f"cannot read {where}: {exc}") from None
+            if opcode != Opcode.MESSAGE or start + length > len(data) or length < _MESSAGE_HEADER.size:
+                raise self.error(f"{where} is corrupt")
+            if _MESSAGE_HEADER.unpack_from(data, start)[0] != channel_id:
+                raise self.error(f"{where} is corrupt (it belongs to another channel)")
+            end = start + length if limit is None else min(start + length, start + _MESSAGE_HEADER.size + limit)
+            return bytes(data[start + _MESSAGE_HEADER.size : end])
 
     def close(self) -> None:
         self._file.close()

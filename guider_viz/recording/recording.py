@@ -1,30 +1,34 @@
-"""One ROS 2 recording opened for replay: topics, roles, time-indexed streams.
+"""One recording opened for replay: topics, roles, time-indexed streams.
 
-``open_recording`` accepts a rosbag2 folder (metadata.yaml + .mcap) or a bare
-.mcap file. Opening reads the MCAP summary only; each stream builds its time
-index the first time it is used.
+``open_recording`` accepts a rosbag2 folder (metadata.yaml + .mcap or .db3),
+a bare .mcap, a ROS 1 .bag or a rosbag2 .db3 file. Opening reads the file's
+index only; each stream builds its time index the first time it is used.
 """
 
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
-from ruamel.yaml import YAML, YAMLError
 
 from guider_viz.config import RecordingConfig
 from guider_viz.errors import RecordingError
 from guider_viz.recording import messages
-from guider_viz.recording.mcap_index import ChannelInfo, McapIndex
+from guider_viz.recording.locate import find_recordings, is_recording, open_source, resolve_source_path
 from guider_viz.recording.profile import TopicProfile, detect_profile
+from guider_viz.recording.source import ChannelInfo, MessageSource
 from guider_viz.recording.streams import (
     ImageStream,
     JointStateSeries,
     JoySeries,
     MessageStream,
+    PoseSeries,
+    StreamTimes,
     camera_intrinsics,
     nearest_index,
     read_stamps,
@@ -33,7 +37,23 @@ from guider_viz.recording.streams import (
 from guider_viz.recording.tf import TfBuffer
 from guider_viz.types import CameraIntrinsics, ColorImage, DepthImage, RGBDFrame
 
+__all__ = [
+    "Recording",
+    "TopicInfo",
+    "content_fingerprint",
+    "find_recordings",
+    "is_recording",
+    "open_recording",
+    "resolve_mcap_path",
+    "resolve_source_path",
+]
+
+T = TypeVar("T")
 _FINGERPRINT_SPAN = 1 << 20
+#: Metres per step of 16-bit depth when the recording does not say (the ROS convention: millimetres).
+DEFAULT_DEPTH_UNIT_M = 0.001
+#: The roles whose streams are indexed by header stamp.
+_STAMPED_ROLES = ("color", "depth", "camera_info", "joint_states", "joy", "end_effector")
 
 
 @dataclass(frozen=True)
@@ -52,41 +72,8 @@ class TopicInfo:
         return (self.count - 1) / span if self.count > 1 and span > 0 else 0.0
 
 
-def resolve_mcap_path(path: str | Path) -> Path:
-    """The .mcap file behind a bare file or a rosbag2 folder; RecordingError explains what is wrong."""
-    path = Path(path)
-    if not path.exists():
-        raise RecordingError(path, "no such file or folder")
-    if path.is_file():
-        if path.name == "metadata.yaml":
-            return resolve_mcap_path(path.parent)
-        if path.suffix == ".db3":
-            raise RecordingError(path, "rosbag2 sqlite3 storage is not supported yet; convert it with `ros2 bag convert` to MCAP")
-        return path
-    metadata = path / "metadata.yaml"
-    if metadata.exists():
-        try:
-            info = YAML(typ="safe").load(metadata.read_text())["rosbag2_bagfile_information"]
-        except (YAMLError, KeyError, TypeError) as exc:
-            raise RecordingError(metadata, f"not a rosbag2 metadata file: {exc}") from None
-        storage = info.get("storage_identifier", "")
-        if storage == "sqlite3":
-            raise RecordingError(path, "rosbag2 sqlite3 storage is not supported yet; convert it with `ros2 bag convert` to MCAP")
-        if storage != "mcap":
-            raise RecordingError(path, f"unknown rosbag2 storage {storage!r} (expected mcap)")
-        files = list(info.get("relative_file_paths") or [])
-        if info.get("compression_format"):
-            raise RecordingError(path, f"rosbag2 file compression {info['compression_format']!r} is not supported (MCAP chunk compression is)")
-        if len(files) != 1:
-            raise RecordingError(path, f"split bags ({len(files)} files) are not supported yet")
-        mcap = path / files[0]
-        if not mcap.exists():
-            raise RecordingError(path, f"metadata.yaml lists {files[0]}, which is missing")
-        return mcap
-    found = sorted(path.glob("*.mcap"))
-    if len(found) == 1:
-        return found[0]
-    raise RecordingError(path, "folder holds no metadata.yaml and not exactly one .mcap file")
+#: The data file behind a recording (named when only MCAP was read; any format now).
+resolve_mcap_path = resolve_source_path
 
 
 def content_fingerprint(path: Path) -> str:
@@ -102,13 +89,17 @@ def content_fingerprint(path: Path) -> str:
 
 
 class Recording:
-    """A recording's topics, chosen roles and streams. Create with :func:`open_recording`."""
+    """A recording's topics, chosen roles and streams. Create with :func:`open_recording`.
+
+    ``source_path`` is the data file (.mcap, .bag or .db3); ``mcap_path`` is the same path,
+    kept under its old name for callers written when every recording was MCAP.
+    """
 
     def __init__(self, path: str | Path, config: RecordingConfig | None = None) -> None:
         self.path = Path(path)
         self.config = config or RecordingConfig()
-        self.mcap_path = resolve_mcap_path(self.path)
-        self.index = McapIndex(self.mcap_path)
+        self.source_path = resolve_source_path(self.path)
+        self.index: MessageSource = open_source(self.source_path)
         self._by_topic: dict[str, ChannelInfo] = {}
         for ch in self.index.channels.values():
             self._by_topic.setdefault(ch.topic, ch)
@@ -126,8 +117,35 @@ class Recording:
         self.index.close()
 
     @property
+    def mcap_path(self) -> Path:
+        return self.source_path
+
+    @property
+    def format_name(self) -> str:
+        """The file format, e.g. "MCAP", "ROS 1 bag", "rosbag2 sqlite3"."""
+        return self.index.format_name
+
+    @property
     def warnings(self) -> list[str]:
-        return self.index.warnings
+        """What the replay should know (the profile's notes, colour and depth apart in time) and what
+        could not be read and was skipped."""
+        notes = [*self.profile.notes, *self._pairing_notes]
+        return [f"{self.source_path}: {note}" for note in notes] + self.index.warnings
+
+    @cached_property
+    def _pairing_notes(self) -> list[str]:
+        """A note when colour and depth (by log time, from the index alone) never come within the pair tolerance."""
+        color, depth = self._channel("color"), self._channel("depth")
+        if color is None or depth is None:
+            return []
+        a, b = (self.index.channel_index(c.channel_id).log_time_ns for c in (color, depth))
+        if not len(a) or not len(b):
+            return []
+        gap_ns = max(int(a[0]) - int(b[-1]), int(b[0]) - int(a[-1]), 0)
+        if gap_ns <= self.config.pair_tolerance_ns:
+            return []
+        return [f"colour and depth were recorded {gap_ns / 1e6:.0f} ms apart and never overlap: no RGB-D pair lies within "
+                f"the pair tolerance of {self.config.pair_tolerance_s * 1000:.0f} ms ([recording] pair_tolerance_s)"]
 
     @property
     def start_ns(self) -> int:
@@ -143,7 +161,7 @@ class Recording:
 
     @cached_property
     def fingerprint(self) -> str:
-        return content_fingerprint(self.mcap_path)
+        return content_fingerprint(self.source_path)
 
     def topics(self) -> list[TopicInfo]:
         """Every topic with its type, message count and time span (from the index, no decoding)."""
@@ -174,13 +192,23 @@ class Recording:
         return channel
 
     @cached_property
-    def _stamps(self) -> dict[int, np.ndarray]:
-        channels = [c for c in (self._channel(r) for r in ("color", "depth", "camera_info", "joint_states", "joy")) if c]
-        return read_stamps(self.index, channels, self.config.time_source == "header")
+    def _stamps(self) -> dict[int, StreamTimes]:
+        channels = {c.channel_id: c for c in (self._channel(r) for r in _STAMPED_ROLES) if c}  # a topic may play two roles
+        return read_stamps(self.index, list(channels.values()), self.config.time_source == "header")
+
+    def _stream(self, role: str) -> MessageStream:
+        channel = self._require(role)
+        times = self._stamps[channel.channel_id]
+        return MessageStream(self.index, channel, times.times_ns, times.positions)
+
+    def _log_time_stream(self, channel: ChannelInfo) -> MessageStream:
+        return MessageStream(self.index, channel, self.index.channel_index(channel.channel_id).log_time_ns)
 
     def _image_stream(self, role: str) -> ImageStream:
         channel = self._require(role)
-        return ImageStream(self.index, channel, self._stamps[channel.channel_id], role, self.config.frame_cache_size)
+        times = self._stamps[channel.channel_id]
+        return ImageStream(self.index, channel, times.times_ns, role, self.config.frame_cache_size,
+                           times.positions, self.depth_unit_m)
 
     @cached_property
     def color(self) -> ImageStream:
@@ -191,27 +219,65 @@ class Recording:
         return self._image_stream("depth")
 
     @cached_property
+    def depth_unit_m(self) -> float:
+        """Metres per step of 16-bit depth: the recording's own (RealSense Depth Units), else millimetres."""
+        topic = self.profile.depth_unit_topic
+        if topic is None:
+            return DEFAULT_DEPTH_UNIT_M
+        _, values = self._log_time_stream(self._by_topic[topic]).readable()
+        unit = float(str(np.float32(values[-1].data))) if values else 0.0
+        if not 1e-6 <= unit <= 1.0:
+            self.index.warn(f"{topic} gives no plausible depth unit ({unit}): 16-bit depth is read as millimetres")
+            return DEFAULT_DEPTH_UNIT_M
+        return unit
+
+    @cached_property
     def intrinsics(self) -> CameraIntrinsics:
-        """Intrinsics from the first camera info message."""
-        channel = self._require("camera_info")
-        stream = MessageStream(self.index, channel, self._stamps[channel.channel_id])
+        """Intrinsics from the first camera info message with a calibration."""
+        stream = self._stream("camera_info")
         if len(stream) == 0:
-            raise RecordingError(self.path, f"camera info topic {channel.topic} has no messages")
-        return camera_intrinsics(stream.message(0))
+            raise RecordingError(self.path, f"camera info topic {stream.topic} has no messages")
+        problem = "no message is readable"
+        for i in range(len(stream)):
+            try:
+                return camera_intrinsics(stream.message(i))
+            except (RecordingError, ValueError) as exc:
+                problem = str(exc)
+        raise RecordingError(self.path, f"camera info topic {stream.topic} gives no intrinsics: {problem}")
+
+    def _series(self, stream: MessageStream, build: Callable[[np.ndarray, list[Any]], T]) -> T:
+        """``build`` applied to the readable messages of ``stream``; RecordingError when they lack the
+        fields it reads (a FrankaState definition of another franka_ros version, a corrupt one)."""
+        times, msgs = stream.readable()
+        try:
+            return build(times, msgs)
+        except (AttributeError, TypeError, ValueError, IndexError) as exc:
+            raise RecordingError(self.path, f"{stream.topic} ({stream.type_name}) lacks what the replay reads: {exc}") from None
 
     @cached_property
     def joint_states(self) -> JointStateSeries:
-        channel = self._require("joint_states")
-        stream = MessageStream(self.index, channel, self._stamps[channel.channel_id])
-        if len(stream) == 0:
-            raise RecordingError(self.path, f"joint state topic {channel.topic} has no messages")
-        return JointStateSeries.from_messages(stream.times_ns, stream.all_messages())
+        """Joint positions over time (from JointState, or the q of franka_msgs/FrankaState)."""
+        stream = self._stream("joint_states")
+        franka = stream.type_name == messages.FRANKA_STATE
+        series = self._series(stream, JointStateSeries.from_franka_states if franka else JointStateSeries.from_messages)
+        if len(series) == 0:
+            raise RecordingError(self.path, f"joint state topic {stream.topic} has no readable messages")
+        return series
+
+    @cached_property
+    def end_effector(self) -> PoseSeries:
+        """``T_base_ee`` over time from franka_msgs/FrankaState (O_T_EE) or geometry_msgs/PoseStamped, without FK."""
+        stream = self._stream("end_effector")
+        series, dropped = self._series(stream, lambda times, msgs: PoseSeries.from_messages(times, msgs, stream.type_name))
+        if dropped:
+            self.index.warn(f"{dropped} poses of {stream.topic} are not rigid transforms and were skipped")
+        if len(series) == 0:
+            raise RecordingError(self.path, f"end-effector topic {stream.topic} has no usable poses")
+        return series
 
     @cached_property
     def joy(self) -> JoySeries:
-        channel = self._require("joy")
-        stream = MessageStream(self.index, channel, self._stamps[channel.channel_id])
-        return JoySeries.from_messages(stream.times_ns, stream.all_messages())
+        return JoySeries.from_messages(*self._stream("joy").readable())
 
     @cached_property
     def tf(self) -> TfBuffer:
@@ -222,18 +288,18 @@ class Recording:
             if channel is None:
                 groups.append([])
                 continue
-            stream = MessageStream(self.index, channel, self.index.channel_index(channel.channel_id).log_time_ns)
-            groups.append(transforms_of(stream.all_messages(), stream.times_ns))
+            times, msgs = self._log_time_stream(channel).readable()
+            groups.append(transforms_of(msgs, times))
         return TfBuffer(dynamic=groups[0], static=groups[1])
 
     @cached_property
     def robot_description(self) -> str | None:
-        """The URDF text of the last /robot_description message, if the recording has one."""
+        """The URDF text of the last readable /robot_description message, if the recording has one."""
         channel = self._channel("robot_description")
         if channel is None:
             return None
-        stream = MessageStream(self.index, channel, self.index.channel_index(channel.channel_id).log_time_ns)
-        return stream.message(len(stream) - 1).data if len(stream) else None
+        _, msgs = self._log_time_stream(channel).readable()
+        return msgs[-1].data if msgs else None
 
     def trigger_times_ns(self) -> np.ndarray:
         """Times of the trigger button presses (empty without a Joy topic)."""
@@ -247,9 +313,14 @@ class Recording:
         """The colour frame nearest ``t_ns`` with the depth frame nearest it, within the pair tolerance."""
         i = self.color.nearest(t_ns)
         t_color = int(self.color.times_ns[i])
-        j = nearest_index(self.depth.times_ns, t_color) if len(self.depth) else -1
-        if j < 0 or abs(int(self.depth.times_ns[j]) - t_color) > self.config.pair_tolerance_ns:
-            raise RecordingError(self.path, f"no depth frame within {self.config.pair_tolerance_s * 1000:.0f} ms of the colour frame at {t_color} ns")
+        if len(self.depth) == 0:
+            raise RecordingError(self.path, f"depth topic {self.depth.topic} has no readable frames")
+        j = nearest_index(self.depth.times_ns, t_color)
+        gap_ns = abs(int(self.depth.times_ns[j]) - t_color)
+        if gap_ns > self.config.pair_tolerance_ns:
+            raise RecordingError(self.path, f"no depth frame within {self.config.pair_tolerance_s * 1000:.0f} ms of the colour "
+                                 f"frame at {t_color} ns (the nearest is {gap_ns / 1e6:.0f} ms away; [recording] "
+                                 "pair_tolerance_s sets the limit)")
         color = self.color.frame(i)
         depth = self.depth.frame(j)
         assert isinstance(color, ColorImage) and isinstance(depth, DepthImage)
@@ -260,19 +331,5 @@ class Recording:
 
 
 def open_recording(path: str | Path, config: RecordingConfig | None = None) -> Recording:
-    """Open a rosbag2 folder or a bare .mcap for replay (reads only the summary)."""
+    """Open a recording (rosbag2 folder, .mcap, ROS 1 .bag, .db3) for replay (reads only its index)."""
     return Recording(path, config)
-
-
-def find_recordings(folder: str | Path) -> list[Path]:
-    """Recordings under ``folder``: rosbag2 folders (with metadata.yaml) and bare .mcap files, sorted."""
-    folder = Path(folder)
-    bags = sorted(p.parent for p in folder.rglob("metadata.yaml"))
-    loose = sorted(p for p in folder.rglob("*.mcap") if not any(b in p.parents for b in bags))
-    return sorted(bags + loose)
-
-
-def is_recording(path: str | Path) -> bool:
-    """True when ``path`` itself is one recording (a file, or a rosbag2 folder with metadata.yaml)."""
-    path = Path(path)
-    return path.is_file() or (path / "metadata.yaml").exists()

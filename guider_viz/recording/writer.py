@@ -75,27 +75,37 @@ class RecordingWriter:
 
     # -- generic ----------------------------------------------------------------
     def write(self, topic: str, type_name: str, message: Any, log_time_ns: int) -> None:
-        """Serialize and write one message on ``topic``."""
+        """Serialize and write one message of a built-in type on ``topic``."""
+        self.write_serialized(topic, type_name, messages.serialize(message, type_name), log_time_ns)
+
+    def declare_topic(self, topic: str, type_name: str, schema: str | None = None) -> None:
+        """Register ``topic`` (also when no message follows); ``schema`` is the type's ``ros2msg`` text,
+        needed for types that are not built in."""
         stats = self._topics.get(topic)
-        if stats is None:
-            schema_id = self._schemas.get(type_name)
-            if schema_id is None:
-                schema_id = self._writer.register_schema(
-                    name=type_name, encoding="ros2msg", data=messages.schema_text(type_name).encode()
-                )
-                self._schemas[type_name] = schema_id
-            qos = _QOS_LATCHED if topic == "/tf_static" else _QOS_VOLATILE
-            channel_id = self._writer.register_channel(
-                topic=topic, message_encoding="cdr", schema_id=schema_id, metadata={"offered_qos_profiles": qos}
-            )
-            stats = self._topics[topic] = _TopicStats(type_name, channel_id, qos)
-        elif stats.type_name != type_name:
-            raise ValueError(f"topic {topic} already carries {stats.type_name}, not {type_name}")
+        if stats is not None:
+            if stats.type_name != type_name:
+                raise ValueError(f"topic {topic} already carries {stats.type_name}, not {type_name}")
+            return
+        schema_id = self._schemas.get(type_name)
+        if schema_id is None:
+            text = schema if schema is not None else messages.schema_text(type_name)
+            schema_id = self._writer.register_schema(name=type_name, encoding="ros2msg", data=text.encode())
+            self._schemas[type_name] = schema_id
+        qos = _QOS_LATCHED if topic == "/tf_static" else _QOS_VOLATILE
+        channel_id = self._writer.register_channel(
+            topic=topic, message_encoding="cdr", schema_id=schema_id, metadata={"offered_qos_profiles": qos}
+        )
+        self._topics[topic] = _TopicStats(type_name, channel_id, qos)
+
+    def write_serialized(self, topic: str, type_name: str, data: bytes, log_time_ns: int, schema: str | None = None) -> None:
+        """Write one CDR-serialized message on ``topic`` (declared on first use, see :meth:`declare_topic`)."""
+        self.declare_topic(topic, type_name, schema)
+        stats = self._topics[topic]
         self._writer.add_message(
             channel_id=stats.channel_id,
             log_time=int(log_time_ns),
             publish_time=int(log_time_ns),
-            data=messages.serialize(message, type_name),
+            data=data,
             sequence=stats.count,
         )
         stats.count += 1

@@ -1,0 +1,182 @@
+"""Fuzz benchmark: thousands of truncated and bit-flipped recordings, read in full under a time limit.
+
+The samples are a small MCAP of many chunks and ROS 1 bags (uncompressed and
+lz4) with every role; each case cuts one at a seeded byte or flips a seeded
+bit (a third of them in the first and last 4 KiB), then opens it and reads
+all of it. Prints the outcome counts (clean error / partial load / full load)
+per sample and overall, and cases per second; exits 1 on any traceback or hang.
+
+    python benchmarks/bench_fuzz.py [--cases 5000] [--seed 0] [--time-limit 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import faulthandler
+import signal
+import tempfile
+import time
+import traceback
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag1 import Writer as Bag1Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from guider_viz.recording import RecordingWriter
+from guider_viz.recording.check import read_everything
+from guider_viz.types import CameraIntrinsics, StampedTransform
+
+INTRINSICS = CameraIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)
+T0 = 1_700_000_000_000_000_000
+EDGE_BYTES = 4096
+
+
+class Hang(BaseException):
+    """Raised by the watchdog; a BaseException so that no handler in the library swallows it."""
+
+
+def write_sample_mcap(path: Path, n: int = 4) -> None:
+    """Colour, depth, camera info, joint states, Joy and TF in 4 KiB chunks."""
+    rng = np.random.default_rng(0)
+    with RecordingWriter(path, chunk_size=4096) as w:
+        for i in range(n):
+            t = T0 + i * 100_000_000
+            w.write_color("/camera/camera/color/image_raw", t, "cam", rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+            w.write_depth("/camera/camera/aligned_depth_to_color/image_raw", t, "cam", 0.3 + rng.random((48, 64)).astype(np.float32))
+            w.write_camera_info("/camera/camera/color/camera_info", t, "cam", INTRINSICS)
+            w.write_joint_state("/joint_states", t, ["j1", "j2"], [0.1 * i, -0.2 * i])
+            w.write_joy("/joy", t, [0.0], [int(i == 2)])
+            w.write_transforms("/tf", t, [StampedTransform(t, "base", "hand", np.eye(4))])
+        w.write_string("/robot_description", T0, "<robot name='r'/>")
+
+
+def write_sample_bag(path: Path, compression: str, n: int = 4) -> None:
+    """A ROS 1 bag (8 KB chunks) with colour, depth, camera info, joint states and /tf."""
+    store = get_typestore(Stores.ROS1_NOETIC)
+    store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+    types = store.types
+    rng = np.random.default_rng(0)
+
+    def header(t: int, frame: str):
+        return types["std_msgs/msg/Header"](seq=0, stamp=types["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9), frame_id=frame)
+
+    bag = Bag1Writer(path)
+    bag.chunk_threshold = 8_000
+    if compression != "none":
+        bag.set_compression(Bag1Writer.CompressionFormat[compression.upper()])
+    with bag:
+        topics = {
+            "/camera/color/image_raw": "sensor_msgs/msg/Image",
+            "/camera/aligned_depth_to_color/image_raw": "sensor_msgs/msg/Image",
+            "/camera/color/camera_info": "sensor_msgs/msg/CameraInfo",
+            "/joint_states": "sensor_msgs/msg/JointState",
+            "/tf": "tf2_msgs/msg/TFMessage",
+        }
+        conns = {topic: bag.add_connection(topic, type_name, typestore=store) for topic, type_name in topics.items()}
+        for i in range(n):
+            t = T0 + i * 100_000_000
+            rgb = rng.integers(0, 255, 48 * 64 * 3, dtype=np.uint8)
+            depth = rng.integers(300, 900, 48 * 64, dtype=np.uint16).view(np.uint8)
+            msgs = {
+                "/camera/color/image_raw": types["sensor_msgs/msg/Image"](
+                    header=header(t, "cam"), height=48, width=64, encoding="rgb8", is_bigendian=0, step=192, data=rgb),
+                "/camera/aligned_depth_to_color/image_raw": types["sensor_msgs/msg/Image"](
+                    header=header(t, "cam"), height=48, width=64, encoding="16UC1", is_bigendian=0, step=128, data=depth),
+                "/camera/color/camera_info": types["sensor_msgs/msg/CameraInfo"](
+                    header=header(t, "cam"), height=48, width=64, distortion_model="plumb_bob", D=np.zeros(5),
+                    K=INTRINSICS.K.reshape(-1), R=np.eye(3).reshape(-1), P=np.zeros(12), binning_x=0, binning_y=0,
+                    roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)),
+                "/joint_states": types["sensor_msgs/msg/JointState"](
+                    header=header(t, ""), name=["j1", "j2"], position=np.array([0.1 * i, 0.2]), velocity=np.zeros(0), effort=np.zeros(0)),
+                "/tf": types["tf2_msgs/msg/TFMessage"](transforms=[types["geometry_msgs/msg/TransformStamped"](
+                    header=header(t, "base"), child_frame_id="hand", transform=types["geometry_msgs/msg/Transform"](
+                        translation=types["geometry_msgs/msg/Vector3"](x=0.1 * i, y=0.0, z=0.5),
+                        rotation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))]),
+            }
+            for topic, msg in msgs.items():
+                bag.write(conns[topic], t, store.serialize_ros1(msg, topics[topic]))
+
+
+def mutations(data: bytes, seed: int, count: int) -> Iterator[tuple[str, bytes]]:
+    """Seeded truncations and single-bit flips of ``data``, alternating."""
+    rng = np.random.default_rng(seed)
+    size = len(data)
+    for k in range(count):
+        if k % 2 == 0:
+            cut = int(rng.integers(0, size))
+            yield f"cut at byte {cut}", data[:cut]
+            continue
+        region = k % 6
+        if region == 1:
+            pos = int(rng.integers(0, min(EDGE_BYTES, size)))
+        elif region == 3:
+            pos = int(rng.integers(max(0, size - EDGE_BYTES), size))
+        else:
+            pos = int(rng.integers(0, size))
+        bit = int(rng.integers(0, 8))
+        flipped = bytearray(data)
+        flipped[pos] ^= 1 << bit
+        yield f"bit {bit} of byte {pos} flipped", bytes(flipped)
+
+
+def run_case(path: Path, time_limit_s: float) -> str:
+    """The outcome of reading all of ``path``; Hang past the time limit (a C-level hang aborts the run)."""
+
+    def on_alarm(signum: int, frame: object) -> None:
+        raise Hang(f"no result after {time_limit_s} s")
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, time_limit_s)
+    faulthandler.dump_traceback_later(time_limit_s * 6, exit=True)
+    try:
+        return read_everything(path).outcome
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        faulthandler.cancel_dump_traceback_later()
+        signal.signal(signal.SIGALRM, previous)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cases", type=int, default=5000, help="cases in all, shared among the samples")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--time-limit", type=float, default=10.0, help="seconds per case before it counts as a hang")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        write_sample_mcap(folder / "many_chunks.mcap")
+        write_sample_bag(folder / "plain.bag", "none")
+        write_sample_bag(folder / "lz4.bag", "lz4")
+        samples = ["many_chunks.mcap", "plain.bag", "lz4.bag"]
+        total: Counter[str] = Counter()
+        failures: list[str] = []
+        start = time.perf_counter()
+        for k, name in enumerate(samples):
+            data = (folder / name).read_bytes()
+            path = folder / f"case_{name}"
+            counts: Counter[str] = Counter()
+            per_sample = args.cases // len(samples) + (k < args.cases % len(samples))
+            for what, mutated in mutations(data, args.seed + k, per_sample):
+                path.write_bytes(mutated)
+                try:
+                    counts[run_case(path, args.time_limit)] += 1
+                except Hang as exc:
+                    failures.append(f"{name}, {what}: hang ({exc})")
+                except Exception:  # noqa: BLE001 - the point: anything but a GuiderVizError is a failure
+                    failures.append(f"{name}, {what}:\n{traceback.format_exc()}")
+            total.update(counts)
+            print(f"{name:<18} {len(data):>7} bytes  {per_sample:>5} cases  {dict(sorted(counts.items()))}")
+        elapsed = time.perf_counter() - start
+    cases = sum(total.values()) + len(failures)
+    print(f"all                              {cases:>5} cases  {dict(sorted(total.items()))}")
+    print(f"{cases / elapsed:.0f} cases/s ({elapsed:.1f} s); {len(failures)} tracebacks or hangs")
+    for failure in failures[:5]:
+        print(failure)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

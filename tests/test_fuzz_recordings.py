@@ -1,0 +1,106 @@
+"""Fuzzing: truncated and bit-flipped recordings end in a clean error or a (partial) load, never a traceback or a hang.
+
+Each case cuts a small sample recording (an MCAP of many chunks, ROS 1 bags
+uncompressed and lz4) at a seeded byte, or flips a seeded bit (a third of
+them in the first and last 4 KiB, where headers, summaries and indexes live),
+then opens it and reads all of it under a time limit.
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import signal
+import traceback
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from guider_viz.recording.check import ERROR, FULL, PARTIAL, read_everything
+
+from conftest import write_small_recording
+from test_import import write_ros1_bag
+
+CASES_PER_SAMPLE = 120
+TIME_LIMIT_S = 10
+EDGE_BYTES = 4096
+
+
+class _Hang(BaseException):
+    """Raised by the watchdog; a BaseException so that no handler in the library swallows it."""
+
+
+def mutations(data: bytes, seed: int, count: int) -> Iterator[tuple[str, bytes]]:
+    """Seeded truncations and single-bit flips of ``data``, alternating."""
+    rng = np.random.default_rng(seed)
+    size = len(data)
+    for k in range(count):
+        if k % 2 == 0:
+            cut = int(rng.integers(0, size))
+            yield f"cut at byte {cut}", data[:cut]
+            continue
+        region = k % 6
+        if region == 1:
+            pos = int(rng.integers(0, min(EDGE_BYTES, size)))
+        elif region == 3:
+            pos = int(rng.integers(max(0, size - EDGE_BYTES), size))
+        else:
+            pos = int(rng.integers(0, size))
+        bit = int(rng.integers(0, 8))
+        flipped = bytearray(data)
+        flipped[pos] ^= 1 << bit
+        yield f"bit {bit} of byte {pos} flipped", bytes(flipped)
+
+
+def run_case(path: Path, time_limit_s: float = TIME_LIMIT_S) -> str:
+    """The outcome of reading all of ``path``; _Hang past the time limit (a C-level hang aborts the run)."""
+
+    def on_alarm(signum: int, frame: object) -> None:
+        raise _Hang(f"no result after {time_limit_s} s")
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, time_limit_s)
+    faulthandler.dump_traceback_later(time_limit_s * 6, exit=True)
+    try:
+        return read_everything(path).outcome
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        faulthandler.cancel_dump_traceback_later()
+        signal.signal(signal.SIGALRM, previous)
+
+
+@pytest.fixture(scope="module")
+def samples(tmp_path_factory) -> list[tuple[str, bytes]]:
+    folder = tmp_path_factory.mktemp("fuzz_samples")
+    write_small_recording(folder / "many_chunks.mcap", n=4, chunk_size=4096)
+    write_ros1_bag(folder / "plain.bag", n=4, chunk_threshold=8_000)
+    write_ros1_bag(folder / "lz4.bag", n=4, compression="lz4", chunk_threshold=8_000)
+    return [(name, (folder / name).read_bytes()) for name in ("many_chunks.mcap", "plain.bag", "lz4.bag")]
+
+
+def test_samples_load_fully(samples, tmp_path):
+    for name, data in samples:
+        (tmp_path / name).write_bytes(data)
+        assert read_everything(tmp_path / name).outcome == FULL, name
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # overflow and invalid-value warnings count as failures too
+def test_fuzzed_recordings_fail_well(samples, tmp_path):
+    counts: Counter[str] = Counter()
+    failures = []
+    for seed, (name, data) in enumerate(samples):
+        path = tmp_path / name
+        for what, mutated in mutations(data, seed, CASES_PER_SAMPLE):
+            path.write_bytes(mutated)
+            try:
+                counts[run_case(path)] += 1
+            except _Hang as exc:
+                failures.append(f"{name}, {what}: hang ({exc})")
+            except Exception:  # noqa: BLE001 - the point: anything but a GuiderVizError is a failure
+                failures.append(f"{name}, {what}:\n{traceback.format_exc()}")
+    print(f"fuzz outcomes: {dict(counts)}")
+    assert not failures, f"{len(failures)} cases failed badly; first:\n{failures[0]}"
+    assert sum(counts.values()) >= 300
+    assert counts[ERROR] and counts[PARTIAL] and counts[FULL]
