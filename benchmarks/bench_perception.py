@@ -1,0 +1,108 @@
+"""Static-pipeline benchmark: per-stage median over the 20 sample trigger frames (640x480), beside Table I.
+
+Ratios are ours / the paper's median (their hardware and neural models; ours: the default
+weight-free backends on this machine). Also prints the target's initial-probability rank
+distribution in both modes (ownership as in the tests: most of a candidate's points inside the
+target's ground-truth box grown by 1 cm). Never asserts on time.
+
+    python benchmarks/bench_perception.py [--repeats 3] [--threads N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the ground-truth helpers the tests use
+
+from guider_viz.perception import STAGE_NAMES, PerceptionMode, Pipeline  # noqa: E402
+from guider_viz.sim.sample import generate_sample_data  # noqa: E402
+from test_perception_truth import load_steps, sample_config, target_rank  # noqa: E402
+
+#: Table I of the paper: stage -> (mean, median) seconds.
+PAPER = {
+    "2D->3D point cloud reconstruction": (0.671, 0.745),
+    "RANSAC plane fitting": (0.421, 0.354),
+    "HDBSCAN clustering": (0.863, 0.813),
+    "U2-Net saliency detection": (0.370, 0.404),
+    "FastSAM filtering": (2.007, 1.894),
+    "saliency probability fusion": (0.002839, 0.002732),
+    "gripper bounding box check": (0.001788, 0.001727),
+    "morphological graspability": (0.193, 0.199),
+    "advanced graspability": (0.292, 0.218),
+    "refined saliency combination": (0.010, 0.009766),
+    "probability rescaling": (0.025, 0.022),
+}
+PAPER_TOTAL = (4.857, 4.474)
+TARGET_TOTAL_S = 0.5
+
+
+def _limit_threads(n: int) -> None:
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    cv2.setNumThreads(n)
+    threadpool_limits(n)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="runs of every frame (the median is over all of them)")
+    parser.add_argument("--threads", type=int, default=0, help="limit OpenCV and BLAS threads (0: leave the defaults)")
+    args = parser.parse_args()
+    if args.threads:
+        _limit_threads(args.threads)
+    sample_dir = ROOT / "sample_data" / "generated"
+    generate_sample_data(ROOT / "sample_data" / "trials.toml", sample_dir)
+    steps = load_steps(sample_dir)
+    config = sample_config()
+    pipelines = {name: Pipeline(config.for_scenario(name)) for name in config.scenarios}
+    default = Pipeline(config)
+    default.run(steps[0].inp)  # warm-up: imports, caches
+
+    per_stage: dict[str, list[float]] = {name: [] for name in STAGE_NAMES}
+    totals: list[float] = []
+    ranks: dict[PerceptionMode, list[int | None]] = {m: [] for m in PerceptionMode}
+    counts: dict[PerceptionMode, list[int]] = {m: [] for m in PerceptionMode}
+    wall = time.perf_counter()
+    for step in steps:
+        pipeline = pipelines.get(step.scenario, default)
+        for mode in PerceptionMode:
+            for _ in range(args.repeats if mode is PerceptionMode.GRASP else 1):
+                result = pipeline.run(step.inp, mode)
+                if mode is PerceptionMode.GRASP:
+                    for t in result.timings:
+                        per_stage[t.name].append(t.seconds)
+                    totals.append(result.total_seconds)
+            ranks[mode].append(target_rank(result.candidates, step.present, step.step.target_name))
+            counts[mode].append(len(result.candidates))
+    wall = time.perf_counter() - wall
+
+    h, w = steps[0].inp.shape
+    print(f"F_static, default backends, Grasping Mode: {len(steps)} sample trigger frames ({w}x{h}), "
+          f"{args.repeats} runs each ({wall:.1f} s in all)")
+    print(f"{'stage':<36} {'ours median s':>14} {'paper mean/median s':>20} {'ours/paper':>11}")
+    for name in STAGE_NAMES:
+        ours = statistics.median(per_stage[name])
+        mean, median = PAPER[name]
+        print(f"{name:<36} {ours:>14.4f} {mean:>10.6g} / {median:<8.6g} {ours / median:>10.3f}")
+    total = statistics.median(totals)
+    print(f"{'total (median of per-frame totals)':<36} {total:>14.4f} {PAPER_TOTAL[0]:>10.3f} / {PAPER_TOTAL[1]:<8.3f} "
+          f"{total / PAPER_TOTAL[1]:>10.3f}")
+    print(f"mean total {statistics.mean(totals):.4f} s; target {TARGET_TOTAL_S} s median: "
+          f"{'met' if total <= TARGET_TOTAL_S else 'NOT met'} ({total / TARGET_TOTAL_S:.0%} of it)")
+    print()
+    for mode in PerceptionMode:
+        found = [r for r in ranks[mode] if r is not None]
+        print(f"{mode.value:>6} mode: target within candidates {len(found)}/{len(steps)}; "
+              f"target rank distribution {dict(sorted(Counter(found).items()))}; "
+              f"candidates per step median {statistics.median(counts[mode]):g} (max {max(counts[mode])})")
+
+
+if __name__ == "__main__":
+    main()

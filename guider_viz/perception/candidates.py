@@ -1,0 +1,169 @@
+"""Stage 11: candidates o_k from the refined map, lifted to the robot base frame, with p_k(t0) summing to 1.
+
+Grasping Mode: the connected regions of P_grasp inside each object (the ``max_regions_per_object``
+most massive); Object Mode: each object's region of the graspability-weighted P. A region's
+mass is the integral of the map over the surface it covers (each pixel weighs its footprint
+(z/fx)(z/fy), so near regions do not outweigh far ones), or with ``area_exponent`` < 1 its mean
+times a smaller power of that surface; probabilities are the masses' shares.
+The anchor c_k is the grasp centre: in Grasping Mode the 3D point at the centre of the grasp
+rectangle nearest the region's mass centroid, in Object Mode the median of the object's points.
+The approach axis is the support plane's downward normal (a top grasp); the grasp width is the
+part width between the jaws (Object Mode without a feasible grasp: the object's short side).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from guider_viz.perception.config import CandidateConfig, PerceptionMode
+from guider_viz.perception.products import (
+    CandidateSet,
+    GraspRectangle,
+    PerceptionInput,
+    PipelineState,
+    need,
+)
+from guider_viz.types import Candidate, CandidateKind
+
+_ANCHOR_RADIUS_PX = 2
+
+
+@dataclass(frozen=True)
+class _Region:
+    object_id: int
+    mask: np.ndarray
+    mass: float
+
+
+def _pixel_area_m2(depth_m: np.ndarray, inp: PerceptionInput) -> np.ndarray:
+    return depth_m * depth_m / np.float32(inp.intrinsics.fx * inp.intrinsics.fy)
+
+
+def _regions(state: PipelineState, config: CandidateConfig) -> list[_Region]:
+    """The candidate regions with their probability mass, in object order."""
+    objects, refined = need(state.objects, "the object masks"), need(state.refined, "the refined map")
+    cloud = need(state.cloud, "the point cloud")
+    out: list[_Region] = []
+    for object_id in objects.object_ids:
+        box = objects.object_box(object_id)
+        support = (objects.labels[box] == object_id) & (refined.probability[box] > 0)
+        if state.mode is PerceptionMode.OBJECT:
+            pieces = [support] if support.any() else []
+        else:
+            count, labels = cv2.connectedComponents(support.astype(np.uint8), connectivity=8)
+            pieces = [labels == i for i in range(1, count)]
+        area, probability = _pixel_area_m2(cloud.depth_m[box], state.input), refined.probability[box]
+        regions = []
+        for piece in pieces:
+            surface = float(area[piece].sum())
+            if surface >= config.min_region_m2:
+                mean = float((probability[piece] * area[piece]).sum()) / surface
+                mask = np.zeros(cloud.kept.shape, bool)
+                mask[box] = piece
+                regions.append(_Region(object_id, mask, mean * surface ** config.area_exponent))
+        regions.sort(key=lambda r: -r.mass)
+        out.extend(regions[: config.max_regions_per_object] if state.mode is PerceptionMode.GRASP else regions)
+    return out
+
+
+def _to_base(inp: PerceptionInput, points: np.ndarray) -> np.ndarray:
+    T = inp.T_base_camera
+    return points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+
+
+def _anchor_rectangle(region: _Region, rectangles: list[GraspRectangle], weights: np.ndarray) -> GraspRectangle | None:
+    """The rectangle centred in the region nearest its mass centroid."""
+    h, w = region.mask.shape
+    inside = [r for r in rectangles if region.mask[min(h - 1, int(round(r.center_uv[1]))), min(w - 1, int(round(r.center_uv[0])))]]
+    if not inside:
+        return None
+    v, u = np.nonzero(region.mask)
+    m = weights[v, u]
+    centroid = (float((u * m).sum() / m.sum()), float((v * m).sum() / m.sum())) if m.sum() > 0 else (float(u.mean()), float(v.mean()))
+    return min(inside, key=lambda r: ((r.center_uv[0] - centroid[0]) ** 2 + (r.center_uv[1] - centroid[1]) ** 2, -r.score))
+
+
+def _point_near(points_camera: np.ndarray, mask: np.ndarray, uv: tuple[float, float]) -> np.ndarray | None:
+    """Median 3D point of the region pixels within a few pixels of ``uv``."""
+    u, v = int(round(uv[0])), int(round(uv[1]))
+    r = _ANCHOR_RADIUS_PX
+    window = (slice(max(0, v - r), v + r + 1), slice(max(0, u - r), u + r + 1))
+    p = points_camera[window][mask[window]]
+    p = p[~np.isnan(p[:, 0])]
+    return np.median(p, axis=0) if len(p) else None
+
+
+def _zero_reason(state: PipelineState) -> str:
+    cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
+    objects, advanced = need(state.objects, "the object masks"), need(state.advanced, "the grasp rectangles")
+    if cloud.count == 0:
+        return f"no valid depth within {cloud.max_range_m:g} m"
+    if plane.plane is None:
+        return "no support plane found (too few points on one plane)"
+    if not plane.clearance_mask.any():
+        return f"nothing above the support plane (clearance {plane.clearance_m:g} m)"
+    if objects.count == 0:
+        return "no object-like region above the support plane"
+    if state.mode is PerceptionMode.GRASP and not advanced.rectangles:
+        return "no region the gripper can grasp"
+    return "no candidate region large enough"
+
+
+def extract_candidates(state: PipelineState, config: CandidateConfig) -> CandidateSet:
+    """Stage 11: the candidate set of the frame."""
+    cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
+    refined, advanced = need(state.refined, "the refined map"), need(state.advanced, "the grasp rectangles")
+    checks = {c.object_id: c for c in need(state.gripper, "the gripper checks")}
+    regions = _regions(state, config)
+    total = sum(r.mass for r in regions)
+    regions = [r for r in regions if total > 0 and r.mass / total >= config.min_probability]
+    total = sum(r.mass for r in regions)
+    labels = np.zeros(cloud.kept.shape, np.int32)
+    if not regions or total <= 0 or plane.plane is None:
+        return CandidateSet((), labels, _zero_reason(state))
+    approach = state.input.T_base_camera[:3, :3] @ -plane.plane.normal
+    by_object: dict[int, list[GraspRectangle]] = {}
+    for r in advanced.rectangles:
+        by_object.setdefault(r.object_id, []).append(r)
+    order = sorted(range(len(regions)), key=lambda i: (-regions[i].mass, i))
+    candidates = []
+    for cid, i in enumerate(order, start=1):
+        region = regions[i]
+        points = cloud.points(region.mask)
+        rectangles = by_object.get(region.object_id, [])
+        anchor, width = np.median(points, axis=0), checks[region.object_id].width_m
+        if state.mode is PerceptionMode.GRASP:
+            best = _anchor_rectangle(region, rectangles, refined.probability)
+            near = _point_near(cloud.points_camera, region.mask, best.center_uv) if best else None
+            if best is not None and near is not None:
+                anchor, width = near, best.part_width_m
+        elif rectangles:
+            width = max(rectangles, key=lambda r: r.score).part_width_m
+        labels[region.mask] = cid
+        candidates.append(Candidate(
+            candidate_id=cid,
+            kind=CandidateKind.GRASP_REGION if state.mode is PerceptionMode.GRASP else CandidateKind.OBJECT,
+            object_id=region.object_id,
+            mask=region.mask,
+            points_base=_to_base(state.input, points),
+            anchor_base=_to_base(state.input, anchor[None, :])[0],
+            approach_base=approach / np.linalg.norm(approach),
+            grasp_width_m=float(width),
+            probability=region.mass / total,
+        ))
+    return CandidateSet(tuple(candidates), labels, None)
+
+
+class RescalingStage:
+    """Stage 11: probability rescaling (candidate extraction and p_k(t0))."""
+
+    name = "probability rescaling"
+
+    def __init__(self, config: CandidateConfig) -> None:
+        self.config = config
+
+    def run(self, state: PipelineState) -> PipelineState:
+        return replace(state, candidates=extract_candidates(state, self.config))

@@ -1,0 +1,267 @@
+"""Stages 1-3: back-projection with the workspace limit, the RANSAC support plane and HDBSCAN clusters.
+
+The support plane is searched the way a tabletop is found: RANSAC (open3d ``segment_plane``)
+extracts up to ``plane_candidates`` planes one after another from an even subsample; the
+largest is the dominant plane, and a plane parallel to it, nearer to the camera and holding
+a good share of its inliers replaces it (a desk seen above a larger floor). The plane is then
+refitted by least squares to all kept points within the RANSAC distance. Clearance is signed:
+M = delta >= tau on the camera's side of the plane (what lies under the support cannot rest on it),
+over the support's footprint: within a margin of the convex hull of the plane's inliers (a chair
+back beside a desk rises above the desk's plane but does not stand on the desk).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from functools import lru_cache
+
+import cv2
+import numpy as np
+import open3d as o3d
+from sklearn.cluster import HDBSCAN
+
+from guider_viz.perception.config import ClusterConfig, GeometryConfig
+from guider_viz.perception.products import Clusters, PipelineState, PlaneFit, PointCloud, SupportPlane, need
+from guider_viz.types import CameraIntrinsics
+
+_MAX_VOXEL_ROUNDS = 4
+_HULL_POINTS = 5000  # plane inliers used for the support's convex hull
+_FOOTPRINT_CELL_M = 0.01  # raster cell of the support footprint
+
+
+@lru_cache(maxsize=8)
+def _rays(intrinsics: CameraIntrinsics) -> np.ndarray:
+    """HxWx2 float32 ((u - cx) / fx, (v - cy) / fy), read-only."""
+    u = (np.arange(intrinsics.width, dtype=np.float32) - intrinsics.cx) / intrinsics.fx
+    v = (np.arange(intrinsics.height, dtype=np.float32) - intrinsics.cy) / intrinsics.fy
+    rays = np.empty((intrinsics.height, intrinsics.width, 2), np.float32)
+    rays[..., 0] = u[None, :]
+    rays[..., 1] = v[:, None]
+    rays.setflags(write=False)
+    return rays
+
+
+def reconstruct(depth_m: np.ndarray, intrinsics: CameraIntrinsics, max_range_m: float) -> PointCloud:
+    """X(u, v) = ((u - cx) D / fx, (v - cy) D / fy, D) for D > 0, kept where ||X|| <= max_range_m."""
+    rays = _rays(intrinsics)
+    points = np.empty(depth_m.shape + (3,), np.float32)
+    np.multiply(rays[..., 0], depth_m, out=points[..., 0])
+    np.multiply(rays[..., 1], depth_m, out=points[..., 1])
+    points[..., 2] = depth_m
+    r2 = np.einsum("hwc,hwc->hw", points, points)
+    kept = (depth_m > 0) & (r2 <= np.float32(max_range_m * max_range_m))
+    points[~kept] = np.nan
+    return PointCloud(points, kept, np.where(kept, depth_m, np.float32(0)), max_range_m)
+
+
+class ReconstructionStage:
+    """Stage 1: the kept point cloud P_kept."""
+
+    name = "2D->3D point cloud reconstruction"
+
+    def __init__(self, config: GeometryConfig) -> None:
+        self.config = config
+
+    def run(self, state: PipelineState) -> PipelineState:
+        inp = state.input
+        return replace(state, cloud=reconstruct(inp.depth_m, inp.intrinsics, self.config.max_range_m))
+
+
+def _oriented(model: np.ndarray) -> tuple[np.ndarray, float]:
+    """Unit normal and offset of a plane (a, b, c, d), flipped so the camera origin is on its positive side."""
+    n = np.asarray(model[:3], dtype=float)
+    scale = np.linalg.norm(n)
+    n, d = n / scale, float(model[3]) / scale
+    return (n, d) if d >= 0 else (-n, -d)
+
+
+def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float) -> list[tuple[np.ndarray, float, int]]:
+    """Planes (normal, offset, inliers in the sample) found one after another, largest first."""
+    planes: list[tuple[np.ndarray, float, int]] = []
+    remaining = sample.astype(np.float64)
+    min_inliers = max(3, int(math.ceil(config.plane_min_share * len(sample))))
+    for k in range(config.plane_candidates):
+        if len(remaining) < min_inliers:
+            break
+        if planes and len(remaining) < config.support_relative_share * planes[0][2]:
+            break
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
+        o3d.utility.random.seed(config.seed + k)
+        model, inliers = cloud.segment_plane(distance_m, 3, config.plane_iterations)
+        if len(inliers) < min_inliers:
+            break
+        n, d = _oriented(np.asarray(model))
+        planes.append((n, d, len(inliers)))
+        keep = np.ones(len(remaining), bool)
+        keep[np.asarray(inliers, dtype=np.int64)] = False
+        remaining = remaining[keep]
+    return planes
+
+
+def _choose_support(planes: list[tuple[np.ndarray, float, int]], config: GeometryConfig) -> tuple[np.ndarray, float]:
+    """The dominant plane, or the nearest parallel plane with enough of its inliers."""
+    n0, d0, count0 = planes[0]
+    best = (n0, d0)
+    for n, d, count in planes[1:]:
+        if float(n @ n0) >= config.parallel_cos and d < best[1] and count >= config.support_relative_share * count0:
+            best = (n, d)
+    return best
+
+
+def _refit(points: np.ndarray, n: np.ndarray, d: float, distance_m: float) -> tuple[np.ndarray, float]:
+    """Least-squares plane through the points within ``distance_m`` of (n, d), oriented like n."""
+    dist = points[:, 0] * n[0] + points[:, 1] * n[1] + points[:, 2] * n[2] + d
+    inliers = points[np.abs(dist) <= distance_m].astype(np.float64)
+    if len(inliers) < 3:
+        return n, d
+    centre = inliers.mean(axis=0)
+    centred = inliers - centre
+    _, vectors = np.linalg.eigh(centred.T @ centred)
+    normal = vectors[:, 0]
+    if normal @ n < 0:
+        normal = -normal
+    offset = -float(normal @ centre)
+    return (normal, offset) if offset >= 0 else (n, d)  # a refit through the camera's side keeps RANSAC's plane
+
+
+def _sample(cloud: PointCloud, mask: np.ndarray, count: int) -> np.ndarray:
+    """About ``count`` of the points under ``mask``, evenly spread in pixel order."""
+    index = np.flatnonzero(mask.ravel())
+    return cloud.points_camera.reshape(-1, 3)[index[:: max(1, len(index) // count)]]
+
+
+def fit_support_plane(cloud: PointCloud, config: GeometryConfig) -> PlaneFit:
+    """Stage 2: the support plane, delta(u, v) and the clearance mask M (all False without a plane).
+
+    RANSAC and the least-squares refit run on an even subsample of ``plane_sample_points``;
+    the inlier count and delta are then taken over every kept point.
+    """
+    shape = cloud.kept.shape
+    empty = PlaneFit(None, np.full(shape, np.nan, np.float32), np.zeros(shape, bool), np.zeros(shape, bool), config.clearance_m)
+    kept = cloud.count
+    if kept < config.min_points:
+        return empty
+    sample = _sample(cloud, cloud.kept, config.plane_sample_points)
+    distance_m = max(config.plane_distance_m, config.noise_sigmas * float(config.noise_std_m(np.median(sample[:, 2]))))
+    planes = _ransac_planes(sample, config, distance_m)
+    if not planes:
+        return empty
+    n, d = _refit(sample, *_choose_support(planes, config), distance_m)
+    delta = SupportPlane(n, d, 0, 0.0, distance_m).distance(cloud.points_camera).astype(np.float32)  # NaN where not kept
+    with np.errstate(invalid="ignore"):
+        floor = np.maximum(np.float32(config.clearance_m), np.float32(config.noise_sigmas) * config.noise_std_m(cloud.depth_m))
+        clearance = delta >= floor
+        inliers = np.abs(delta) <= np.float32(distance_m)
+    count = int(np.count_nonzero(inliers))
+    plane = SupportPlane(n.astype(np.float64), float(d), count, count / kept, distance_m)
+    if config.restrict_to_support:
+        clearance &= _over_support(cloud, plane, inliers, clearance, config.support_margin_m)
+    return PlaneFit(plane, delta, clearance, inliers, config.clearance_m)
+
+
+def _over_support(cloud: PointCloud, plane: SupportPlane, inliers: np.ndarray, candidates: np.ndarray, margin_m: float) -> np.ndarray:
+    """Which ``candidates`` pixels stand over the support: within ``margin_m`` of the convex hull of its
+    largest connected patch of inliers in the image (stray coplanar bits elsewhere do not widen it)."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(inliers.astype(np.uint8), connectivity=8)
+    if count < 2:
+        return np.zeros(candidates.shape, bool)
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    support = plane.in_plane(_sample(cloud, labels == largest, _HULL_POINTS))
+    hull = cv2.convexHull(support.astype(np.float32)).reshape(-1, 2)
+    low = hull.min(axis=0) - margin_m - _FOOTPRINT_CELL_M
+    size = np.ceil((hull.max(axis=0) + margin_m + _FOOTPRINT_CELL_M - low) / _FOOTPRINT_CELL_M).astype(int) + 1
+    grid = np.zeros((size[1], size[0]), np.uint8)
+    cv2.fillConvexPoly(grid, np.round((hull - low) / _FOOTPRINT_CELL_M).astype(np.int32), 1)
+    reach = 2 * int(math.ceil(margin_m / _FOOTPRINT_CELL_M)) + 1
+    grid = cv2.dilate(grid, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach)))
+    cells = np.floor((plane.in_plane(cloud.points_camera[candidates]) - low) / _FOOTPRINT_CELL_M).astype(np.int64)
+    cells = np.clip(cells, 0, [size[0] - 1, size[1] - 1])
+    out = np.zeros(candidates.shape, bool)
+    out[candidates] = grid[cells[:, 1], cells[:, 0]] > 0
+    return out
+
+
+class PlaneFittingStage:
+    """Stage 2: RANSAC support plane and plane-clearance mask M."""
+
+    name = "RANSAC plane fitting"
+
+    def __init__(self, config: GeometryConfig) -> None:
+        self.config = config
+
+    def run(self, state: PipelineState) -> PipelineState:
+        return replace(state, plane=fit_support_plane(need(state.cloud, "the point cloud"), self.config))
+
+
+def _pack(keys: np.ndarray, span: np.ndarray) -> np.ndarray:
+    return (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+
+
+def _voxelise(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Voxel centroids (V, 3), each point's voxel index and the voxels' integer grid keys (V, 3)."""
+    keys = np.floor(points / voxel_m).astype(np.int64)
+    keys -= keys.min(axis=0) - 1  # a free layer around the grid, for neighbour look-ups
+    span = keys.max(axis=0) + 2
+    unique, inverse, counts = np.unique(_pack(keys, span), return_inverse=True, return_counts=True)
+    centres = np.empty((len(counts), 3))
+    for axis in range(3):
+        centres[:, axis] = np.bincount(inverse, weights=points[:, axis], minlength=len(counts)) / counts
+    grid = np.column_stack([unique // (span[1] * span[2]), unique // span[2] % span[1], unique % span[2]])
+    return centres, inverse, grid
+
+
+def _touching(grid: np.ndarray, voxel_labels: np.ndarray) -> tuple[tuple[int, int], ...]:
+    """Pairs of clusters (a < b) with voxels that are 26-neighbours on the grid."""
+    span = grid.max(axis=0) + 2
+    packed = _pack(grid, span)  # sorted: np.unique returned the keys in order
+    pairs = set()
+    for offset in np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)])[14:]:
+        query = _pack(grid + offset, span)
+        index = np.minimum(np.searchsorted(packed, query), len(packed) - 1)
+        a, b = voxel_labels, voxel_labels[index]
+        hit = (packed[index] == query) & (a > 0) & (b > 0) & (a != b)
+        pairs.update(zip(np.minimum(a[hit], b[hit]).tolist(), np.maximum(a[hit], b[hit]).tolist()))
+    return tuple(sorted(pairs))
+
+
+def _hdbscan(centres: np.ndarray, config: ClusterConfig, single: bool) -> np.ndarray:
+    """HDBSCAN labels of the voxel centres, from 1 (0 = noise)."""
+    hdbscan = HDBSCAN(min_cluster_size=config.min_cluster_size, min_samples=config.min_samples,
+                      allow_single_cluster=single, copy=False)
+    return (hdbscan.fit_predict(centres) + 1).astype(np.int32)
+
+
+def cluster_off_plane(cloud: PointCloud, plane: PlaneFit, config: ClusterConfig) -> Clusters:
+    """Stage 3: HDBSCAN on the voxelised cloud of the cleared points; labels back on the pixels."""
+    labels = np.zeros(cloud.kept.shape, np.int32)
+    off = plane.clearance_mask & cloud.kept
+    points = cloud.points_camera[off]
+    voxel = config.voxel_m
+    if len(points) < config.min_cluster_size:
+        return Clusters(labels, 0, voxel, np.zeros((0, 3)), np.zeros(0, np.int32), ())
+    for _ in range(_MAX_VOXEL_ROUNDS):
+        centres, inverse, grid = _voxelise(points, voxel)
+        if len(centres) <= config.max_voxels:
+            break
+        voxel *= 1.05 * math.sqrt(len(centres) / config.max_voxels)  # surfaces: voxel count ~ 1 / edge^2
+    if len(centres) < config.min_cluster_size:
+        return Clusters(labels, 0, voxel, centres, np.zeros(len(centres), np.int32), ())
+    voxel_labels = _hdbscan(centres, config, single=False)
+    if voxel_labels.max() == 0:  # HDBSCAN never returns the whole data as one cluster unless told to
+        voxel_labels = _hdbscan(centres, config, single=True)
+    labels[off] = voxel_labels[inverse]
+    return Clusters(labels, int(voxel_labels.max()), voxel, centres, voxel_labels, _touching(grid, voxel_labels))
+
+
+class ClusteringStage:
+    """Stage 3: 3D object hypotheses by density clustering."""
+
+    name = "HDBSCAN clustering"
+
+    def __init__(self, config: ClusterConfig) -> None:
+        self.config = config
+
+    def run(self, state: PipelineState) -> PipelineState:
+        cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
+        return replace(state, clusters=cluster_off_plane(cloud, plane, self.config))

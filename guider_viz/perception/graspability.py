@@ -1,0 +1,360 @@
+"""Stages 7-9: can the Panda hand enclose an object, which parts can its fingers pinch, and where exactly.
+
+Scale: every structuring element and rectangle is sized from the pixel footprint of the
+part it looks at, pixels per metre = fx / z at the part's median depth.
+
+* Gripper bounding box check: the object's points projected on the support plane, their
+  minimum-area rectangle; the object is enclosable when its short side fits between the open
+  fingers with the margin.
+* Morphological graspability: a part of an enclosable object is pinchable everywhere; otherwise
+  the pinchable pixels are those a disc as wide as the usable opening cannot reach (mask minus its
+  opening: handles, rims, walls, thin ends). An opening with a disc of the minimum part width
+  removes slivers.
+* Advanced graspability: for each closing direction (``angles`` over 180 degrees) the part is
+  rotated so the fingers close along image rows. At a pinchable pixel the part's run along the
+  row is the span between the jaws: its width measured in 3D must fit the usable opening, and
+  each jaw's footprint (finger thickness beside the run, inside the image, with some depth)
+  must lie below the part's edge there by the pinch depth — depth consistency across the jaws.
+  The condition must hold over a finger-pad width of consecutive rows. A_rect is the union of
+  those runs; rectangles (opening x finger width) are kept on a spacing grid.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from guider_viz.perception.config import GripperConfig
+from guider_viz.perception.products import (
+    AdvancedGraspability,
+    Box,
+    GraspRectangle,
+    GripperCheck,
+    MorphGraspability,
+    ObjectMasks,
+    PipelineState,
+    PlaneFit,
+    PointCloud,
+    grow_box,
+    need,
+)
+
+_RECT_POINTS = 4000  # points used for an object's minimum-area rectangle
+_FAR_BAND_PX = 3  # width of the band dropped on the far side of an occlusion outline (sensor pixels)
+
+
+def check_gripper(cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, config: GripperConfig) -> tuple[GripperCheck, ...]:
+    """Stage 7: extents of each object on the plane and whether the open hand encloses it."""
+    if plane.plane is None:
+        return ()
+    checks = []
+    for object_id in objects.object_ids:
+        box = objects.object_box(object_id)
+        mask = (objects.labels[box] == object_id) & cloud.kept[box]
+        points = cloud.points_camera[box][mask]
+        if len(points) < 3:
+            checks.append(GripperCheck(object_id, 0.0, 0.0, 0.0, False))
+            continue
+        flat = plane.plane.in_plane(points[:: max(1, len(points) // _RECT_POINTS)]).astype(np.float32)
+        (_, _), (a, b), _ = cv2.minAreaRect(flat)
+        height = float(np.percentile(plane.distance_m[box][mask], 95))
+        width = float(min(a, b))
+        checks.append(GripperCheck(object_id, float(max(a, b)), width, height, width <= config.max_opening_m - config.opening_margin_m))
+    return tuple(checks)
+
+
+class GripperBoxStage:
+    """Stage 7: gripper bounding box check."""
+
+    name = "gripper bounding box check"
+
+    def __init__(self, config: GripperConfig) -> None:
+        self.config = config
+
+    def run(self, state: PipelineState) -> PipelineState:
+        cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
+        return replace(state, gripper=check_gripper(cloud, plane, need(state.objects, "the object masks"), self.config))
+
+
+def _disc(diameter_px: float) -> np.ndarray:
+    size = max(1, int(round(diameter_px)))
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+
+
+def _part_views(cloud: PointCloud, objects: ObjectMasks, fx: float, pad_m: float) -> Iterator[tuple[int, int, Box, float]]:
+    """Each part's index, object, box grown by ``pad_m`` (and the far band) and pixels per metre (fx / median z)."""
+    for j, (box, object_id) in enumerate(zip(objects.part_boxes, objects.part_objects)):
+        depth = cloud.depth_m[box][objects.parts[j][box] & cloud.kept[box]]
+        if len(depth) == 0:
+            continue
+        ppm = fx / float(np.median(depth))
+        yield j, int(object_id), grow_box(box, int(pad_m * ppm) + _FAR_BAND_PX + 2, cloud.kept.shape), ppm
+
+
+def _open(mask: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+
+
+@dataclass(frozen=True)
+class _Scale:
+    """A part's grasp geometry in working pixels (its ROI resampled to ``grasp_resolution_m``)."""
+
+    ppm: float  # working pixels per metre
+    zoom: float  # working pixels per image pixel (at most 1)
+    jaw_px: int  # finger thickness: the jaw footprint beside the run
+    pad_px: int  # finger pad width: consecutive rows that must all fit
+    spacing_px: int  # rectangle sampling grid
+
+    @classmethod
+    def of(cls, image_ppm: float, config: GripperConfig) -> _Scale:
+        zoom = min(1.0, 1.0 / (config.grasp_resolution_m * image_ppm))
+        ppm = image_ppm * zoom
+        return cls(ppm, zoom, max(1, round(config.finger_thickness_m * ppm)), max(1, round(config.finger_width_m * ppm)),
+                   max(1, round(config.rectangle_spacing_m * ppm)))
+
+
+def _close(mask: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+
+
+def _surface(part: np.ndarray, depth: np.ndarray, ppm: float, config: GripperConfig) -> np.ndarray:
+    """The part split into depth-continuous surfaces, with small holes closed.
+
+    A pixel within a few pixels of a much nearer one (the far side of an occlusion outline, as
+    behind a handle over a bag) is dropped, so a handle and the surface behind it touch only
+    where they really join; holes narrower than ``hole_fill_m`` (depth noise near tau) are closed.
+    """
+    z = np.where(depth > 0, depth, np.float32(np.inf))
+    nearest = cv2.erode(z, np.ones((2 * _FAR_BAND_PX + 1, 2 * _FAR_BAND_PX + 1), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    with np.errstate(invalid="ignore"):
+        far = depth - nearest > np.float32(config.surface_jump_m) + np.float32(config.surface_jump_per_m) * depth
+    surface = part & ~far
+    return (_close(surface, _disc(config.hole_fill_m * ppm)) | surface) & ~far
+
+
+def morphological_graspability(cloud: PointCloud, objects: ObjectMasks, checks: tuple[GripperCheck, ...], fx: float,
+                               config: GripperConfig) -> MorphGraspability:
+    """Stage 8: the pinchable pixels of every part at the fingers' scale."""
+    out = np.zeros(cloud.kept.shape, bool)
+    usable = config.max_opening_m - config.opening_margin_m
+    for j, object_id, box, ppm in _part_views(cloud, objects, fx, config.hole_fill_m):  # outside a part is empty anyway
+        solid = _surface(objects.parts[j][box], cloud.depth_m[box], ppm, config)
+        if checks[object_id - 1].encloses:
+            g = solid
+        else:  # the wide core, found at the working resolution (the disc is as wide as the opening)
+            zoom = _Scale.of(ppm, config).zoom
+            small = cv2.resize(solid.astype(np.float32), None, fx=zoom, fy=zoom, interpolation=cv2.INTER_AREA) > 0.5
+            wide = _open(small, _disc(usable * ppm * zoom)).astype(np.uint8)
+            g = solid & ~(cv2.resize(wide, solid.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0)
+        out[box] |= _open(g, _disc(max(2.0, config.min_part_width_m * ppm)))
+    return MorphGraspability(out)
+
+
+def _rotation(shape: tuple[int, int], angle_rad: float, zoom: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """Affine map turning direction ``angle_rad`` (image u towards v) onto +u and scaling by ``zoom``; output size."""
+    h, w = shape
+    c, s = abs(math.cos(angle_rad)), abs(math.sin(angle_rad))
+    out_w, out_h = int(math.ceil((w * c + h * s) * zoom)) + 2, int(math.ceil((w * s + h * c) * zoom)) + 2
+    A = cv2.getRotationMatrix2D(((w - 1) / 2, (h - 1) / 2), math.degrees(angle_rad), zoom)
+    A[0, 2] += (out_w - 1) / 2 - (w - 1) / 2
+    A[1, 2] += (out_h - 1) / 2 - (h - 1) / 2
+    return A, (out_w, out_h)
+
+
+def _warp(image: np.ndarray, A: np.ndarray, size: tuple[int, int], fill: float = 0, linear: bool = False) -> np.ndarray:
+    """``image`` under the affine map ``A``: nearest samples (depth, points) or bilinear ones (0/255 masks)."""
+    flags = cv2.INTER_LINEAR if linear else cv2.INTER_NEAREST
+    return cv2.warpAffine(image, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=(fill,) * 4)
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end column of the row run through every set pixel (undefined elsewhere)."""
+    h, w = mask.shape
+    cols = np.broadcast_to(np.arange(w), (h, w))
+    left = np.zeros_like(mask)
+    left[:, 1:] = mask[:, :-1]
+    right = np.zeros_like(mask)
+    right[:, :-1] = mask[:, 1:]
+    start = np.maximum.accumulate(np.where(mask & ~left, cols, -1), axis=1)
+    end = np.minimum.accumulate(np.where(mask & ~right, cols, w)[:, ::-1], axis=1)[:, ::-1]
+    return start, end
+
+
+def _runs_through(mask: np.ndarray, start: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """The whole row runs of ``mask`` that contain any of ``pixels``."""
+    w = mask.shape[1]
+    run = np.where(mask, start + np.arange(mask.shape[0])[:, None] * w, -1)  # a run's id: its first pixel's index
+    return mask & np.isin(run, np.unique(run[pixels]))
+
+
+def _jaws_clear(delta: np.ndarray, inside: np.ndarray, rows: np.ndarray, ends: np.ndarray, step: int,
+                scale: _Scale, config: GripperConfig) -> np.ndarray:
+    """Whether the jaw beside each run end (``rows``, ``ends``; outward by ``step`` = -1 or +1) can reach down.
+
+    Walking outward over the finger thickness, the surface may first fall (the part's own side
+    face, seen obliquely) but must drop to the finger tip's height (the edge minus the pinch
+    depth), and nothing may rise above the tip after that or above the edge before it; the
+    whole footprint must lie inside the image. The edge is the higher of the end pixel and
+    the one inward of it.
+    """
+    w = delta.shape[1]
+    cols = ends[:, None] + step * np.arange(1, scale.jaw_px + 1)[None, :]
+    in_row = (cols >= 0) & (cols < w)
+    cols = np.clip(cols, 0, w - 1)
+    values = delta[rows[:, None], cols]
+    edge = np.fmax(delta[rows, ends], delta[rows, np.clip(ends - step, 0, w - 1)])
+    tip = (edge - np.minimum(np.float32(config.min_pinch_depth_m), 0.5 * edge))[:, None]
+    high = (edge + np.float32(config.jaw_tolerance_m))[:, None]
+    dipped = np.logical_or.accumulate(values <= tip, axis=1)
+    before = np.zeros_like(dipped)
+    before[:, 1:] = dipped[:, :-1]
+    blocked = ((before & (values > tip)) | (values > high)).any(axis=1)
+    return (in_row & inside[rows[:, None], cols]).all(axis=1) & dipped[:, -1] & ~blocked
+
+
+def _grasps_along_rows(part: np.ndarray, pinchable: np.ndarray, delta: np.ndarray, points: np.ndarray,
+                       inside: np.ndarray, normal: np.ndarray, scale: _Scale,
+                       config: GripperConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """In a rotated frame: feasible centre pixels, their run starts and ends, and the part widths (m).
+
+    The run through a pinchable pixel must be between the minimum part width and the usable
+    opening wide (horizontally, in 3D), face the jaws at both ends (the outline's normal within
+    the friction cone of the closing direction), and leave both jaws clear; enough of the pad's
+    width (the neighbouring rows) must find the same.
+    """
+    h, w = part.shape
+    start, end = _runs(part)
+    rows, cols = np.nonzero(pinchable & part)
+    first, last = start[rows, cols], end[rows, cols]
+    span = points[rows, last] - points[rows, first]
+    n = normal.astype(np.float32)
+    span -= np.einsum("ij,j->i", span, n)[:, None] * n[None, :]
+    width = np.sqrt(np.einsum("ij,ij->i", span, span)) + np.float32(1.0 / scale.ppm)
+    width = np.where(np.isnan(width), (last - first + 1) / np.float32(scale.ppm), width)
+    usable = config.max_opening_m - config.opening_margin_m
+    smooth = cv2.blur(part.astype(np.float32), (3, 3))
+    gx, gy = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)
+    cone = np.float32(math.cos(math.radians(config.friction_cone_deg)))
+
+    def facing(at: np.ndarray) -> np.ndarray:
+        x, y = gx[rows, at], gy[rows, at]
+        return np.abs(x) >= cone * np.sqrt(x * x + y * y) + 1e-6
+
+    ok = (width <= usable) & (width >= config.min_part_width_m) & facing(first) & facing(last)
+    ok[ok] = _jaws_clear(delta, inside, rows[ok], first[ok], -1, scale, config)
+    ok[ok] = _jaws_clear(delta, inside, rows[ok], last[ok], 1, scale, config)
+    feasible = np.zeros((h, w), bool)
+    feasible[rows[ok], cols[ok]] = True
+    if scale.pad_px > 1:  # enough of the finger pad's width (the rows around) must find the pinch too
+        share = cv2.boxFilter(feasible.astype(np.float32), -1, (1, scale.pad_px), normalize=True, borderType=cv2.BORDER_CONSTANT)
+        feasible &= share >= np.float32(config.min_contact_share)
+    widths = np.zeros((h, w), np.float32)
+    widths[rows, cols] = width
+    return feasible, start, end, widths
+
+
+def _part_grasps(object_id: int, part: np.ndarray, pinchable: np.ndarray, delta: np.ndarray, points: np.ndarray,
+                 origin: tuple[int, int], normal: np.ndarray, image_ppm: float,
+                 config: GripperConfig) -> tuple[np.ndarray, list[GraspRectangle]]:
+    """A_rect of one part (ROI-sized) and its rectangles at every closing direction."""
+    scale = _Scale.of(image_ppm, config)
+    h, w = part.shape
+    rect = np.zeros(part.shape, bool)
+    rectangles: list[GraspRectangle] = []
+    pad = np.ones((scale.pad_px, 1), np.uint8)
+    layers = np.dstack([part, pinchable, np.ones(part.shape, bool)]).astype(np.uint8) * np.uint8(255)  # warped together
+    heights_points = np.dstack([delta, points]).astype(np.float32)
+    for i in range(config.angles):
+        angle = math.pi * i / config.angles
+        A, size = _rotation(part.shape, angle, scale.zoom)
+        masks = _warp(layers, A, size, linear=True) > 127  # a majority vote: shrinking keeps thin parts, drops specks
+        if not masks[..., 1].any():
+            continue
+        part_r = masks[..., 0]
+        geometry = _warp(heights_points, A, size, math.nan)
+        feasible, start, end, width = _grasps_along_rows(
+            part_r, masks[..., 1], geometry[..., 0], geometry[..., 1:], masks[..., 2], normal, scale, config)
+        if not feasible.any():
+            continue
+        band = _runs_through(part_r, start, feasible)  # the spans between the jaws, spread over the pad's width
+        band = (cv2.dilate(band.astype(np.uint8), pad) > 0) & part_r
+        inverse = cv2.invertAffineTransform(A)
+        rect |= _warp(band.astype(np.uint8), inverse, (w, h)) > 0
+        rows, cols = np.nonzero(feasible)
+        cells = np.column_stack([rows, (start[rows, cols] + end[rows, cols]) // 2]) // scale.spacing_px
+        _, first = np.unique(cells, axis=0, return_index=True)  # one rectangle per grid cell of jaw midpoints
+        for row, col in zip(rows[first], cols[first]):
+            u, v = inverse @ np.array([(start[row, col] + end[row, col]) / 2.0, float(row), 1.0])
+            part_width = float(width[row, col])
+            rectangles.append(GraspRectangle(object_id, (float(u + origin[1]), float(v + origin[0])), angle,
+                                             config.max_opening_m * image_ppm, config.finger_width_m * image_ppm,
+                                             part_width, float(1.0 - part_width / config.max_opening_m)))
+    return rect & part, rectangles
+
+
+def _spaced(rectangles: list[GraspRectangle], spacing_px: float, limit: int) -> list[GraspRectangle]:
+    """Best-scoring rectangles, centres at least ``spacing_px`` apart per closing direction, at most ``limit``."""
+    kept: list[GraspRectangle] = []
+    for r in sorted(rectangles, key=lambda r: (-r.score, r.angle_rad, r.center_uv)):
+        if all(k.angle_rad != r.angle_rad or math.dist(r.center_uv, k.center_uv) >= spacing_px for k in kept):
+            kept.append(r)
+            if len(kept) == limit:
+                break
+    return kept
+
+
+def advanced_graspability(cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, morph: MorphGraspability,
+                          fx: float, config: GripperConfig) -> AdvancedGraspability:
+    """Stage 9: the rectangle mask A_rect and the kept grasp rectangles."""
+    rect_mask = np.zeros(cloud.kept.shape, bool)
+    by_object: dict[int, list[GraspRectangle]] = {}
+    spacing: dict[int, float] = {}
+    if plane.plane is None:
+        return AdvancedGraspability(rect_mask, ())
+    for j, object_id, box, ppm in _part_views(cloud, objects, fx, config.finger_thickness_m + config.hole_fill_m):
+        part = objects.parts[j][box]
+        pinchable = (cv2.dilate(part.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0) & morph.mask[box]
+        if not pinchable.any():
+            continue
+        rect, rectangles = _part_grasps(object_id, _surface(part, cloud.depth_m[box], ppm, config), pinchable,
+                                        plane.distance_m[box], cloud.points_camera[box], (box[0].start, box[1].start),
+                                        plane.plane.normal, ppm, config)
+        rect_mask[box] |= rect
+        by_object.setdefault(object_id, []).extend(rectangles)
+        spacing[object_id] = max(spacing.get(object_id, 0.0), config.rectangle_spacing_m * ppm)
+    kept = [r for k in sorted(by_object) for r in _spaced(by_object[k], spacing[k], config.max_rectangles_per_object)]
+    return AdvancedGraspability(rect_mask, tuple(kept))
+
+
+class MorphologicalStage:
+    """Stage 8: morphological graspability."""
+
+    name = "morphological graspability"
+
+    def __init__(self, config: GripperConfig) -> None:
+        self.config = config
+
+    def run(self, state: PipelineState) -> PipelineState:
+        cloud, objects = need(state.cloud, "the point cloud"), need(state.objects, "the object masks")
+        checks = need(state.gripper, "the gripper checks")
+        morph = morphological_graspability(cloud, objects, checks, state.input.intrinsics.fx, self.config)
+        return replace(state, morphological=morph)
+
+
+class AdvancedGraspabilityStage:
+    """Stage 9: advanced graspability (oriented grasp rectangles)."""
+
+    name = "advanced graspability"
+
+    def __init__(self, config: GripperConfig) -> None:
+        self.config = config
+
+    def run(self, state: PipelineState) -> PipelineState:
+        cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
+        objects, morph = need(state.objects, "the object masks"), need(state.morphological, "the morphological mask")
+        advanced = advanced_graspability(cloud, plane, objects, morph, state.input.intrinsics.fx, self.config)
+        return replace(state, advanced=advanced)
