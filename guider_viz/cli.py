@@ -16,6 +16,7 @@ from tqdm import tqdm
 
 from guider_viz.annotations.cli import default_db_path, register as register_labels
 from guider_viz.config import load_recording_config
+from guider_viz.perception.cli import register as register_perceive
 from guider_viz.recording.cli import register as register_import
 from guider_viz.errors import ConfigError, GuiderVizError, RecordingError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
@@ -199,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     register_labels(sub)
     register_import(sub)
+    register_perceive(sub)
     return parser
 
 
