@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -20,6 +22,7 @@ from guider_viz.perception import (
     parse_perception_config,
 )
 from guider_viz.perception.backends import BackendConfig
+from guider_viz.robot import PANDA_MAX_OPENING_M
 
 FAMILIES = [GeometryConfig, ClusterConfig, FilterConfig, FusionConfig, GripperConfig, CandidateConfig]
 
@@ -27,7 +30,7 @@ FAMILIES = [GeometryConfig, ClusterConfig, FilterConfig, FusionConfig, GripperCo
 def test_defaults_follow_the_paper_and_the_panda():
     config = PerceptionConfig()
     assert config.geometry.max_range_m == 1.0 and config.geometry.clearance_m == 0.015
-    assert config.gripper.max_opening_m == 0.08 and config.gripper.finger_width_m == 0.02
+    assert config.gripper.max_opening_m == PANDA_MAX_OPENING_M == 0.08 and config.gripper.finger_width_m == 0.02
     assert config.saliency == BackendConfig() and config.segmentation.backend == "default"
     assert load_perception_config(None) == config
 
@@ -114,3 +117,10 @@ def test_families_are_frozen_and_validated_on_replace(cls):
     numeric = next(f for f in fields(cls) if isinstance(getattr(config, f.name), (int, float)) and not isinstance(getattr(config, f.name), bool))
     with pytest.raises(ConfigError):
         replace(config, **{numeric.name: -1000})
+
+
+def test_configs_and_the_cli_load_without_the_heavy_libraries():
+    code = ("import sys, guider_viz.perception.cli, guider_viz.perception.config; "
+            "heavy = [m for m in ('open3d', 'sklearn', 'yourdfpy', 'torch') if m in sys.modules]; print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

@@ -116,3 +116,25 @@ def test_same_compares_what_it_should():
     assert same(np.array([np.nan, 1.0]), np.array([np.nan, 1.0]))
     assert not same(np.array([1, 2]), np.array([1, 3]))
     assert not same(PerceptionMode.GRASP, PerceptionMode.OBJECT) and isinstance(PerceptionMode.GRASP, Enum)
+
+
+class _WrongSize:
+    name = "wrong"
+
+    def saliency(self, evidence):
+        return np.zeros((4, 4), np.float32)
+
+    def segment(self, evidence):
+        return InstanceMasks(np.zeros((1, 4, 4), bool), np.ones(1, np.float32))
+
+
+def test_a_backend_returning_the_wrong_shape_is_a_clear_error(states):
+    from guider_viz.errors import GuiderVizError
+    from guider_viz.perception.config import FilterConfig
+    from guider_viz.perception.saliency import SaliencyStage
+    from guider_viz.perception.segmentation import FilteringStage
+
+    with pytest.raises(GuiderVizError, match="saliency backend 'wrong' returned shape"):
+        SaliencyStage(_WrongSize()).run(states[3])
+    with pytest.raises(GuiderVizError, match="segmentation backend 'wrong' returned masks"):
+        FilteringStage(_WrongSize(), FilterConfig()).run(states[4])

@@ -93,15 +93,14 @@ def test_malformed_input_is_a_clear_error(rgb, depth, k, message):
 
 def test_a_transform_that_is_not_rigid_is_refused():
     inp = synthetic_scene([])
-    with pytest.raises(PerceptionInputError, match="orthonormal"):
+    with pytest.raises(PerceptionInputError, match="not a rotation"):
         PerceptionInput(inp.rgb, inp.depth_m, inp.intrinsics, np.diag([2.0, 1.0, 1.0, 1.0]))
     with pytest.raises(PerceptionInputError, match="4x4"):
         PerceptionInput(inp.rgb, inp.depth_m, inp.intrinsics, np.eye(3))
 
 
 def test_input_depth_is_cleaned_and_copied():
-    depth = np.array([[np.nan, -2.0, 0.5, np.inf]] * 8 + [[0.4] * 4] * 0, np.float64).repeat(2, axis=1)
-    depth = np.tile(depth, (1, 1))
+    depth = np.tile(np.array([np.nan, np.nan, -2.0, -2.0, 0.5, 0.5, np.inf, np.inf]), (8, 1))
     inp = PerceptionInput(np.zeros(depth.shape + (3,), np.uint8), depth, CameraIntrinsics(8, 8, 5, 5, 4, 4))
     assert inp.depth_m.dtype == np.float32 and np.isfinite(inp.depth_m).all() and (inp.depth_m >= 0).all()
     assert inp.depth_m[0].tolist() == [0, 0, 0, 0, 0.5, 0.5, 0, 0]

@@ -11,7 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from guider_viz.perception import PerceptionConfig, PerceptionInput, PerceptionMode, Pipeline
+from guider_viz.perception import GeometryConfig, PerceptionConfig, PerceptionInput, PerceptionMode, Pipeline
 from guider_viz.perception.cli import read_color, read_depth
 from guider_viz.types import CameraIntrinsics
 
@@ -63,3 +63,13 @@ def test_candidates_stand_above_the_desk(tum, mode):
         foot = plane.in_plane(c.anchor_base[None, :])[0]
         assert np.all(foot >= low - 0.05) and np.all(foot <= high + 0.05)  # over the desk, not beside it
         assert c.approach_base @ plane.normal == pytest.approx(-1.0)
+
+
+def test_the_desk_is_found_whatever_the_ransac_seed(tum):
+    from guider_viz.perception.geometry import fit_support_plane
+
+    reference = tum[PerceptionMode.GRASP].plane.plane
+    for seed in (1, 2, 3):
+        plane = fit_support_plane(tum[PerceptionMode.GRASP].cloud, GeometryConfig(max_range_m=3.0, seed=seed)).plane
+        assert np.degrees(np.arccos(min(1.0, plane.normal @ reference.normal))) < 3.0
+        assert plane.offset_m == pytest.approx(reference.offset_m, abs=0.03)

@@ -18,10 +18,6 @@ from test_perception_truth import SYNTHETIC_K, synthetic_scene
 K = SYNTHETIC_K
 
 
-def _flat(depth: np.ndarray) -> PerceptionInput:
-    return PerceptionInput(np.full(depth.shape + (3,), 120, np.uint8), depth.astype(np.float32), K)
-
-
 def test_back_projection_and_workspace_truncation():
     depth = np.full((K.height, K.width), 0.5, np.float32)
     depth[0, 0], depth[10, 20], depth[5, 5] = 1.2, 0.0, np.float32(0.8)
@@ -157,7 +153,6 @@ def test_grasp_candidates_are_regions_of_their_objects():
         assert len(result.candidates) == (2 if mode is PerceptionMode.GRASP else 3)  # the 12 cm box has no grasp
         assert sum(c.probability for c in result.candidates) == pytest.approx(1.0)
         assert [c.candidate_id for c in result.candidates] == list(range(1, len(result.candidates) + 1))
-        assert sorted(c.probability for c in result.candidates) == sorted((c.probability for c in result.candidates), reverse=False)
         for c in result.candidates:
             assert c.kind is kind and (result.objects.labels[c.mask] == c.object_id).all()
             assert np.array_equal(result.candidate_set.region_labels == c.candidate_id, c.mask)
@@ -184,3 +179,13 @@ def test_the_image_border_counts_as_unknown_for_a_jaw():
     cropped = PerceptionInput(np.ascontiguousarray(inp.rgb[:, cut]), np.ascontiguousarray(inp.depth_m[:, cut]), small, inp.T_base_camera)
     result = Pipeline().run(cropped)
     assert all(round(math.degrees(r.angle_rad)) % 180 in (90, 68, 112) for r in result.advanced.rectangles)
+
+
+@pytest.mark.parametrize("merge", [True, False])
+def test_masks_off_every_cluster_can_be_kept_as_objects(merge):
+    filtering = replace(PerceptionConfig().filtering, min_cluster_share=0.0, merge_by_cluster=merge)
+    clustering = replace(PerceptionConfig().clustering, min_cluster_size=10_000)  # HDBSCAN finds nothing
+    config = replace(PerceptionConfig(), filtering=filtering, clustering=clustering)
+    result = _run([(0.0, 0.0, 0.05, 0.05, 0.03), (-0.1, 0.05, 0.015, 0.1, 0.04)], PerceptionMode.OBJECT, config)
+    assert result.clusters.count == 0 and result.objects.count == 2
+    assert list(result.objects.object_clusters) == [0, 0] and len(result.candidates) == 2

@@ -87,7 +87,7 @@ def _load_steps(sample_dir: str) -> tuple[SampleStep, ...]:
                 T = rec.tf.lookup("panda_link0", "camera_color_optical_frame", step.trigger_ns)
                 gone = {s.target_object_id for s in truth.steps if s.removed_ns <= step.trigger_ns}
                 present = tuple(o for o in truth.objects if o.object_id not in gone)
-                inp = PerceptionInput(frame.color.rgb, frame.depth.depth_m, frame.intrinsics, T)
+                inp = PerceptionInput(frame.color.rgb, frame.depth.depth_m, frame.intrinsics, T, frame.stamp_ns)
                 steps.append(SampleStep(truth.scenario, truth.trial, step, inp, present))
     return tuple(steps)
 

@@ -20,10 +20,12 @@ import numpy as np
 
 from guider_viz.perception.config import CandidateConfig, PerceptionMode
 from guider_viz.perception.products import (
+    Box,
     CandidateSet,
     GraspRectangle,
     PerceptionInput,
     PipelineState,
+    footprint_m2,
     need,
 )
 from guider_viz.types import Candidate, CandidateKind
@@ -33,13 +35,17 @@ _ANCHOR_RADIUS_PX = 2
 
 @dataclass(frozen=True)
 class _Region:
+    """A candidate region: ``local`` is its mask inside ``box`` of the image."""
+
     object_id: int
-    mask: np.ndarray
+    box: Box
+    local: np.ndarray
     mass: float
 
-
-def _pixel_area_m2(depth_m: np.ndarray, inp: PerceptionInput) -> np.ndarray:
-    return depth_m * depth_m / np.float32(inp.intrinsics.fx * inp.intrinsics.fy)
+    def mask(self, shape: tuple[int, int]) -> np.ndarray:
+        out = np.zeros(shape, bool)
+        out[self.box] = self.local
+        return out
 
 
 def _regions(state: PipelineState, config: CandidateConfig) -> list[_Region]:
@@ -55,35 +61,41 @@ def _regions(state: PipelineState, config: CandidateConfig) -> list[_Region]:
         else:
             count, labels = cv2.connectedComponents(support.astype(np.uint8), connectivity=8)
             pieces = [labels == i for i in range(1, count)]
-        area, probability = _pixel_area_m2(cloud.depth_m[box], state.input), refined.probability[box]
+        area, probability = footprint_m2(cloud.depth_m[box], state.input.intrinsics), refined.probability[box]
         regions = []
         for piece in pieces:
             surface = float(area[piece].sum())
             if surface >= config.min_region_m2:
                 mean = float((probability[piece] * area[piece]).sum()) / surface
-                mask = np.zeros(cloud.kept.shape, bool)
-                mask[box] = piece
-                regions.append(_Region(object_id, mask, mean * surface ** config.area_exponent))
+                regions.append(_Region(object_id, box, piece, mean * surface ** config.area_exponent))
         regions.sort(key=lambda r: -r.mass)
         out.extend(regions[: config.max_regions_per_object] if state.mode is PerceptionMode.GRASP else regions)
     return out
 
 
 def _to_base(inp: PerceptionInput, points: np.ndarray) -> np.ndarray:
+    """(N, 3) camera-frame points in the base frame (einsum: no BLAS threads for a 3x3 product)."""
     T = inp.T_base_camera
-    return points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    return np.einsum("ij,kj->ik", points.astype(np.float64), T[:3, :3]) + T[:3, 3]
 
 
 def _anchor_rectangle(region: _Region, rectangles: list[GraspRectangle], weights: np.ndarray) -> GraspRectangle | None:
-    """The rectangle centred in the region nearest its mass centroid."""
-    h, w = region.mask.shape
-    inside = [r for r in rectangles if region.mask[min(h - 1, int(round(r.center_uv[1]))), min(w - 1, int(round(r.center_uv[0])))]]
-    if not inside:
+    """The rectangle centred in the region nearest its mass centroid (``weights``: the map inside the region's box)."""
+    rows, cols = region.box
+    h, w = region.local.shape
+
+    def inside(r: GraspRectangle) -> bool:
+        v, u = int(round(r.center_uv[1])) - rows.start, int(round(r.center_uv[0])) - cols.start
+        return 0 <= v < h and 0 <= u < w and bool(region.local[v, u])
+
+    held = [r for r in rectangles if inside(r)]
+    if not held:
         return None
-    v, u = np.nonzero(region.mask)
+    v, u = np.nonzero(region.local)
     m = weights[v, u]
+    u, v = u + cols.start, v + rows.start
     centroid = (float((u * m).sum() / m.sum()), float((v * m).sum() / m.sum())) if m.sum() > 0 else (float(u.mean()), float(v.mean()))
-    return min(inside, key=lambda r: ((r.center_uv[0] - centroid[0]) ** 2 + (r.center_uv[1] - centroid[1]) ** 2, -r.score))
+    return min(held, key=lambda r: ((r.center_uv[0] - centroid[0]) ** 2 + (r.center_uv[1] - centroid[1]) ** 2, -r.score))
 
 
 def _point_near(points_camera: np.ndarray, mask: np.ndarray, uv: tuple[float, float]) -> np.ndarray | None:
@@ -132,22 +144,23 @@ def extract_candidates(state: PipelineState, config: CandidateConfig) -> Candida
     candidates = []
     for cid, i in enumerate(order, start=1):
         region = regions[i]
-        points = cloud.points(region.mask)
+        mask = region.mask(cloud.kept.shape)
+        points = cloud.points_camera[region.box][region.local & cloud.kept[region.box]]
         rectangles = by_object.get(region.object_id, [])
         anchor, width = np.median(points, axis=0), checks[region.object_id].width_m
         if state.mode is PerceptionMode.GRASP:
-            best = _anchor_rectangle(region, rectangles, refined.probability)
-            near = _point_near(cloud.points_camera, region.mask, best.center_uv) if best else None
+            best = _anchor_rectangle(region, rectangles, refined.probability[region.box])
+            near = _point_near(cloud.points_camera, mask, best.center_uv) if best else None
             if best is not None and near is not None:
                 anchor, width = near, best.part_width_m
         elif rectangles:
             width = max(rectangles, key=lambda r: r.score).part_width_m
-        labels[region.mask] = cid
+        labels[region.box][region.local] = cid
         candidates.append(Candidate(
             candidate_id=cid,
             kind=CandidateKind.GRASP_REGION if state.mode is PerceptionMode.GRASP else CandidateKind.OBJECT,
             object_id=region.object_id,
-            mask=region.mask,
+            mask=mask,
             points_base=_to_base(state.input, points),
             anchor_base=_to_base(state.input, anchor[None, :])[0],
             approach_base=approach / np.linalg.norm(approach),

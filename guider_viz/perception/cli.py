@@ -25,8 +25,6 @@ import numpy as np
 from guider_viz.config import load_recording_config
 from guider_viz.errors import GuiderVizError, RecordingError
 from guider_viz.perception.config import PerceptionConfig, PerceptionMode, load_perception_config
-from guider_viz.perception.overlays import all_overlays
-from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import PerceptionInput, PerceptionResult
 from guider_viz.recording import TfLookupError, open_recording
 from guider_viz.types import CameraIntrinsics
@@ -112,7 +110,7 @@ def _input_from_recording(args: argparse.Namespace) -> tuple[PerceptionInput, di
             T, where = np.eye(4), camera
         source = {"recording": str(args.recording), "stamp_ns": frame.stamp_ns,
                   "time_s": (frame.stamp_ns - rec.start_ns) / 1e9, "frame": where}
-        return PerceptionInput(frame.color.rgb, frame.depth.depth_m, intrinsics, T), source
+        return PerceptionInput(frame.color.rgb, frame.depth.depth_m, intrinsics, T, frame.stamp_ns), source
 
 
 def _config(args: argparse.Namespace) -> PerceptionConfig:
@@ -162,6 +160,8 @@ def timing_document(result: PerceptionResult) -> dict:
 
 def write_outputs(result: PerceptionResult, source: dict, out: Path) -> list[Path]:
     """candidates.json, timing.json and the overlay PNGs in ``out`` (created); the paths written."""
+    from guider_viz.perception.overlays import all_overlays
+
     try:
         out.mkdir(parents=True, exist_ok=True)
         written = [out / "candidates.json", out / "timing.json"]
@@ -179,6 +179,8 @@ def write_outputs(result: PerceptionResult, source: dict, out: Path) -> list[Pat
 
 def run_perceive(args: argparse.Namespace) -> int:
     """The ``perceive`` subcommand: 0 when it ran (zero candidates included, with the reason printed)."""
+    from guider_viz.perception.pipeline import Pipeline  # open3d and scikit-learn: only when perceiving
+
     if args.recording is not None and (args.color is not None or args.depth is not None):
         raise GuiderVizError("give either a recording or --color/--depth, not both")
     inp, source = _input_from_recording(args) if args.recording is not None else _input_from_images(args)
@@ -199,20 +201,20 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     p = subparsers.add_parser("perceive", help="run the static perception pipeline on one RGB-D frame",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("recording", nargs="?", type=Path, help="a rosbag2 folder or .mcap file (or use --color/--depth)")
-    p.add_argument("--at", type=float, help="recording: the frame nearest this many seconds after its start")
-    p.add_argument("--step", type=int, help="recording: the frame at its N-th trigger (from 1)")
-    p.add_argument("--color", type=Path, help="colour image (PNG, JPEG, ...)")
-    p.add_argument("--depth", type=Path, help="depth aligned to the colour image: 16-bit PNG or .npy")
-    p.add_argument("--intrinsics", help="fx,fy,cx,cy in pixels (required with --color; overrides camera_info)")
-    p.add_argument("--depth-scale", type=float, default=0.001,
+    p.add_argument("--at", type=float, metavar="SECONDS", help="recording: the frame nearest this many seconds after its start")
+    p.add_argument("--step", type=int, metavar="N", help="recording: the frame at its N-th trigger (from 1)")
+    p.add_argument("--color", type=Path, metavar="IMAGE", help="colour image (PNG, JPEG, ...)")
+    p.add_argument("--depth", type=Path, metavar="PNG|NPY", help="depth aligned to the colour image: 16-bit PNG or .npy")
+    p.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="fx,fy,cx,cy in pixels (required with --color; overrides camera_info)")
+    p.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
                    help="metres per unit of integer depth (default 0.001: millimetres; TUM RGB-D: 0.0002); float .npy depth is metres")
     p.add_argument("--mode", choices=[m.value for m in PerceptionMode], default=PerceptionMode.GRASP.value,
                    help="grasp: feasible grasp regions (default); object: whole objects")
-    p.add_argument("--max-range", type=float, help="workspace truncation in metres (default 1.0, or the config's)")
-    p.add_argument("--config", type=Path, help="TOML with [perception] (and [topics]/[recording] for recordings)")
-    p.add_argument("--scenario", help="apply the config's [perception.scenarios.NAME] overrides")
-    p.add_argument("--base-frame", default="panda_link0", help="recording: TF frame of the robot base (default panda_link0)")
-    p.add_argument("--out", type=Path, default=Path("perception"), help="output folder (default ./perception)")
+    p.add_argument("--max-range", type=float, metavar="M", help="workspace truncation in metres (default 1.0, or the config's)")
+    p.add_argument("--config", type=Path, metavar="TOML", help="TOML with [perception] (and [topics]/[recording] for recordings)")
+    p.add_argument("--scenario", metavar="NAME", help="apply the config's [perception.scenarios.NAME] overrides")
+    p.add_argument("--base-frame", default="panda_link0", metavar="FRAME", help="recording: TF frame of the robot base (default panda_link0)")
+    p.add_argument("--out", type=Path, default=Path("perception"), metavar="DIR", help="output folder (default ./perception)")
     p.set_defaults(func=run_perceive)
     return p
 

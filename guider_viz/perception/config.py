@@ -29,7 +29,10 @@ from typing import Any, Mapping
 
 from guider_viz.errors import ConfigError
 from guider_viz.perception.backends import BackendConfig
-from guider_viz.robot import PANDA_MAX_OPENING_M
+
+#: The Franka hand's largest finger distance, as guider_viz.robot.PANDA_MAX_OPENING_M (not imported
+#: here: the robot package loads URDF tooling, and configs must load fast).
+PANDA_MAX_OPENING_M = 0.08
 
 
 class PerceptionMode(Enum):
@@ -50,7 +53,7 @@ class GeometryConfig:
 
     max_range_m: float = 1.0  # keep points with ||X|| <= this (camera frame); the paper's reach/FOV truncation
     plane_distance_m: float = 0.005  # RANSAC inlier distance (raised to the depth noise floor, see noise_sigmas)
-    plane_iterations: int = 150  # RANSAC iterations per plane
+    plane_iterations: int = 1000  # RANSAC iterations per plane, at most (it stops early once confident)
     plane_sample_points: int = 20000  # RANSAC runs on an even subsample of this many points
     plane_candidates: int = 3  # planes extracted one after another; the support is chosen among them
     plane_min_share: float = 0.05  # a plane needs this share of the kept points to count at all
@@ -194,7 +197,7 @@ class CandidateConfig:
         _check(0 <= self.area_exponent <= 1, "candidates.area_exponent must be in [0, 1]")
 
 
-#: TOML table name -> PerceptionConfig field, in pipeline order.
+#: The tables of ``[perception]``, one per PerceptionConfig field, in pipeline order (plus ``scenarios``).
 SECTIONS = ("geometry", "clustering", "saliency", "segmentation", "filtering", "fusion", "gripper", "candidates")
 
 

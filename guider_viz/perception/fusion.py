@@ -65,7 +65,6 @@ def refine(fused: FusedMap, objects: ObjectMasks, advanced: AdvancedGraspability
     size = _closing_px(cloud, objects, fx, gripper.finger_width_m)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
     grasp = cv2.morphologyEx(advanced.rect_mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
-    grasp &= objects.labels > 0
     on_objects = np.where(objects.labels > 0, fused.probability, np.float32(0))
     if mode is PerceptionMode.GRASP:
         return RefinedMap(grasp, on_objects * grasp)

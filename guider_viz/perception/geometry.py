@@ -4,10 +4,13 @@ The support plane is searched the way a tabletop is found: RANSAC (open3d ``segm
 extracts up to ``plane_candidates`` planes one after another from an even subsample; the
 largest is the dominant plane, and a plane parallel to it, nearer to the camera and holding
 a good share of its inliers replaces it (a desk seen above a larger floor). The plane is then
-refitted by least squares to all kept points within the RANSAC distance. Clearance is signed:
-M = delta >= tau on the camera's side of the plane (what lies under the support cannot rest on it),
-over the support's footprint: within a margin of the convex hull of the plane's inliers (a chair
-back beside a desk rises above the desk's plane but does not stand on the desk).
+refitted by least squares to the sampled points within the RANSAC distance, which is never
+below ``noise_sigmas`` times the sensor's depth noise at the median depth. Clearance is signed:
+M = delta >= tau on the camera's side of the plane (what lies under the support cannot rest on
+it), with tau raised to the same noise floor per pixel, and only over the support's footprint:
+within a margin of the convex hull of its largest connected patch of inliers (a chair back
+beside a desk rises above the desk's plane but does not stand on the desk). RANSAC is seeded
+(open3d's global generator) so a frame always gives the same plane.
 """
 
 from __future__ import annotations
@@ -245,7 +248,7 @@ def cluster_off_plane(cloud: PointCloud, plane: PlaneFit, config: ClusterConfig)
         if len(centres) <= config.max_voxels:
             break
         voxel *= 1.05 * math.sqrt(len(centres) / config.max_voxels)  # surfaces: voxel count ~ 1 / edge^2
-    if len(centres) < config.min_cluster_size:
+    if len(centres) < max(config.min_cluster_size, config.min_samples + 1):
         return Clusters(labels, 0, voxel, centres, np.zeros(len(centres), np.int32), ())
     voxel_labels = _hdbscan(centres, config, single=False)
     if voxel_labels.max() == 0:  # HDBSCAN never returns the whole data as one cluster unless told to

@@ -14,9 +14,11 @@ part it looks at, pixels per metre = fx / z at the part's median depth.
   rotated so the fingers close along image rows. At a pinchable pixel the part's run along the
   row is the span between the jaws: its width measured in 3D must fit the usable opening, and
   each jaw's footprint (finger thickness beside the run, inside the image, with some depth)
-  must lie below the part's edge there by the pinch depth — depth consistency across the jaws.
-  The condition must hold over a finger-pad width of consecutive rows. A_rect is the union of
-  those runs; rectangles (opening x finger width) are kept on a spacing grid.
+  must lie below the part's edge there by the pinch depth — depth consistency across the jaws;
+  the outline must face the jaws (friction cone) and the part may rise no more than the finger
+  length above the tips (the palm). The pinch must hold along ``min_contact_share`` of the pad's
+  width. A_rect is the union of those runs over the pad's width; rectangles (opening x finger
+  width) are kept on a spacing grid.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from guider_viz.perception.products import (
     need,
 )
 
-_RECT_POINTS = 4000  # points used for an object's minimum-area rectangle
+_RECT_POINTS = 1500  # points used for an object's minimum-area rectangle
 _FAR_BAND_PX = 3  # width of the band dropped on the far side of an occlusion outline (sensor pixels)
 
 
@@ -106,7 +108,7 @@ class _Scale:
     ppm: float  # working pixels per metre
     zoom: float  # working pixels per image pixel (at most 1)
     jaw_px: int  # finger thickness: the jaw footprint beside the run
-    pad_px: int  # finger pad width: consecutive rows that must all fit
+    pad_px: int  # finger pad width, in rows: min_contact_share of them must find the pinch
     spacing_px: int  # rectangle sampling grid
 
     @classmethod
@@ -191,23 +193,42 @@ def _runs_through(mask: np.ndarray, start: np.ndarray, pixels: np.ndarray) -> np
     return mask & np.isin(run, np.unique(run[pixels]))
 
 
-def _jaws_clear(delta: np.ndarray, inside: np.ndarray, rows: np.ndarray, ends: np.ndarray, step: int,
+def _run_maxima(mask: np.ndarray, start: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """At every set pixel, the largest of ``values`` over its row run (NaN ignored; -inf if all NaN)."""
+    h, w = mask.shape
+    first = mask & (start == np.arange(w)[None, :])
+    flat = np.where(np.isnan(values), -np.inf, values)[mask]
+    maxima = np.maximum.reduceat(flat, np.flatnonzero(first[mask])) if len(flat) else flat
+    out = np.full((h, w), -np.inf, np.float32)
+    out[mask] = maxima[np.cumsum(first[mask]) - 1]
+    return out
+
+
+def _edge(delta: np.ndarray, rows: np.ndarray, ends: np.ndarray, step: int) -> np.ndarray:
+    """The part's height at each run end: the higher of the end pixel and the one inward of it."""
+    return np.fmax(delta[rows, ends], delta[rows, np.clip(ends - step, 0, delta.shape[1] - 1)])
+
+
+def _tip(edge: np.ndarray, config: GripperConfig) -> np.ndarray:
+    """Height a finger tip goes down to beside an edge: the pinch depth below it (half a low part's height)."""
+    return edge - np.minimum(np.float32(config.min_pinch_depth_m), 0.5 * edge)
+
+
+def _jaws_clear(delta: np.ndarray, inside: np.ndarray, rows: np.ndarray, ends: np.ndarray, edge: np.ndarray, step: int,
                 scale: _Scale, config: GripperConfig) -> np.ndarray:
-    """Whether the jaw beside each run end (``rows``, ``ends``; outward by ``step`` = -1 or +1) can reach down.
+    """Whether the jaw beside each run end (``rows``, ``ends``; outward by ``step`` = -1 or +1) reaches down.
 
     Walking outward over the finger thickness, the surface may first fall (the part's own side
-    face, seen obliquely) but must drop to the finger tip's height (the edge minus the pinch
-    depth), and nothing may rise above the tip after that or above the edge before it; the
-    whole footprint must lie inside the image. The edge is the higher of the end pixel and
-    the one inward of it.
+    face, seen obliquely) but must drop to the finger tip's height, and nothing may rise above
+    the tip after that or above the part's ``edge`` before it; the whole footprint must lie in
+    the image.
     """
     w = delta.shape[1]
     cols = ends[:, None] + step * np.arange(1, scale.jaw_px + 1)[None, :]
     in_row = (cols >= 0) & (cols < w)
     cols = np.clip(cols, 0, w - 1)
     values = delta[rows[:, None], cols]
-    edge = np.fmax(delta[rows, ends], delta[rows, np.clip(ends - step, 0, w - 1)])
-    tip = (edge - np.minimum(np.float32(config.min_pinch_depth_m), 0.5 * edge))[:, None]
+    tip = _tip(edge, config)[:, None]
     high = (edge + np.float32(config.jaw_tolerance_m))[:, None]
     dipped = np.logical_or.accumulate(values <= tip, axis=1)
     before = np.zeros_like(dipped)
@@ -223,8 +244,9 @@ def _grasps_along_rows(part: np.ndarray, pinchable: np.ndarray, delta: np.ndarra
 
     The run through a pinchable pixel must be between the minimum part width and the usable
     opening wide (horizontally, in 3D), face the jaws at both ends (the outline's normal within
-    the friction cone of the closing direction), and leave both jaws clear; enough of the pad's
-    width (the neighbouring rows) must find the same.
+    the friction cone of the closing direction), leave both jaws clear, and rise no higher than
+    the finger length above the finger tips (else the palm hits it); enough of the pad's width
+    (the neighbouring rows) must find the same.
     """
     h, w = part.shape
     start, end = _runs(part)
@@ -244,9 +266,12 @@ def _grasps_along_rows(part: np.ndarray, pinchable: np.ndarray, delta: np.ndarra
         x, y = gx[rows, at], gy[rows, at]
         return np.abs(x) >= cone * np.sqrt(x * x + y * y) + 1e-6
 
+    edge_first, edge_last = _edge(delta, rows, first, -1), _edge(delta, rows, last, 1)
+    top = _run_maxima(part, start, delta)[rows, cols]
     ok = (width <= usable) & (width >= config.min_part_width_m) & facing(first) & facing(last)
-    ok[ok] = _jaws_clear(delta, inside, rows[ok], first[ok], -1, scale, config)
-    ok[ok] = _jaws_clear(delta, inside, rows[ok], last[ok], 1, scale, config)
+    ok &= top <= np.fmin(_tip(edge_first, config), _tip(edge_last, config)) + np.float32(config.finger_depth_m)
+    ok[ok] = _jaws_clear(delta, inside, rows[ok], first[ok], edge_first[ok], -1, scale, config)
+    ok[ok] = _jaws_clear(delta, inside, rows[ok], last[ok], edge_last[ok], 1, scale, config)
     feasible = np.zeros((h, w), bool)
     feasible[rows[ok], cols[ok]] = True
     if scale.pad_px > 1:  # enough of the finger pad's width (the rows around) must find the pinch too

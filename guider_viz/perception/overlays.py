@@ -8,6 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from guider_viz.perception.config import PerceptionMode
 from guider_viz.perception.products import PerceptionResult
 
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -101,7 +102,7 @@ def fused_overlay(result: PerceptionResult) -> np.ndarray:
     refined = result.refined.probability
     peak = float(refined.max()) or 1.0
     left = _caption(_heat(result.fused.probability, base), "P")
-    right = _caption(_heat(refined / peak, base), "P * G" if result.mode.value == "grasp" else "P by graspability")
+    right = _caption(_heat(refined / peak, base), "P * G" if result.mode is PerceptionMode.GRASP else "P by graspability")
     return np.hstack([left, right])
 
 

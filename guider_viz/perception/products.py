@@ -8,6 +8,7 @@ frame (z forward, x right, y down) unless a name says ``_base``. Label images us
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from typing import TypeVar
 
 import numpy as np
 
@@ -15,6 +16,8 @@ from guider_viz.errors import GuiderVizError
 from guider_viz.perception.backends import ImageEvidence, InstanceMasks
 from guider_viz.perception.config import PerceptionMode
 from guider_viz.types import CameraIntrinsics, Candidate, StageTiming
+
+_Product = TypeVar("_Product")
 
 #: The paper's stage names (Table I), in pipeline order.
 STAGE_NAMES = (
@@ -47,6 +50,7 @@ class PerceptionInput:
     depth_m: np.ndarray = field(repr=False)  # HxW metres, 0 = no data
     intrinsics: CameraIntrinsics
     T_base_camera: np.ndarray = field(default_factory=lambda: np.eye(4), repr=False)  # base <- optical camera frame
+    stamp_ns: int = 0  # t0: the frame's time on the recording's clock (0 when unknown)
 
     def __post_init__(self) -> None:
         rgb, depth = np.asarray(self.rgb), np.asarray(self.depth_m)
@@ -66,13 +70,16 @@ class PerceptionInput:
         T = np.asarray(self.T_base_camera, dtype=float)
         if T.shape != (4, 4) or not np.isfinite(T).all() or not np.allclose(T[3], [0, 0, 0, 1]):
             raise PerceptionInputError("T_base_camera must be a finite 4x4 rigid transform")
-        if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4):
-            raise PerceptionInputError("T_base_camera's rotation part is not orthonormal")
+        if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4) or np.linalg.det(T[:3, :3]) < 0:
+            raise PerceptionInputError("T_base_camera's rotation part is not a rotation (orthonormal, det +1)")
+        if not isinstance(self.stamp_ns, (int, np.integer)) or isinstance(self.stamp_ns, bool):
+            raise PerceptionInputError(f"stamp_ns must be integer nanoseconds, not {self.stamp_ns!r}")
         clean = depth.astype(np.float32, copy=True)
         clean[~np.isfinite(clean) | (clean < 0)] = 0.0
         object.__setattr__(self, "rgb", np.ascontiguousarray(rgb))
         object.__setattr__(self, "depth_m", clean)
         object.__setattr__(self, "T_base_camera", T)
+        object.__setattr__(self, "stamp_ns", int(self.stamp_ns))
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -101,7 +108,7 @@ class PointCloud:
 class SupportPlane:
     """n^T X + d = 0 in the camera frame; n is a unit vector pointing to the camera's side (d > 0)."""
 
-    normal: np.ndarray = field(repr=True)  # (3,)
+    normal: np.ndarray  # (3,)
     offset_m: float  # d: the camera's distance from the plane
     inlier_count: int  # kept points within the RANSAC distance
     inlier_share: float  # inlier_count / kept points
@@ -123,7 +130,7 @@ class SupportPlane:
     def in_plane(self, points: np.ndarray) -> np.ndarray:
         """(N, 2) coordinates of (N, 3) points projected on the plane, in the :meth:`basis`."""
         e1, e2 = self.basis()
-        return np.column_stack([points @ e1, points @ e2])
+        return np.einsum("ij,kj->ik", points, np.stack([e1, e2]).astype(points.dtype))  # einsum: no BLAS threads
 
 
 @dataclass(frozen=True)
@@ -159,6 +166,11 @@ class SaliencyMaps:
 
 
 Box = tuple[slice, slice]  # rows, columns of an image region
+
+
+def footprint_m2(depth_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """Surface each pixel covers, facing the camera at its depth: (z / fx) * (z / fy) square metres."""
+    return depth_m * depth_m / np.float32(intrinsics.fx * intrinsics.fy)
 
 
 def bounding_box(mask: np.ndarray) -> Box | None:
@@ -301,7 +313,7 @@ class PipelineState:
     candidates: CandidateSet | None = None
 
 
-def need(value: object, name: str):
+def need(value: _Product | None, name: str) -> _Product:
     """``value`` when an earlier stage produced it; a clear error when stages run out of order."""
     if value is None:
         raise RuntimeError(f"stage needs {name}, which an earlier stage produces")

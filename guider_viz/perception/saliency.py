@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from guider_viz.errors import GuiderVizError
 from guider_viz.perception.backends import BackendConfig, ImageEvidence, SaliencyBackend
 from guider_viz.perception.products import PipelineState, SaliencyMaps, make_evidence, need
 
@@ -36,6 +37,7 @@ class ColorGeometryParams:
     height_scale_m: float = 0.03  # height cue = 1 - exp(-delta / height_scale_m)
     edge_relative_jump: float = 0.02  # a depth step of this share of the depth is an outline
     blur_sigma_px: float = 2.0  # smoothing of the spectral residual, working-copy pixels
+    surface_band_m: float = 0.01  # pixels this close to the plane give the support surface's reference colour
 
 
 def _normalise(values: np.ndarray, percentile: float = 99.0) -> np.ndarray:
@@ -68,8 +70,10 @@ class ColorGeometrySaliency:
         small = cv2.resize(evidence.rgb, size, interpolation=cv2.INTER_AREA)
         lab = cv2.cvtColor(small.astype(np.float32) / 255.0, cv2.COLOR_RGB2LAB)
         colour = sum(spectral_residual(np.ascontiguousarray(lab[..., c]), p.blur_sigma_px) for c in range(3)) / 3.0
+        with np.errstate(invalid="ignore"):
+            on_surface = np.abs(evidence.plane_distance_m) < np.float32(p.surface_band_m)  # NaN (no depth): not
+        surface = cv2.resize((on_surface & ~evidence.clearance_mask).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
         delta = np.nan_to_num(evidence.plane_distance_m, nan=0.0)
-        surface = cv2.resize((~evidence.clearance_mask & (np.abs(delta) < 0.01)).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
         if np.count_nonzero(surface) >= 16:
             reference = np.median(lab[surface], axis=0)
             colour = 0.5 * colour + 0.5 * _normalise(np.linalg.norm(lab - reference, axis=2))
@@ -100,6 +104,6 @@ class SaliencyStage:
         cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
         s = np.asarray(self.backend.saliency(make_evidence(state.input, cloud, plane)), dtype=np.float32)
         if s.shape != cloud.kept.shape:
-            raise ValueError(f"saliency backend {self.backend.name!r} returned shape {s.shape}, expected {cloud.kept.shape}")
+            raise GuiderVizError(f"saliency backend {self.backend.name!r} returned shape {s.shape}, expected {cloud.kept.shape}")
         s = np.clip(np.nan_to_num(s, nan=0.0), 0.0, 1.0)
         return replace(state, saliency=SaliencyMaps(s, s * plane.clearance_mask, self.backend.name))

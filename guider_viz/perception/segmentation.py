@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from guider_viz.errors import GuiderVizError
 from guider_viz.perception.backends import BackendConfig, ImageEvidence, InstanceMasks, SegmentationBackend
 from guider_viz.perception.config import FilterConfig
 from guider_viz.perception.products import (
@@ -27,6 +28,7 @@ from guider_viz.perception.products import (
     PlaneFit,
     PointCloud,
     bounding_box,
+    footprint_m2,
     make_evidence,
     need,
 )
@@ -101,11 +103,6 @@ class RegionGrowingSegmentation:
         return InstanceMasks(masks, np.ones(len(ids), np.float32))
 
 
-def _pixel_area_m2(depth_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
-    """Surface each pixel covers facing the camera: (z / fx) * (z / fy)."""
-    return depth_m * depth_m / np.float32(intrinsics.fx * intrinsics.fy)
-
-
 def _extent_m(points: np.ndarray, plane: PlaneFit) -> float:
     """Long side of the minimum-area rectangle of ``points`` projected on the support plane."""
     if plane.plane is None or len(points) < 3:
@@ -134,6 +131,8 @@ def _pieces(cleared: np.ndarray, labels: np.ndarray, hist: np.ndarray, clusters:
     """
     n = int(np.count_nonzero(cleared))
     groups = _groups((np.flatnonzero(hist[1:]) + 1).tolist(), set(clusters.touching))
+    if not groups:  # on no cluster at all (kept only with min_cluster_share = 0)
+        return [(cleared, [])]
     sizes = [int(hist[g].sum()) for g in groups]
     largest = int(np.argmax(sizes))
     kept = [i for i, size in enumerate(sizes) if size >= config.split_share * n or i == largest]
@@ -146,11 +145,25 @@ def _pieces(cleared: np.ndarray, labels: np.ndarray, hist: np.ndarray, clusters:
     return out
 
 
+def _objects_of(parts: list[tuple[np.ndarray, list[int], float, Box]], merge: bool) -> list[int]:
+    """Object id of each part: parts sharing a cluster, directly or through others, form one object
+    when ``merge``; otherwise (and for parts on no cluster) each part is its own object."""
+    groups = _groups(sorted({c for _, g, _, _ in parts for c in g}), {(a, b) for _, g, _, _ in parts for a in g for b in g if a < b}) if merge else []
+    out, extra = [], len(groups)
+    for _, group, _, _ in parts:
+        if merge and group:
+            out.append(next(i for i, g in enumerate(groups, start=1) if group[0] in g))
+        else:
+            extra += 1
+            out.append(extra)
+    return out
+
+
 def filter_instances(raw: InstanceMasks, plane: PlaneFit, clusters: Clusters, cloud: PointCloud,
                      intrinsics: CameraIntrinsics, config: FilterConfig) -> ObjectMasks:
     """Keep the object-like masks (F' = F * M), split them by cluster and group them into objects."""
     h, w = plane.clearance_mask.shape
-    area_m2 = _pixel_area_m2(cloud.depth_m, intrinsics)
+    area_m2 = footprint_m2(cloud.depth_m, intrinsics)
     parts: list[tuple[np.ndarray, list[int], float, Box]] = []  # (mask, clusters, score, box)
     for mask, score in zip(raw.masks, raw.scores):
         box = bounding_box(mask)
@@ -175,13 +188,10 @@ def filter_instances(raw: InstanceMasks, plane: PlaneFit, clusters: Clusters, cl
             full[box] = piece
             if float(area_m2[box][piece].sum()) >= config.min_area_m2:
                 parts.append((full, group, float(score), box))
-    if config.merge_by_cluster:  # parts sharing a cluster, directly or through others, form one object
-        groups = _groups(sorted({c for _, g, _, _ in parts for c in g}), {(a, b) for _, g, _, _ in parts for a in g for b in g if a < b})
-        part_objects = [next(i for i, g in enumerate(groups, start=1) if group[0] in g) for _, group, _, _ in parts]
-    else:
-        part_objects = list(range(1, len(parts) + 1))
+    part_objects = _objects_of(parts, config.merge_by_cluster)
     count = max(part_objects, default=0)
-    object_clusters = [min(c for (_, g, _, _), o in zip(parts, part_objects) if o == k for c in g) for k in range(1, count + 1)]
+    object_clusters = [min((c for (_, g, _, _), o in zip(parts, part_objects) if o == k for c in g), default=0)
+                       for k in range(1, count + 1)]
     object_scores = [max(s for (_, _, s, _), o in zip(parts, part_objects) if o == k) for k in range(1, count + 1)]
     stack = np.array([p[0] for p in parts], bool).reshape(len(parts), h, w)
     part_labels = np.zeros((h, w), np.int32)
@@ -208,5 +218,5 @@ class FilteringStage:
         raw = self.backend.segment(make_evidence(state.input, cloud, plane))
         shape = (len(raw),) + cloud.kept.shape
         if raw.masks.shape != shape or raw.scores.shape != (len(raw),):
-            raise ValueError(f"segmentation backend {self.backend.name!r} returned masks {raw.masks.shape}, expected {shape}")
+            raise GuiderVizError(f"segmentation backend {self.backend.name!r} returned masks {raw.masks.shape}, expected {shape}")
         return replace(state, objects=filter_instances(raw, plane, clusters, cloud, state.input.intrinsics, self.config))
