@@ -15,7 +15,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from guider_viz.annotations.cli import default_db_path, register as register_labels
-from guider_viz.config import load_recording_config
+from guider_viz.config import find_config, load_recording_config
 from guider_viz.perception.cli import register as register_perceive
 from guider_viz.recording.cli import register as register_import
 from guider_viz.errors import ConfigError, GuiderVizError, RecordingError
@@ -125,9 +125,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if unknown:
         raise ConfigError(f"unknown estimators {', '.join(unknown)}; choose from {', '.join(ESTIMATOR_NAMES)} or all")
     paths = _recording_paths(args.paths)
+    config_path = args.config or find_config(paths)
     config = EvaluationConfig(
-        estimators=names, mode=PerceptionMode(args.mode), perception=load_perception_config(args.config),
-        intent=load_intent_config(args.config), recording=load_recording_config(args.config),
+        estimators=names, mode=PerceptionMode(args.mode), perception=load_perception_config(config_path),
+        intent=load_intent_config(config_path), recording=load_recording_config(config_path),
         replay=ReplayConfig(Latency(args.latency), args.fixed_latency),
     )
     db = args.db if args.db is not None else default_db_path(paths)
@@ -148,8 +149,9 @@ def cmd_view(args: argparse.Namespace) -> int:
     from guider_viz.perception.config import load_perception_config
 
     paths = _recording_paths([args.path])
-    evaluation = EvaluationConfig(estimators=ESTIMATOR_NAMES, perception=load_perception_config(args.config),
-                                  intent=load_intent_config(args.config), recording=load_recording_config(args.config))
+    config_path = args.config or find_config(paths)
+    evaluation = EvaluationConfig(estimators=ESTIMATOR_NAMES, perception=load_perception_config(config_path),
+                                  intent=load_intent_config(config_path), recording=load_recording_config(config_path))
     dashboard = Dashboard(paths, DashboardOptions(host=args.host, port=args.port, evaluation=evaluation, db_path=args.db,
                                                   cache_dir=None if args.no_cache else default_cache_dir()))
     print(f"guider-viz dashboard on {dashboard.url} ({len(paths)} recordings, labels in {dashboard.store.path}); Ctrl+C stops it")
@@ -182,7 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--out", type=Path, required=True, help="report folder")
     evaluate.add_argument("--jobs", type=int, default=1, help="recordings evaluated in parallel processes")
     evaluate.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
-    evaluate.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections")
+    evaluate.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections "
+                                                      "(default: guider-viz.toml beside the recordings)")
     evaluate.add_argument("--latency", choices=("faithful", "fixed"), default="faithful",
                           help="evolving start t_s = trigger + measured F_static runtime (faithful) or + --fixed-latency")
     evaluate.add_argument("--fixed-latency", type=float, default=0.5, help="seconds, with --latency fixed")
@@ -194,7 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--host", default="127.0.0.1", help="listen address (loopback only)")
     view.add_argument("--port", type=int, default=8080)
     view.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
-    view.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections")
+    view.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections "
+                                                  "(default: guider-viz.toml beside the recordings)")
     view.add_argument("--no-cache", action="store_true", help="recompute replays instead of using the cache")
     view.set_defaults(func=cmd_view)
 

@@ -21,6 +21,9 @@ from typing import Any
 
 from guider_viz.errors import ConfigError
 
+#: A config file with this name beside the recordings is used when no --config is given.
+CONFIG_FILE_NAME = "guider-viz.toml"
+
 #: The roles a topic can play in a GUIDER recording.
 ROLES = ("color", "depth", "camera_info", "joint_states", "tf", "tf_static", "joy", "robot_description", "end_effector")
 
@@ -82,3 +85,14 @@ def load_recording_config(path: str | Path | None) -> RecordingConfig:
         raise ConfigError(f"{path}: [topics] must map roles to topic names")
     values["topics"] = dict(topics)
     return _build(RecordingConfig, values, str(path))
+
+
+def find_config(recordings: list[Path]) -> Path | None:
+    """The ``guider-viz.toml`` beside the recordings (in the folder holding the first one that has one), if any."""
+    for recording in recordings:
+        recording = Path(recording)
+        for folder in (recording, recording.parent):
+            candidate = folder / CONFIG_FILE_NAME
+            if candidate.is_file():
+                return candidate
+    return None

@@ -22,11 +22,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from guider_viz.config import load_recording_config
+from guider_viz.config import find_config, load_recording_config
 from guider_viz.errors import GuiderVizError, RecordingError
 from guider_viz.perception.config import PerceptionConfig, PerceptionMode, load_perception_config
 from guider_viz.perception.products import PerceptionInput, PerceptionResult
 from guider_viz.recording import TfLookupError, open_recording
+from guider_viz.sim.ground_truth import load_ground_truth
 from guider_viz.types import CameraIntrinsics
 
 CANDIDATES_FORMAT = "guider-viz-candidates/1"
@@ -113,6 +114,22 @@ def _input_from_recording(args: argparse.Namespace) -> tuple[PerceptionInput, di
         return PerceptionInput(frame.color.rgb, frame.depth.depth_m, intrinsics, T, frame.stamp_ns), source
 
 
+def _recording_defaults(args: argparse.Namespace) -> argparse.Namespace:
+    """For a recording: the guider-viz.toml beside it when no --config is given, and its simulated
+    scenario's overrides when no --scenario is given and the config has some."""
+    config_path = args.config or find_config([args.recording])
+    scenario = args.scenario
+    if scenario is None:
+        truth = load_ground_truth(args.recording) if args.recording.exists() else None
+        if truth is not None and truth.scenario in load_perception_config(config_path).scenarios:
+            scenario = truth.scenario
+    return _with(args, config=config_path, scenario=scenario)
+
+
+def _with(args: argparse.Namespace, **changes) -> argparse.Namespace:
+    return argparse.Namespace(**{**vars(args), **changes})
+
+
 def _config(args: argparse.Namespace) -> PerceptionConfig:
     config = load_perception_config(args.config).for_scenario(args.scenario)
     if args.max_range is not None:
@@ -183,6 +200,8 @@ def run_perceive(args: argparse.Namespace) -> int:
 
     if args.recording is not None and (args.color is not None or args.depth is not None):
         raise GuiderVizError("give either a recording or --color/--depth, not both")
+    if args.recording is not None:
+        args = _recording_defaults(args)
     inp, source = _input_from_recording(args) if args.recording is not None else _input_from_images(args)
     result = Pipeline(_config(args)).run(inp, PerceptionMode(args.mode))
     write_outputs(result, source, args.out)

@@ -112,20 +112,31 @@ def _choose_support(planes: list[tuple[np.ndarray, float, int]], config: Geometr
     return best
 
 
-def _refit(points: np.ndarray, n: np.ndarray, d: float, distance_m: float) -> tuple[np.ndarray, float]:
-    """Least-squares plane through the points within ``distance_m`` of (n, d), oriented like n."""
-    dist = points[:, 0] * n[0] + points[:, 1] * n[1] + points[:, 2] * n[2] + d
-    inliers = points[np.abs(dist) <= distance_m].astype(np.float64)
-    if len(inliers) < 3:
-        return n, d
-    centre = inliers.mean(axis=0)
-    centred = inliers - centre
-    _, vectors = np.linalg.eigh(centred.T @ centred)
-    normal = vectors[:, 0]
-    if normal @ n < 0:
-        normal = -normal
-    offset = -float(normal @ centre)
-    return (normal, offset) if offset >= 0 else (n, d)  # a refit through the camera's side keeps RANSAC's plane
+def _refit(points: np.ndarray, n: np.ndarray, d: float, distance_m: float, rounds: int = 4) -> tuple[np.ndarray, float]:
+    """Least-squares plane through the points within ``distance_m`` of (n, d), oriented like n, repeated
+    until the inlier set stops changing. Multi-threaded RANSAC returns slightly different planes from
+    run to run; refitting to a fixed point makes the result the same for the same frame."""
+    previous = None
+    for _ in range(rounds):
+        dist = points[:, 0] * n[0] + points[:, 1] * n[1] + points[:, 2] * n[2] + d
+        selected = np.abs(dist) <= distance_m
+        if previous is not None and np.array_equal(selected, previous):
+            break
+        previous = selected
+        inliers = points[selected].astype(np.float64)
+        if len(inliers) < 3:
+            return n, d
+        centre = inliers.mean(axis=0)
+        centred = inliers - centre
+        _, vectors = np.linalg.eigh(centred.T @ centred)
+        normal = vectors[:, 0]
+        if normal @ n < 0:
+            normal = -normal
+        offset = -float(normal @ centre)
+        if offset < 0:
+            break  # a refit through the camera's side keeps the plane it has
+        n, d = normal, offset
+    return n, d
 
 
 def _sample(cloud: PointCloud, mask: np.ndarray, count: int) -> np.ndarray:

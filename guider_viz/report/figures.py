@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 from guider_viz.evaluation import StepEvaluation  # noqa: E402
 from guider_viz.report.tables import PAPER_STAGE_SECONDS, stage_medians  # noqa: E402
 
-plt.rcParams.update({"svg.hashsalt": "guider-viz", "font.size": 9, "figure.dpi": 100})
+_STYLE = {"svg.hashsalt": "guider-viz", "font.size": 9, "figure.dpi": 100}  # fixed ids: same inputs, same SVG bytes
 _METADATA = {"png": {"Software": None}, "svg": {"Date": None, "Creator": None}}
 
 
@@ -25,8 +25,9 @@ def save(figure: plt.Figure, stem: Path) -> tuple[Path, Path]:
     """Write ``stem``.png and ``stem``.svg; returns both paths."""
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = (stem.with_suffix(".png"), stem.with_suffix(".svg"))
-    figure.savefig(paths[0], metadata=_METADATA["png"], bbox_inches="tight")
-    figure.savefig(paths[1], metadata=_METADATA["svg"], bbox_inches="tight")
+    with plt.rc_context(_STYLE):
+        figure.savefig(paths[0], metadata=_METADATA["png"], bbox_inches="tight")
+        figure.savefig(paths[1], metadata=_METADATA["svg"], bbox_inches="tight")
     plt.close(figure)
     return paths
 

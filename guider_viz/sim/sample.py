@@ -8,13 +8,14 @@ truth) or when asked to.
 from __future__ import annotations
 
 import os
+import shutil
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import fields
 from pathlib import Path
 
 from tqdm import tqdm
 
-from guider_viz.config import read_toml
+from guider_viz.config import CONFIG_FILE_NAME, read_toml
 from guider_viz.errors import ConfigError
 from guider_viz.sim.ground_truth import load_ground_truth
 from guider_viz.sim.trial import SimSettings, StepSpec, TrialSpec, simulate_trial, spec_hash
@@ -63,6 +64,9 @@ def generate_sample_data(spec_path: Path, out_dir: Path, *, force: bool = False,
     """Render every trial of ``spec_path`` into ``out_dir`` (skipping current ones), with a progress bar."""
     settings, trials = load_trials(spec_path)
     out_dir.mkdir(parents=True, exist_ok=True)
+    settings_file = spec_path.parent / CONFIG_FILE_NAME
+    if settings_file.is_file():
+        shutil.copyfile(settings_file, out_dir / CONFIG_FILE_NAME)
     todo = []
     for i, spec in enumerate(trials):
         folder = out_dir / spec.recording_name
