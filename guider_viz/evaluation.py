@@ -30,8 +30,10 @@ from guider_viz.types import BeliefTrace, Candidate
 
 #: The object id of a labelled target that lies on no candidate (matches none).
 NO_OBJECT = -1
-#: A labelled target point belongs to the object of the nearest candidate point within this distance.
-TARGET_RADIUS_M = 0.03
+#: A labelled target point belongs to the object of the nearest candidate point within this distance ...
+TARGET_RADIUS_M = 0.05
+#: ... or to an object whose 3D bounding box, grown by this margin, holds it.
+BOX_MARGIN_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -68,18 +70,33 @@ class StepEvaluation:
 
 
 def resolve_target(candidates: Sequence[Candidate], target: Target | None, radius_m: float) -> int | None:
-    """The perception object a labelled target stands for: the labelled candidate's if it lies within
-    ``radius_m`` of the point, else the object of the nearest candidate point within ``radius_m``."""
+    """The perception object a labelled target point stands for, or None when it is on none.
+
+    An object is all candidates with its ``object_id``. The labelled candidate's object wins when the
+    point is within ``radius_m`` of it; otherwise the object whose 3D bounding box (grown by
+    :data:`BOX_MARGIN_M`) holds the point, nearest box first (a grasp point may sit inside a ring or
+    under a handle bar, off the surface); otherwise the object of the nearest point within ``radius_m``.
+    """
     if target is None or not candidates:
         return None
     point = np.asarray(target.point_base, dtype=float)
-    nearest = [float(np.min(np.linalg.norm(c.points_base - point, axis=1))) if len(c.points_base) else np.inf
-               for c in candidates]
-    for c, d in zip(candidates, nearest):
-        if c.candidate_id == target.candidate_id and d <= radius_m:
-            return c.object_id
-    best = int(np.argmin(nearest))
-    return candidates[best].object_id if nearest[best] <= radius_m else None
+    objects: dict[int, np.ndarray] = {}
+    for c in candidates:
+        if len(c.points_base):
+            objects[c.object_id] = np.vstack([objects[c.object_id], c.points_base]) if c.object_id in objects else c.points_base
+    if not objects:
+        return None
+    nearest = {k: float(np.min(np.linalg.norm(p - point, axis=1))) for k, p in objects.items()}
+    labelled = next((c.object_id for c in candidates if c.candidate_id == target.candidate_id), None)
+    if labelled in nearest and nearest[labelled] <= radius_m:
+        return labelled
+    box_distance = {k: float(np.linalg.norm(np.maximum(np.maximum(p.min(axis=0) - point, point - p.max(axis=0)), 0.0)))
+                    for k, p in objects.items()}
+    inside = [k for k, d in box_distance.items() if d <= BOX_MARGIN_M]
+    if inside:
+        return min(inside, key=lambda k: (box_distance[k], nearest[k]))
+    best = min(nearest, key=nearest.get)
+    return best if nearest[best] <= radius_m else None
 
 
 def recording_labels(session: Session, store: LabelStore | None) -> RecordingLabels | None:

@@ -94,7 +94,7 @@ def test_resolve_target_needs_a_nearby_candidate(recording):
     c = replay.candidates[0]
     assert resolve_target(replay.candidates, Target(tuple(c.points_base[0])), 0.03) == c.object_id
     far = tuple(c.points_base[0] + np.array([0.0, 0.0, 0.5]))
-    assert resolve_target(replay.candidates, Target(far), 0.03) is None
+    assert resolve_target(replay.candidates, Target(far), 0.05) is None
     assert resolve_target(replay.candidates, None, 0.03) is None
 
 
@@ -131,3 +131,22 @@ def test_evaluate_command(recording, tmp_path, monkeypatch, capsys):
     assert (out / "report.html").exists()
     assert main(["evaluate", str(recording), "--estimator", "oracle", "--out", str(out)]) == 2
     assert "unknown estimators oracle" in capsys.readouterr().err
+
+
+def _candidate(candidate_id: int, object_id: int, points: np.ndarray):
+    from guider_viz.types import Candidate, CandidateKind
+
+    return Candidate(candidate_id, CandidateKind.GRASP_REGION, object_id, np.zeros((2, 2), bool), points,
+                     points.mean(axis=0), np.array([0.0, 0.0, -1.0]), 0.03, 0.5)
+
+
+def test_resolve_target_off_the_surface():
+    angles = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+    ring = np.column_stack([0.05 * np.cos(angles), 0.05 * np.sin(angles), np.full(60, 0.05)])  # a tape roll's rim
+    neighbour = ring + np.array([0.13, 0.0, 0.0])
+    candidates = [_candidate(1, 7, ring), _candidate(2, 8, neighbour)]
+    # The grasp point in the hole is 5 cm from every rim point, but inside the ring's box.
+    assert resolve_target(candidates, Target((0.0, 0.0, 0.03)), 0.03) == 7
+    # The labelled candidate wins when the point is near it.
+    assert resolve_target(candidates, Target((0.09, 0.0, 0.05), candidate_id=2), 0.05) == 8
+    assert resolve_target(candidates, Target((0.0, 0.0, 0.5)), 0.05) is None
