@@ -146,7 +146,7 @@ def test_resolve_target_off_the_surface():
     neighbour = ring + np.array([0.13, 0.0, 0.0])
     candidates = [_candidate(1, 7, ring), _candidate(2, 8, neighbour)]
     # The grasp point in the hole is 5 cm from every rim point, but inside the ring's box.
-    assert resolve_target(candidates, Target((0.0, 0.0, 0.03)), 0.03) == 7
+    assert resolve_target(candidates, Target((0.0, 0.0, 0.045)), 0.03) == 7
     # The labelled candidate wins when the point is near it.
     assert resolve_target(candidates, Target((0.09, 0.0, 0.05), candidate_id=2), 0.05) == 8
     assert resolve_target(candidates, Target((0.0, 0.0, 0.5)), 0.05) is None
