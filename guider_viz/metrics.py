@@ -5,11 +5,11 @@ constant: the row at ``times_ns[i]`` holds on ``[times_ns[i], times_ns[i+1])``, 
 row holds until the first grasp, and before the first row there is no prediction (it
 counts as incorrect). The evolving phase is the closed interval ``[t_s, t_g]``.
 
-Prediction rule: ``prediction(t) = argmax_k p_k(t)``; ties go to the lowest candidate
-index, exactly as ``np.argmax`` and :attr:`BeliefTrace.predictions` do, so a tie is
-correct when the first of the tied candidates belongs to the target object. A
-prediction is correct when the predicted candidate's ``object_id`` is the target
-object (in Grasping Mode several grasp regions may belong to it).
+Prediction rule: ``prediction(t) = argmax_k p_k(t)``. A prediction is correct when the
+predicted candidate's ``object_id`` is the target object (in Grasping Mode several grasp
+regions may belong to it). When several candidates tie for the top, the prediction is
+correct only if all of them belong to the target object: a coin flip between objects
+(e.g. a uniform prior before any evidence) is not a confident prediction.
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ from guider_viz.types import BeliefTrace, Candidate, StageTiming
 
 #: Default sustain window h of TCP: 1 s.
 SUSTAIN_NS = 1_000_000_000
+#: Probabilities this close to the maximum tie with it.
+TIE_TOLERANCE = 1e-12
 #: The paper counts steps whose TCP is within 8 s.
 TCP_WITHIN_NS = 8_000_000_000
 
@@ -154,9 +156,13 @@ def correct_time_ns(times_ns: np.ndarray, correct: np.ndarray, from_ns: int, to_
 
 
 def correct_predictions(trace: BeliefTrace, candidates: Sequence[Candidate], target_object_id: int) -> np.ndarray:
-    """Per trace row: whether the top candidate (lowest index on ties) belongs to the target object."""
+    """Per trace row: whether every top candidate (all of them when several tie) belongs to the target object."""
     object_ids = _object_ids(trace, candidates)
-    return object_ids[trace.predictions] == target_object_id
+    p = np.asarray(trace.probabilities, dtype=float)
+    if p.shape[1] == 0:
+        return np.zeros(len(p), dtype=bool)
+    top = p >= p.max(axis=1, keepdims=True) - TIE_TOLERANCE
+    return ~np.any(top & (object_ids != target_object_id)[None, :], axis=1)
 
 
 def _object_ids(trace: BeliefTrace, candidates: Sequence[Candidate]) -> np.ndarray:
@@ -211,7 +217,7 @@ def step_metrics(trace: BeliefTrace, candidates: Sequence[Candidate], *, start_n
         return StepMetrics(status=StepStatus.GRASP_BEFORE_START, missing=(), **ident, **empty)
 
     times = _times(trace.times_ns)
-    correct = object_ids[trace.predictions] == target_object_id
+    correct = correct_predictions(trace, candidates, target_object_id)
     tcp = time_to_confident_prediction(times, correct, start_ns, grasp_ns, sustain_ns)
     rtcp = stability = None
     if tcp is not None:

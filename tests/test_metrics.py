@@ -101,18 +101,20 @@ def test_evolving_start_after_the_trace_start():
     assert m.tcp_ns == ns(6 - 3.5)  # [3.5, 4) is only 0.5 s long
 
 
-# ties: argmax takes the lowest index, so a tie is correct exactly when the first tied candidate is a target's.
+# ties: correct only when every tied top candidate belongs to the target object.
 TIES = [
-    ("target first among tied", [0.4, 0.4, 0.1, 0.1], True),
-    ("other object first among tied", [0.1, 0.4, 0.1, 0.4], False),
+    ("target tied with another object", [0.4, 0.4, 0.1, 0.1], False),
+    ("two other objects tied", [0.1, 0.4, 0.1, 0.4], False),
     ("other first, target second", [0.2, 0.3, 0.3, 0.2], False),
-    ("all equal", [0.25, 0.25, 0.25, 0.25], True),
-    ("target regions tie", [0.1, 0.1, 0.4, 0.4], True),
+    ("all equal", [0.25, 0.25, 0.25, 0.25], False),
+    ("target region tied with another object", [0.1, 0.1, 0.4, 0.4], False),
+    ("two regions of the target tied", [0.4, 0.1, 0.4, 0.1], True),
+    ("unique top on the target", [0.1, 0.2, 0.6, 0.1], True),
 ]
 
 
 @pytest.mark.parametrize("case, row, correct", TIES, ids=[t[0] for t in TIES])
-def test_ties_go_to_the_lowest_index(case, row, correct):
+def test_ties_count_only_when_all_tied_belong_to_the_target(case, row, correct):
     tr = BeliefTrace(tuple(c.candidate_id for c in CANDIDATES), np.array([0], dtype=np.int64), np.array([row]))
     assert bool(correct_predictions(tr, CANDIDATES, TARGET)[0]) is correct
     m = step_metrics(tr, CANDIDATES, start_ns=0, grasp_ns=ns(5), target_object_id=TARGET)
