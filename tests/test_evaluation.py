@@ -114,7 +114,7 @@ def test_report_files_and_determinism(recording, tmp_path):
     strip = lambda text: [{k: v for k, v in r.items() if k != "runtime_s"} for r in csv.DictReader(io.StringIO(text))]  # noqa: E731
     assert strip((out_a / "steps.csv").read_text()) == strip((out_b / "steps.csv").read_text())
     belief = sorted(p.name for p in (out_a / "figures").glob("belief_*.svg"))
-    assert len(belief) == 2 * len(ESTIMATOR_NAMES)
+    assert len(belief) == 2  # one per step, a panel per estimator
     assert all((out_a / "figures" / n).read_bytes() == (out_b / "figures" / n).read_bytes() for n in belief)
     summary = json.loads((out_a / "summary.json").read_text())
     overall = next(a for a in summary["aggregates"] if a["scenario"] == "overall" and a["estimator"] == "guider")

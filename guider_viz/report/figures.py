@@ -32,32 +32,31 @@ def save(figure: plt.Figure, stem: Path) -> tuple[Path, Path]:
     return paths
 
 
-def belief_figure(evaluation: StepEvaluation) -> plt.Figure:
-    """p_k(t) of one step for one estimator: target-object candidates solid, others dashed;
+def belief_figure(evaluations: Sequence[StepEvaluation]) -> plt.Figure:
+    """p_k(t) of one step, one panel per estimator: target-object candidates solid, others dashed;
     t_s, t_s + TCP and t_g marked."""
-    e = evaluation
-    figure, ax = plt.subplots(figsize=(6.4, 2.6))
-    t = (np.asarray(e.trace.times_ns) - e.start_ns) / 1e9
-    end_s = ((e.grasp_ns - e.start_ns) / 1e9) if e.grasp_ns is not None else (t[-1] if len(t) else 0.0)
-    for k, object_id in enumerate(e.candidate_object_ids):
-        is_target = object_id == e.target_object_id
-        ax.step(t, e.trace.probabilities[:, k], where="post", lw=1.6 if is_target else 0.9,
-                ls="-" if is_target else "--", label=f"#{e.trace.candidate_ids[k]} (object {object_id})" + (" target" if is_target else ""))
-    ax.axvline(0.0, color="k", lw=0.8)
-    ax.text(0.0, 1.02, "t_s", fontsize=8, ha="center")
-    if e.metrics.tcp_ns is not None:
-        ax.axvline(e.metrics.tcp_ns / 1e9, color="tab:green", lw=1.0)
-        ax.text(e.metrics.tcp_ns / 1e9, 1.02, "TCP", fontsize=8, ha="center", color="tab:green")
-    if e.grasp_ns is not None:
-        ax.axvline(end_s, color="tab:red", lw=1.0)
-        ax.text(end_s, 1.02, "t_g", fontsize=8, ha="center", color="tab:red")
-    ax.set_xlim(min(-0.5, t[0] if len(t) else 0.0), max(end_s * 1.02, 1.0))
-    ax.set_ylim(0, 1.08)
-    ax.set_xlabel("time since the evolving start t_s (s)")
-    ax.set_ylabel("p_k(t)")
-    ax.set_title(f"{e.recording} · {e.step} · {e.estimator}", fontsize=9)
-    if len(e.candidate_object_ids) <= 8:
-        ax.legend(fontsize=6, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    figure, axes = plt.subplots(len(evaluations), 1, figsize=(6.4, 1.7 * len(evaluations) + 0.6), sharex=True, squeeze=False)
+    for ax, e in zip(axes[:, 0], evaluations):
+        t = (np.asarray(e.trace.times_ns) - e.start_ns) / 1e9
+        end_s = ((e.grasp_ns - e.start_ns) / 1e9) if e.grasp_ns is not None else (t[-1] if len(t) else 0.0)
+        for k, object_id in enumerate(e.candidate_object_ids):
+            is_target = object_id == e.target_object_id
+            ax.step(t, e.trace.probabilities[:, k], where="post", lw=1.6 if is_target else 0.9, ls="-" if is_target else "--",
+                    label=f"#{e.trace.candidate_ids[k]} (object {object_id})" + (" target" if is_target else ""))
+        ax.axvline(0.0, color="k", lw=0.8)
+        if e.metrics.tcp_ns is not None:
+            ax.axvline(e.metrics.tcp_ns / 1e9, color="tab:green", lw=1.0)
+        if e.grasp_ns is not None:
+            ax.axvline(end_s, color="tab:red", lw=1.0)
+        ax.set_xlim(min(-0.5, t[0] if len(t) else 0.0), max(end_s * 1.02, 1.0))
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("p_k(t)")
+        ax.set_title(f"{e.estimator}  (black t_s, green TCP, red t_g)", fontsize=8)
+    first = evaluations[0]
+    axes[-1, 0].set_xlabel("time since the evolving start t_s (s)")
+    figure.suptitle(f"{first.recording} · {first.step}", fontsize=9)
+    if len(first.candidate_object_ids) <= 8:
+        axes[0, 0].legend(fontsize=6, loc="center left", bbox_to_anchor=(1.0, 0.5))
     return figure
 
 

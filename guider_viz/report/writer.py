@@ -4,7 +4,7 @@
     summary.json   aggregates per scenario, per estimator and overall, stage runtimes, the paper's figures
     summary.md     the same as Markdown tables
     tables.tex     booktabs tables shaped like the paper's Tables I and II
-    figures/       belief over time per step and estimator, distance figure, runtime per stage (PNG + SVG)
+    figures/       belief over time per step (a panel per estimator), distance figure, runtime per stage (PNG + SVG)
     report.html    the tables and figures on one page
 """
 
@@ -47,11 +47,13 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path) -> Path:
     _write(out / "tables.tex", tables.latex(evaluations))
     estimators = list(dict.fromkeys(e.estimator for e in evaluations))
     belief_images = []
+    steps: dict[tuple[str, int], list[StepEvaluation]] = {}
     for e in evaluations:
-        stem = figure_dir / f"belief_{_slug(e.recording)}_step{e.step_index + 1}_{_slug(e.estimator)}"
-        figures.save(figures.belief_figure(e), stem)
-        if e.estimator == estimators[0]:
-            belief_images.append((e, stem.with_suffix(".svg").relative_to(out)))
+        steps.setdefault((e.recording, e.step_index), []).append(e)
+    for (recording, index), mine in steps.items():
+        stem = figure_dir / f"belief_{_slug(recording)}_step{index + 1}"
+        figures.save(figures.belief_figure(mine), stem)
+        belief_images.append((mine[0], stem.with_suffix(".svg").relative_to(out)))
     distance = [figures.save(figures.distance_figure(evaluations, name), figure_dir / f"distance_{_slug(name)}")[1]
                 for name in estimators]
     runtime = figures.save(figures.runtime_figure(evaluations), figure_dir / "runtime_per_stage")[1]
@@ -62,7 +64,7 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path) -> Path:
         "<h2>Runtime per stage</h2>", f'<img src="{runtime.relative_to(out)}" alt="runtime per stage">',
         "<h2>Distance and normalised probability (Fig. 5)</h2>",
         "".join(f'<img src="{p.relative_to(out)}" alt="distance figure">' for p in distance),
-        f"<h2>Belief over time ({html.escape(estimators[0]) if estimators else ''})</h2>",
+        "<h2>Belief over time, per step (one panel per estimator)</h2>",
         "".join(f'<figure><img src="{src}" alt="belief"><figcaption>{html.escape(e.recording)} · '
                 f'{html.escape(e.step)}</figcaption></figure>' for e, src in belief_images),
     ]
