@@ -21,24 +21,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the ground-truth helpers the tests use
 
 from guider_viz.perception import STAGE_NAMES, PerceptionMode, Pipeline  # noqa: E402
+from guider_viz.report.tables import PAPER_STAGE_SECONDS as PAPER, PAPER_TOTAL_SECONDS as PAPER_TOTAL  # noqa: E402
 from guider_viz.sim.sample import generate_sample_data  # noqa: E402
 from test_perception_truth import load_steps, sample_config, target_rank  # noqa: E402
 
-#: Table I of the paper: stage -> (mean, median) seconds.
-PAPER = {
-    "2D->3D point cloud reconstruction": (0.671, 0.745),
-    "RANSAC plane fitting": (0.421, 0.354),
-    "HDBSCAN clustering": (0.863, 0.813),
-    "U2-Net saliency detection": (0.370, 0.404),
-    "FastSAM filtering": (2.007, 1.894),
-    "saliency probability fusion": (0.002839, 0.002732),
-    "gripper bounding box check": (0.001788, 0.001727),
-    "morphological graspability": (0.193, 0.199),
-    "advanced graspability": (0.292, 0.218),
-    "refined saliency combination": (0.010, 0.009766),
-    "probability rescaling": (0.025, 0.022),
-}
-PAPER_TOTAL = (4.857, 4.474)
 TARGET_TOTAL_S = 0.5
 
 
