@@ -25,7 +25,7 @@ sample: system-deps $(VENV)/.installed
 	$(BIN)/guider-viz sample --out $(SAMPLES)
 
 demo: sample
-	$(BIN)/guider-viz view $(SAMPLES)
+	$(BIN)/guider-viz serve $(SAMPLES)
 
 test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh

@@ -24,6 +24,13 @@ from guider_viz import __version__
 CACHE_FORMAT = 1
 
 
+def default_cache_dir() -> Path:
+    """Where replayed steps are cached: $GUIDER_VIZ_CACHE, else the XDG cache folder."""
+    if os.environ.get("GUIDER_VIZ_CACHE"):
+        return Path(os.environ["GUIDER_VIZ_CACHE"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "guider-viz"
+
+
 def _plain(value: Any) -> Any:
     if dataclasses.is_dataclass(value):
         return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}

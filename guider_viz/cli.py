@@ -7,7 +7,6 @@ Every user-facing error is a GuiderVizError: printed as one line, exit code 2. H
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
@@ -15,9 +14,11 @@ from pathlib import Path
 from tqdm import tqdm
 
 from guider_viz.annotations.cli import default_db_path, register as register_labels
+from guider_viz.cache import default_cache_dir
 from guider_viz.config import find_config, load_recording_config
 from guider_viz.perception.cli import register as register_perceive
 from guider_viz.recording.cli import register as register_import
+from guider_viz.web.cli import register as register_serve
 from guider_viz.errors import ConfigError, GuiderVizError, RecordingError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
 from guider_viz.sim.ground_truth import load_ground_truth
@@ -93,13 +94,6 @@ def cmd_sample(args: argparse.Namespace) -> int:
     return 0
 
 
-def default_cache_dir() -> Path:
-    """Where replayed steps are cached: $GUIDER_VIZ_CACHE, else the XDG cache folder."""
-    if os.environ.get("GUIDER_VIZ_CACHE"):
-        return Path(os.environ["GUIDER_VIZ_CACHE"])
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "guider-viz"
-
-
 def _recording_paths(paths: list[Path]) -> list[Path]:
     out: list[Path] = []
     for path in paths:
@@ -143,17 +137,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_view(args: argparse.Namespace) -> int:
     import time
 
-    from guider_viz.dashboard.app import Dashboard, DashboardOptions
-    from guider_viz.evaluation import EvaluationConfig
-    from guider_viz.intent import ESTIMATOR_NAMES, load_intent_config
-    from guider_viz.perception.config import load_perception_config
+    from guider_viz.dashboard.app import Dashboard, dashboard_options
 
     paths = _recording_paths([args.path])
-    config_path = args.config or find_config(paths)
-    evaluation = EvaluationConfig(estimators=ESTIMATOR_NAMES, perception=load_perception_config(config_path),
-                                  intent=load_intent_config(config_path), recording=load_recording_config(config_path))
-    dashboard = Dashboard(paths, DashboardOptions(host=args.host, port=args.port, evaluation=evaluation, db_path=args.db,
-                                                  cache_dir=None if args.no_cache else default_cache_dir()))
+    options = dashboard_options(paths, args.host, args.port, args.config, args.db, None if args.no_cache else default_cache_dir())
+    dashboard = Dashboard(paths, options)
     print(f"guider-viz dashboard on {dashboard.url} ({len(paths)} recordings, labels in {dashboard.store.path}); Ctrl+C stops it")
     try:
         while True:
@@ -205,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     register_labels(sub)
     register_import(sub)
     register_perceive(sub)
+    register_serve(sub)
     return parser
 
 

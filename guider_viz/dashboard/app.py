@@ -25,7 +25,9 @@ from guider_viz.dashboard.timeline import Timeline
 from guider_viz.dashboard.trial import TrialState
 from guider_viz.errors import ConfigError, GuiderVizError
 from guider_viz.evaluation import EvaluationConfig
-from guider_viz.intent import ESTIMATOR_NAMES
+from guider_viz.config import find_config, load_recording_config
+from guider_viz.intent import ESTIMATOR_NAMES, load_intent_config
+from guider_viz.perception.config import load_perception_config
 from guider_viz.session import Session
 
 log = logging.getLogger(__name__)
@@ -54,6 +56,15 @@ class DashboardOptions:
     evaluation: EvaluationConfig = field(default_factory=lambda: EvaluationConfig(estimators=ESTIMATOR_NAMES))
     db_path: Path | None = None  # label store (default: labels.sqlite beside the recordings)
     cache_dir: Path | None = None  # replay cache (None: no cache)
+
+
+def dashboard_options(paths: list[Path], host: str, port: int, config_path: Path | None, db_path: Path | None,
+                      cache_dir: Path | None) -> DashboardOptions:
+    """Options for ``paths``: the config file given, else the guider-viz.toml beside the recordings."""
+    config_path = config_path or find_config(paths)
+    evaluation = EvaluationConfig(estimators=ESTIMATOR_NAMES, perception=load_perception_config(config_path),
+                                  intent=load_intent_config(config_path), recording=load_recording_config(config_path))
+    return DashboardOptions(host=host, port=port, evaluation=evaluation, db_path=db_path, cache_dir=cache_dir)
 
 
 class TrialPool:

@@ -1,0 +1,144 @@
+"""The web app: trial browser pages, the REST API and report downloads over one folder of recordings.
+
+:func:`create_app` wires the pieces (catalog, label store, evaluation jobs,
+reports) into a FastAPI app; routes live in :mod:`.api` and :mod:`.pages`.
+Errors are JSON ``{"error", "detail"}`` under /api and a friendly page
+elsewhere, never a stack trace. The OpenAPI schema is at /api/openapi.json.
+"""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+import threading
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.responses import Response
+
+from guider_viz import __version__
+from guider_viz.annotations import LabelStore
+from guider_viz.cache import ResultCache
+from guider_viz.errors import GuiderVizError, LabelError, RecordingError
+from guider_viz.web import api, pages
+from guider_viz.web.catalog import Catalog
+from guider_viz.web.errors import WebError, error_response
+from guider_viz.web.jobs import JobManager
+from guider_viz.web.labels import LabelWriter
+from guider_viz.web.reports import Reports
+from guider_viz.web.security import Guard
+from guider_viz.web.templating import STATIC_DIR
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class WebState:
+    """What every route works with while the app runs (``request.app.state.web``), opened at startup."""
+
+    catalog: Catalog
+    store: LabelStore
+    labels: LabelWriter
+    jobs: JobManager
+    reports: Reports
+    dashboard_url: str | None  # the 3D dashboard, for "open in 3D" links; None when it is not running
+    report_dir: tempfile.TemporaryDirectory
+
+    @classmethod
+    def open(cls, folder: Path, db_path: Path, cache: ResultCache, dashboard_url: str | None) -> "WebState":
+        store = LabelStore(db_path)
+        report_dir = tempfile.TemporaryDirectory(prefix="guider-viz-reports-")
+        return cls(Catalog(folder), store, LabelWriter(store), JobManager(store, cache), Reports(Path(report_dir.name)),
+                   dashboard_url, report_dir)
+
+    def close(self) -> None:
+        """Stop the evaluations (after the recording being evaluated), close recordings and store, drop reports."""
+        self.jobs.close()
+        self.catalog.close()
+        self.store.close()
+        self.report_dir.cleanup()
+
+
+def _validation_detail(exc: RequestValidationError) -> list[dict[str, Any]]:
+    return [{"loc": [str(p) for p in e.get("loc", ())], "msg": e.get("msg", ""), "type": e.get("type", "")}
+            for e in exc.errors()]
+
+
+def _install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        message = exc.detail if isinstance(exc.detail, str) else "request refused"
+        if exc.status_code == 404 and message == "Not Found":  # no route matched
+            message = f"nothing at {request.url.path}"
+        return error_response(request, exc.status_code, message, headers=exc.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request: Request, exc: RequestValidationError) -> Response:
+        detail = _validation_detail(exc)
+        where = "; ".join(f"{'.'.join(d['loc'])}: {d['msg']}" for d in detail[:5])
+        return error_response(request, 422, f"invalid request: {where}", detail)
+
+    @app.exception_handler(GuiderVizError)
+    async def refused(request: Request, exc: GuiderVizError) -> Response:
+        if isinstance(exc, WebError):
+            status = exc.status
+        elif isinstance(exc, LabelError):
+            status = 422
+        elif isinstance(exc, RecordingError):
+            status = 409
+        else:
+            status = 400
+        return error_response(request, status, str(exc))
+
+    @app.exception_handler(Exception)
+    async def internal_error(request: Request, exc: Exception) -> Response:
+        log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
+        return error_response(request, 500, "internal error", "the server log has the details")
+
+
+def create_app(folder: str | Path, db_path: str | Path, token: str | None = None, cache: ResultCache | None = None,
+               dashboard_url: str | None = None) -> FastAPI:
+    """The web app over the recordings in ``folder`` and the label database ``db_path``.
+
+    Its state (open recordings, the label store, evaluation jobs) lives from startup to shutdown of the
+    app's lifespan, as uvicorn or ``with TestClient(app)`` run it. Without ``token`` it answers loopback clients only; with one, every request must carry it (see
+    :mod:`guider_viz.web.security`). ``cache`` holds replayed steps (default: the CLI's cache folder);
+    ``dashboard_url`` is where "open in 3D" links point.
+    """
+    if cache is None:
+        from guider_viz.cache import default_cache_dir
+
+        cache = ResultCache(default_cache_dir())
+    folder, db_path = Path(folder), Path(db_path)
+    LabelStore(db_path).close()  # a database that cannot be opened fails here, not at the first request
+    dashboard_url = dashboard_url.rstrip("/") if dashboard_url else None
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        state = app.state.web = WebState.open(folder, db_path, cache, dashboard_url)
+        threading.Thread(target=state.catalog.entries, name="guider-viz-scan", daemon=True).start()
+        try:
+            yield
+        finally:
+            state.close()
+
+    app = FastAPI(
+        title="guider-viz", version=__version__, lifespan=lifespan,
+        description=__doc__.split("\n\n")[0] + "\n\n" + api.__doc__,
+        openapi_url="/api/openapi.json", docs_url=None, redoc_url=None,
+    )
+    _install_error_handlers(app)
+    app.add_middleware(Guard, token=token)
+    app.include_router(api.router)
+    app.include_router(pages.router)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    if token is not None:
+        api.document_token(app)
+    return app

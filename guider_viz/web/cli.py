@@ -1,0 +1,75 @@
+"""``guider-viz serve DIR``: the web app and the 3D dashboard over one folder of recordings and one label store.
+
+The web app listens on 127.0.0.1 unless --host says otherwise; off loopback it
+needs an access token (generated and printed when --token is not given). The
+3D dashboard has no access control, so it stays on 127.0.0.1 whatever --host is.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from urllib.parse import quote
+
+from guider_viz.errors import GuiderVizError, RecordingError
+
+LOOPBACK = "127.0.0.1"
+
+
+def _url(host: str, port: int, token: str | None = None) -> str:
+    name = f"[{host}]" if ":" in host else host
+    return f"http://{name}:{port}/" + (f"?token={quote(token)}" if token else "")
+
+
+def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int = 8080, token: str | None = None,
+          db: Path | None = None) -> int:
+    """Start the 3D dashboard (in the background) and the web app (until interrupted); returns the exit code."""
+    import uvicorn
+
+    from guider_viz.annotations.cli import default_db_path
+    from guider_viz.cache import default_cache_dir
+    from guider_viz.dashboard.app import Dashboard, dashboard_options
+    from guider_viz.recording import find_recordings
+    from guider_viz.web.app import create_app
+    from guider_viz.web.security import access_token, is_loopback
+
+    if not folder.is_dir():
+        raise RecordingError(folder, "not a folder of recordings")
+    paths = find_recordings(folder)
+    if not paths:
+        raise GuiderVizError(f"{folder}: no recordings found (rosbag2 folders or .mcap, .bag, .db3 files)")
+    try:
+        token = access_token(host, token)
+    except ValueError as exc:
+        raise GuiderVizError(str(exc)) from None
+    db = db or default_db_path([folder])
+    dashboard_host = host if is_loopback(host) else LOOPBACK
+    dashboard = Dashboard(paths, dashboard_options(paths, dashboard_host, viser_port, None, db, default_cache_dir()))
+    try:
+        app = create_app(folder, db, token=token, dashboard_url=dashboard.url)
+        print(f"{len(paths)} recordings in {folder}; labels in {db}")
+        print(f"web app:      {_url(host, port, token)}")
+        print(f"3D dashboard: {dashboard.url}/")
+        if not is_loopback(host):
+            print(f"  the 3D dashboard stays on {LOOPBACK} (it has no access control); from another machine: "
+                  f"ssh -L {dashboard.server.get_port()}:{LOOPBACK}:{dashboard.server.get_port()} <this host>")
+        uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning")).run()
+    finally:
+        dashboard.stop()
+    return 0
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    return serve(args.folder, args.host, args.port, args.viser_port, args.token, args.db)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``serve`` command to a parser's subcommands."""
+    p = subparsers.add_parser("serve", help="browse trials, labels, metrics and reports in a web app, with the 3D dashboard")
+    p.add_argument("folder", type=Path, metavar="DIR", help="folder of recordings")
+    p.add_argument("--host", default=LOOPBACK, help="address of the web app (default 127.0.0.1; any other needs a token)")
+    p.add_argument("--port", type=int, default=8000, help="port of the web app (default 8000)")
+    p.add_argument("--viser-port", type=int, default=8080, help="port of the 3D dashboard (default 8080)")
+    p.add_argument("--token", help="access token (default: none on loopback, else a random one, printed)")
+    p.add_argument("--db", type=Path, help="label database (default: labels.sqlite in DIR)")
+    p.set_defaults(func=cmd_serve)

@@ -1,0 +1,93 @@
+"""Report documents and figures of finished evaluations, made on demand and kept.
+
+Tables come straight from :mod:`guider_viz.report.tables`; the HTML report is
+:func:`guider_viz.report.write_report`'s, written once per job into a folder
+of the app's and served as one file with its figures inlined. Figures are
+:mod:`guider_viz.report.figures`' (saved by its ``save``, so they are the
+report's own SVG), drawn under one lock (pyplot keeps global state) and kept
+in memory.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import re
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass
+from pathlib import Path
+
+from guider_viz.report import figures, tables, write_report
+from guider_viz.web.jobs import Job
+
+#: How many rendered figures are kept in memory.
+FIGURE_CACHE = 256
+_FIGURE_SOURCE = re.compile(r'src="(figures/[A-Za-z0-9._-]+\.svg)"')
+_pyplot = threading.Lock()
+
+
+@dataclass(frozen=True)
+class ReportFile:
+    """A downloadable report document."""
+
+    content: bytes
+    media_type: str
+    filename: str
+
+
+_TABLES: dict[str, tuple[str, str, Callable[..., str]]] = {
+    "csv": ("steps.csv", "text/csv; charset=utf-8", tables.steps_csv),
+    "json": ("summary.json", "application/json", tables.summary_json),
+    "md": ("summary.md", "text/markdown; charset=utf-8", tables.markdown),
+    "tex": ("tables.tex", "application/x-tex; charset=utf-8", tables.latex),
+}
+
+
+class Reports:
+    """Report documents of jobs (HTML reports written under ``root``) and cached figures."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self._figures: OrderedDict[Hashable, bytes] = OrderedDict()
+        self._lock = threading.Lock()
+        self._writing: dict[str, threading.Lock] = {}
+
+    def figure(self, key: Hashable, make: Callable[[], figures.plt.Figure]) -> bytes:
+        """The SVG of the figure ``make`` draws, drawn the first time ``key`` (a repr-stable tuple) is asked for."""
+        with self._lock:
+            if key in self._figures:
+                self._figures.move_to_end(key)
+                return self._figures[key]
+        stem = self.root / "figures" / hashlib.sha256(repr(key).encode()).hexdigest()[:24]
+        with _pyplot:
+            svg = figures.save(make(), stem)[1].read_bytes()
+        with self._lock:
+            self._figures[key] = svg
+            while len(self._figures) > FIGURE_CACHE:
+                self._figures.popitem(last=False)
+        return svg
+
+    def document(self, job: Job, fmt: str) -> ReportFile:
+        """Report ``fmt`` (csv, json, md, tex, html) of a finished job."""
+        if fmt == "html":
+            return ReportFile(self._html(job), "text/html; charset=utf-8", f"guider-viz-{job.id}-report.html")
+        name, media_type, make = _TABLES[fmt]
+        return ReportFile(make(job.evaluations).encode(), media_type, f"guider-viz-{job.id}-{name}")
+
+    def _html(self, job: Job) -> bytes:
+        folder = self.root / job.id
+        with self._lock:
+            lock = self._writing.setdefault(job.id, threading.Lock())
+        with lock:
+            if not (folder / "report.html").exists():
+                with _pyplot:
+                    write_report(job.evaluations, folder)
+        page = (folder / "report.html").read_text()
+
+        def inline(match: re.Match[str]) -> str:
+            data = base64.b64encode((folder / match[1]).read_bytes()).decode()
+            return f'src="data:image/svg+xml;base64,{data}"'
+
+        return _FIGURE_SOURCE.sub(inline, page).encode()
