@@ -12,30 +12,26 @@ per sample and overall, and cases per second; exits 1 on any traceback or hang.
 from __future__ import annotations
 
 import argparse
-import faulthandler
-import signal
+import sys
 import tempfile
 import time
 import traceback
 from collections import Counter
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 from rosbags.rosbag1 import Writer as Bag1Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the mutations and watchdog the CI test uses
+
+from test_fuzz_recordings import _Hang, mutations, run_case  # noqa: E402
+
 from guider_viz.recording import RecordingWriter
-from guider_viz.recording.check import read_everything
 from guider_viz.types import CameraIntrinsics, StampedTransform
 
 INTRINSICS = CameraIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)
 T0 = 1_700_000_000_000_000_000
-EDGE_BYTES = 4096
-
-
-class Hang(BaseException):
-    """Raised by the watchdog; a BaseException so that no handler in the library swallows it."""
 
 
 def write_sample_mcap(path: Path, n: int = 4) -> None:
@@ -100,45 +96,6 @@ def write_sample_bag(path: Path, compression: str, n: int = 4) -> None:
                 bag.write(conns[topic], t, store.serialize_ros1(msg, topics[topic]))
 
 
-def mutations(data: bytes, seed: int, count: int) -> Iterator[tuple[str, bytes]]:
-    """Seeded truncations and single-bit flips of ``data``, alternating."""
-    rng = np.random.default_rng(seed)
-    size = len(data)
-    for k in range(count):
-        if k % 2 == 0:
-            cut = int(rng.integers(0, size))
-            yield f"cut at byte {cut}", data[:cut]
-            continue
-        region = k % 6
-        if region == 1:
-            pos = int(rng.integers(0, min(EDGE_BYTES, size)))
-        elif region == 3:
-            pos = int(rng.integers(max(0, size - EDGE_BYTES), size))
-        else:
-            pos = int(rng.integers(0, size))
-        bit = int(rng.integers(0, 8))
-        flipped = bytearray(data)
-        flipped[pos] ^= 1 << bit
-        yield f"bit {bit} of byte {pos} flipped", bytes(flipped)
-
-
-def run_case(path: Path, time_limit_s: float) -> str:
-    """The outcome of reading all of ``path``; Hang past the time limit (a C-level hang aborts the run)."""
-
-    def on_alarm(signum: int, frame: object) -> None:
-        raise Hang(f"no result after {time_limit_s} s")
-
-    previous = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, time_limit_s)
-    faulthandler.dump_traceback_later(time_limit_s * 6, exit=True)
-    try:
-        return read_everything(path).outcome
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        faulthandler.cancel_dump_traceback_later()
-        signal.signal(signal.SIGALRM, previous)
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=5000, help="cases in all, shared among the samples")
@@ -163,7 +120,7 @@ def main() -> int:
                 path.write_bytes(mutated)
                 try:
                     counts[run_case(path, args.time_limit)] += 1
-                except Hang as exc:
+                except _Hang as exc:
                     failures.append(f"{name}, {what}: hang ({exc})")
                 except Exception:  # noqa: BLE001 - the point: anything but a GuiderVizError is a failure
                     failures.append(f"{name}, {what}:\n{traceback.format_exc()}")
