@@ -314,6 +314,11 @@ def test_find_recordings(tmp_path):
     write_small_recording(tmp_path / "a" / "bag1", n=1)
     write_small_recording(tmp_path / "b.mcap", n=1)
     assert find_recordings(tmp_path) == [tmp_path / "a" / "bag1", tmp_path / "b.mcap"]
+    elsewhere = tmp_path.parent / f"{tmp_path.name}_elsewhere"
+    write_small_recording(elsewhere / "bag2", n=1)
+    (tmp_path / "linked").symlink_to(elsewhere, target_is_directory=True)  # a dataset symlinked in
+    (elsewhere / "loop").symlink_to(tmp_path, target_is_directory=True)  # and a cycle back
+    assert find_recordings(tmp_path) == [tmp_path / "a" / "bag1", tmp_path / "b.mcap", tmp_path / "linked" / "bag2"]
 
 
 def test_real_talker_mcap_lists_topics():

@@ -7,6 +7,7 @@ rosbag2 folder (``metadata.yaml`` naming one ``.mcap`` or ``.db3`` file).
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from ruamel.yaml import YAML, YAMLError
@@ -79,10 +80,20 @@ def open_source(path: str | Path) -> MessageSource:
 
 def find_recordings(folder: str | Path) -> list[Path]:
     """Recordings under ``folder``: rosbag2 folders (with metadata.yaml) and bare .mcap/.bag/.db3 files, sorted."""
-    folder = Path(folder)
-    bags = sorted(p.parent for p in folder.rglob("metadata.yaml"))
-    loose = sorted(p for p in folder.rglob("*") if p.suffix in SUFFIXES and p.is_file() and not any(b in p.parents for b in bags))
-    return sorted(bags + loose)
+    found: list[Path] = []
+    seen: set[str] = set()
+    for root, dirs, files in os.walk(folder, followlinks=True):  # datasets are often symlinked in
+        real = os.path.realpath(root)
+        if real in seen:  # a symlink cycle or a second link to the same folder
+            dirs[:] = []
+            continue
+        seen.add(real)
+        if "metadata.yaml" in files:
+            found.append(Path(root))
+            dirs[:] = []
+            continue
+        found.extend(Path(root) / f for f in files if Path(f).suffix in SUFFIXES and (Path(root) / f).is_file())
+    return sorted(found)
 
 
 def is_recording(path: str | Path) -> bool:
