@@ -163,6 +163,12 @@ class Box:
         return v + np.array(self.center), f
 
 
+def _axial_bounds(radius: float, height: float, center: Vec3, axis: str) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds ``(lo, hi)`` of a round part of ``radius`` and ``height`` along ``axis``, centred at ``center``."""
+    h = np.abs(_AXES[axis] @ np.array([radius, radius, height / 2]))
+    return np.array(center) - h, np.array(center) + h
+
+
 @dataclass(frozen=True)
 class Cylinder:
     """Closed cylinder part along ``axis`` (x, y or z) centred at ``center``."""
@@ -176,8 +182,7 @@ class Cylinder:
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Local axis-aligned bounds ``(lo, hi)`` in the object frame."""
-        h = np.abs(_AXES[self.axis] @ np.array([self.radius, self.radius, self.height / 2]))
-        return np.array(self.center) - h, np.array(self.center) + h
+        return _axial_bounds(self.radius, self.height, self.center, self.axis)
 
     def mesh(self) -> Mesh:
         """Vertices (object frame) and faces."""
@@ -199,8 +204,7 @@ class Ring:
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Local axis-aligned bounds ``(lo, hi)`` in the object frame."""
-        h = np.abs(_AXES[self.axis] @ np.array([self.radius, self.radius, self.height / 2]))
-        return np.array(self.center) - h, np.array(self.center) + h
+        return _axial_bounds(self.radius, self.height, self.center, self.axis)
 
     def mesh(self) -> Mesh:
         """Vertices (object frame) and faces."""
