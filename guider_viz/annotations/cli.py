@@ -65,7 +65,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     db = _existing_db(args, args.recordings)
     fingerprints = [content_fingerprint(resolve_mcap_path(p)) for p in recordings] if recordings else None
     with LabelStore(db) as store:
-        export_json(store, args.out, fingerprints)
+        export_json(store, args.out, fingerprints, events=args.events)
     print(f"labels of {f'{len(recordings)} recordings' if recordings else 'all recordings'} written to {args.out}")
     return 0
 
@@ -146,10 +146,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     export.add_argument("recordings", nargs="*", type=Path, metavar="RECORDING", help="recordings or folders of them")
     export.add_argument("--db", type=Path, help=db_help + "; required when no recording is named")
     export.add_argument("--out", type=Path, required=True, help="JSON file to write (guider-viz-labels/1)")
+    export.add_argument("--events", action="store_true",
+                        help="write the Foxglove Event form instead (guider-viz-label-events/1; import reads both)")
     export.set_defaults(func=cmd_export)
 
     imp = sub.add_parser("import", help="merge a JSON labels file into the label database")
-    imp.add_argument("file", type=Path, help="a guider-viz-labels/1 JSON file")
+    imp.add_argument("file", type=Path, help="a guider-viz-labels/1 or guider-viz-label-events/1 JSON file")
     imp.add_argument("--db", type=Path, required=True, help="label database")
     imp.set_defaults(func=cmd_import)
 

@@ -33,6 +33,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from guider_viz.annotations.events import events_document, is_events_document, parse_label_events
 from guider_viz.annotations.store import LabelStore, RecordingLabels, StepLabels, Target
 from guider_viz.errors import LabelError
 from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
@@ -75,10 +76,15 @@ def export_data(store: LabelStore, fingerprints: Iterable[str] | None = None) ->
     }
 
 
-def export_json(store: LabelStore, out: str | Path, fingerprints: Iterable[str] | None = None) -> Path:
-    """Write :func:`export_data` to ``out`` atomically (a temporary file beside it, synced, then renamed)."""
+def export_json(store: LabelStore, out: str | Path, fingerprints: Iterable[str] | None = None,
+                events: bool = False) -> Path:
+    """Write :func:`export_data` to ``out`` atomically (a temporary file beside it, synced, then renamed);
+    with ``events``, in the Foxglove Event form of :mod:`guider_viz.annotations.events`."""
     out = Path(out)
-    text = json.dumps(export_data(store, fingerprints), indent=1) + "\n"
+    document = export_data(store, fingerprints)
+    if events:
+        document = events_document(parse_labels(document))
+    text = json.dumps(document, indent=1) + "\n"
     tmp = out.with_name(f".{out.name}.{os.getpid()}.{threading.get_ident()}.tmp")  # one per writer
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -138,7 +144,7 @@ def parse_labels(document: Any) -> list[RecordingLabels]:
 
 
 def import_json(store: LabelStore, path: str | Path, actor: str | None = None) -> int:
-    """Merge a labels file into the store in one transaction; returns the audit rows written (0 on a re-import).
+    """Merge a labels file (either form) into the store in one transaction; returns the audit rows written (0 on a re-import).
 
     The actor defaults to ``import:<file name>``. An invalid file changes nothing and raises LabelError naming
     the file and the problem.
@@ -150,8 +156,9 @@ def import_json(store: LabelStore, path: str | Path, actor: str | None = None) -
         raise LabelError(f"{path}: cannot read labels: {exc.strerror or exc}") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise LabelError(f"{path}: not a JSON file: {exc}") from None
+    parse = parse_label_events if is_events_document(document) else parse_labels
     try:
-        return store.merge(parse_labels(document), actor or f"import:{path.name}")
+        return store.merge(parse(document), actor or f"import:{path.name}")
     except LabelError as exc:
         raise LabelError(f"{path}: {exc}") from None
 
