@@ -7,7 +7,6 @@ its error and never takes the server down.
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import threading
 from dataclasses import dataclass, field
@@ -19,6 +18,7 @@ import viser
 from guider_viz.annotations import LabelStore
 from guider_viz.annotations.cli import default_db_path
 from guider_viz.cache import ResultCache
+from guider_viz.dashboard.guard import DashboardGuard
 from guider_viz.dashboard.scene import SceneOptions, SceneView
 from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
@@ -29,17 +29,14 @@ from guider_viz.config import find_config, load_recording_config
 from guider_viz.intent import ESTIMATOR_NAMES, load_intent_config
 from guider_viz.perception.config import load_perception_config
 from guider_viz.session import Session
+from guider_viz.web.security import is_loopback
 
 log = logging.getLogger(__name__)
 
 
 def check_loopback(host: str) -> None:
-    """The dashboard has no access control, so it only listens on loopback addresses."""
-    try:
-        loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        loopback = False
-    if not loopback:
+    """The dashboard only listens on loopback addresses (its guard admits loopback names, a public name, a token)."""
+    if not is_loopback(host):
         raise ConfigError(
             f"the 3D dashboard listens on loopback only (asked for {host}); to reach it from another machine, "
             "forward the port over SSH (ssh -L 8080:127.0.0.1:8080 HOST)"
@@ -56,6 +53,8 @@ class DashboardOptions:
     evaluation: EvaluationConfig = field(default_factory=lambda: EvaluationConfig(estimators=ESTIMATOR_NAMES))
     db_path: Path | None = None  # label store (default: labels.sqlite beside the recordings)
     cache_dir: Path | None = None  # replay cache (None: no cache)
+    token: str | None = None  # access token every page and WebSocket must carry (None: loopback checks only)
+    public_name: str | None = None  # one more accepted Host name, e.g. behind a reverse proxy
 
 
 def dashboard_options(paths: list[Path], host: str, port: int, config_path: Path | None, db_path: Path | None,
@@ -198,7 +197,9 @@ class Dashboard:
         db = options.db_path or default_db_path(paths)
         self.store = LabelStore(db)
         self.pool = TrialPool(paths, self.store, options)
-        self.server = viser.ViserServer(host=options.host, port=options.port, verbose=False)
+        self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the guard
+        self.guard = DashboardGuard(self.server.get_port(), options.host, options.port, options.token,
+                                    options.public_name)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
         self._tabs: dict[int, TabView] = {}
         self.server.on_client_connect(self._connect)
@@ -210,7 +211,7 @@ class Dashboard:
 
     @property
     def url(self) -> str:
-        return f"http://{self.options.host}:{self.server.get_port()}"
+        return self.guard.url
 
     def _connect(self, client: viser.ClientHandle) -> None:
         self._tabs[client.client_id] = TabView(client, self.pool, self.options)
@@ -223,6 +224,7 @@ class Dashboard:
     def stop(self) -> None:
         for tab in list(self._tabs.values()):
             tab.close()
+        self.guard.stop()
         self.server.stop()
         self.pool.close()
         self.store.close()

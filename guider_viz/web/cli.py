@@ -2,12 +2,15 @@
 
 The web app listens on 127.0.0.1 unless --host says otherwise; off loopback it
 needs an access token (generated and printed when --token is not given). The
-3D dashboard has no access control, so it stays on 127.0.0.1 whatever --host is.
+3D dashboard stays on 127.0.0.1 whatever --host is; it admits loopback names and
+its own page only, and the same token when there is one (the web app's cookie
+or ``?token=``; see :mod:`guider_viz.dashboard.guard`).
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 from urllib.parse import quote
 
@@ -44,15 +47,16 @@ def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int 
         raise GuiderVizError(str(exc)) from None
     db = db or default_db_path([folder])
     dashboard_host = host if is_loopback(host) else LOOPBACK
-    dashboard = Dashboard(paths, dashboard_options(paths, dashboard_host, viser_port, None, db, default_cache_dir()))
+    dashboard = Dashboard(paths, replace(dashboard_options(paths, dashboard_host, viser_port, None, db, default_cache_dir()),
+                                         token=token))
     try:
         app = create_app(folder, db, token=token, dashboard_url=dashboard.url)
         print(f"{len(paths)} recordings in {folder}; labels in {db}")
         print(f"web app:      {_url(host, port, token)}")
-        print(f"3D dashboard: {dashboard.url}/")
+        print(f"3D dashboard: {_url(dashboard_host, dashboard.guard.port, token)}")
         if not is_loopback(host):
-            print(f"  the 3D dashboard stays on {LOOPBACK} (it has no access control); from another machine: "
-                  f"ssh -L {dashboard.server.get_port()}:{LOOPBACK}:{dashboard.server.get_port()} <this host>")
+            print(f"  the 3D dashboard stays on {LOOPBACK}; from another machine: "
+                  f"ssh -L {dashboard.guard.port}:{LOOPBACK}:{dashboard.guard.port} <this host>")
         uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning")).run()
     finally:
         dashboard.stop()

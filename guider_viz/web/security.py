@@ -58,7 +58,8 @@ def _host_name(header: str) -> str:
     return urlsplit(f"//{header}").hostname or ""
 
 
-def _same(a: str, b: str) -> bool:
+def same_secret(a: str, b: str) -> bool:
+    """Whether two secrets are equal, compared in constant time."""
     return secrets.compare_digest(a.encode("utf-8", "surrogateescape"), b.encode("utf-8", "surrogateescape"))
 
 
@@ -143,8 +144,8 @@ class Guard:
             offered = [bearer[7:].strip()] if bearer[:7].lower() == "bearer " else []
             offered += [request.cookies[COOKIE]] if COOKIE in request.cookies else []
             query = request.query_params.get("token")
-            if not any(_same(t, self.token) for t in offered):
-                if query is None or not _same(query, self.token):
+            if not any(same_secret(t, self.token) for t in offered):
+                if query is None or not same_secret(query, self.token):
                     what = "a wrong access token" if offered or query is not None else "no access token"
                     return refuse(401, f"this server needs its access token and got {what}: open the address "
                                        "guider-viz serve printed (it ends in ?token=...) or send "
