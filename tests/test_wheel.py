@@ -4,6 +4,7 @@ without the source checkout (the templates are found inside the installed packag
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -31,11 +32,18 @@ print(json.dumps({"package": guider_viz.__file__, "web": str(WEB_DIR), "static":
 """
 
 
+#: What a wheel is built from: the checkout without its environments, caches and generated data.
+_NOT_SOURCES = shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "__pycache__", "generated", ".guider_cache",
+                                      ".hypothesis", "tests", "benchmarks")
+
+
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
+    source = tmp_path_factory.mktemp("source") / "guider-viz"
+    shutil.copytree(PROJECT_ROOT, source, ignore=_NOT_SOURCES)  # setuptools writes build/ into the tree it builds
     out = tmp_path_factory.mktemp("wheel")
     build = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                            "-w", str(out), str(PROJECT_ROOT)], capture_output=True, text=True, timeout=300)
+                            "-w", str(out), str(source)], capture_output=True, text=True, timeout=300)
     assert build.returncode == 0, build.stderr
     (path,) = out.glob("guider_viz-*.whl")
     return path
