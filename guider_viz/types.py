@@ -75,15 +75,6 @@ class JointState:
 
 
 @dataclass(frozen=True)
-class JoyEvent:
-    """One sensor_msgs/Joy sample: axes and button states."""
-
-    stamp_ns: int
-    axes: tuple[float, ...]
-    buttons: tuple[int, ...]
-
-
-@dataclass(frozen=True)
 class StampedTransform:
     """``T_parent_child`` (4x4) at ``stamp_ns``, as carried by one TF entry."""
 

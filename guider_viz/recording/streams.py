@@ -181,9 +181,6 @@ class ImageStream(MessageStream):
         decode = images.decode_compressed_depth if compressed else images.decode_depth
         return DepthImage(t_ns, decode(msg, self.depth_unit_m), msg.header.frame_id)
 
-    def frame_at(self, t_ns: int) -> ColorImage | DepthImage:
-        return self.frame(self.nearest(t_ns))
-
 
 @dataclass(frozen=True)
 class JointStateSeries:
