@@ -126,8 +126,12 @@ def test_motion_gate_smooths_and_cuts_steps():
     smooth = MotionGate(MotionConfig(smoothing_s=0.1))
     smooth.reset(0)
     smooth.push(0, 0.0, 0.0, 0.0)
-    assert smooth.push(100 * MS, 0.006, 0.0, 0.0) is GateEvent.HOLD  # smoothed: (1 - 1/e) of 6 mm = 3.8 mm
-    assert smooth.x == pytest.approx(0.006 * (1 - np.exp(-1)))
+    # the low-pass response to a ramp from 0 to 6 mm over one time constant: 6 mm / e = 2.2 mm
+    assert smooth.push(100 * MS, 0.006, 0.0, 0.0) is GateEvent.HOLD
+    assert smooth.x == pytest.approx(0.006 * np.exp(-1))
+    # holding the input: the output follows the constant exponentially
+    smooth.push(200 * MS, 0.006, 0.0, 0.0)
+    assert smooth.x == pytest.approx(0.006 - 0.006 * (1 - np.exp(-1)) * np.exp(-1))
 
 
 def test_belief_trace_starts_with_the_prior_and_skips_earlier_samples():
@@ -146,18 +150,21 @@ def test_guider_floor_keeps_every_candidate_alive():
     est = GuiderEstimator(cfg)
     est.reset(candidates(), np.array([1e-9, 1e-9, 1.0]), 0)
     p = approach(est, ANCHORS[2], n=2000)
-    assert p.min() >= cfg.eta / 3 * np.exp(-2 * cfg.max_step_evidence)
+    assert p.min() >= cfg.min_probability * (1 - 1e-6)
     p = approach(est, ANCHORS[0], start=ANCHORS[2] + [0, 0, 0.1], n=2000, t0=2000 * 20 * MS)
     assert np.argmax(p) == 0  # recovered
 
 
-def test_guider_is_rate_and_speed_invariant():
-    finals = []
-    for n in (100, 1000):  # the same path at 50 Hz, 10x slower / 10x more samples
-        est = GuiderEstimator()
-        est.reset(candidates(), None, 0)
-        finals.append(approach(est, ANCHORS[1] + [0.01, 0, 0.05], n=n))
-    np.testing.assert_allclose(finals[0], finals[1], atol=0.03)
+def test_guider_transition_is_per_second_and_evidence_per_metre():
+    """The same path in 2 s or in 20 s: without transition the same belief; with it the slow walk has forgotten more."""
+    finals = {}
+    for rate in (0.0, 0.1):
+        for n in (100, 1000):  # 50 Hz: 2 s and 20 s
+            est = GuiderEstimator(GuiderConfig(transition_rate_per_s=rate, motion=MotionConfig(smoothing_s=0.0)))
+            est.reset(candidates(), None, 0)
+            finals[rate, n] = approach(est, ANCHORS[1] + [0.01, 0, 0.05], n=n)
+    np.testing.assert_allclose(finals[0.0, 100], finals[0.0, 1000], atol=0.005)  # up to the gate's 5 mm resolution
+    assert finals[0.1, 1000][1] < finals[0.1, 100][1] < finals[0.0, 100][1]
 
 
 def test_guider_candidate_axes_fall_back_to_vertical():
@@ -249,7 +256,10 @@ switch_probability = 0.1
     ({"guider": {"betta": 1.0}}, "unknown settings"),
     ({"guider": {"beta": -1.0}}, "beta must be > 0"),
     ({"guider": {"beta": "big"}}, "must be a number"),
-    ({"guider": {"eta": 1.0}}, "eta"),
+    ({"guider": {"eta": 0.02}}, "unknown settings"),  # the per-step eta became transition_rate_per_s
+    ({"guider": {"transition_rate_per_s": -0.1}}, "transition_rate_per_s"),
+    ({"guider": {"min_probability": 0.5}}, "min_probability"),
+    ({"guider": {"max_evidence_per_m": 0}}, "max_evidence_per_m"),
     ({"guider": {"lateral_scale": 0.5}}, "lateral_scale"),
     ({"guider": {"approach_axis": "sideways"}}, "not one of"),
     ({"guider": {"use_prior": 1}}, "true or false"),

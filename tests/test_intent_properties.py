@@ -202,3 +202,85 @@ def test_guider_separates_candidates_4cm_apart_on_the_final_approach(n, k, wrong
     _, p = feed(est, path)
     assert int(np.argmax(p)) == k
     assert p[k] > 0.5
+
+
+# --- scale invariance of guider's evidence (issue 11) -------------------------------------------------------------
+
+def walk(vertices: np.ndarray, seconds: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The polyline ``vertices`` walked at constant speed in ``seconds``, sampled at ``rate_hz`` plus at every vertex.
+
+    Returns the sample times (ns, from 1 ns after 0), positions, and the sample index of each vertex after the first.
+    """
+    lengths = np.linalg.norm(np.diff(vertices, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(lengths)])
+    vertex_t = arc / arc[-1] * seconds
+    t = np.union1d(np.arange(1, int(seconds * rate_hz) + 1) / rate_hz, vertex_t[1:])
+    positions = np.column_stack([np.interp(t, vertex_t, vertices[:, i]) for i in range(3)])
+    return (t * 1e9).round().astype(np.int64), positions, np.searchsorted(t, vertex_t[1:])
+
+
+def beliefs_at_vertices(config, anchors, prior, vertices, seconds, rate_hz) -> np.ndarray:
+    from guider_viz.intent import GuiderEstimator
+    est = GuiderEstimator(config)
+    est.reset(candidates(anchors), prior, 0)
+    est.update(0, vertices[0])
+    times, positions, at_vertex = walk(vertices, seconds, rate_hz)
+    rows = [est.update(int(t), x) for t, x in zip(times, positions)]
+    return np.array([rows[i] for i in at_vertex])
+
+
+def log_odds(p: np.ndarray) -> np.ndarray:
+    return np.log(p) - np.log(p).mean(axis=-1, keepdims=True)
+
+
+paths = st.integers(2, 5).flatmap(lambda n: st.lists(
+    st.tuples(st.floats(0.25, 0.75), st.floats(-0.25, 0.25), st.floats(0.05, 0.4)), min_size=n + 1, max_size=n + 1)).filter(
+    lambda v: np.all(np.linalg.norm(np.diff(np.array(v), axis=0), axis=1) > 0.02))  # segments of at least 2 cm
+
+
+def fine_gate(**guider):
+    """guider with a 1 mm gate (so the comparison is not limited by the default 5 mm step resolution)."""
+    from guider_viz.intent import GuiderConfig, MotionConfig
+    motion = MotionConfig(smoothing_s=guider.pop("smoothing_s", 0.1), min_step_m=0.001, min_speed_mps=0.0)
+    return GuiderConfig(motion=motion, **guider)
+
+
+@FEW
+@given(anchors=scenes(2, 6), data=st.data(), vertices=paths, seconds=st.floats(1.0, 10.0),
+       rates=st.tuples(st.floats(20.0, 30.0), st.floats(90.0, 110.0)))
+def test_guider_belief_does_not_depend_on_the_sample_rate(anchors, data, vertices, seconds, rates):
+    """The same path in the same time at 20-30 Hz and at 90-110 Hz: the same belief at every vertex
+    (transition and smoothing on, their defaults), up to the resolution of the gate."""
+    vertices = np.array(vertices)
+    prior = data.draw(priors(len(anchors)))
+    coarse, fine = (beliefs_at_vertices(fine_gate(), anchors, prior, vertices, seconds, r) for r in rates)
+    np.testing.assert_allclose(log_odds(coarse), log_odds(fine), atol=0.25)
+    np.testing.assert_allclose(coarse, fine, atol=0.03)
+
+
+@FEW
+@given(anchors=scenes(2, 6), data=st.data(), vertices=paths, durations=st.tuples(st.floats(1.0, 3.0), st.floats(10.0, 30.0)),
+       rates=st.tuples(st.floats(20.0, 100.0), st.floats(20.0, 30.0)))
+def test_guider_evidence_does_not_depend_on_speed_or_rate(anchors, data, vertices, durations, rates):
+    """The same path walked in 1-3 s and in 10-30 s, each at its own rate: without the (per-second) transition
+    and the (time-domain) smoothing, the same belief at every vertex."""
+    vertices = np.array(vertices)
+    prior = data.draw(priors(len(anchors)))
+    config = fine_gate(transition_rate_per_s=0.0, smoothing_s=0.0)
+    fast, slow = (beliefs_at_vertices(config, anchors, prior, vertices, s, r) for s, r in zip(durations, rates))
+    np.testing.assert_allclose(log_odds(fast), log_odds(slow), atol=0.25)
+    np.testing.assert_allclose(fast, slow, atol=0.03)
+
+
+@FEW
+@given(anchors=scenes(2, 6), vertices=paths, rates=st.tuples(st.floats(20.0, 30.0), st.floats(90.0, 110.0)))
+def test_guider_transition_is_a_rate_per_second(anchors, vertices, rates):
+    """Transition only (no evidence: beta tiny): the belief after a walk depends on its duration, not on its samples."""
+    vertices = np.array(vertices)
+    prior = np.linspace(1.0, 2.0, len(anchors))
+    config = fine_gate(beta=1e-9, transition_rate_per_s=0.5, smoothing_s=0.0)
+    coarse, fine = (beliefs_at_vertices(config, anchors, prior, vertices, 3.0, r) for r in rates)
+    np.testing.assert_allclose(coarse, fine, atol=0.01)
+    spread = 1 - np.exp(-0.5 * 3.0)  # the whole walk's mixing weight, up to the last unscored mm
+    expected = (1 - spread) * prior / prior.sum() + spread / len(prior)
+    np.testing.assert_allclose(coarse[-1], expected, atol=0.02)

@@ -6,6 +6,13 @@ p(t0), then fed end-effector samples x_eef (3D, robot base frame, integer-ns sta
 and only emits a step once the smoothed position has travelled ``min_step_m`` from
 where the last step ended, so sensor noise at standstill never changes a belief.
 Samples that are not finite, or not newer than the previous one, are ignored.
+
+The smoothing is the exact response of a first-order low-pass (time constant
+``smoothing_s``) to the path interpolated linearly between samples, not a per-sample
+exponential average: the same piecewise-linear path sampled at 20 Hz or at 100 Hz gives
+the same smoothed position at every common sample, so the sample rate does not shift
+where steps are cut. (Its lag of about speed x ``smoothing_s`` along the path is the one
+part of the conditioning that depends on speed; ``smoothing_s = 0`` removes it.)
 """
 
 from __future__ import annotations
@@ -54,26 +61,28 @@ class MotionGate:
 
     ``x``, ``y``, ``z`` are the smoothed position; after START, REANCHOR or STEP it is also
     the new anchor, and after STEP ``dx``, ``dy``, ``dz`` hold the displacement from the
-    previous anchor and ``step_length`` its length (>= ``min_step_m``). The speed check
+    previous anchor, ``step_length`` its length (>= ``min_step_m``) and ``step_ns`` the
+    time it took (since the previous anchor). The speed check
     uses the time since the last anchor, so the first step after a pause may count as
     drift: at most one step of evidence is lost per pause.
     """
 
-    __slots__ = ("_tau_ns", "_min_step2", "_min_speed", "_started", "_t", "_anchor_t",
-                 "x", "y", "z", "_r0", "_r1", "_r2", "dx", "dy", "dz", "step_length")
+    __slots__ = ("_tau_ns", "_min_step2", "_min_speed", "_started", "_t", "_anchor_t", "_u0", "_u1", "_u2",
+                 "x", "y", "z", "_r0", "_r1", "_r2", "dx", "dy", "dz", "step_length", "step_ns")
 
     def __init__(self, config: MotionConfig) -> None:
         self._tau_ns = config.smoothing_s * 1e9
         self._min_step2 = config.min_step_m ** 2
         self._min_speed = config.min_speed_mps * 1e-9  # metres per nanosecond
         self.dx = self.dy = self.dz = self.step_length = 0.0
+        self.step_ns = 0
         self.reset(0)
 
     def reset(self, t_ns: int) -> None:
         """Forget the path; samples older than ``t_ns`` are ignored."""
         self._started = False
         self._t = self._anchor_t = int(t_ns)
-        self.x = self.y = self.z = self._r0 = self._r1 = self._r2 = 0.0
+        self.x = self.y = self.z = self._r0 = self._r1 = self._r2 = self._u0 = self._u1 = self._u2 = 0.0
 
     def push(self, t_ns: int, x0: float, x1: float, x2: float) -> GateEvent:
         """Take one sample and say what it means."""
@@ -85,29 +94,35 @@ class MotionGate:
                 return GateEvent.HOLD
             self._started = True
             self._t = self._anchor_t = t_ns
-            self.x = self._r0 = x0
-            self.y = self._r1 = x1
-            self.z = self._r2 = x2
+            self.x = self._r0 = self._u0 = x0
+            self.y = self._r1 = self._u1 = x1
+            self.z = self._r2 = self._u2 = x2
             return GateEvent.START
         if dt <= 0:
             return GateEvent.HOLD
         self._t = t_ns
-        a = 1.0 - math.exp(-dt / self._tau_ns) if self._tau_ns > 0 else 1.0
-        s0 = self.x = self.x + a * (x0 - self.x)
-        s1 = self.y = self.y + a * (x1 - self.y)
-        s2 = self.z = self.z + a * (x2 - self.z)
+        if self._tau_ns > 0:  # exact low-pass response to the segment from the previous sample to this one
+            e = math.exp(-dt / self._tau_ns)
+            lag = self._tau_ns * (1.0 - e) / dt
+            s0 = self.x = x0 - lag * (x0 - self._u0) + e * (self.x - self._u0)
+            s1 = self.y = x1 - lag * (x1 - self._u1) + e * (self.y - self._u1)
+            s2 = self.z = x2 - lag * (x2 - self._u2) + e * (self.z - self._u2)
+        else:
+            s0, s1, s2 = self.x, self.y, self.z = x0, x1, x2
+        self._u0, self._u1, self._u2 = x0, x1, x2
         d0, d1, d2 = s0 - self._r0, s1 - self._r1, s2 - self._r2
         length2 = d0 * d0 + d1 * d1 + d2 * d2
         if length2 < self._min_step2:
             return GateEvent.HOLD
         self._r0, self._r1, self._r2 = s0, s1, s2
         length = math.sqrt(length2)
-        slow = length < self._min_speed * (t_ns - self._anchor_t)
+        elapsed = t_ns - self._anchor_t
         self._anchor_t = t_ns
-        if slow:
+        if length < self._min_speed * elapsed:
             return GateEvent.REANCHOR
         self.dx, self.dy, self.dz = d0, d1, d2
         self.step_length = length
+        self.step_ns = elapsed
         return GateEvent.STEP
 
     @property

@@ -60,25 +60,36 @@ class MotionConfig:
 
 @dataclass(frozen=True)
 class GuiderConfig:
-    """The default GUIDER operator U: a recursive Bayesian filter (see guider_viz.intent.guider)."""
+    """The default GUIDER operator U: a recursive Bayesian filter (see guider_viz.intent.guider).
+
+    Every rate is per metre travelled or per second, never per sample or per scored step,
+    so the belief at a point of a path does not depend on the sample rate.
+    """
 
     use_prior: bool = True  # start from the perception prior p(t0); False: uniform (the ablation)
     beta: float = 4.0  # rationality: nats of evidence per unit of log-distance progress
-    eta: float = 0.02  # sticky transition: fraction of mass spread uniformly before each scored step
+    transition_rate_per_s: float = 0.1  # sticky transition: rate (1/s) at which mass spreads uniformly while moving
+    max_transition_gap_s: float = 0.5  # one scored step spreads mass for at most this long (a pause is no re-targeting)
+    min_probability: float = 1e-4  # floor: no candidate falls below this, so belief can recover after a detour
     distance_offset_m: float = 0.01  # epsilon of the potential 1/2 ln(epsilon^2 + d^2): flat within about epsilon
     lateral_scale: float = 3.0  # an offset across the approach axis costs this many times one along it
     approach_axis: ApproachAxis = ApproachAxis.VERTICAL  # the axis lateral_scale is measured from
-    max_step_evidence: float = 1.5  # per-step saturation: |evidence| of one step <= this many nats per candidate
+    max_evidence_per_m: float = 300.0  # saturation: |evidence| of a step <= this many nats per metre of its length
     motion: MotionConfig = field(default_factory=MotionConfig)
 
     def __post_init__(self) -> None:
         _check(math.isfinite(self.beta) and self.beta > 0, "guider beta must be > 0")
-        _check(0 < self.eta < 1, "guider eta must be in (0, 1)")
+        _check(math.isfinite(self.transition_rate_per_s) and self.transition_rate_per_s >= 0,
+               "guider transition_rate_per_s must be >= 0")
+        _check(math.isfinite(self.max_transition_gap_s) and self.max_transition_gap_s > 0,
+               "guider max_transition_gap_s must be > 0")
+        _check(0 <= self.min_probability < 0.5, "guider min_probability must be in [0, 0.5)")
         # >= 0.1 mm keeps epsilon^2 far above the rounding error of the quadratic-form distance
         _check(math.isfinite(self.distance_offset_m) and self.distance_offset_m >= 1e-4,
                "guider distance_offset_m must be >= 0.0001")
         _check(math.isfinite(self.lateral_scale) and self.lateral_scale >= 1, "guider lateral_scale must be >= 1")
-        _check(math.isfinite(self.max_step_evidence) and self.max_step_evidence > 0, "guider max_step_evidence must be > 0")
+        _check(math.isfinite(self.max_evidence_per_m) and self.max_evidence_per_m > 0,
+               "guider max_evidence_per_m must be > 0")
 
 
 @dataclass(frozen=True)

@@ -1,36 +1,59 @@
 """GUIDER's evolving-phase operator U: a recursive Bayesian filter over the fixed candidates.
 
 Each scored step (see :class:`~guider_viz.intent.base.MotionGate`: smoothed x_eef, at
-least ``min_step_m`` of travel) from x to x' updates the belief as
+least ``min_step_m`` of travel) from x to x', of length L taking dt seconds, updates the
+belief as
 
-    p_k  <-  (1 - eta) p_k + eta / N                            (sticky transition)
-    e_k   =  clip(beta * (V_k(x) - V_k(x')), -E, E)             (Boltzmann-rational evidence, saturated)
-    p_k  <-  p_k exp(e_k) / sum_j p_j exp(e_j)
+    w    =  1 - exp(-lambda * min(dt, T_gap))                  (sticky transition, a rate per second)
+    p_k  <-  (1 - w) p_k + w / N
+    e_k   =  clip(beta * (V_k(x) - V_k(x')), -E L, E L)          (Boltzmann-rational evidence, saturated per metre)
+    p_k  <-  max(p_k exp(e_k) / sum_j p_j exp(e_j), floor)      (renormalised)
 
 with the cost-to-go ``V_k(x) = 1/2 ln(epsilon^2 + ||M_k (x - c_k)||^2)`` (a smooth
 ``ln(epsilon + d)``), c_k the candidate's grasp centre and ``M_k`` scaling offsets across
 the approach axis by ``lateral_scale``. This is the step likelihood
 ``exp(-beta (cost(step) - progress_k))`` of the spec with progress measured in
 log-distance; the step's own cost is common to every candidate and cancels in the
-normalisation. Why it is robust rather than fitted:
+normalisation.
 
-* the evidence telescopes: without transition and saturation the log-odds of two
+Invariances (tested in tests/test_intent_properties.py):
+
+* the evidence telescopes: without transition, saturation and floor the log-odds of two
   candidates only depend on where the path started and where it is now, so jitter,
-  detours and back-and-forth moves cancel instead of accumulating;
+  detours and back-and-forth moves cancel, and neither the sample rate nor the speed
+  changes the belief at a point of the path;
+* the saturation is per metre of the step (E L), not per step, so it binds the same way
+  whether a metre is cut into 200 steps (100 Hz, slow) or into 5 (20 Hz, fast);
+* the transition is a rate per second of motion: mixing over dt1 then dt2 equals mixing
+  over dt1 + dt2, so it does not depend on the sample rate either. It does depend on
+  the time a path takes (that is what re-targeting is: changing one's mind takes
+  time, not distance); set ``transition_rate_per_s = 0`` for a belief that depends on
+  the path only. One step spreads mass for at most ``max_transition_gap_s``, so a pause
+  (no step is scored while still) is not taken as a change of mind.
+
+Deviation from the first version (which mixed ``eta`` per scored step and saturated
+each step at a fixed number of nats): per-step constants made the forgetting per metre
+proportional to the number of steps, so fast or sparsely sampled reaches lost most of
+their evidence (the lag on real 20 Hz reaches in issue 11). The spec's "mix eta/N of mass
+before each update" is kept as the same mixing with ``eta = w(dt)``.
+
+Why it is robust rather than fitted:
+
 * log-distance makes the evidence relative (1 cm closer counts more at 5 cm than at
   50 cm), so the last centimetres of a slow final approach separate candidates 3-5 cm
-  apart, and a far candidate on the same line gains less than the near one;
+  apart, and a far candidate on the same line gains less than the near one; a larger
+  ``distance_offset_m`` moves it toward path-length progress (``ln(epsilon + d)`` is
+  about ``d / epsilon`` for d << epsilon), which ``guider-viz calibrate`` can choose;
 * lateral_scale models the teleoperated top-down grasp: the operator aligns above the
   target and then descends, so sideways offsets are the expensive ones;
-* evidence and forgetting are per distance travelled (scored steps are about
-  min_step_m long at any practical sample rate), never per sample or per second:
-  pauses, sample rate and speed do not matter, and at standstill the belief holds exactly;
-* saturation bounds what one glitch can do, and the transition keeps every probability
-  above eta/N * exp(-2E) > 0 (the floor), so belief recovers after a detour.
+* at standstill the belief holds exactly (no step is scored);
+* saturation bounds what one glitch can do, and the floor keeps every candidate alive,
+  so belief recovers after a detour within a bounded amount of evidence.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -77,8 +100,9 @@ class GuiderEstimator(GatedEstimator):
         super().__init__(config.motion, config.use_prior)
         self.config = config
         self._half_beta = config.beta / 2
-        bound = np.exp(2 * config.max_step_evidence / config.beta)  # |e_k| <= E as a bound on the ratio
-        self._ratio_lo, self._ratio_hi = 1 / bound, bound
+        self._ratio_log_bound = 2 * config.max_evidence_per_m / config.beta  # |e_k| <= E L as a bound on ln(ratio) per metre
+        self._rate_per_ns = config.transition_rate_per_s * 1e-9
+        self._gap_ns = config.max_transition_gap_s * 1e9
 
     def _prepare(self, candidates: Sequence[Candidate], anchors: np.ndarray) -> None:
         cfg = self.config
@@ -87,7 +111,7 @@ class GuiderEstimator(GatedEstimator):
         self._coef = potential_coefficients(anchors, axes, cfg.lateral_scale, cfg.distance_offset_m)
         self._d_ref = np.empty(n)  # epsilon^2 + ||M_k (x - c_k)||^2 at the anchor
         self._d = np.empty(n)
-        self._spread = cfg.eta / (n * (1 - cfg.eta))  # (1 - eta) p + eta/N, up to the normaliser
+        self._floor = min(cfg.min_probability, 0.5 / n)
 
     def _start(self, gate: MotionGate) -> None:
         np.dot(self._coef, features(gate.x, gate.y, gate.z), out=self._d_ref)
@@ -97,10 +121,17 @@ class GuiderEstimator(GatedEstimator):
         np.dot(self._coef, features(gate.x, gate.y, gate.z), out=d)
         ratio = self._d_ref / d  # exp(e_k) = ratio_k ** (beta / 2)
         self._d, self._d_ref = self._d_ref, d
-        np.minimum(ratio, self._ratio_hi, out=ratio)
-        np.maximum(ratio, self._ratio_lo, out=ratio)
+        bound = math.exp(min(self._ratio_log_bound * gate.step_length, 700.0))  # 700: below float overflow
+        np.minimum(ratio, bound, out=ratio)
+        np.maximum(ratio, 1 / bound, out=ratio)
         np.power(ratio, self._half_beta, out=ratio)
-        p = self._p + self._spread
-        p *= ratio
+        p = self._p
+        if self._rate_per_ns > 0:
+            w = -math.expm1(-self._rate_per_ns * min(gate.step_ns, self._gap_ns))
+            p = p + w / (len(p) * (1 - w))  # (1 - w) p + w / N, up to the normaliser
+        p = p * ratio
         p /= np.add.reduce(p)
+        if p.min() < self._floor:
+            np.maximum(p, self._floor, out=p)
+            p /= np.add.reduce(p)
         return frozen(p)
