@@ -10,6 +10,7 @@ import argparse
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
@@ -22,6 +23,9 @@ from guider_viz.web.cli import register as register_serve
 from guider_viz.errors import ConfigError, GuiderVizError, RecordingError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
 from guider_viz.sim.ground_truth import load_ground_truth
+
+if TYPE_CHECKING:
+    from guider_viz.evaluation import EvaluationConfig
 
 DEFAULT_SAMPLE_DIR = Path("sample_data") / "generated"
 
@@ -105,32 +109,44 @@ def _recording_paths(paths: list[Path]) -> list[Path]:
     return out
 
 
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from guider_viz.evaluation import EvaluationConfig, evaluate
+def _evaluation_config(args: argparse.Namespace, paths: list[Path]) -> EvaluationConfig:
+    """The EvaluationConfig of the evaluation options (see _add_evaluation_options) and the config file."""
+    from guider_viz.evaluation import EvaluationConfig
     from guider_viz.intent import ESTIMATOR_NAMES, load_intent_config
     from guider_viz.perception.config import load_perception_config
     from guider_viz.perception.products import PerceptionMode
     from guider_viz.replay import Latency, ReplayConfig
-    from guider_viz.report import write_report
-    from guider_viz.cache import ResultCache
 
     names = ESTIMATOR_NAMES if args.estimator == "all" else tuple(n.strip() for n in args.estimator.split(",") if n.strip())
     unknown = [n for n in names if n not in ESTIMATOR_NAMES]
     if unknown:
         raise ConfigError(f"unknown estimators {', '.join(unknown)}; choose from {', '.join(ESTIMATOR_NAMES)} or all")
-    paths = _recording_paths(args.paths)
     config_path = args.config or find_config(paths)
-    config = EvaluationConfig(
+    return EvaluationConfig(
         estimators=names, mode=PerceptionMode(args.mode), perception=load_perception_config(config_path),
         intent=load_intent_config(config_path), recording=load_recording_config(config_path),
         replay=ReplayConfig(Latency(args.latency), args.fixed_latency),
     )
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from guider_viz.cache import ResultCache
+    from guider_viz.engines import make_engine
+    from guider_viz.evaluation import evaluate
+    from guider_viz.report import write_report
+
+    paths = _recording_paths(args.paths)
+    config = _evaluation_config(args, paths)
     db = args.db if args.db is not None else default_db_path(paths)
     cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
-    with tqdm(total=len(paths), desc="evaluating", unit="recording") as bar:
-        evaluations = evaluate(paths, config, db, cache, jobs=args.jobs, progress=lambda p: (bar.set_postfix_str(p.name), bar.update()))
+    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus) as engine, \
+            tqdm(total=len(paths), desc=f"evaluating ({engine.describe()})", unit="recording") as bar:
+        evaluations = evaluate(paths, config, db, cache, engine=engine, progress=lambda p: (bar.set_postfix_str(p.name), bar.update()))
     report = write_report(evaluations, args.out)
-    print(f"{len(evaluations)} step evaluations ({len(names)} estimators) -> {report}")
+    if not evaluations:
+        print(f"guider-viz: warning: no steps in {', '.join(p.name for p in paths)} (no trigger presses, or no "
+              "readable Joy topic): the report says so", file=sys.stderr)
+    print(f"{len(evaluations)} step evaluations ({len(config.estimators)} estimators) -> {report}")
     return 0
 
 
@@ -150,6 +166,24 @@ def cmd_view(args: argparse.Namespace) -> int:
         dashboard.stop()
 
 
+def _add_evaluation_options(parser: argparse.ArgumentParser) -> None:
+    """Options of every command that evaluates: what to run, with which settings, on which engine."""
+    parser.add_argument("--estimator", default="guider", help="comma-separated estimator names, or all (default: guider)")
+    parser.add_argument("--mode", choices=("grasp", "object"), default="grasp", help="Grasping Mode (default) or Object Mode")
+    parser.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
+    parser.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections "
+                                                    "(default: guider-viz.toml beside the recordings)")
+    parser.add_argument("--latency", choices=("faithful", "fixed"), default="faithful",
+                        help="evolving start t_s = trigger + measured F_static runtime (faithful) or + --fixed-latency")
+    parser.add_argument("--fixed-latency", type=float, default=0.5, help="seconds, with --latency fixed")
+    parser.add_argument("--no-cache", action="store_true", help="recompute every step instead of using cached replays")
+    parser.add_argument("--engine", choices=("local", "ray"), default="local",
+                        help="local processes (default) or Ray: one task per recording-step (pip install 'guider-viz[ray]')")
+    parser.add_argument("--jobs", type=int, default=1, help="local engine: recordings evaluated in parallel processes")
+    parser.add_argument("--address", help="Ray engine: join the cluster at this address (default: start a local Ray)")
+    parser.add_argument("--ray-cpus", type=int, help="Ray engine without --address: CPUs of the local Ray (default: all)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="guider-viz", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -167,17 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
     sample.set_defaults(func=cmd_sample)
     evaluate = sub.add_parser("evaluate", help="replay recordings, run estimators, score them with the paper's metrics, write a report")
     evaluate.add_argument("paths", type=Path, nargs="+", help="recordings or folders of recordings")
-    evaluate.add_argument("--estimator", default="guider", help="comma-separated estimator names, or all (default: guider)")
-    evaluate.add_argument("--mode", choices=("grasp", "object"), default="grasp", help="Grasping Mode (default) or Object Mode")
     evaluate.add_argument("--out", type=Path, required=True, help="report folder")
-    evaluate.add_argument("--jobs", type=int, default=1, help="recordings evaluated in parallel processes")
-    evaluate.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
-    evaluate.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections "
-                                                      "(default: guider-viz.toml beside the recordings)")
-    evaluate.add_argument("--latency", choices=("faithful", "fixed"), default="faithful",
-                          help="evolving start t_s = trigger + measured F_static runtime (faithful) or + --fixed-latency")
-    evaluate.add_argument("--fixed-latency", type=float, default=0.5, help="seconds, with --latency fixed")
-    evaluate.add_argument("--no-cache", action="store_true", help="recompute every step instead of using cached replays")
+    _add_evaluation_options(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)
 
     view = sub.add_parser("view", help="the 3D dashboard: replay, overlays, belief, labelling (viser, in the browser)")

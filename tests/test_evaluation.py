@@ -150,3 +150,34 @@ def test_resolve_target_off_the_surface():
     # The labelled candidate wins when the point is near it.
     assert resolve_target(candidates, Target((0.09, 0.0, 0.05), candidate_id=2), 0.05) == 8
     assert resolve_target(candidates, Target((0.0, 0.0, 0.5)), 0.05) is None
+
+
+def test_a_recording_without_steps_evaluates_to_a_report_that_says_so(tmp_path, monkeypatch, capsys):
+    from conftest import real_data
+
+    from guider_viz.report.tables import NO_STEPS
+
+    bag = real_data("realsense_ros1_bag", "test_rs.bag")  # a real RealSense bag: no Joy topic, so no trigger presses
+    monkeypatch.setenv("GUIDER_VIZ_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "report"
+    assert main(["evaluate", str(bag), "--out", str(out), "--db", str(tmp_path / "labels.sqlite")]) == 0
+    captured = capsys.readouterr()
+    assert "warning: no steps in test_rs.bag" in captured.err
+    assert "0 step evaluations" in captured.out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 0 and summary["note"] == NO_STEPS and summary["aggregates"] == []
+    assert NO_STEPS in (out / "summary.md").read_text()
+    assert NO_STEPS in (out / "tables.tex").read_text() and r"\end{table}" in (out / "tables.tex").read_text()
+    assert NO_STEPS in (out / "report.html").read_text()
+    assert list(csv.DictReader(io.StringIO((out / "steps.csv").read_text()))) == []
+    assert (out / "steps.csv").read_text().startswith("scenario,trial,step")
+    assert not list((out / "figures").glob("*"))  # no figure of empty data
+
+
+def test_figures_of_empty_data_say_so():
+    from guider_viz.report import figures
+
+    for figure in (figures.runtime_figure([]), figures.distance_figure([], "guider")):
+        texts = [t.get_text() for t in figure.axes[0].texts]
+        assert texts and texts[0].startswith("no ")
+        figures.plt.close(figure)

@@ -32,6 +32,13 @@ def save(figure: plt.Figure, stem: Path) -> tuple[Path, Path]:
     return paths
 
 
+def _no_data(ax: plt.Axes, what: str) -> None:
+    """Say on an empty axes that there is nothing to plot (instead of scaling empty or non-positive data)."""
+    ax.text(0.5, 0.5, what, ha="center", va="center", transform=ax.transAxes, fontsize=9, color="0.4")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
 def belief_figure(evaluations: Sequence[StepEvaluation]) -> plt.Figure:
     """p_k(t) of one step, one panel per estimator: target-object candidates solid, others dashed;
     t_s, t_s + TCP and t_g marked."""
@@ -75,15 +82,22 @@ def distance_figure(evaluations: Sequence[StepEvaluation], estimator: str) -> pl
     ax.set_ylabel("target probability / max probability")
     ax.set_ylim(0, 1.05)
     ax.set_title(f"distance and normalised probability · {estimator}", fontsize=9)
-    ax.legend(fontsize=7)
+    if ax.collections:
+        ax.legend(fontsize=7)
+    else:
+        _no_data(ax, "no step with a distance to its target")
     return figure
 
 
 def runtime_figure(evaluations: Sequence[StepEvaluation]) -> plt.Figure:
     """Median seconds per stage, this run beside the paper's Table I (log scale)."""
-    stages = stage_medians(evaluations)
+    stages = {name: seconds for name, seconds in stage_medians(evaluations).items() if seconds[1] > 0}
     names = list(stages)
     figure, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.set_title("static pipeline runtime per stage", fontsize=9)
+    if not names:
+        _no_data(ax, "no stage timings (no steps were replayed)")
+        return figure
     y = np.arange(len(names))
     ax.barh(y - 0.2, [stages[n][1] for n in names], height=0.4, label="this run (median)")
     ax.barh(y + 0.2, [PAPER_STAGE_SECONDS[n][1] for n in names], height=0.4, label="paper (median)")
@@ -92,5 +106,4 @@ def runtime_figure(evaluations: Sequence[StepEvaluation]) -> plt.Figure:
     ax.set_xscale("log")
     ax.set_xlabel("seconds (log scale)")
     ax.legend(fontsize=7)
-    ax.set_title("static pipeline runtime per stage", fontsize=9)
     return figure

@@ -56,12 +56,15 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path) -> Path:
         belief_images.append((mine[0], stem.with_suffix(".svg").relative_to(out)))
     distance = [figures.save(figures.distance_figure(evaluations, name), figure_dir / f"distance_{_slug(name)}")[1]
                 for name in estimators]
-    runtime = figures.save(figures.runtime_figure(evaluations), figure_dir / "runtime_per_stage")[1]
+    runtime = (figures.save(figures.runtime_figure(evaluations), figure_dir / "runtime_per_stage")[1]
+               if tables.stage_medians(evaluations) else None)
     sections = [
+        f"<p><strong>{html.escape(tables.NO_STEPS)}</strong></p>" if not evaluations else "",
         "<h2>Comparison</h2><p>Cells are mean / median over the scored steps.</p>",
         _html_table(tables.comparison_rows(evaluations)),
         "<h2>Steps</h2>", _html_table([{k: str(v) for k, v in r.items()} for r in tables.step_rows(evaluations)]),
-        "<h2>Runtime per stage</h2>", f'<img src="{runtime.relative_to(out)}" alt="runtime per stage">',
+        "<h2>Runtime per stage</h2>",
+        f'<img src="{runtime.relative_to(out)}" alt="runtime per stage">' if runtime else "<p>No stage timings.</p>",
         "<h2>Distance and normalised probability (Fig. 5)</h2>",
         "".join(f'<img src="{p.relative_to(out)}" alt="distance figure">' for p in distance),
         "<h2>Belief over time, per step (one panel per estimator)</h2>",
