@@ -15,7 +15,7 @@ from guider_viz.perception.cli import main, register
 from conftest import real_data, write_small_recording
 from test_perception_truth import synthetic_scene
 
-OVERLAYS = {"plane", "clusters", "saliency", "masks", "fused", "grasp", "candidates"}
+OVERLAYS = {"robot", "plane", "clusters", "saliency", "masks", "fused", "grasp", "candidates"}
 
 
 def _write_pair(folder, depth_format="png"):
@@ -43,7 +43,7 @@ def test_register_adds_the_subcommand():
 def test_an_image_pair_writes_candidates_timing_and_overlays(tmp_path, capsys, depth_format):
     color, depth, k = _write_pair(tmp_path, depth_format)
     out = tmp_path / "out"
-    assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--out", str(out)]) == 0
+    assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--out", str(out), "--overlays", "all"]) == 0
     doc = json.loads((out / "candidates.json").read_text())
     assert doc["format"] == "guider-viz-candidates/1" and doc["mode"] == "grasp" and doc["reason"] is None
     assert doc["source"]["frame"].startswith("camera")
@@ -61,15 +61,24 @@ def test_an_image_pair_writes_candidates_timing_and_overlays(tmp_path, capsys, d
     assert "candidates (grasp mode)" in capsys.readouterr().out
 
 
-def test_object_mode_and_max_range(tmp_path, capsys):
+def test_overlays_only_when_asked(tmp_path):
+    color, depth, k = _write_pair(tmp_path)
+    out = tmp_path / "out"
+    assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["candidates.json", "timing.json"]
+    assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--out", str(out), "--overlays", "robot,plane"]) == 0
+    assert sorted(p.name for p in out.glob("*.png")) == ["plane.png", "robot.png"]
+
+
+def test_object_mode_and_camera_range(tmp_path, capsys):
     color, depth, k = _write_pair(tmp_path)
     out = tmp_path / "out"
     assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--mode", "object", "--out", str(out)]) == 0
     assert {c["kind"] for c in json.loads((out / "candidates.json").read_text())["candidates"]} == {"object"}
     assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--max-range", "0.3", "--out", str(out)]) == 0
     doc = json.loads((out / "candidates.json").read_text())
-    assert doc["candidates"] == [] and doc["reason"] == "no valid depth within 0.3 m"
-    assert "no candidates: no valid depth within 0.3 m" in capsys.readouterr().out
+    assert doc["candidates"] == [] and doc["reason"] == "no valid depth within 0.3 m of the camera"
+    assert "no candidates: no valid depth within 0.3 m of the camera" in capsys.readouterr().out
 
 
 def test_a_recording_at_its_first_trigger(sample_dir, tmp_path, capsys):
@@ -103,7 +112,13 @@ def test_a_recording_without_tf_falls_back_to_the_camera_frame(tmp_path, capsys)
         (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300"], "fx,fy,cx,cy"),
         (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png"], "give a recording, or all of"),
         (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--depth-scale", "0"], "depth-scale"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--max-range", "-1"], "max-range"),
+        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--max-range", "-1"], "camera-range"),
+        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--workspace-radius", "0"], "workspace-radius"),
+        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--camera-pose", "{tmp}/pose.json"], "not a rigid transform"),
+        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--camera-pose", "{tmp}/junk.npy"], "cannot read a 4x4 camera pose"),
+        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--camera-pose", "{tmp}/missing.json"], "no such camera pose file"),
+        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--joints", "{tmp}/pose.json"], "need --camera-pose"),
+        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--overlays", "plane,optics"], "unknown optics"),
         (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--config", "{tmp}/bad.toml"], "unknown sections"),
         (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--scenario", "tea"], "no perception settings"),
         (["{tmp}/nothing_here"], "exactly one of --at"),
@@ -119,6 +134,7 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys, argv, message):
     (tmp_path / "junk.npy").write_bytes(b"not an array")
     cv2.imwrite(str(tmp_path / "small.png"), np.full((10, 10), 400, np.uint16))
     (tmp_path / "bad.toml").write_text("[perception.optics]\nx = 1\n")
+    (tmp_path / "pose.json").write_text(json.dumps((2 * np.eye(4)).tolist()))
     write_small_recording(tmp_path / "bag", n=10)
     assert main([a.format(tmp=tmp_path) for a in argv] + ["--out", str(tmp_path / "out")]) == 2
     captured = capsys.readouterr()

@@ -29,7 +29,7 @@ FAMILIES = [GeometryConfig, ClusterConfig, FilterConfig, FusionConfig, GripperCo
 
 def test_defaults_follow_the_paper_and_the_panda():
     config = PerceptionConfig()
-    assert config.geometry.max_range_m == 1.0 and config.geometry.clearance_m == 0.015
+    assert config.geometry.camera_range_m == 1.0 and config.geometry.clearance_m == 0.015
     assert config.gripper.max_opening_m == PANDA_MAX_OPENING_M == 0.08 and config.gripper.finger_width_m == 0.02
     assert config.saliency == BackendConfig() and config.segmentation.backend == "default"
     assert load_perception_config(None) == config
@@ -49,18 +49,18 @@ def test_toml_sections_and_scenarios(tmp_path):
     path = tmp_path / "perception.toml"
     path.write_text(
         "[topics]\ncolor = '/c'\n"  # other sections of a shared config are ignored here
-        "[perception.geometry]\nmax_range_m = 1.2\nclearance_m = 0.02\n"
+        "[perception.geometry]\ncamera_range_m = 1.2\nclearance_m = 0.02\n"
         "[perception.saliency]\nbackend = 'u2net'\nweights = 'models/u2net.pth'\n"
         "[perception.gripper]\nangles = 12\n"
         "[perception.scenarios.tea.geometry]\nclearance_m = 0.01\n"
         "[perception.scenarios.tea.candidates]\nmax_regions_per_object = 2\n"
     )
     config = load_perception_config(path)
-    assert config.geometry.max_range_m == 1.2 and config.geometry.clearance_m == 0.02
+    assert config.geometry.camera_range_m == 1.2 and config.geometry.clearance_m == 0.02
     assert config.saliency.weights == tmp_path / "models" / "u2net.pth"
     assert config.gripper.angles == 12 and set(config.scenarios) == {"tea"}
     tea = config.for_scenario("tea")
-    assert tea.geometry.clearance_m == 0.01 and tea.geometry.max_range_m == 1.2
+    assert tea.geometry.clearance_m == 0.01 and tea.geometry.camera_range_m == 1.2
     assert tea.candidates.max_regions_per_object == 2 and tea.gripper.angles == 12 and not tea.scenarios
     assert config.for_scenario(None) is config
     with pytest.raises(ConfigError, match="no perception settings for scenario 'coffee'"):
@@ -68,21 +68,21 @@ def test_toml_sections_and_scenarios(tmp_path):
 
 
 def test_integers_are_accepted_for_floats():
-    config = parse_perception_config({"geometry": {"max_range_m": 2}})
-    assert config.geometry.max_range_m == 2.0 and isinstance(config.geometry.max_range_m, float)
+    config = parse_perception_config({"geometry": {"camera_range_m": 2}})
+    assert config.geometry.camera_range_m == 2.0 and isinstance(config.geometry.camera_range_m, float)
 
 
 @pytest.mark.parametrize(
     "data, message",
     [
-        ({"geometry": {"max_range": 1.0}}, "unknown settings \\['max_range'\\]"),
-        ({"geometry": {"max_range_m": "far"}}, "expected float"),
+        ({"geometry": {"camera_range": 1.0}}, "unknown settings \\['camera_range'\\]"),
+        ({"geometry": {"camera_range_m": "far"}}, "expected float"),
         ({"gripper": {"angles": 7.5}}, "expected int"),
         ({"filtering": {"merge_by_cluster": 1}}, "expected bool"),
         ({"optics": {}}, "unknown sections \\['optics'\\]"),
         ({"geometry": 3}, "must be a table"),
         ({"geometry": {"clearance_m": -0.01}}, "clearance_m must be in"),
-        ({"geometry": {"max_range_m": 0}}, "max_range_m must be > 0"),
+        ({"geometry": {"camera_range_m": 0}}, "camera_range_m must be > 0"),
         ({"gripper": {"opening_margin_m": 0.09}}, "opening_margin_m"),
         ({"fusion": {"saliency_weight": 0, "mask_weight": 0, "cluster_weight": 0}}, "positive sum"),
         ({"candidates": {"area_exponent": 2.0}}, "area_exponent"),

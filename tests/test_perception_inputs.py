@@ -23,13 +23,13 @@ def _run(depth: np.ndarray, rgb: np.ndarray | None = None):
 @pytest.mark.parametrize("value", [0.0, np.nan, np.inf, -1.0], ids=["zeros", "nan", "inf", "negative"])
 def test_depth_without_any_valid_value_gives_no_candidates(value):
     for result in _run(np.full((K.height, K.width), value, np.float32)).values():
-        assert result.candidates == () and result.reason == "no valid depth within 1 m"
+        assert result.candidates == () and result.reason == "no valid depth within 1 m of the camera"
         assert len(result.timings) == 11 and result.plane.plane is None and not result.cloud.kept.any()
 
 
 def test_depth_beyond_the_workspace_counts_as_none():
     result = _run(np.full((K.height, K.width), 1.5, np.float32))[PerceptionMode.GRASP]
-    assert result.reason == "no valid depth within 1 m"
+    assert result.reason == "no valid depth within 1 m of the camera"
 
 
 def test_no_plane_in_scattered_depth():

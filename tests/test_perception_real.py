@@ -27,7 +27,7 @@ def tum():
     rgb = read_color(folder / "TUM_color.png")
     depth = read_depth(folder / "TUM_depth.png", depth_scale=1 / 5000)
     config = PerceptionConfig()
-    pipeline = Pipeline(replace(config, geometry=replace(config.geometry, max_range_m=3.0)))
+    pipeline = Pipeline(replace(config, geometry=replace(config.geometry, camera_range_m=3.0)))
     inp = PerceptionInput(rgb, depth, TUM_K)  # no robot: T_base_camera is the identity
     return {mode: pipeline.run(inp, mode) for mode in PerceptionMode}
 
@@ -70,6 +70,6 @@ def test_the_desk_is_found_whatever_the_ransac_seed(tum):
 
     reference = tum[PerceptionMode.GRASP].plane.plane
     for seed in (1, 2, 3):
-        plane = fit_support_plane(tum[PerceptionMode.GRASP].cloud, GeometryConfig(max_range_m=3.0, seed=seed)).plane
+        plane = fit_support_plane(tum[PerceptionMode.GRASP].cloud, GeometryConfig(camera_range_m=3.0, seed=seed)).plane
         assert np.degrees(np.arccos(min(1.0, plane.normal @ reference.normal))) < 3.0
         assert plane.offset_m == pytest.approx(reference.offset_m, abs=0.03)

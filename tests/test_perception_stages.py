@@ -21,7 +21,7 @@ K = SYNTHETIC_K
 def test_back_projection_and_workspace_truncation():
     depth = np.full((K.height, K.width), 0.5, np.float32)
     depth[0, 0], depth[10, 20], depth[5, 5] = 1.2, 0.0, np.float32(0.8)
-    cloud = reconstruct(depth, K, max_range_m=1.0)
+    cloud = reconstruct(depth, K, GeometryConfig())
     u, v = 300, 200
     expected = np.array([(u - K.cx) * 0.5 / K.fx, (v - K.cy) * 0.5 / K.fy, 0.5])
     assert np.allclose(cloud.points_camera[v, u], expected, atol=1e-6)
@@ -43,7 +43,7 @@ def _tilted_table(angle_deg: float, distance_m: float) -> np.ndarray:
 def test_the_plane_fit_recovers_a_tilted_table():
     depth, n = _tilted_table(25.0, 0.45)
     depth += np.random.default_rng(1).normal(0, 0.0008, depth.shape).astype(np.float32)
-    cloud = reconstruct(depth, K, 1.0)
+    cloud = reconstruct(depth, K, GeometryConfig())
     fit = fit_support_plane(cloud, GeometryConfig())
     assert fit.plane is not None
     assert np.degrees(np.arccos(min(1.0, fit.plane.normal @ n))) < 1.0
@@ -61,25 +61,25 @@ def _desk_over_floor(tall_box_beside: bool) -> np.ndarray:
 
 
 def test_a_desk_above_a_larger_floor_is_the_support():
-    cloud = reconstruct(_desk_over_floor(False), K, 1.5)
-    fit = fit_support_plane(cloud, GeometryConfig(max_range_m=1.5))
+    cloud = reconstruct(_desk_over_floor(False), K, GeometryConfig(camera_range_m=1.5))
+    fit = fit_support_plane(cloud, GeometryConfig(camera_range_m=1.5))
     assert fit.plane.offset_m == pytest.approx(0.6, abs=0.01)
     assert fit.clearance_mask[110, 110] and not fit.clearance_mask[10, 10]
-    floor = fit_support_plane(cloud, GeometryConfig(max_range_m=1.5, support_relative_share=0.9))
+    floor = fit_support_plane(cloud, GeometryConfig(camera_range_m=1.5, support_relative_share=0.9))
     assert floor.plane.offset_m == pytest.approx(1.0, abs=0.01)
 
 
 def test_clearance_is_restricted_to_what_stands_over_the_support():
-    cloud = reconstruct(_desk_over_floor(True), K, 1.5)
-    over = fit_support_plane(cloud, GeometryConfig(max_range_m=1.5))
-    anywhere = fit_support_plane(cloud, GeometryConfig(max_range_m=1.5, restrict_to_support=False))
+    cloud = reconstruct(_desk_over_floor(True), K, GeometryConfig(camera_range_m=1.5))
+    over = fit_support_plane(cloud, GeometryConfig(camera_range_m=1.5))
+    anywhere = fit_support_plane(cloud, GeometryConfig(camera_range_m=1.5, restrict_to_support=False))
     assert over.clearance_mask[110, 110] and anywhere.clearance_mask[110, 110]
     assert anywhere.clearance_mask[50, 260] and not over.clearance_mask[50, 260]
 
 
 def test_clearance_follows_tau_and_the_noise_floor():
     inp = synthetic_scene([(0.0, 0.0, 0.05, 0.05, 0.02)])
-    cloud = reconstruct(inp.depth_m, K, 1.0)
+    cloud = reconstruct(inp.depth_m, K, GeometryConfig())
     centre = (K.height // 2, K.width // 2)
     assert fit_support_plane(cloud, GeometryConfig(clearance_m=0.015)).clearance_mask[centre]
     assert not fit_support_plane(cloud, GeometryConfig(clearance_m=0.025)).clearance_mask[centre]
@@ -89,7 +89,7 @@ def test_clearance_follows_tau_and_the_noise_floor():
 
 def test_hdbscan_separates_objects_on_a_voxel_grid():
     inp = synthetic_scene([(-0.08, 0.0, 0.04, 0.04, 0.03), (0.06, 0.03, 0.05, 0.03, 0.05)])
-    cloud = reconstruct(inp.depth_m, K, 1.0)
+    cloud = reconstruct(inp.depth_m, K, GeometryConfig())
     fit = fit_support_plane(cloud, GeometryConfig())
     clusters = cluster_off_plane(cloud, fit, ClusterConfig())
     a, b = clusters.labels[K.height // 2, int(K.cx - 0.08 * K.fx / 0.37)], clusters.labels[int(K.cy + 0.03 * K.fy / 0.35), int(K.cx + 0.06 * K.fx / 0.35)]

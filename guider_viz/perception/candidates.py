@@ -112,7 +112,7 @@ def _zero_reason(state: PipelineState) -> str:
     cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
     objects, advanced = need(state.objects, "the object masks"), need(state.advanced, "the grasp rectangles")
     if cloud.count == 0:
-        return f"no valid depth within {cloud.max_range_m:g} m"
+        return f"no valid depth {cloud.workspace}"
     if plane.plane is None:
         return "no support plane found (too few points on one plane)"
     if not plane.clearance_mask.any():

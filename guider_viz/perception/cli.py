@@ -3,12 +3,20 @@
 Two forms::
 
     guider-viz perceive --color C.png --depth D.png|D.npy --intrinsics fx,fy,cx,cy [--depth-scale 0.001]
+                        [--camera-pose T_base_camera.json|.npy [--camera-mount static|wrist]] [--joints J.json]
     guider-viz perceive RECORDING (--at SECONDS | --step N)
 
-An image pair has no robot: T_base_camera is the identity, so the "base" coordinates written are
-the camera's optical frame (z forward, x right, y down). A recording gives the frame nearest the
-time asked for (seconds from its start, or its N-th trigger, from 1) and T_base_camera from its TF.
-Written to ``--out``: candidates.json, timing.json and one overlay PNG per product.
+Workspace truncation is defined in the robot base frame: points within --workspace-radius
+(default 1.0 m, the Panda's reach) of the base; the paper's camera-distance limit --camera-range
+(default 1.0 m) applies on top only for a wrist camera, or for an image pair without a pose.
+An image pair without --camera-pose has no robot: T_base_camera is the identity, so the "base"
+coordinates written are the camera's optical frame (z forward, x right, y down). With
+--camera-pose (a 4x4 T_base_camera, base <- optical frame, as JSON nested lists or .npy) the
+camera is static unless --camera-mount wrist; --joints (JSON {joint name: position}) lets the
+robot be masked out of the image. A recording gives the frame nearest the time asked for
+(seconds from its start, or its N-th trigger, from 1), T_base_camera from its TF (a camera that
+moves in the base frame during the recording is a wrist camera) and the joint state at it.
+Written to ``--out``: candidates.json and timing.json, and with --overlays the PNGs asked for.
 """
 
 from __future__ import annotations
@@ -16,19 +24,23 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import cv2
 import numpy as np
 
-from guider_viz.config import find_config, load_recording_config
 from guider_viz.errors import GuiderVizError, RecordingError
 from guider_viz.perception.config import PerceptionConfig, PerceptionMode, load_perception_config
-from guider_viz.perception.products import PerceptionInput, PerceptionResult
-from guider_viz.recording import TfLookupError, open_recording
-from guider_viz.sim.ground_truth import load_ground_truth
 from guider_viz.types import CameraIntrinsics
+
+if TYPE_CHECKING:
+    from guider_viz.perception.products import PerceptionInput, PerceptionResult
+
+#: Overlay names --overlays accepts (guider_viz.perception.overlays.OVERLAYS, listed here to keep start-up light).
+OVERLAY_NAMES = ("robot", "plane", "clusters", "saliency", "masks", "fused", "grasp", "candidates")
+_WRIST_MOTION_M = 0.005  # a camera whose base-frame position changes more than this during a recording is on the wrist
 
 CANDIDATES_FORMAT = "guider-viz-candidates/1"
 DEFAULT_CAMERA_FRAME = "camera_color_optical_frame"
@@ -44,6 +56,8 @@ def _intrinsics(text: str, width: int, height: int) -> CameraIntrinsics:
 
 def read_color(path: Path) -> np.ndarray:
     """An RGB uint8 image from any file OpenCV reads (GuiderVizError when it cannot)."""
+    import cv2
+
     if not path.is_file():
         raise GuiderVizError(f"{path}: no such colour image")
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
@@ -64,6 +78,8 @@ def read_depth(path: Path, depth_scale: float) -> np.ndarray:
         except (OSError, ValueError) as exc:
             raise GuiderVizError(f"{path}: cannot read the depth array: {exc}") from None
     else:
+        import cv2
+
         raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if raw is None:
             raise GuiderVizError(f"{path}: cannot read the depth image (not an image file?)")
@@ -74,15 +90,92 @@ def read_depth(path: Path, depth_scale: float) -> np.ndarray:
     return raw.astype(np.float32)
 
 
+_MAX_SMALL_FILE_BYTES = 1 << 20  # a pose or joint-state file is a few hundred bytes
+
+
+def _small_file(path: Path, what: str) -> bytes:
+    if not path.is_file():
+        raise GuiderVizError(f"{path}: no such {what} file")
+    if path.stat().st_size > _MAX_SMALL_FILE_BYTES:
+        raise GuiderVizError(f"{path}: too large for a {what} file ({path.stat().st_size} bytes)")
+    return path.read_bytes()
+
+
+def read_camera_pose(path: Path) -> np.ndarray:
+    """A 4x4 rigid T_base_camera from JSON (nested lists, or {"T_base_camera": ...}) or .npy."""
+    data = _small_file(path, "camera pose")
+    try:
+        if path.suffix.lower() == ".npy":
+            import io
+
+            value = np.load(io.BytesIO(data), allow_pickle=False)
+        else:
+            value = json.loads(data)
+            if isinstance(value, dict):
+                value = value.get("T_base_camera")
+        T = np.asarray(value, dtype=float)
+    except (ValueError, TypeError, UnicodeDecodeError) as exc:
+        raise GuiderVizError(f"{path}: cannot read a 4x4 camera pose: {exc}") from None
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise GuiderVizError(f"{path}: the camera pose must be a finite 4x4 matrix, got shape {T.shape}")
+    if not (np.allclose(T[3], [0, 0, 0, 1]) and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4)
+            and np.linalg.det(T[:3, :3]) > 0):
+        raise GuiderVizError(f"{path}: the camera pose is not a rigid transform (rotation and translation, last row 0 0 0 1)")
+    return T
+
+
+def read_joints(path: Path) -> dict[str, float]:
+    """Joint positions by name from a JSON object {name: number}."""
+    try:
+        value = json.loads(_small_file(path, "joint state"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise GuiderVizError(f"{path}: invalid JSON: {exc}") from None
+    if not isinstance(value, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+                                              for v in value.values()):
+        raise GuiderVizError(f"{path}: the joint state must be a JSON object of joint name -> finite number")
+    return {str(k): float(v) for k, v in value.items()}
+
+
 def _input_from_images(args: argparse.Namespace) -> tuple[PerceptionInput, dict]:
+    from guider_viz.perception.products import CameraMount, PerceptionInput
+
     if args.color is None or args.depth is None or args.intrinsics is None:
         raise GuiderVizError("give a recording, or all of --color, --depth and --intrinsics")
+    if args.camera_pose is None and (args.camera_mount is not None or args.joints is not None):
+        raise GuiderVizError("--camera-mount and --joints need --camera-pose")
     rgb, depth = read_color(args.color), read_depth(args.depth, args.depth_scale)
-    inp = PerceptionInput(rgb, depth, _intrinsics(args.intrinsics, rgb.shape[1], rgb.shape[0]))
-    return inp, {"color": str(args.color), "depth": str(args.depth), "frame": "camera (T_base_camera = identity)"}
+    intrinsics = _intrinsics(args.intrinsics, rgb.shape[1], rgb.shape[0])
+    source = {"color": str(args.color), "depth": str(args.depth)}
+    if args.camera_pose is None:
+        return PerceptionInput(rgb, depth, intrinsics), {**source, "frame": "camera (T_base_camera = identity)"}
+    mount = CameraMount(args.camera_mount or "static")
+    joints = read_joints(args.joints) if args.joints is not None else None
+    inp = PerceptionInput(rgb, depth, intrinsics, read_camera_pose(args.camera_pose), camera_mount=mount, joint_positions=joints)
+    return inp, {**source, "camera_pose": str(args.camera_pose), "camera_mount": mount.value, "frame": "base"}
+
+
+def _camera_moves(tf, base: str, camera: str, start_ns: int, end_ns: int) -> bool:
+    """Whether the camera's position in the base frame changes during the recording (a wrist camera)."""
+    times = np.linspace(start_ns, end_ns, 9).astype(np.int64)
+    positions = np.array([tf.lookup(base, camera, int(t))[:3, 3] for t in times])
+    return float(np.ptp(positions, axis=0).max()) > _WRIST_MOTION_M
+
+
+def _joints_at(rec, t_ns: int) -> dict[str, float] | None:
+    """The recorded joint positions nearest ``t_ns`` (None when the recording has none)."""
+    try:
+        series = rec.joint_states
+    except RecordingError:
+        return None
+    i = int(np.argmin(np.abs(series.times_ns - t_ns)))
+    return {n: float(v) for n, v in zip(series.names, series.positions[i]) if np.isfinite(v)}
 
 
 def _input_from_recording(args: argparse.Namespace) -> tuple[PerceptionInput, dict]:
+    from guider_viz.config import load_recording_config
+    from guider_viz.perception.products import CameraMount, PerceptionInput
+    from guider_viz.recording import TfLookupError, open_recording
+
     if (args.at is None) == (args.step is None):
         raise GuiderVizError("with a recording, give exactly one of --at SECONDS or --step N")
     if not args.recording.exists():
@@ -104,19 +197,27 @@ def _input_from_recording(args: argparse.Namespace) -> tuple[PerceptionInput, di
         if intrinsics is None:
             raise RecordingError(args.recording, "no camera_info topic; give --intrinsics fx,fy,cx,cy")
         camera = frame.color.frame_id or DEFAULT_CAMERA_FRAME
+        joints = None
         try:
             T, where = rec.tf.lookup(args.base_frame, camera, frame.stamp_ns), args.base_frame
+            moves = _camera_moves(rec.tf, args.base_frame, camera, rec.start_ns, rec.end_ns)
+            mount = CameraMount.WRIST if moves else CameraMount.STATIC
+            joints = _joints_at(rec, frame.stamp_ns)
         except TfLookupError as exc:
             print(f"guider-viz: warning: {exc}; candidates are in the camera frame {camera}", file=sys.stderr)
-            T, where = np.eye(4), camera
+            T, where, mount = np.eye(4), camera, CameraMount.UNPOSED
         source = {"recording": str(args.recording), "stamp_ns": frame.stamp_ns,
-                  "time_s": (frame.stamp_ns - rec.start_ns) / 1e9, "frame": where}
-        return PerceptionInput(frame.color.rgb, frame.depth.depth_m, intrinsics, T, frame.stamp_ns), source
+                  "time_s": (frame.stamp_ns - rec.start_ns) / 1e9, "frame": where, "camera_mount": mount.value}
+        inp = PerceptionInput(frame.color.rgb, frame.depth.depth_m, intrinsics, T, frame.stamp_ns, mount, joints)
+        return inp, source
 
 
 def _recording_defaults(args: argparse.Namespace) -> argparse.Namespace:
     """For a recording: the guider-viz.toml beside it when no --config is given, and its simulated
     scenario's overrides when no --scenario is given and the config has some."""
+    from guider_viz.config import find_config
+    from guider_viz.sim.ground_truth import load_ground_truth
+
     config_path = args.config or find_config([args.recording])
     scenario = args.scenario
     if scenario is None:
@@ -132,11 +233,13 @@ def _with(args: argparse.Namespace, **changes) -> argparse.Namespace:
 
 def _config(args: argparse.Namespace) -> PerceptionConfig:
     config = load_perception_config(args.config).for_scenario(args.scenario)
-    if args.max_range is not None:
-        try:
-            config = replace(config, geometry=replace(config.geometry, max_range_m=args.max_range))
-        except GuiderVizError as exc:
-            raise GuiderVizError(f"--max-range: {exc}") from None
+    for option, name in (("camera_range", "camera_range_m"), ("workspace_radius", "workspace_radius_m")):
+        value = getattr(args, option)
+        if value is not None:
+            try:
+                config = replace(config, geometry=replace(config.geometry, **{name: value}))
+            except GuiderVizError as exc:
+                raise GuiderVizError(f"--{option.replace('_', '-')}: {exc}") from None
     return config
 
 
@@ -154,7 +257,9 @@ def candidates_document(result: PerceptionResult, source: dict) -> dict:
             "inlier_count": plane.inlier_count,
             "inlier_share": round(plane.inlier_share, 6),
             "clearance_m": result.plane.clearance_m,
+            "supports": len(result.plane.supports),
         },
+        "robot_pixels_removed": int(np.count_nonzero(result.cloud.robot)),
         "candidates": [
             {
                 "id": c.candidate_id,
@@ -175,16 +280,20 @@ def timing_document(result: PerceptionResult) -> dict:
     return {"stages": [{"name": t.name, "seconds": t.seconds} for t in result.timings], "total_seconds": result.total_seconds}
 
 
-def write_outputs(result: PerceptionResult, source: dict, out: Path) -> list[Path]:
-    """candidates.json, timing.json and the overlay PNGs in ``out`` (created); the paths written."""
-    from guider_viz.perception.overlays import all_overlays
-
+def write_outputs(result: PerceptionResult, source: dict, out: Path, overlays: tuple[str, ...] = OVERLAY_NAMES) -> list[Path]:
+    """candidates.json, timing.json and the ``overlays`` PNGs in ``out`` (created); the paths written."""
     try:
         out.mkdir(parents=True, exist_ok=True)
         written = [out / "candidates.json", out / "timing.json"]
         written[0].write_text(json.dumps(candidates_document(result, source), indent=1) + "\n")
         written[1].write_text(json.dumps(timing_document(result), indent=1) + "\n")
-        for name, image in all_overlays(result).items():
+        if not overlays:
+            return written
+        import cv2
+
+        from guider_viz.perception.overlays import all_overlays
+
+        for name, image in all_overlays(result, overlays).items():
             path = out / f"{name}.png"
             if not cv2.imwrite(str(path), image[..., ::-1]):
                 raise OSError(f"cannot write {path}")
@@ -194,17 +303,39 @@ def write_outputs(result: PerceptionResult, source: dict, out: Path) -> list[Pat
     return written
 
 
+def _overlay_names(text: str | None) -> tuple[str, ...]:
+    if text is None or text == "none":
+        return ()
+    if text == "all":
+        return OVERLAY_NAMES
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in OVERLAY_NAMES]
+    if unknown:
+        raise GuiderVizError(f"--overlays: unknown {', '.join(unknown)}; choose from all, none, {', '.join(OVERLAY_NAMES)}")
+    return names
+
+
 def run_perceive(args: argparse.Namespace) -> int:
     """The ``perceive`` subcommand: 0 when it ran (zero candidates included, with the reason printed)."""
-    from guider_viz.perception.pipeline import Pipeline  # open3d and scikit-learn: only when perceiving
-
+    clock = [("start", time.perf_counter())]
+    overlays = _overlay_names(args.overlays)
     if args.recording is not None and (args.color is not None or args.depth is not None):
         raise GuiderVizError("give either a recording or --color/--depth, not both")
     if args.recording is not None:
         args = _recording_defaults(args)
+    config = _config(args)
     inp, source = _input_from_recording(args) if args.recording is not None else _input_from_images(args)
-    result = Pipeline(_config(args)).run(inp, PerceptionMode(args.mode))
-    write_outputs(result, source, args.out)
+    clock.append(("read the input", time.perf_counter()))
+    from guider_viz.perception.pipeline import Pipeline  # open3d and scikit-learn: only when perceiving
+
+    pipeline = Pipeline(config)
+    if inp.joint_positions is not None and config.robot_filter.enabled:
+        pipeline.robot()
+    clock.append(("load the pipeline (open3d, scikit-learn, robot model)", time.perf_counter()))
+    result = pipeline.run(inp, PerceptionMode(args.mode))
+    clock.append((f"F_static ({inp.shape[1]}x{inp.shape[0]} -> {result.input.shape[1]}x{result.input.shape[0]})", time.perf_counter()))
+    write_outputs(result, source, args.out, overlays)
+    clock.append((f"write the outputs ({len(overlays)} overlays)", time.perf_counter()))
     print(f"{len(result.candidates)} candidates ({result.mode.value} mode) in {result.total_seconds:.3f} s -> {args.out}")
     if result.reason:
         print(f"  no candidates: {result.reason}")
@@ -212,6 +343,14 @@ def run_perceive(args: argparse.Namespace) -> int:
         x, y, z = c.anchor_base
         print(f"  {c.candidate_id:>3}  object {c.object_id:>2}  p={c.probability:.3f}  anchor ({x:+.3f}, {y:+.3f}, {z:+.3f}) m"
               f"  width {c.grasp_width_m * 1000:.0f} mm")
+    if args.profile:
+        age = _process_age_s()
+        if age is not None:
+            print(f"time: {age - (time.perf_counter() - clock[0][1]):7.3f} s  start-up (interpreter, imports, arguments)")
+        for (_, before), (what, after) in zip(clock[:-1], clock[1:]):
+            print(f"time: {after - before:7.3f} s  {what}")
+        for t in result.timings:
+            print(f"time: {t.seconds:7.3f} s    stage {t.name}")
     return 0
 
 
@@ -229,13 +368,37 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
                    help="metres per unit of integer depth (default 0.001: millimetres; TUM RGB-D: 0.0002); float .npy depth is metres")
     p.add_argument("--mode", choices=[m.value for m in PerceptionMode], default=PerceptionMode.GRASP.value,
                    help="grasp: feasible grasp regions (default); object: whole objects")
-    p.add_argument("--max-range", type=float, metavar="M", help="workspace truncation in metres (default 1.0, or the config's)")
+    p.add_argument("--camera-pose", type=Path, metavar="JSON|NPY",
+                   help="image pair: 4x4 T_base_camera (robot base <- optical camera frame); the camera is then static")
+    p.add_argument("--camera-mount", choices=["static", "wrist"], help="image pair with --camera-pose: where the camera is (default static)")
+    p.add_argument("--joints", type=Path, metavar="JSON", help="image pair with --camera-pose: joint positions {name: value} at the frame, "
+                   "to mask the robot out")
+    p.add_argument("--workspace-radius", type=float, metavar="M",
+                   help="workspace truncation in the robot base frame: keep points within M of the base "
+                        "(geometry.workspace_radius_m, default 1.0: the Panda's reach)")
+    p.add_argument("--camera-range", "--max-range", dest="camera_range", type=float, metavar="M",
+                   help="the paper's camera-distance limit, for a wrist camera or an image pair without a pose "
+                        "(geometry.camera_range_m, default 1.0; never applied to a static camera)")
+    p.add_argument("--overlays", metavar="NAMES", help=f"overlay PNGs to write: all, none (default) or some of {','.join(OVERLAY_NAMES)}")
+    p.add_argument("--profile", action="store_true", help="print where the time went")
     p.add_argument("--config", type=Path, metavar="TOML", help="TOML with [perception] (and [topics]/[recording] for recordings)")
     p.add_argument("--scenario", metavar="NAME", help="apply the config's [perception.scenarios.NAME] overrides")
     p.add_argument("--base-frame", default="panda_link0", metavar="FRAME", help="recording: TF frame of the robot base (default panda_link0)")
     p.add_argument("--out", type=Path, default=Path("perception"), metavar="DIR", help="output folder (default ./perception)")
     p.set_defaults(func=run_perceive)
     return p
+
+
+def _process_age_s() -> float | None:
+    """Seconds since this process started (Linux /proc; None elsewhere)."""
+    try:
+        start_ticks = int(Path("/proc/self/stat").read_text().rpartition(")")[2].split()[19])
+        uptime_s = float(Path("/proc/uptime").read_text().split()[0])
+        import os
+
+        return uptime_s - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def main(argv: list[str] | None = None) -> int:

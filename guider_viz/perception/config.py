@@ -4,8 +4,12 @@ A config file may hold a ``[perception]`` section with one sub-table per family 
 per-scenario overrides (the paper chooses the plane clearance per scenario)::
 
     [perception.geometry]
-    max_range_m = 1.0             # workspace truncation
+    workspace_radius_m = 1.0      # workspace truncation in the robot base frame (the arm's reach)
+    camera_range_m = 1.0          # the paper's camera-distance limit (wrist cameras, unposed frames)
     clearance_m = 0.015           # tau
+
+    [perception.resolution]
+    working_width_px = 640        # F_static runs at this width; candidates are mapped back
 
     [perception.saliency]         # a BackendConfig: backend, weights, device
     backend = "u2net"
@@ -49,13 +53,23 @@ def _check(condition: bool, message: str) -> None:
 
 @dataclass(frozen=True)
 class GeometryConfig:
-    """Stages 1-2: back-projection, workspace truncation, RANSAC support plane and clearance mask."""
+    """Stages 1-2: back-projection, workspace truncation, RANSAC support planes and clearance mask.
 
-    max_range_m: float = 1.0  # keep points with ||X|| <= this (camera frame); the paper's reach/FOV truncation
+    The workspace is defined in the robot base frame: points within ``workspace_radius_m`` of
+    the base origin (the Panda reaches 0.855 m from its base axis; the default adds room for
+    the hand). The paper's camera-distance limit ``camera_range_m`` applies on top of it only
+    where it is the right notion: a wrist camera, or a frame without a camera pose (then the
+    "base" is the camera and the sphere is not used).
+    """
+
+    workspace_radius_m: float = 1.0  # keep points within this of the robot base origin (base frame)
+    camera_range_m: float = 1.0  # and, for a wrist or unposed camera, with ||X|| <= this (camera frame)
     plane_distance_m: float = 0.005  # RANSAC inlier distance (raised to the depth noise floor, see noise_sigmas)
     plane_iterations: int = 1000  # RANSAC iterations per plane, at most (it stops early once confident)
     plane_sample_points: int = 20000  # RANSAC runs on an even subsample of this many points
-    plane_candidates: int = 3  # planes extracted one after another; the support is chosen among them
+    plane_candidates: int = 5  # planes extracted one after another; the supports are chosen among them
+    support_tilt_deg: float = 12.0  # posed camera: planes within this of horizontal (base z up) are supports
+    support_min_area_m2: float = 0.05  # ... when their inlier patch covers this much (more than an object's top)
     plane_min_share: float = 0.05  # a plane needs this share of the kept points to count at all
     support_relative_share: float = 0.3  # a plane nearer the camera than the dominant one, parallel to it and
     #                                      holding this share of its inliers is the support (a desk over a floor)
@@ -70,7 +84,10 @@ class GeometryConfig:
     seed: int = 0  # RANSAC random seed (results are deterministic for a given seed)
 
     def __post_init__(self) -> None:
-        _check(self.max_range_m > 0, f"geometry.max_range_m must be > 0, not {self.max_range_m}")
+        _check(self.workspace_radius_m > 0, f"geometry.workspace_radius_m must be > 0, not {self.workspace_radius_m}")
+        _check(self.camera_range_m > 0, f"geometry.camera_range_m must be > 0, not {self.camera_range_m}")
+        _check(0 <= self.support_tilt_deg < 90, "geometry.support_tilt_deg must be in [0, 90)")
+        _check(self.support_min_area_m2 >= 0, "geometry.support_min_area_m2 must be >= 0")
         _check(self.plane_distance_m > 0, "geometry.plane_distance_m must be > 0")
         _check(self.plane_iterations >= 1 and self.plane_sample_points >= 3, "geometry.plane_iterations must be >= 1 and plane_sample_points >= 3")
         _check(self.plane_candidates >= 1, "geometry.plane_candidates must be >= 1")
@@ -90,6 +107,34 @@ class GeometryConfig:
     @property
     def parallel_cos(self) -> float:
         return math.cos(math.radians(self.parallel_tolerance_deg))
+
+    @property
+    def support_tilt_cos(self) -> float:
+        return math.cos(math.radians(self.support_tilt_deg))
+
+
+@dataclass(frozen=True)
+class ResolutionConfig:
+    """Any input resolution: F_static runs on a copy this wide and maps its candidates back."""
+
+    working_width_px: int = 640  # frames wider than this are scaled down to it (0: always full resolution)
+
+    def __post_init__(self) -> None:
+        _check(self.working_width_px == 0 or self.working_width_px >= 64, "resolution.working_width_px must be 0 or >= 64")
+
+
+@dataclass(frozen=True)
+class RobotFilterConfig:
+    """Stage 1: pixels showing the robot (its URDF meshes at the frame's joint state) are removed."""
+
+    enabled: bool = True  # needs the frame's joint positions (recordings have them); without them nothing is removed
+    mesh_kind: str = "collision"  # "collision" (coarse hulls, a built-in margin) or "visual" meshes
+    margin_m: float = 0.02  # depth nearer than the robot's surface by more than this is not the robot
+    margin_px: int = 3  # the robot's silhouette is grown by this many working-resolution pixels
+
+    def __post_init__(self) -> None:
+        _check(self.mesh_kind in ("collision", "visual"), f"robot_filter.mesh_kind must be collision or visual, not {self.mesh_kind!r}")
+        _check(self.margin_m >= 0 and self.margin_px >= 0, "robot_filter margins must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -198,13 +243,15 @@ class CandidateConfig:
 
 
 #: The tables of ``[perception]``, one per PerceptionConfig field, in pipeline order (plus ``scenarios``).
-SECTIONS = ("geometry", "clustering", "saliency", "segmentation", "filtering", "fusion", "gripper", "candidates")
+SECTIONS = ("resolution", "robot_filter", "geometry", "clustering", "saliency", "segmentation", "filtering", "fusion", "gripper", "candidates")
 
 
 @dataclass(frozen=True)
 class PerceptionConfig:
     """Everything F_static needs, with per-scenario overrides kept as validated TOML tables."""
 
+    resolution: ResolutionConfig = field(default_factory=ResolutionConfig)
+    robot_filter: RobotFilterConfig = field(default_factory=RobotFilterConfig)
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
     clustering: ClusterConfig = field(default_factory=ClusterConfig)
     saliency: BackendConfig = field(default_factory=BackendConfig)  # stage 4 backend (default: weight-free)
@@ -221,6 +268,11 @@ class PerceptionConfig:
             base = replace(self, scenarios={})
             for name, overrides in self.scenarios.items():
                 _apply(base, overrides, f"scenario {name!r}")
+
+    def __reduce__(self) -> tuple:
+        """Pickled (worker processes, Ray) with the scenarios as plain dicts: a mappingproxy cannot be pickled."""
+        plain = {k: dict(v) for k, v in self.scenarios.items()}
+        return type(self), tuple(plain if f.name == "scenarios" else getattr(self, f.name) for f in fields(self))
 
     def for_scenario(self, name: str | None) -> PerceptionConfig:
         """This config with the overrides of scenario ``name`` applied (itself for None)."""

@@ -1,4 +1,9 @@
-"""Stages 1-3: back-projection with the workspace limit, the RANSAC support plane and HDBSCAN clusters.
+"""Stages 1-3: back-projection with the workspace limit and robot self-filter, the RANSAC support planes
+and HDBSCAN clusters.
+
+Stage 1 keeps the pixels with depth inside the workspace (GeometryConfig: the arm's reach
+around the robot base, and the camera-distance limit for wrist or unposed cameras) that do
+not show the robot (perception.robot_mask).
 
 The support plane is searched the way a tabletop is found: RANSAC (open3d ``segment_plane``)
 extracts up to ``plane_candidates`` planes one after another from an even subsample; the
@@ -16,17 +21,22 @@ beside a desk rises above the desk's plane but does not stand on the desk). RANS
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 import open3d as o3d
 from sklearn.cluster import HDBSCAN
 
-from guider_viz.perception.config import ClusterConfig, GeometryConfig
-from guider_viz.perception.products import Clusters, PipelineState, PlaneFit, PointCloud, SupportPlane, need
+from guider_viz.perception.config import ClusterConfig, GeometryConfig, RobotFilterConfig
+from guider_viz.perception.products import CameraMount, Clusters, PipelineState, PlaneFit, PointCloud, SupportPlane, need
 from guider_viz.types import CameraIntrinsics
+
+if TYPE_CHECKING:
+    from guider_viz.robot.model import RobotModel
 
 _MAX_VOXEL_ROUNDS = 4
 _HULL_POINTS = 5000  # plane inliers used for the support's convex hull
@@ -45,30 +55,59 @@ def _rays(intrinsics: CameraIntrinsics) -> np.ndarray:
     return rays
 
 
-def reconstruct(depth_m: np.ndarray, intrinsics: CameraIntrinsics, max_range_m: float) -> PointCloud:
-    """X(u, v) = ((u - cx) D / fx, (v - cy) D / fy, D) for D > 0, kept where ||X|| <= max_range_m."""
+def workspace_limits(config: GeometryConfig, T_base_camera: np.ndarray, mount: CameraMount) -> tuple[np.ndarray | None, float | None, str]:
+    """The workspace for a camera: (base origin in the camera frame, reach radius) or None for an
+    unposed camera, the camera-distance limit or None for a static camera, and the limits in words."""
+    use_base = mount is not CameraMount.UNPOSED
+    use_camera = mount is not CameraMount.STATIC
+    origin = -T_base_camera[:3, :3].T @ T_base_camera[:3, 3] if use_base else None
+    words = " and ".join(([f"{config.workspace_radius_m:g} m of the robot base"] if use_base else [])
+                         + ([f"{config.camera_range_m:g} m of the camera"] if use_camera else []))
+    return origin, (config.camera_range_m if use_camera else None), f"within {words}"
+
+
+def reconstruct(depth_m: np.ndarray, intrinsics: CameraIntrinsics, config: GeometryConfig,
+                T_base_camera: np.ndarray | None = None, mount: CameraMount = CameraMount.UNPOSED,
+                robot: np.ndarray | None = None) -> PointCloud:
+    """X(u, v) = ((u - cx) D / fx, (v - cy) D / fy, D) for D > 0, kept inside the workspace and off ``robot``."""
     rays = _rays(intrinsics)
     points = np.empty(depth_m.shape + (3,), np.float32)
     np.multiply(rays[..., 0], depth_m, out=points[..., 0])
     np.multiply(rays[..., 1], depth_m, out=points[..., 1])
     points[..., 2] = depth_m
-    r2 = np.einsum("hwc,hwc->hw", points, points)
-    kept = (depth_m > 0) & (r2 <= np.float32(max_range_m * max_range_m))
+    origin, camera_range, words = workspace_limits(config, np.eye(4) if T_base_camera is None else T_base_camera, mount)
+    kept = depth_m > 0
+    if camera_range is not None:
+        kept &= np.einsum("hwc,hwc->hw", points, points) <= np.float32(camera_range * camera_range)
+    if origin is not None:
+        offset = points - origin.astype(np.float32)
+        kept &= np.einsum("hwc,hwc->hw", offset, offset) <= np.float32(config.workspace_radius_m ** 2)
+    robot = np.zeros(depth_m.shape, bool) if robot is None else robot
+    kept &= ~robot
     points[~kept] = np.nan
-    return PointCloud(points, kept, np.where(kept, depth_m, np.float32(0)), max_range_m)
+    return PointCloud(points, kept, np.where(kept, depth_m, np.float32(0)), words, robot)
 
 
 class ReconstructionStage:
-    """Stage 1: the kept point cloud P_kept."""
+    """Stage 1: the kept point cloud P_kept (workspace truncation and the robot self-filter)."""
 
     name = "2D->3D point cloud reconstruction"
 
-    def __init__(self, config: GeometryConfig) -> None:
+    def __init__(self, config: GeometryConfig, robot_filter: RobotFilterConfig, robot: Callable[[], RobotModel | None]) -> None:
         self.config = config
+        self.robot_filter = robot_filter
+        self.robot = robot  # called only for frames with joint positions (loading the model takes a while)
 
     def run(self, state: PipelineState) -> PipelineState:
         inp = state.input
-        return replace(state, cloud=reconstruct(inp.depth_m, inp.intrinsics, self.config.max_range_m))
+        mask = None
+        if self.robot_filter.enabled and inp.joint_positions is not None and inp.camera_mount is not CameraMount.UNPOSED:
+            model = self.robot()
+            if model is not None:
+                from guider_viz.perception.robot_mask import robot_pixels
+
+                mask = robot_pixels(model, inp.joint_positions, inp.T_base_camera, inp.intrinsics, inp.depth_m, self.robot_filter)
+        return replace(state, cloud=reconstruct(inp.depth_m, inp.intrinsics, self.config, inp.T_base_camera, inp.camera_mount, mask))
 
 
 def _oriented(model: np.ndarray) -> tuple[np.ndarray, float]:
@@ -102,13 +141,13 @@ def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float
     return planes
 
 
-def _choose_support(planes: list[tuple[np.ndarray, float, int]], config: GeometryConfig) -> tuple[np.ndarray, float]:
-    """The dominant plane, or the nearest parallel plane with enough of its inliers."""
+def _choose_support(planes: list[tuple[np.ndarray, float, int]], config: GeometryConfig) -> int:
+    """Index of the dominant plane, or of the nearest parallel plane with enough of its inliers."""
     n0, d0, count0 = planes[0]
-    best = (n0, d0)
-    for n, d, count in planes[1:]:
-        if float(n @ n0) >= config.parallel_cos and d < best[1] and count >= config.support_relative_share * count0:
-            best = (n, d)
+    best = 0
+    for k, (n, d, count) in enumerate(planes[1:], start=1):
+        if float(n @ n0) >= config.parallel_cos and d < planes[best][1] and count >= config.support_relative_share * count0:
+            best = k
     return best
 
 
@@ -145,41 +184,68 @@ def _sample(cloud: PointCloud, mask: np.ndarray, count: int) -> np.ndarray:
     return cloud.points_camera.reshape(-1, 3)[index[:: max(1, len(index) // count)]]
 
 
-def fit_support_plane(cloud: PointCloud, config: GeometryConfig) -> PlaneFit:
-    """Stage 2: the support plane, delta(u, v) and the clearance mask M (all False without a plane).
+def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: np.ndarray | None = None) -> PlaneFit:
+    """Stage 2: the support planes, delta(u, v) and the clearance mask M (all False without a plane).
 
     RANSAC and the least-squares refit run on an even subsample of ``plane_sample_points``;
-    the inlier count and delta are then taken over every kept point.
+    the inlier count and delta are then taken over every kept point. Without a camera pose
+    the support is one plane (the dominant one, or a desk above a floor). With a pose
+    (``T_base_camera``), only planes within ``support_tilt_deg`` of horizontal in the base
+    frame count; the one chosen the same way is the main support, and every other one whose
+    inlier patch covers ``support_min_area_m2`` is a support too (a second table, a shelf).
+    Each pixel's delta is its height over the highest support under it.
     """
     shape = cloud.kept.shape
-    empty = PlaneFit(None, np.full(shape, np.nan, np.float32), np.zeros(shape, bool), np.zeros(shape, bool), config.clearance_m)
+    empty = PlaneFit(None, (), np.full(shape, np.nan, np.float32), np.zeros(shape, bool), np.zeros(shape, bool),
+                     np.zeros(shape, np.int8), config.clearance_m)
     kept = cloud.count
     if kept < config.min_points:
         return empty
     sample = _sample(cloud, cloud.kept, config.plane_sample_points)
     distance_m = max(config.plane_distance_m, config.noise_sigmas * float(config.noise_std_m(np.median(sample[:, 2]))))
     planes = _ransac_planes(sample, config, distance_m)
+    if T_base_camera is not None:
+        up = T_base_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])  # base z in the camera frame
+        planes = [p for p in planes if float(p[0] @ up) >= config.support_tilt_cos]
     if not planes:
         return empty
-    n, d = _refit(sample, *_choose_support(planes, config), distance_m)
-    delta = SupportPlane(n, d, 0, 0.0, distance_m).distance(cloud.points_camera).astype(np.float32)  # NaN where not kept
+    main = _choose_support(planes, config)
+    order = [main] + ([k for k in range(len(planes)) if k != main] if T_base_camera is not None else [])
+    supports: list[tuple[SupportPlane, np.ndarray, np.ndarray]] = []  # plane, delta, over its footprint
     with np.errstate(invalid="ignore"):
+        for k in order:
+            n, d = _refit(sample, planes[k][0], planes[k][1], distance_m)
+            delta = SupportPlane(n, d, 0, 0.0, distance_m).distance(cloud.points_camera).astype(np.float32)  # NaN where not kept
+            inliers = np.abs(delta) <= np.float32(distance_m)
+            count = int(np.count_nonzero(inliers))
+            plane = SupportPlane(n.astype(np.float64), float(d), count, count / kept, distance_m)
+            over, area_m2 = _over_support(cloud, plane, inliers, config.support_margin_m)
+            if supports and area_m2 < config.support_min_area_m2:
+                continue
+            supports.append((plane, delta, over if config.restrict_to_support else cloud.kept))
+        height = supports[0][1].copy()
+        labels = np.zeros(shape, np.int8)
+        best = np.full(shape, np.inf, np.float32)
+        for k, (_, delta, over) in enumerate(supports, start=1):
+            take = over & (delta >= -np.float32(distance_m)) & (delta < best)
+            best[take] = delta[take]
+            labels[take] = k
+        height[labels > 0] = best[labels > 0]
         floor = np.maximum(np.float32(config.clearance_m), np.float32(config.noise_sigmas) * config.noise_std_m(cloud.depth_m))
-        clearance = delta >= floor
-        inliers = np.abs(delta) <= np.float32(distance_m)
-    count = int(np.count_nonzero(inliers))
-    plane = SupportPlane(n.astype(np.float64), float(d), count, count / kept, distance_m)
-    if config.restrict_to_support:
-        clearance &= _over_support(cloud, plane, inliers, clearance, config.support_margin_m)
-    return PlaneFit(plane, delta, clearance, inliers, config.clearance_m)
+        clearance = (height >= floor) & (labels > 0)
+        inliers = np.zeros(shape, bool)
+        for plane, delta, _ in supports:
+            inliers |= np.abs(delta) <= np.float32(distance_m)
+    return PlaneFit(supports[0][0], tuple(s[0] for s in supports), height, clearance, inliers, labels, config.clearance_m)
 
 
-def _over_support(cloud: PointCloud, plane: SupportPlane, inliers: np.ndarray, candidates: np.ndarray, margin_m: float) -> np.ndarray:
-    """Which ``candidates`` pixels stand over the support: within ``margin_m`` of the convex hull of its
-    largest connected patch of inliers in the image (stray coplanar bits elsewhere do not widen it)."""
+def _over_support(cloud: PointCloud, plane: SupportPlane, inliers: np.ndarray, margin_m: float) -> tuple[np.ndarray, float]:
+    """Which kept pixels stand over the support: within ``margin_m`` of the convex hull of its largest
+    connected patch of inliers in the image (stray coplanar bits elsewhere do not widen it); and the
+    hull's area in square metres."""
     count, labels, stats, _ = cv2.connectedComponentsWithStats(inliers.astype(np.uint8), connectivity=8)
     if count < 2:
-        return np.zeros(candidates.shape, bool)
+        return np.zeros(inliers.shape, bool), 0.0
     largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     support = plane.in_plane(_sample(cloud, labels == largest, _HULL_POINTS))
     hull = cv2.convexHull(support.astype(np.float32)).reshape(-1, 2)
@@ -189,11 +255,12 @@ def _over_support(cloud: PointCloud, plane: SupportPlane, inliers: np.ndarray, c
     cv2.fillConvexPoly(grid, np.round((hull - low) / _FOOTPRINT_CELL_M).astype(np.int32), 1)
     reach = 2 * int(math.ceil(margin_m / _FOOTPRINT_CELL_M)) + 1
     grid = cv2.dilate(grid, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach)))
-    cells = np.floor((plane.in_plane(cloud.points_camera[candidates]) - low) / _FOOTPRINT_CELL_M).astype(np.int64)
+    cells = np.floor((plane.in_plane(cloud.points_camera[cloud.kept]) - low) / _FOOTPRINT_CELL_M).astype(np.int64)
+    inside = (cells >= 0).all(axis=1) & (cells < size).all(axis=1)
     cells = np.clip(cells, 0, [size[0] - 1, size[1] - 1])
-    out = np.zeros(candidates.shape, bool)
-    out[candidates] = grid[cells[:, 1], cells[:, 0]] > 0
-    return out
+    out = np.zeros(inliers.shape, bool)
+    out[cloud.kept] = inside & (grid[cells[:, 1], cells[:, 0]] > 0)
+    return out, float(cv2.contourArea(hull))
 
 
 class PlaneFittingStage:
@@ -205,7 +272,9 @@ class PlaneFittingStage:
         self.config = config
 
     def run(self, state: PipelineState) -> PipelineState:
-        return replace(state, plane=fit_support_plane(need(state.cloud, "the point cloud"), self.config))
+        posed = state.input.camera_mount is not CameraMount.UNPOSED
+        plane = fit_support_plane(need(state.cloud, "the point cloud"), self.config, state.input.T_base_camera if posed else None)
+        return replace(state, plane=plane)
 
 
 def _pack(keys: np.ndarray, span: np.ndarray) -> np.ndarray:

@@ -62,7 +62,7 @@ def saliency_overlay(result: PerceptionResult) -> np.ndarray:
 
 
 def plane_overlay(result: PerceptionResult) -> np.ndarray:
-    """Plane inliers in green, the clearance mask M in orange, pixels without kept depth darkened."""
+    """Support-plane inliers in green, the clearance mask M in orange, pixels without kept depth darkened."""
     out = result.input.rgb.copy()
     fit = result.plane
     out[~result.cloud.kept] = (out[~result.cloud.kept] * 0.25).astype(np.uint8)
@@ -71,8 +71,9 @@ def plane_overlay(result: PerceptionResult) -> np.ndarray:
     if fit.plane is None:
         return _caption(out, "no support plane")
     n = fit.plane.normal
+    more = f" + {len(fit.supports) - 1} more supports" if len(fit.supports) > 1 else ""
     return _caption(out, f"plane n=({n[0]:+.2f},{n[1]:+.2f},{n[2]:+.2f}) d={fit.plane.offset_m:.3f} m "
-                         f"inliers {fit.plane.inlier_share:.0%}, tau={fit.clearance_m:g} m")
+                         f"inliers {fit.plane.inlier_share:.0%}{more}, tau={fit.clearance_m:g} m")
 
 
 def masks_overlay(result: PerceptionResult) -> np.ndarray:
@@ -122,20 +123,37 @@ def candidates_overlay(result: PerceptionResult) -> np.ndarray:
     """Candidate regions with their id, object and probability."""
     out = _labelled(result.candidate_set.region_labels, _dimmed(result, 0.7), 0.65)
     for c in result.candidates:
-        v, u = np.nonzero(c.mask)
+        v, u = np.nonzero(result.candidate_set.region_labels == c.candidate_id)
         _text(out, f"{c.candidate_id}:{c.probability:.2f}", (int(u.mean()) - 12, int(v.mean())))
     title = f"{result.mode.value} mode: {len(result.candidates)} candidates" if result.candidates else f"no candidates: {result.reason}"
     return _caption(out, title)
 
 
-def all_overlays(result: PerceptionResult) -> dict[str, np.ndarray]:
-    """Every overlay by file stem."""
-    return {
-        "plane": plane_overlay(result),
-        "clusters": clusters_overlay(result),
-        "saliency": saliency_overlay(result),
-        "masks": masks_overlay(result),
-        "fused": fused_overlay(result),
-        "grasp": grasp_overlay(result),
-        "candidates": candidates_overlay(result),
-    }
+def robot_overlay(result: PerceptionResult) -> np.ndarray:
+    """The robot self-filter: pixels removed as the robot in magenta, outside the workspace darkened."""
+    out = result.input.rgb.copy()
+    cloud = result.cloud
+    outside = ~cloud.kept & ~cloud.robot & (result.input.depth_m > 0)
+    out[outside] = (out[outside] * 0.3).astype(np.uint8)
+    out[cloud.robot] = (out[cloud.robot] * 0.35 + np.array([255, 0, 200]) * 0.65).astype(np.uint8)
+    share = float(cloud.robot.mean())
+    return _caption(out, f"robot: {share:.1%} of the pixels removed; kept {cloud.workspace}" if cloud.robot.any()
+                    else f"robot: none in view (or no joint state); kept {cloud.workspace}")
+
+
+#: Overlay name -> drawing function, in pipeline order.
+OVERLAYS = {
+    "robot": robot_overlay,
+    "plane": plane_overlay,
+    "clusters": clusters_overlay,
+    "saliency": saliency_overlay,
+    "masks": masks_overlay,
+    "fused": fused_overlay,
+    "grasp": grasp_overlay,
+    "candidates": candidates_overlay,
+}
+
+
+def all_overlays(result: PerceptionResult, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """The overlays ``names`` (default: every one) by file stem."""
+    return {name: OVERLAYS[name](result) for name in (OVERLAYS if names is None else names)}

@@ -1,24 +1,35 @@
 """F_static: the eleven stages of the paper's Table I run in order, each timed under its name.
 
 ``Pipeline(config)`` builds the stages once (loading any neural backend's weights) and runs
-any number of frames; :func:`run_pipeline` is the one-frame shorthand.
+any number of frames; :func:`run_pipeline` is the one-frame shorthand. A frame wider than
+``resolution.working_width_px`` is scaled down first; every product is at that working
+resolution, and the candidates are mapped back to the input's (masks upsampled, points
+taken from the full-resolution depth under them).
 """
 
 from __future__ import annotations
 
 import time
-from typing import Protocol
+from dataclasses import replace
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Protocol
+
+import cv2
+import numpy as np
 
 from guider_viz.perception.backends import make_saliency_backend, make_segmentation_backend
 from guider_viz.perception.candidates import RescalingStage
 from guider_viz.perception.config import PerceptionConfig, PerceptionMode
 from guider_viz.perception.fusion import FusionStage, RefinedCombinationStage
-from guider_viz.perception.geometry import ClusteringStage, PlaneFittingStage, ReconstructionStage
+from guider_viz.perception.geometry import ClusteringStage, PlaneFittingStage, ReconstructionStage, reconstruct
 from guider_viz.perception.graspability import AdvancedGraspabilityStage, GripperBoxStage, MorphologicalStage
 from guider_viz.perception.products import PerceptionInput, PerceptionResult, PipelineState
 from guider_viz.perception.saliency import SaliencyStage
 from guider_viz.perception.segmentation import FilteringStage
-from guider_viz.types import StageTiming
+from guider_viz.types import Candidate, StageTiming
+
+if TYPE_CHECKING:
+    from guider_viz.robot.model import RobotModel
 
 
 class Stage(Protocol):
@@ -29,10 +40,10 @@ class Stage(Protocol):
     def run(self, state: PipelineState) -> PipelineState: ...
 
 
-def build_stages(config: PerceptionConfig) -> tuple[Stage, ...]:
-    """The eleven stages for ``config``, in the paper's order."""
+def build_stages(config: PerceptionConfig, robot: Callable[[], RobotModel | None] = lambda: None) -> tuple[Stage, ...]:
+    """The eleven stages for ``config``, in the paper's order (``robot``: the model for the self-filter)."""
     return (
-        ReconstructionStage(config.geometry),
+        ReconstructionStage(config.geometry, config.robot_filter, robot),
         PlaneFittingStage(config.geometry),
         ClusteringStage(config.clustering),
         SaliencyStage(make_saliency_backend(config.saliency)),
@@ -47,24 +58,62 @@ def build_stages(config: PerceptionConfig) -> tuple[Stage, ...]:
 
 
 class Pipeline:
-    """The static pipeline for one config, reusable across frames."""
+    """The static pipeline for one config, reusable across frames.
 
-    def __init__(self, config: PerceptionConfig | None = None) -> None:
+    ``robot`` is the model whose meshes the self-filter masks out, for frames that carry
+    joint positions; without one the Panda is loaded the first time such a frame comes.
+    """
+
+    def __init__(self, config: PerceptionConfig | None = None, robot: RobotModel | None = None) -> None:
         self.config = config if config is not None else PerceptionConfig()
-        self.stages = build_stages(self.config)
+        self._robot = robot
+        self.stages = build_stages(self.config, self.robot)
+
+    def robot(self) -> RobotModel:
+        """The robot model of the self-filter (the bundled Panda unless one was given)."""
+        if self._robot is None:
+            from guider_viz.robot.model import RobotModel
+
+            self._robot = RobotModel.panda(load_meshes=False)
+        return self._robot
 
     def run(self, inp: PerceptionInput, mode: PerceptionMode = PerceptionMode.GRASP) -> PerceptionResult:
         """Run every stage on one frame; the result holds every product and a StageTiming per stage."""
-        state = PipelineState(inp, mode)
+        width = self.config.resolution.working_width_px
+        working = inp.resized(width) if 0 < width < inp.shape[1] else inp
+        state = PipelineState(working, mode)
         timings = []
         for stage in self.stages:
             start = time.perf_counter()
             state = stage.run(state)
             timings.append(StageTiming(stage.name, time.perf_counter() - start))
-        return PerceptionResult.from_state(state, tuple(timings))
+        result = PerceptionResult.from_state(state, tuple(timings))
+        if working is inp:
+            return result
+        start = time.perf_counter()
+        mapped = replace(result.candidate_set, candidates=_full_resolution(result.candidates, inp, self.config))
+        *stages, last = result.timings  # mapping back is part of the candidates' stage
+        return replace(result, source=inp, candidate_set=mapped,
+                       timings=(*stages, StageTiming(last.name, last.seconds + time.perf_counter() - start)))
+
+
+def _full_resolution(candidates: tuple[Candidate, ...], inp: PerceptionInput, config: PerceptionConfig) -> tuple[Candidate, ...]:
+    """The working-resolution candidates on the input's pixels: each mask upsampled, its points the
+    input's kept points under it (the anchor, a 3D point, stays)."""
+    h, w = inp.shape
+    cloud = reconstruct(inp.depth_m, inp.intrinsics, config.geometry, inp.T_base_camera, inp.camera_mount)
+    R, t = inp.T_base_camera[:3, :3], inp.T_base_camera[:3, 3]
+    out = []
+    for c in candidates:
+        mask = cv2.resize(c.mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        points = cloud.points(mask)
+        points = points[np.isfinite(points[:, 0])]
+        points_base = np.einsum("ij,kj->ik", points.astype(np.float64), R) + t if len(points) else c.points_base
+        out.append(replace(c, mask=mask, points_base=points_base))
+    return tuple(out)
 
 
 def run_pipeline(inp: PerceptionInput, config: PerceptionConfig | None = None,
-                 mode: PerceptionMode = PerceptionMode.GRASP) -> PerceptionResult:
+                 mode: PerceptionMode = PerceptionMode.GRASP, robot: RobotModel | None = None) -> PerceptionResult:
     """F_static on one frame (builds the stages each call; keep a :class:`Pipeline` for many frames)."""
-    return Pipeline(config).run(inp, mode)
+    return Pipeline(config, robot).run(inp, mode)

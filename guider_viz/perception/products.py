@@ -7,9 +7,13 @@ frame (z forward, x right, y down) unless a name says ``_base``. Label images us
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from enum import Enum
+from types import MappingProxyType
 from typing import TypeVar
 
+import cv2
 import numpy as np
 
 from guider_viz.errors import GuiderVizError
@@ -39,11 +43,21 @@ class PerceptionInputError(GuiderVizError):
     """The RGB-D input cannot be used (wrong shapes, sizes that disagree, a bad transform)."""
 
 
+class CameraMount(Enum):
+    """Where the camera is: it decides which workspace limits apply (GeometryConfig)."""
+
+    WRIST = "wrist"  # moves with the hand; T_base_camera from TF or forward kinematics
+    STATIC = "static"  # fixed in the robot base frame (an external camera)
+    UNPOSED = "unposed"  # no camera pose known: T_base_camera is the identity, "base" is the camera
+
+
 @dataclass(frozen=True)
 class PerceptionInput:
-    """The data at the trigger time t0: colour, aligned depth, intrinsics and T_base_camera.
+    """The data at the trigger time t0: colour, aligned depth, intrinsics, T_base_camera and the robot's joints.
 
     Depth is copied to float32 metres with NaN, infinities and negatives set to 0 (no data).
+    ``joint_positions`` (radians/metres by joint name, at t0) lets the pipeline mask the robot
+    out of the image; without them nothing is masked.
     """
 
     rgb: np.ndarray = field(repr=False)  # HxWx3 uint8
@@ -51,6 +65,8 @@ class PerceptionInput:
     intrinsics: CameraIntrinsics
     T_base_camera: np.ndarray = field(default_factory=lambda: np.eye(4), repr=False)  # base <- optical camera frame
     stamp_ns: int = 0  # t0: the frame's time on the recording's clock (0 when unknown)
+    camera_mount: CameraMount | None = None  # None: UNPOSED for the identity pose, else WRIST (the paper's camera)
+    joint_positions: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
         rgb, depth = np.asarray(self.rgb), np.asarray(self.depth_m)
@@ -74,6 +90,15 @@ class PerceptionInput:
             raise PerceptionInputError("T_base_camera's rotation part is not a rotation (orthonormal, det +1)")
         if not isinstance(self.stamp_ns, (int, np.integer)) or isinstance(self.stamp_ns, bool):
             raise PerceptionInputError(f"stamp_ns must be integer nanoseconds, not {self.stamp_ns!r}")
+        if self.camera_mount is None:
+            object.__setattr__(self, "camera_mount", CameraMount.UNPOSED if np.array_equal(T, np.eye(4)) else CameraMount.WRIST)
+        elif not isinstance(self.camera_mount, CameraMount):
+            raise PerceptionInputError(f"camera_mount must be a CameraMount, not {self.camera_mount!r}")
+        if self.joint_positions is not None:
+            joints = dict(self.joint_positions)
+            if not all(isinstance(k, str) and isinstance(v, (int, float, np.number)) and np.isfinite(v) for k, v in joints.items()):
+                raise PerceptionInputError("joint_positions must map joint names to finite numbers")
+            object.__setattr__(self, "joint_positions", MappingProxyType({k: float(v) for k, v in joints.items()}))
         clean = depth.astype(np.float32, copy=True)
         clean[~np.isfinite(clean) | (clean < 0)] = 0.0
         object.__setattr__(self, "rgb", np.ascontiguousarray(rgb))
@@ -85,15 +110,28 @@ class PerceptionInput:
     def shape(self) -> tuple[int, int]:
         return self.depth_m.shape  # type: ignore[return-value]
 
+    def resized(self, width: int) -> PerceptionInput:
+        """This frame at ``width`` pixels wide (colour by area averaging, depth by nearest sample: no
+        depth mixed across an edge), intrinsics scaled to match."""
+        h, w = self.shape
+        height = max(8, int(round(h * width / w)))
+        sx, sy = width / w, height / h
+        k = self.intrinsics
+        intrinsics = CameraIntrinsics(width, height, k.fx * sx, k.fy * sy, (k.cx + 0.5) * sx - 0.5, (k.cy + 0.5) * sy - 0.5)
+        rgb = cv2.resize(self.rgb, (width, height), interpolation=cv2.INTER_AREA)
+        depth = cv2.resize(self.depth_m, (width, height), interpolation=cv2.INTER_NEAREST)
+        return replace(self, rgb=rgb, depth_m=depth, intrinsics=intrinsics)
+
 
 @dataclass(frozen=True)
 class PointCloud:
-    """Stage 1: X(u, v) of every pixel with depth, truncated to the workspace (P_kept)."""
+    """Stage 1: X(u, v) of every pixel with depth, truncated to the workspace and without the robot (P_kept)."""
 
     points_camera: np.ndarray = field(repr=False)  # HxWx3 float32; NaN where not kept
-    kept: np.ndarray = field(repr=False)  # HxW bool: D > 0 and ||X|| <= max_range_m
+    kept: np.ndarray = field(repr=False)  # HxW bool: D > 0, inside the workspace, not the robot
     depth_m: np.ndarray = field(repr=False)  # HxW float32 truncated depth, 0 where not kept
-    max_range_m: float
+    workspace: str  # the limits applied, in words (for messages)
+    robot: np.ndarray = field(repr=False)  # HxW bool: pixels showing the robot (removed from kept)
 
     @property
     def count(self) -> int:
@@ -135,12 +173,18 @@ class SupportPlane:
 
 @dataclass(frozen=True)
 class PlaneFit:
-    """Stage 2: the support plane, the signed distance delta(u, v) and the clearance mask M."""
+    """Stage 2: the support planes, the signed distance delta(u, v) and the clearance mask M.
+
+    ``plane`` is the main support (``supports[0]``); delta is each pixel's height over the
+    support it stands on (``support_labels``), or over the main support where it stands on none.
+    """
 
     plane: SupportPlane | None  # None: no plane with enough inliers
+    supports: tuple[SupportPlane, ...]  # every support plane, the main one first
     distance_m: np.ndarray = field(repr=False)  # HxW float32 signed delta; NaN where not kept or no plane
-    clearance_mask: np.ndarray = field(repr=False)  # M: HxW bool, delta >= tau (and the noise floor)
-    inliers: np.ndarray = field(repr=False)  # HxW bool, |delta| within the RANSAC distance
+    clearance_mask: np.ndarray = field(repr=False)  # M: HxW bool, delta >= tau (and the noise floor) over a support
+    inliers: np.ndarray = field(repr=False)  # HxW bool, |delta| within the RANSAC distance of some support
+    support_labels: np.ndarray = field(repr=False)  # HxW int8: support index + 1 each pixel stands over, 0 none
     clearance_m: float  # tau
 
 
@@ -322,7 +366,11 @@ def need(value: _Product | None, name: str) -> _Product:
 
 @dataclass(frozen=True)
 class PerceptionResult:
-    """Everything F_static produced for one frame, with the time each stage took."""
+    """Everything F_static produced for one frame, with the time each stage took.
+
+    ``input`` and every product are at the working resolution; ``source`` is the frame as given
+    (the same as ``input`` when it was not scaled) and the candidates are on its pixels.
+    """
 
     input: PerceptionInput
     mode: PerceptionMode
@@ -338,6 +386,11 @@ class PerceptionResult:
     refined: RefinedMap
     candidate_set: CandidateSet
     timings: tuple[StageTiming, ...]
+    source: PerceptionInput | None = None  # None: the same as ``input``
+
+    def __post_init__(self) -> None:
+        if self.source is None:
+            object.__setattr__(self, "source", self.input)
 
     @classmethod
     def from_state(cls, state: PipelineState, timings: tuple[StageTiming, ...]) -> PerceptionResult:

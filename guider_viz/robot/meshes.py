@@ -1,0 +1,85 @@
+"""The robot's surface as triangles: URDF collision or visual meshes per link, posed by forward kinematics.
+
+Perception masks the robot out of the camera image with the collision meshes (coarse hulls a
+little larger than the arm: a built-in margin); the simulator draws the visual meshes. Mesh
+files are read once per model with trimesh (what yourdfpy loads them with) and kept in the
+link frame; :func:`posed_meshes` moves them to the base frame for a joint state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from guider_viz.errors import RobotModelError
+from guider_viz.robot.model import RobotModel, resolve_mesh_path, panda_urdf_path
+
+MESH_KINDS = ("collision", "visual")
+
+
+@dataclass(frozen=True, eq=False)
+class LinkMesh:
+    """One mesh of a link: vertices (N, 3) in the link frame and faces (M, 3)."""
+
+    link: str
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+def _mesh_root(robot: RobotModel) -> Path:
+    source = Path(robot.source)
+    return source.parent if source.is_file() else panda_urdf_path().parent
+
+
+def _read(path: Path, scale: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:  # trimesh raises many kinds on unreadable files
+        raise RobotModelError(f"{path}: cannot read robot mesh: {exc}") from None
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    if scale is not None:
+        vertices = vertices * np.asarray(scale, dtype=np.float64)
+    return vertices, np.asarray(mesh.faces, dtype=np.int32)
+
+
+def link_meshes(robot: RobotModel, kind: str = "collision") -> tuple[LinkMesh, ...]:
+    """Every ``kind`` mesh of the robot's links (visual falls back to collision where a link has none).
+
+    Primitive geometries (boxes, cylinders, spheres) are skipped; a URDF without any mesh
+    of either kind is a RobotModelError.
+    """
+    if kind not in MESH_KINDS:
+        raise ValueError(f"kind must be one of {MESH_KINDS}, not {kind!r}")
+    cache = robot.__dict__.setdefault("_link_meshes", {})
+    if kind in cache:
+        return cache[kind]
+    root = _mesh_root(robot)
+    out = []
+    for link in robot.urdf.robot.links:
+        elements = link.visuals if kind == "visual" and link.visuals else link.collisions
+        for element in elements:
+            geometry = element.geometry
+            if geometry is None or geometry.mesh is None:
+                continue
+            path = resolve_mesh_path(geometry.mesh.filename, root)
+            if not path.is_file():
+                continue
+            vertices, faces = _read(path, geometry.mesh.scale)
+            if element.origin is not None:
+                vertices = vertices @ element.origin[:3, :3].T + element.origin[:3, 3]
+            out.append(LinkMesh(link.name, vertices, faces))
+    if not out:
+        raise RobotModelError(f"{robot.source}: no {kind} mesh files found for any link")
+    cache[kind] = tuple(out)
+    return cache[kind]
+
+
+def posed_meshes(robot: RobotModel, joint_positions: Mapping[str, float], kind: str = "collision") -> list[tuple[np.ndarray, np.ndarray]]:
+    """(vertices in the base frame, faces) of every link mesh at ``joint_positions`` (others: defaults)."""
+    poses = robot.link_poses(joint_positions)
+    return [(m.vertices @ poses[m.link][:3, :3].T + poses[m.link][:3, 3], m.faces) for m in link_meshes(robot, kind)]
