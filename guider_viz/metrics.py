@@ -28,6 +28,8 @@ SUSTAIN_NS = 1_000_000_000
 TIE_TOLERANCE = 1e-12
 #: The paper counts steps whose TCP is within 8 s.
 TCP_WITHIN_NS = 8_000_000_000
+#: Shares of the approach [t_s, t_g] at which accuracy over normalised time is read (issue 11).
+APPROACH_FRACTIONS = (0.25, 0.5, 0.75, 0.9)
 
 
 class StepStatus(str, Enum):
@@ -68,6 +70,7 @@ class StepMetrics:
     target_probability_at_tcp: float | None  # the same at t_s + TCP
     runtime_s: float | None  # static pipeline wall time, total
     stage_runtimes: tuple[StageTiming, ...]  # and per stage
+    correct_at: tuple[bool, ...] | None = None  # prediction correct at t_s + f (t_g - t_s), f in APPROACH_FRACTIONS
 
 
 @dataclass(frozen=True)
@@ -165,6 +168,37 @@ def correct_predictions(trace: BeliefTrace, candidates: Sequence[Candidate], tar
     return ~np.any(top & (object_ids != target_object_id)[None, :], axis=1)
 
 
+def correct_at_fractions(times_ns: np.ndarray, correct: np.ndarray, start_ns: int, grasp_ns: int,
+                         fractions: Sequence[float] = APPROACH_FRACTIONS) -> tuple[bool, ...]:
+    """Whether the prediction in force at ``start_ns + f (grasp_ns - start_ns)`` is correct, per ``f`` (none yet: False)."""
+    times_ns = _times(times_ns)
+    out = []
+    for f in fractions:
+        row = _row_at(times_ns, start_ns + int(round(f * (grasp_ns - start_ns))))
+        out.append(bool(row >= 0 and correct[row]))
+    return tuple(out)
+
+
+def target_log_probability(trace: BeliefTrace, candidates: Sequence[Candidate], target_object_id: int,
+                           start_ns: int, grasp_ns: int, floor: float = 1e-6) -> float:
+    """Time average over ``[start_ns, grasp_ns]`` of ln P(target object) (candidates of the object summed, >= ``floor``).
+
+    The score a calibration maximises: the log-probability of the labelled target over the approach.
+    """
+    times = _times(trace.times_ns)
+    object_ids = _object_ids(trace, candidates)
+    p = np.asarray(trace.probabilities, dtype=float)[:, object_ids == target_object_id].sum(axis=1)
+    log_p = np.log(np.maximum(p, floor))
+    if grasp_ns <= start_ns:
+        row = _row_at(times, start_ns)
+        return float(log_p[row]) if row >= 0 else float(np.log(floor))
+    a = np.clip(times, start_ns, grasp_ns)
+    b = np.clip(np.append(times[1:], grasp_ns), start_ns, grasp_ns)
+    covered = float((b - a).sum())
+    before = max(min(int(times[0]), grasp_ns) - start_ns, 0)  # no prediction yet: the floor
+    return float(((b - a) * log_p).sum() + before * np.log(floor)) / (covered + before)
+
+
 def _object_ids(trace: BeliefTrace, candidates: Sequence[Candidate]) -> np.ndarray:
     by_id = {c.candidate_id: c.object_id for c in candidates}
     missing = [cid for cid in trace.candidate_ids if cid not in by_id]
@@ -236,6 +270,7 @@ def step_metrics(trace: BeliefTrace, candidates: Sequence[Candidate], *, start_n
     p_start = _normalized(trace, start_ns)
     p_tcp = None if tcp is None else _normalized(trace, start_ns + tcp)
     return StepMetrics(
+        correct_at=correct_at_fractions(times, correct, start_ns, grasp_ns),
         status=StepStatus.OK, missing=(), **ident,
         human_time_ns=grasp_ns - start_ns, tcp_ns=tcp, rtcp_ns=rtcp, stability=stability,
         distance_at_start_m=distance(start_ns), distance_at_tcp_m=None if tcp is None else distance(start_ns + tcp),

@@ -9,11 +9,19 @@ attempt). Afterwards the arm lifts and returns to a hold pose for the next step.
 The servo follows commands with a first-order lag, as MoveIt Servo does.
 
 Nothing here knows about the estimators: the operator only sees the target.
+
+Other operators (issue 11), all opt-in through :func:`style_params` so the default
+operator of the sample trials is unchanged: fast direct reaches, a hesitant operator,
+one who approaches a distractor closely and abandons it late, a hand tracked at 20-30 Hz
+with millimetre noise (:func:`observe` samples what a tracker would report), and a
+continuous-velocity interface (SpaceMouse-like: proportional velocity on all axes at
+once instead of piecewise-constant joystick commands).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from enum import Enum
 
 import numpy as np
 
@@ -46,6 +54,11 @@ class OperatorParams:
     return_speed_mps: float = 0.08
     pace: tuple[float, float] = (0.35, 1.1)  # per step, scales every speed (a careful or a brisk attempt)
     human_time_s: tuple[float, float] = (20.0, 95.0)  # a step outside this is drawn again
+    interface: str = "joystick"  # "joystick": piecewise-constant axis commands; "velocity": continuous (SpaceMouse, a hand)
+    direct: bool = False  # the coarse move goes straight at the pre-grasp pose in 3D (no separate descent)
+    velocity_gain_per_s: float = 2.0  # velocity interface: commanded speed = min(speed, gain * remaining distance)
+    velocity_noise: float = 0.0  # velocity interface: wobble of the command (Ornstein-Uhlenbeck, share of the speed)
+    detour_descent_m: float = 0.0  # after a detour, descend this far toward the distractor before abandoning it
 
 
 @dataclass(frozen=True)
@@ -132,10 +145,35 @@ def _joystick_direction(rng: np.random.Generator, delta: np.ndarray, axes: tuple
     return d / np.linalg.norm(d)
 
 
+def _drive_velocity(servo: _Servo, rng: np.random.Generator, goal: np.ndarray, axes: tuple[int, ...],
+                    speed: tuple[float, float], tolerance_m: float, pauses: bool) -> None:
+    """A continuous velocity command along ``axes``, proportional to the remaining offset, with a wobble."""
+    p = servo.p
+    v_max = _u(rng, speed)
+    wobble = np.zeros(3)
+    keep = 1.0 - servo.dt / 0.4  # the wobble's correlation time: 0.4 s
+    for _ in range(int(60.0 / servo.dt)):
+        delta = np.zeros(3)
+        delta[list(axes)] = (goal - servo.position)[list(axes)]
+        distance = float(np.linalg.norm(delta))
+        if distance <= tolerance_m:
+            break
+        if p.velocity_noise > 0:
+            wobble = keep * wobble + p.velocity_noise * np.sqrt(1 - keep ** 2) * rng.normal(size=3)
+        v = min(v_max, p.velocity_gain_per_s * distance)
+        servo.run(servo.dt, velocity=delta / distance * v + wobble * v)
+    servo.still(_u(rng, p.gap_s))
+    if pauses and rng.random() < p.pause_probability:
+        servo.still(_u(rng, p.pause_s))
+
+
 def _drive(servo: _Servo, rng: np.random.Generator, goal: np.ndarray, axes: tuple[int, ...],
            speed: tuple[float, float], tolerance_m: float, max_commands: int, pauses: bool) -> None:
     """Issue joystick commands along ``axes`` until the TCP is within ``tolerance_m`` of ``goal`` there."""
     p = servo.p
+    if p.interface == "velocity":
+        _drive_velocity(servo, rng, goal, axes, speed, tolerance_m, pauses)
+        return
     for _ in range(max_commands):
         delta = np.zeros(3)
         delta[list(axes)] = (goal - servo.position)[list(axes)]
@@ -167,13 +205,20 @@ def _approach(servo: _Servo, rng: np.random.Generator, goal: StepGoal) -> None:
         aside = servo.position + _u(rng, p.detour_fraction) * (distractor - servo.position)
         aside[2] = servo.position[2]
         _drive(servo, rng, aside, (0, 1), coarse, 0.03, 8, pauses=True)
+        if p.detour_descent_m > 0:  # well into the distractor's approach before changing one's mind
+            low = servo.position.copy()
+            low[2] = max(servo.position[2] - p.detour_descent_m, distractor[2] + 0.03)
+            _drive(servo, rng, low, (2,), fine, 0.005, 4, pauses=False)
         servo.still(_u(rng, p.hesitation_s))
-    _drive(servo, rng, pregrasp, (0, 1), coarse, 0.025, 12, pauses=True)
-    servo.still(_u(rng, p.hesitation_s))
-    mid = pregrasp.copy()
-    mid[2] = 0.5 * (servo.position[2] + pregrasp[2])
-    _drive(servo, rng, mid, (2,), coarse, 0.02, 4, pauses=False)
-    _drive(servo, rng, pregrasp, (0, 1, 2), coarse, 0.02, 8, pauses=True)
+    if p.direct:
+        _drive(servo, rng, pregrasp, (0, 1, 2), coarse, 0.02, 12, pauses=True)
+    else:
+        _drive(servo, rng, pregrasp, (0, 1), coarse, 0.025, 12, pauses=True)
+        servo.still(_u(rng, p.hesitation_s))
+        mid = pregrasp.copy()
+        mid[2] = 0.5 * (servo.position[2] + pregrasp[2])
+        _drive(servo, rng, mid, (2,), coarse, 0.02, 4, pauses=False)
+        _drive(servo, rng, pregrasp, (0, 1, 2), coarse, 0.02, 8, pauses=True)
     turn = _wrap_half_turn(goal.yaw - servo.yaw)
     if abs(turn) > np.radians(3):
         rate = _u(rng, p.yaw_rate_rps) * np.sign(turn)
@@ -224,3 +269,60 @@ def simulate_operator(rng: np.random.Generator, hold_position: np.ndarray, hold_
         openings=np.array([s[2] for s in servo.samples]),
         steps=tuple(timings),
     )
+
+
+class OperatorStyle(str, Enum):
+    """Simulated operators and interfaces; JOYSTICK is the sample trials' operator."""
+
+    JOYSTICK = "joystick"  # joystick -> MoveIt Servo, careful: the default OperatorParams
+    FAST = "fast"  # fast direct reaches (a brisk hand or a confident operator), few pauses
+    HESITANT = "hesitant"  # slow, many pauses, long hesitation, frequent detours
+    LATE_DISTRACTOR = "late-distractor"  # goes for a distractor, starts descending onto it, then abandons it
+    NOISY_HAND = "noisy-hand"  # a hand (continuous, direct) tracked at 20-30 Hz with millimetre noise
+    SPACEMOUSE = "spacemouse"  # continuous velocity interface (SpaceMouse-like), all axes at once
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """How the TCP (or hand) is observed: at ``rate_hz`` (drawn per trial) with Gaussian noise per axis."""
+
+    rate_hz: tuple[float, float] = (50.0, 50.0)
+    noise_m: float = 0.0
+
+
+def style_params(style: OperatorStyle | str, rate_hz: float = 50.0) -> tuple[OperatorParams, Tracking]:
+    """The operator and its observation for ``style`` (the servo integrates at ``rate_hz``)."""
+    style = OperatorStyle(style)
+    base = OperatorParams(rate_hz=rate_hz)
+    continuous = dict(interface="velocity", direct=True, single_axis_probability=0.0)
+    if style is OperatorStyle.JOYSTICK:
+        return base, Tracking((rate_hz, rate_hz))
+    if style is OperatorStyle.FAST:
+        return replace(base, **continuous, speed_mps=(0.15, 0.35), fine_speed_mps=(0.02, 0.05),
+                       descent_speed_mps=(0.03, 0.08), pace=(0.8, 1.2), reaction_s=(0.2, 0.6), gap_s=(0.02, 0.1),
+                       pause_probability=0.0, hesitation_s=(0.1, 0.3), detour_probability=0.1, yaw_rate_rps=(1.0, 2.0),
+                       human_time_s=(1.5, 30.0)), Tracking((rate_hz, rate_hz))
+    if style is OperatorStyle.HESITANT:
+        return replace(base, pace=(0.3, 0.7), pause_probability=0.5, pause_s=(2.0, 6.0), hesitation_s=(3.0, 8.0),
+                       detour_probability=0.5, human_time_s=(20.0, 150.0)), Tracking((rate_hz, rate_hz))
+    if style is OperatorStyle.LATE_DISTRACTOR:
+        return replace(base, detour_probability=1.0, detour_fraction=(0.95, 1.0), detour_descent_m=0.05,
+                       human_time_s=(20.0, 150.0)), Tracking((rate_hz, rate_hz))
+    if style is OperatorStyle.NOISY_HAND:
+        return replace(base, **continuous, speed_mps=(0.08, 0.25), fine_speed_mps=(0.01, 0.03),
+                       descent_speed_mps=(0.02, 0.05), velocity_noise=0.3, pace=(0.7, 1.2), reaction_s=(0.3, 1.0),
+                       pause_probability=0.05, hesitation_s=(0.3, 1.5), yaw_rate_rps=(0.6, 1.2),
+                       human_time_s=(2.0, 40.0)), Tracking((20.0, 30.0), 0.004)
+    return replace(base, **continuous, speed_mps=(0.03, 0.1), velocity_noise=0.2, pause_probability=0.15,
+                   hesitation_s=(0.5, 2.5), human_time_s=(5.0, 80.0)), Tracking((rate_hz, rate_hz))
+
+
+def observe(trace: OperatorTrace, tracking: Tracking, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """What a tracker reports of ``trace``: times (ns) at a rate drawn from ``tracking.rate_hz`` and noisy positions."""
+    rate = _u(rng, tracking.rate_hz)
+    t_s = trace.times_ns / 1e9
+    times = np.arange(t_s[0], t_s[-1], 1.0 / rate)
+    positions = np.column_stack([np.interp(times, t_s, trace.positions[:, i]) for i in range(3)])
+    if tracking.noise_m > 0:
+        positions = positions + rng.normal(scale=tracking.noise_m, size=positions.shape)
+    return (times * 1e9).round().astype(np.int64), positions
