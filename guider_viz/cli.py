@@ -150,6 +150,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from guider_viz.cache import ResultCache
+    from guider_viz.export.cli import export_recording
+
+    path = args.path
+    if not path.exists():
+        raise RecordingError(path, "no such file or folder")
+    if not is_recording(path):
+        raise GuiderVizError(f"{path}: export takes one recording, not a folder of them")
+    config = _evaluation_config(args, [path])
+    db = args.db if args.db is not None else default_db_path([path])
+    cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
+    print(f"{path} -> {export_recording(path, args.out, args.format, config, db, cache)}")
+    return 0
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     import time
 
@@ -166,8 +182,8 @@ def cmd_view(args: argparse.Namespace) -> int:
         dashboard.stop()
 
 
-def _add_evaluation_options(parser: argparse.ArgumentParser) -> None:
-    """Options of every command that evaluates: what to run, with which settings, on which engine."""
+def _add_replay_options(parser: argparse.ArgumentParser) -> None:
+    """Options of every command that replays steps: what to run, with which settings."""
     parser.add_argument("--estimator", default="guider", help="comma-separated estimator names, or all (default: guider)")
     parser.add_argument("--mode", choices=("grasp", "object"), default="grasp", help="Grasping Mode (default) or Object Mode")
     parser.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
@@ -177,6 +193,11 @@ def _add_evaluation_options(parser: argparse.ArgumentParser) -> None:
                         help="evolving start t_s = trigger + measured F_static runtime (faithful) or + --fixed-latency")
     parser.add_argument("--fixed-latency", type=float, default=0.5, help="seconds, with --latency fixed")
     parser.add_argument("--no-cache", action="store_true", help="recompute every step instead of using cached replays")
+
+
+def _add_evaluation_options(parser: argparse.ArgumentParser) -> None:
+    """Options of every command that evaluates: the replay options, and on which engine."""
+    _add_replay_options(parser)
     parser.add_argument("--engine", choices=("local", "ray"), default="local",
                         help="local processes (default) or Ray: one task per recording-step (pip install 'guider-viz[ray]')")
     parser.add_argument("--jobs", type=int, default=1, help="local engine: recordings evaluated in parallel processes")
@@ -214,6 +235,14 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "(default: guider-viz.toml beside the recordings)")
     view.add_argument("--no-cache", action="store_true", help="recompute replays instead of using the cache")
     view.set_defaults(func=cmd_view)
+
+    export = sub.add_parser("export", help="a recording with its replayed steps, belief and labels as MCAP (Foxglove, "
+                                           "Lichtblick) or RRD (Rerun)")
+    export.add_argument("path", type=Path, help="one recording")
+    export.add_argument("--out", type=Path, required=True, help="file to write (.mcap or .rrd)")
+    export.add_argument("--format", choices=("mcap", "rerun"), help="default: from the --out suffix (.rrd: rerun)")
+    _add_replay_options(export)
+    export.set_defaults(func=cmd_export)
 
     register_labels(sub)
     register_import(sub)

@@ -125,6 +125,13 @@ def _topics(rec: Recording) -> tuple[list[_Topic], dict[str, int]]:
 
 def _convert(rec: Recording, target: Path, compression: str, progress: bool) -> tuple[int, dict[str, int]]:
     """Write every decodable message of ``rec`` to ``target`` in log-time order."""
+    with RecordingWriter(target, compression=compression) as writer:
+        return copy_messages(rec, writer, progress)
+
+
+def copy_messages(rec: Recording, writer: RecordingWriter, progress: bool = False) -> tuple[int, dict[str, int]]:
+    """Write every decodable message of ``rec`` through ``writer`` in log-time order, as CDR with its schema;
+    returns the messages written and (topic -> count) of those left out."""
     topics, left_out = _topics(rec)
     skipped: Counter[str] = Counter(left_out)
     rows = []
@@ -136,9 +143,7 @@ def _convert(rec: Recording, target: Path, compression: str, progress: bool) -> 
     depth_topic = rec.profile.topic("depth")
     depth_unit = rec.depth_unit_m if depth_topic else DEFAULT_DEPTH_UNIT_M
     written = 0
-    with RecordingWriter(target, compression=compression) as writer, tqdm(
-        total=len(order), unit="msg", desc=f"import {rec.source_path.name}", disable=not progress, leave=False
-    ) as bar:
+    with tqdm(total=len(order), unit="msg", desc=f"copy {rec.source_path.name}", disable=not progress, leave=False) as bar:
         for topic in topics:
             writer.declare_topic(topic.channel.topic, topic.type_name, topic.schema)
         for log_time, k, position in order:
