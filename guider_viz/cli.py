@@ -20,6 +20,7 @@ from guider_viz.config import find_config, load_recording_config
 from guider_viz.perception.cli import register as register_perceive
 from guider_viz.recording.cli import register as register_import
 from guider_viz.web.cli import register as register_serve
+from guider_viz.intent.cli import add_goal_set_options, register as register_intent
 from guider_viz.errors import ConfigError, GuiderVizError, RecordingError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
 from guider_viz.sim.ground_truth import load_ground_truth
@@ -130,6 +131,10 @@ def _evaluation_config(args: argparse.Namespace, paths: list[Path]) -> Evaluatio
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    if args.goals is not None:  # goal sets: candidates from a goal file, trajectories from CSV (guider_viz.intent.cli)
+        from guider_viz.intent.cli import evaluate_goal_set
+
+        return evaluate_goal_set(args)
     from guider_viz.cache import ResultCache
     from guider_viz.engines import make_engine
     from guider_viz.evaluation import evaluate
@@ -224,6 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("paths", type=Path, nargs="+", help="recordings or folders of recordings")
     evaluate.add_argument("--out", type=Path, required=True, help="report folder")
     _add_evaluation_options(evaluate)
+    add_goal_set_options(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)
 
     view = sub.add_parser("view", help="the 3D dashboard: replay, overlays, belief, labelling (viser, in the browser)")
@@ -248,6 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     register_import(sub)
     register_perceive(sub)
     register_serve(sub)
+    register_intent(sub)
     return parser
 
 

@@ -12,14 +12,14 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from guider_viz.metrics import APPROACH_FRACTIONS, StepStatus
+from guider_viz.metrics import APPROACH_FRACTIONS, StepMetrics, StepStatus
 
 
-def comparison_rows(evaluations: Sequence) -> list[dict[str, object]]:
-    """One row per estimator (first-seen order) over the scored steps of ``evaluations``."""
+def comparison_rows(metrics: Sequence[StepMetrics]) -> list[dict[str, object]]:
+    """One row per estimator (first-seen order) over the scored steps among ``metrics``."""
     rows = []
-    for name in dict.fromkeys(e.estimator for e in evaluations):
-        scored = [e.metrics for e in evaluations if e.estimator == name and e.metrics.status is StepStatus.OK]
+    for name in dict.fromkeys(m.estimator for m in metrics):
+        scored = [m for m in metrics if m.estimator == name and m.status is StepStatus.OK]
         correct = np.array([m.correct_at for m in scored if m.correct_at is not None], dtype=float).reshape(-1, len(APPROACH_FRACTIONS))
         tcp = [m.tcp_ns / 1e9 for m in scored if m.tcp_ns is not None]
         stability = [m.stability for m in scored if m.stability is not None]

@@ -1,0 +1,173 @@
+"""``guider-viz calibrate``, ``guider-viz simulate-goals`` and goal-set ``evaluate --goals``: thin wiring.
+
+Examples::
+
+    guider-viz simulate-goals out/goalsets --trials 6             # every operator style, see guider_viz.sim.goalset
+    guider-viz evaluate out/goalsets/fast/trajectories --goals out/goalsets/fast/goals.json \\
+        --labels out/goalsets/fast/labels.json --estimator all --out out/report_fast
+    guider-viz calibrate out/goalsets/fast/trajectories --goals out/goalsets/fast/goals.json \\
+        --labels out/goalsets/fast/labels.json --estimator all --out fast_intent.toml
+    guider-viz calibrate sample_data/generated --estimator all --latency fixed --out sample_intent.toml
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from guider_viz.errors import ConfigError
+
+
+def estimator_names(text: str) -> tuple[str, ...]:
+    """``all`` or comma-separated registry names."""
+    from guider_viz.intent import ESTIMATOR_NAMES
+
+    names = ESTIMATOR_NAMES if text == "all" else tuple(n.strip() for n in text.split(",") if n.strip())
+    unknown = [n for n in names if n not in ESTIMATOR_NAMES]
+    if unknown or not names:
+        raise ConfigError(f"unknown estimators {', '.join(unknown)}; choose from {', '.join(ESTIMATOR_NAMES)} or all")
+    return names
+
+
+def add_goal_set_options(parser: argparse.ArgumentParser) -> None:
+    """--goals, --labels and the CSV units: the paths are then trajectory folders instead of recordings."""
+    parser.add_argument("--goals", type=Path, help="goal file (JSON/TOML): candidates from known goals instead of F_static; "
+                                                   "the paths are then folders of t,x,y,z CSV files (or recordings)")
+    parser.add_argument("--labels", type=Path, help="with --goals: the steps' labels (JSON, see guider_viz.labelled_steps)")
+    parser.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), default="s", help="with --goals: CSV time unit")
+    parser.add_argument("--length-unit", choices=("m", "cm", "mm"), default="m", help="with --goals: CSV length unit")
+
+
+def _goal_set_steps(args: argparse.Namespace) -> list:
+    from guider_viz.goals import load_goal_set
+    from guider_viz.labelled_steps import goal_set_dataset
+
+    goals = load_goal_set(args.goals)
+    steps = []
+    for folder in args.paths:
+        steps.extend(goal_set_dataset(folder, goals, args.labels, args.time_unit, args.length_unit))
+    return steps
+
+
+def _intent_config(args: argparse.Namespace):
+    from guider_viz.config import find_config
+    from guider_viz.intent import load_intent_config
+
+    return load_intent_config(args.config or find_config(list(args.paths)))
+
+
+def evaluate_goal_set(args: argparse.Namespace) -> int:
+    """``evaluate --goals``: every step of the trajectories scored for every estimator, the usual report."""
+    from guider_viz.labelled_steps import evaluate_steps
+    from guider_viz.report import write_report
+    from guider_viz.report.comparison import comparison_rows, markdown
+
+    names = estimator_names(args.estimator)
+    steps = _goal_set_steps(args)
+    with tqdm(total=len(steps), desc="evaluating goal set", unit="step") as bar:
+        evaluations = evaluate_steps(steps, names, _intent_config(args), progress=bar.update)
+    report = write_report(evaluations, args.out)
+    table = markdown({"this run": comparison_rows([e.metrics for e in evaluations])})
+    (Path(args.out) / "comparison.md").write_text(table)
+    print(table)
+    print(f"{len(evaluations)} step evaluations ({len(names)} estimators) -> {report}")
+    return 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from guider_viz.intent.calibrate import calibrate_estimator, summary_rows, toml_fragment
+    from guider_viz.report.comparison import comparison_rows, markdown
+
+    names = estimator_names(args.estimator)
+    if args.goals is not None:
+        steps = _goal_set_steps(args)
+        base = _intent_config(args)
+    else:
+        from guider_viz.annotations.cli import default_db_path
+        from guider_viz.cache import ResultCache, default_cache_dir
+        from guider_viz.cli import _evaluation_config, _recording_paths
+        from guider_viz.labelled_steps import recorded_steps
+
+        paths = _recording_paths(args.paths)
+        config = _evaluation_config(args, paths)
+        cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
+        db = args.db if args.db is not None else default_db_path(paths)
+        with tqdm(total=len(paths), desc="replaying", unit="recording") as bar:
+            steps = recorded_steps(paths, config, db, cache, progress=lambda p: bar.update())
+        base = config.intent
+    labelled = [s for s in steps if s.labelled]
+    if not labelled:
+        raise ConfigError(f"no labelled steps in {', '.join(map(str, args.paths))} (each needs a first grasp and a target)")
+    groups = [f"{s.scenario}/{s.trial}" for s in labelled]
+    if len(set(groups)) < 2:
+        print("guider-viz: warning: one trial only: the held-out figures equal the defaults", file=sys.stderr)
+    calibrations = []
+    for name in names:
+        count = args.samples if name in ("guider", "guider-uniform") else max(args.samples // 2, 8)
+        with tqdm(total=count, desc=f"calibrating {name}", unit="vector") as bar:
+            calibrations.append(calibrate_estimator(labelled, groups, name, base, args.objective, args.min_stability,
+                                                    count, args.seed, progress=bar.update))
+    note = f"{len(labelled)} labelled steps in {len(set(groups))} trials from {', '.join(map(str, args.paths))}"
+    Path(args.out).write_text(toml_fragment(calibrations, note))
+    print(f"objective {args.objective}; figures: mean log P(target) | mean TCP | mean stability ({note})")
+    rows = summary_rows(calibrations)
+    width = max(len(r["estimator"]) for r in rows)
+    print(f"{'estimator':<{width}}  {'default':^32}  {'train (fitted on all)':^32}  {'held-out (leave-one-trial-out)':^32}")
+    for r in rows:
+        print(f"{r['estimator']:<{width}}  {r['default']:^32}  {r['train']:^32}  {r['held-out']:^32}")
+        print(f"{'':<{width}}  {r['parameters']}")
+    table = markdown({
+        "default": comparison_rows([m for c in calibrations for m in c.scores.metrics[0]]),
+        "calibrated (held-out)": comparison_rows([m for c in calibrations for m in c.cross_validated]),
+    })
+    print(table)
+    if args.comparison is not None:
+        Path(args.comparison).write_text(table)
+    print(f"-> {args.out} (pass it as --config to evaluate, view or serve)")
+    return 0
+
+
+def cmd_simulate_goals(args: argparse.Namespace) -> int:
+    from guider_viz.sim.goalset import simulate_goal_sets
+    from guider_viz.sim.operator import OperatorStyle
+
+    styles = list(OperatorStyle) if args.style == "all" else [s.strip() for s in args.style.split(",")]
+    valid = [s.value for s in OperatorStyle]
+    unknown = [s for s in styles if not isinstance(s, OperatorStyle) and s not in valid]
+    if unknown:
+        raise ConfigError(f"unknown styles {', '.join(unknown)}; choose from {', '.join(valid)} or all")
+    for folder in simulate_goal_sets(styles, args.out, args.trials, args.steps, args.seed):
+        print(folder)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``calibrate`` and ``simulate-goals`` to the ``guider-viz`` subcommands."""
+    from guider_viz.cli import _add_replay_options
+    from guider_viz.intent.calibrate import OBJECTIVES
+
+    calibrate = sub.add_parser("calibrate", help="fit each estimator's parameters on labelled steps (leave-one-trial-out "
+                                                 "cross-validated); write an [intent.*] TOML fragment")
+    calibrate.add_argument("paths", type=Path, nargs="+", help="recordings, or with --goals folders of trajectories")
+    calibrate.add_argument("--out", type=Path, required=True, help="TOML fragment to write")
+    calibrate.add_argument("--objective", choices=OBJECTIVES, default="logprob",
+                           help="logprob: maximise the log-probability of the target over the approach (default); "
+                                "tcp: minimise mean TCP subject to mean stability >= --min-stability")
+    calibrate.add_argument("--min-stability", type=float, default=0.9, help="with --objective tcp (default 0.9)")
+    calibrate.add_argument("--samples", type=int, default=48, help="parameter vectors searched for guider (half for the others)")
+    calibrate.add_argument("--seed", type=int, default=0, help="of the Sobol sample")
+    calibrate.add_argument("--comparison", type=Path, help="also write the default-vs-calibrated table (markdown) here")
+    _add_replay_options(calibrate)
+    add_goal_set_options(calibrate)
+    calibrate.set_defaults(func=cmd_calibrate, estimator="all")
+
+    simulate = sub.add_parser("simulate-goals", help="goal-set datasets of the simulated operator styles (CSV + goals + labels)")
+    simulate.add_argument("out", type=Path, help="folder; one sub-folder per style")
+    simulate.add_argument("--style", default="all", help="comma-separated styles or all")
+    simulate.add_argument("--trials", type=int, default=6)
+    simulate.add_argument("--steps", type=int, default=2, help="steps per trial")
+    simulate.add_argument("--seed", type=int, default=0)
+    simulate.set_defaults(func=cmd_simulate_goals)
