@@ -1,4 +1,5 @@
-"""Static-pipeline benchmark: per-stage median over the 20 sample trigger frames (640x480), beside Table I.
+"""Static-pipeline benchmark: per-stage median over the 20 sample trigger frames (640x480), beside Table I,
+and over 1280x720 lab frames (a static D435-like camera, the arm in view; guider_viz.sim.lab).
 
 Ratios are ours / the paper's median (their hardware and neural models; ours: the default
 weight-free backends on this machine). Also prints the target's initial-probability rank
@@ -6,6 +7,8 @@ distribution in both modes (ownership as in the tests: most of a candidate's poi
 target's ground-truth box grown by 1 cm). Never asserts on time.
 
     python benchmarks/bench_perception.py [--repeats 3] [--threads N]
+
+The machine is shared (2 cores, other jobs running): medians, never assertions.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from guider_viz.sim.sample import generate_sample_data  # noqa: E402
 from test_perception_truth import load_steps, sample_config, target_rank  # noqa: E402
 
 TARGET_TOTAL_S = 0.5
+TARGET_1280x720_S = 0.3
 
 
 def _limit_threads(n: int) -> None:
@@ -88,6 +92,35 @@ def main() -> None:
         print(f"{mode.value:>6} mode: target within candidates {len(found)}/{len(steps)}; "
               f"target rank distribution {dict(sorted(Counter(found).items()))}; "
               f"candidates per step median {statistics.median(counts[mode]):g} (max {max(counts[mode])})")
+    bench_1280x720(args.repeats)
+
+
+def bench_1280x720(repeats: int) -> None:
+    """Median F_static (Grasping Mode) over the 1280x720 lab frames, against the paper's median total."""
+    from guider_viz.perception import PerceptionInput
+    from guider_viz.perception.products import CameraMount
+    from guider_viz.sim.lab import lab_scenarios, render_lab_frame
+
+    frames = [render_lab_frame(name, 0, view) for name in lab_scenarios() for view in (0, 1)]
+    inputs = [PerceptionInput(f.rgb, f.depth_m, f.intrinsics, f.T_base_camera, camera_mount=CameraMount.STATIC,
+                              joint_positions=f.joint_positions) for f in frames]
+    pipeline = Pipeline()
+    pipeline.run(inputs[0])  # warm-up
+    per_stage: dict[str, list[float]] = {name: [] for name in STAGE_NAMES}
+    totals = []
+    for inp in inputs:
+        for _ in range(repeats):
+            result = pipeline.run(inp)
+            for t in result.timings:
+                per_stage[t.name].append(t.seconds)
+            totals.append(result.total_seconds)
+    w, h = result.input.shape[1], result.input.shape[0]
+    print(f"\nF_static at 1280x720 (working resolution {w}x{h}, robot self-filter on): {len(inputs)} lab frames, {repeats} runs each")
+    for name in STAGE_NAMES:
+        print(f"{name:<36} {statistics.median(per_stage[name]):>14.4f}")
+    total = statistics.median(totals)
+    print(f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, ours/paper {total / PAPER_TOTAL[1]:.3f}; "
+          f"target {TARGET_1280x720_S} s: {'met' if total <= TARGET_1280x720_S else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -70,7 +70,7 @@ class GeometryConfig:
     plane_candidates: int = 5  # planes extracted one after another; the supports are chosen among them
     support_tilt_deg: float = 12.0  # posed camera: planes within this of horizontal (base z up) are supports
     support_min_area_m2: float = 0.05  # ... when their inlier patch covers this much (more than an object's top)
-    plane_min_share: float = 0.05  # a plane needs this share of the kept points to count at all
+    plane_min_share: float = 0.02  # a plane needs this share of the kept points to count at all
     support_relative_share: float = 0.3  # a plane nearer the camera than the dominant one, parallel to it and
     #                                      holding this share of its inliers is the support (a desk over a floor)
     parallel_tolerance_deg: float = 10.0  # "parallel" for the rule above

@@ -85,7 +85,7 @@ def reconstruct(depth_m: np.ndarray, intrinsics: CameraIntrinsics, config: Geome
     robot = np.zeros(depth_m.shape, bool) if robot is None else robot
     kept &= ~robot
     points[~kept] = np.nan
-    return PointCloud(points, kept, np.where(kept, depth_m, np.float32(0)), words, robot)
+    return PointCloud(points, kept, np.where(kept, depth_m, np.float32(0)), words, robot, 1.0 / (intrinsics.fx * intrinsics.fy))
 
 
 class ReconstructionStage:
@@ -125,8 +125,6 @@ def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float
     min_inliers = max(3, int(math.ceil(config.plane_min_share * len(sample))))
     for k in range(config.plane_candidates):
         if len(remaining) < min_inliers:
-            break
-        if planes and len(remaining) < config.support_relative_share * planes[0][2]:
             break
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
         o3d.utility.random.seed(config.seed + k)
@@ -220,8 +218,9 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
             count = int(np.count_nonzero(inliers))
             plane = SupportPlane(n.astype(np.float64), float(d), count, count / kept, distance_m)
             over, area_m2 = _over_support(cloud, plane, inliers, config.support_margin_m)
-            if supports and area_m2 < config.support_min_area_m2:
-                continue
+            same = any(float(np.nanmedian(np.abs(other[inliers]))) < config.clearance_m for _, other, _ in supports)
+            if supports and (area_m2 < config.support_min_area_m2 or same):
+                continue  # an object's top, or the same surface again
             supports.append((plane, delta, over if config.restrict_to_support else cloud.kept))
         height = supports[0][1].copy()
         labels = np.zeros(shape, np.int8)
@@ -241,8 +240,8 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
 
 def _over_support(cloud: PointCloud, plane: SupportPlane, inliers: np.ndarray, margin_m: float) -> tuple[np.ndarray, float]:
     """Which kept pixels stand over the support: within ``margin_m`` of the convex hull of its largest
-    connected patch of inliers in the image (stray coplanar bits elsewhere do not widen it); and the
-    hull's area in square metres."""
+    connected patch of inliers in the image (stray coplanar bits elsewhere do not widen it); and that
+    patch's surface in square metres (each pixel's footprint, corrected for the view's slant)."""
     count, labels, stats, _ = cv2.connectedComponentsWithStats(inliers.astype(np.uint8), connectivity=8)
     if count < 2:
         return np.zeros(inliers.shape, bool), 0.0
@@ -260,7 +259,10 @@ def _over_support(cloud: PointCloud, plane: SupportPlane, inliers: np.ndarray, m
     cells = np.clip(cells, 0, [size[0] - 1, size[1] - 1])
     out = np.zeros(inliers.shape, bool)
     out[cloud.kept] = inside & (grid[cells[:, 1], cells[:, 0]] > 0)
-    return out, float(cv2.contourArea(hull))
+    patch = cloud.points_camera[labels == largest]
+    slant = np.abs(patch @ plane.normal.astype(np.float32)) / np.maximum(np.linalg.norm(patch, axis=1), 1e-6)
+    area_m2 = float((patch[:, 2] ** 2 / np.maximum(slant, 0.2)).sum()) * cloud.pixel_solid_angle
+    return out, area_m2
 
 
 class PlaneFittingStage:

@@ -132,6 +132,7 @@ class PointCloud:
     depth_m: np.ndarray = field(repr=False)  # HxW float32 truncated depth, 0 where not kept
     workspace: str  # the limits applied, in words (for messages)
     robot: np.ndarray = field(repr=False)  # HxW bool: pixels showing the robot (removed from kept)
+    pixel_solid_angle: float = 0.0  # 1 / (fx fy): a pixel facing the camera at depth z covers z^2 times this
 
     @property
     def count(self) -> int:

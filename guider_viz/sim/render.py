@@ -13,6 +13,13 @@ hit, nearer than 0.07 m or farther than 1.5 m, on the pixel next to a jump of mo
 2 cm on the far side of the edge (and at random on half of the second pixel), and at
 0.2 % of pixels at random. Values are rounded to uint16 millimetres.
 
+Other sensors (a D435 seen from 1-1.6 m) are a :class:`SensorModel`: its noise, range and
+*flying pixels* (a share of the far-side edge pixels gets a depth between the two surfaces
+instead of none). Objects with a ``dark`` finish lose depth in blotches (a 1 cm surface cell
+at a time, 60 % of them), ``shiny`` ones where the light's mirror direction meets the camera;
+both are holes that stay from frame to frame, as on a real sensor. The robot (posed meshes
+given to the renderer) is drawn in light grey and labelled ``ROBOT_ID``.
+
 Per-frame noise is a random window of a fixed bank of Gaussian samples (drawing fresh
 Gaussians costs as much as the ray cast); the window start comes from the caller's
 generator, so frames are reproducible from its seed. The hot path avoids BLAS calls,
@@ -51,6 +58,25 @@ PLANK_WIDTH_M = 0.16
 TABLE_TEXEL_M = 0.001
 _BANK_SEED = 0x5EED
 _BLUR_SIGMA = 0.6
+ROBOT_ID = -2
+ROBOT_COLOR = (0.86, 0.86, 0.87)
+DARK_HOLE_SHARE = 0.6
+DARK_CELL_M = 0.01
+SHINY_COS = 0.93
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """Depth sensor: noise sigma(z) = noise_base_m + noise_per_m2 * z^2, range and flying pixels."""
+
+    noise_base_m: float = 0.0005  # D405 defaults (the wrist camera)
+    noise_per_m2: float = 0.002
+    max_range_m: float = MAX_RANGE_M
+    flying_share: float = 0.0  # share of the far-side edge pixels given an in-between depth instead of none
+
+
+#: A D435 at 1-2 m (a static camera over the table): about 2.5x the D405's noise, flying pixels at edges.
+D435 = SensorModel(noise_base_m=0.001, noise_per_m2=0.0025, max_range_m=3.0, flying_share=0.5)
 
 
 def depth_noise_std(depth_m: np.ndarray) -> np.ndarray:
@@ -83,6 +109,8 @@ class _Surface:
     accent: Vec3
     texture: str
     smooth: bool
+    plain: bool = False  # one colour with grain (side tables, the robot) instead of the table texture
+    finish: str = "matte"
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,30 +225,38 @@ def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[:, 0] * b[..., 0] + a[:, 1] * b[..., 1] + a[:, 2] * b[..., 2]
 
 
-def _surfaces(scene: Scene) -> list[_Surface]:
-    """The table, then one surface per part of every object (curved parts shaded smooth)."""
+def _surfaces(scene: Scene, robot_meshes: tuple[Mesh, ...]) -> list[_Surface]:
+    """The table, then one surface per part of every object (curved parts shaded smooth), the side
+    tables and the robot's meshes."""
     table = scene.table
     surfaces = [_Surface(table.mesh(), 0, table.color, table.color, "plain", False)]
     for obj in scene.objects:
         for part, mesh in zip(obj.parts, obj.part_meshes()):
             smooth = not isinstance(part, Box)
-            surfaces.append(_Surface(mesh, obj.object_id, obj.part_color(part), obj.accent, obj.texture, smooth))
+            surfaces.append(_Surface(mesh, obj.object_id, obj.part_color(part), obj.accent, obj.texture, smooth, finish=obj.finish))
+    surfaces += [_Surface(t.mesh(), 0, t.color, t.color, "plain", False, plain=True) for t in scene.side_tables]
+    surfaces += [_Surface(m, ROBOT_ID, ROBOT_COLOR, ROBOT_COLOR, "plain", True, plain=True) for m in robot_meshes]
     return surfaces
 
 
 class SceneRenderer:
     """Ray-casting RGB-D renderer of one scene; geometry id -> object id (table 0, nothing -1)."""
 
-    def __init__(self, scene: Scene) -> None:
-        """Build the ray-casting scene (the table, then every part of every object) and lookup tables once."""
+    def __init__(self, scene: Scene, robot_meshes: tuple[Mesh, ...] = (), sensor: SensorModel = SensorModel()) -> None:
+        """Build the ray-casting scene (the table, every part of every object, side tables, the robot's
+        meshes in the base frame) and lookup tables once."""
         self.scene = scene
+        self.sensor = sensor
         self._raycaster = o3d.t.geometry.RaycastingScene()
         self._last: tuple[bytes, CameraIntrinsics, _Trace] | None = None
         self._table_texture = _table_texture(scene.table)
         self._table_origin = tuple(float(c - s / 2) for c, s in zip(scene.table.center, scene.table.size))
         self._T_object_base = [np.linalg.inv(o.T_base_object)[:3].astype(np.float32) for o in scene.objects]
         index_of = {o.object_id: k for k, o in enumerate(scene.objects)}
-        surfaces = _surfaces(scene)
+        surfaces = _surfaces(scene, tuple(robot_meshes))
+        self._plain = np.array([s.plain for s in surfaces] + [False])
+        self._dark = np.array([s.finish == "dark" for s in surfaces] + [False])
+        self._shiny = np.array([s.finish == "shiny" for s in surfaces] + [False])
         self._object_of = np.array([s.object_id for s in surfaces] + [-1], np.int16)
         self._owner = np.array([index_of.get(s.object_id, -1) for s in surfaces])
         self._smooth = np.array([s.smooth for s in surfaces] + [False])
@@ -274,15 +310,37 @@ class SceneRenderer:
         albedo = self._table_albedo(points, h, w)
         on_object = np.flatnonzero(object_ids > 0)
         albedo[on_object] = self._object_albedo(np.take(points, on_object, axis=0), gids[on_object])
+        plain = np.flatnonzero(self._plain[geometry])
+        if len(plain):
+            albedo[plain] = np.take(self._color, gids[plain], axis=0) * (1.0 + GRAIN * _grain(np.take(points, plain, axis=0), 0.0015))[:, None]
+        holes = self._finish_holes(geometry, points, normals, rays[:, 3:]).reshape(h, w)
         radiance = albedo * self._light(points, normals, h, w)[:, None]
         radiance[np.flatnonzero(~valid)] = BACKGROUND
         radiance = cv2.GaussianBlur(radiance.reshape(h, w, 3), (3, 3), _BLUR_SIGMA)
         radiance *= grid.vignette255
         radiance += 0.5
-        depth, second_band = _depth_truth(np.where(valid, t_hit, np.inf).reshape(h, w))
+        depth, second_band = _depth_truth(np.where(valid, t_hit, np.inf).reshape(h, w), self.sensor)
+        depth[holes] = 0.0
         object_ids = object_ids.reshape(h, w)
         object_ids.setflags(write=False)
-        return _Trace(radiance, depth, depth_noise_std(depth).astype(np.float32), second_band, object_ids)
+        std = (self.sensor.noise_base_m + self.sensor.noise_per_m2 * np.square(depth)).astype(np.float32)
+        return _Trace(radiance, depth, std, second_band & ~holes, object_ids)
+
+    def _finish_holes(self, geometry: np.ndarray, points: np.ndarray, normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Pixels without depth because of the surface: blotches on dark parts, mirror glints on shiny ones."""
+        holes = np.zeros(len(geometry), bool)
+        dark = np.flatnonzero(self._dark[geometry])
+        if len(dark):
+            cells = np.floor(np.take(points, dark, axis=0) / DARK_CELL_M)
+            holes[dark] = _hash01(cells[:, 0], cells[:, 1], cells[:, 2]) < DARK_HOLE_SHARE
+        shiny = np.flatnonzero(self._shiny[geometry])
+        if len(shiny):
+            d = np.take(directions, shiny, axis=0)
+            d = d / np.sqrt(_dot3(d, d))[:, None]
+            n = np.take(normals, shiny, axis=0)
+            mirror = d - 2.0 * _dot3(d, n)[:, None] * n
+            holes[shiny] = _dot3(mirror, LIGHT_DIR) > SHINY_COS
+        return holes
 
     def _light(self, points: np.ndarray, normals: np.ndarray, h: int, w: int) -> np.ndarray:
         """Ambient plus Lambertian light; direct light is dimmed where a half-resolution shadow ray is blocked."""
@@ -324,12 +382,31 @@ class SceneRenderer:
         return albedo * (1.0 + GRAIN * _grain(p, 0.0015) + self._mottle[gids] * _mottle(p))[:, None]
 
 
-def _depth_truth(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """True depth with range limits and first-band edge holes applied (0 = none), and the second edge band."""
+def _nearest_neighbour_depth(z: np.ndarray) -> np.ndarray:
+    """The smallest depth among each pixel's 4-neighbours."""
+    near = np.full(z.shape, np.inf)
+    near[1:] = np.minimum(near[1:], z[:-1])
+    near[:-1] = np.minimum(near[:-1], z[1:])
+    near[:, 1:] = np.minimum(near[:, 1:], z[:, :-1])
+    near[:, :-1] = np.minimum(near[:, :-1], z[:, 1:])
+    return near
+
+
+def _depth_truth(z: np.ndarray, sensor: SensorModel = SensorModel()) -> tuple[np.ndarray, np.ndarray]:
+    """True depth with range limits and first-band edge holes (or flying pixels) applied (0 = none),
+    and the second edge band."""
     first = _has_nearer_neighbour(z, 1, EDGE_JUMP_M)
     second = _has_nearer_neighbour(z, 2, EDGE_JUMP_M) & ~first
-    keep = (z >= MIN_RANGE_M) & (z <= MAX_RANGE_M) & ~first
-    return np.where(keep, z, 0.0).astype(np.float32), second & keep
+    in_range = (z >= MIN_RANGE_M) & (z <= sensor.max_range_m)
+    depth = np.where(in_range & ~first, z, 0.0).astype(np.float32)
+    if sensor.flying_share > 0:
+        v, u = np.nonzero(first & in_range)
+        pick = _hash01(v.astype(np.float32), u.astype(np.float32), np.zeros(len(v), np.float32))
+        fly = pick < sensor.flying_share
+        v, u, mix = v[fly], u[fly], pick[fly] / sensor.flying_share  # uniform in [0, 1) between the two surfaces
+        near = _nearest_neighbour_depth(z)[v, u]
+        depth[v, u] = (z[v, u] + (near - z[v, u]) * mix).astype(np.float32)
+    return depth, second & in_range & ~first
 
 
 def _add_noise(trace: _Trace, bank: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -7,9 +7,13 @@ are given in that frame. Meshes keep separate vertices on either side of sharp
 edges, so area-weighted vertex normals give flat faces and smooth curved walls.
 
 Scenario TOML: ``name``, optional ``description``, ``[table]`` (``size`` [x, y], ``center``
-[x, y], ``height``, ``color``) and ``[[objects]]`` with ``id`` (1..32767), ``name``, ``color``,
-optional ``accent`` and ``texture`` (plain | mottled | stripes), ``pose`` [x, y, yaw],
-optional ``jitter`` [dx, dy, dyaw] (uniform half-widths) and ``[[objects.parts]]``: ``shape``
+[x, y], ``height``, ``color``), optional ``[[side_tables]]`` (more tables, same keys: a second
+table at another height) and ``[[objects]]`` with ``id`` (1..32767), ``name``, ``color``,
+optional ``accent`` and ``texture`` (plain | mottled | stripes), ``finish`` (matte | dark |
+shiny: how depth sensors see it), ``pose`` [x, y, yaw], optional ``jitter`` [dx, dy, dyaw]
+(uniform half-widths), ``table`` (0: the main table, k: the k-th side table), ``on`` (the name
+of an earlier object: the pose is then in that object's frame, ``lift`` metres up, and the
+two may touch or nest: a cup in a bowl, a box against it) and ``[[objects.parts]]``: ``shape``
 box (``size``) | cylinder (``radius``, ``height``, ``axis``) | ring (also ``inner_radius``),
 optional ``center`` (default: resting on the table), ``color`` and ``grip`` (the handle).
 Metres, radians, RGB in 0..1.
@@ -30,6 +34,7 @@ from guider_viz.geometry import make_transform, rotation_about_axis
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 TEXTURES = ("plain", "mottled", "stripes")
+FINISHES = ("matte", "dark", "shiny")
 _SEGMENTS = 48
 _TABLE_THICKNESS = 0.04
 _CLEARANCE = 0.005
@@ -253,17 +258,26 @@ class ObjectSpec:
     texture: str
     pose: Vec3
     jitter: Vec3
+    finish: str = "matte"
+    table: int = 0  # 0: the main table, k: side table k
+    on: str | None = None  # the host object's name: pose in its frame, ``lift`` up, allowed to touch it
+    lift: float = 0.0
 
 
 @dataclass(frozen=True)
 class ScenarioSpec:
-    """A parsed scenario file: the table and the objects to place on it."""
+    """A parsed scenario file: the tables and the objects to place on them."""
 
     name: str
     description: str
     path: Path
     table: Table
     objects: tuple[ObjectSpec, ...]
+    side_tables: tuple[Table, ...] = ()
+
+    @property
+    def tables(self) -> tuple[Table, ...]:
+        return (self.table, *self.side_tables)
 
 
 @dataclass(frozen=True, eq=False)
@@ -284,6 +298,7 @@ class SceneObject:
     accent: Vec3
     texture: str
     size: Vec3
+    finish: str = "matte"
 
     def part_color(self, part: Part) -> Vec3:
         """Base colour of ``part`` (its own, else the object's)."""
@@ -342,6 +357,7 @@ class Scene:
     seed: int
     table: Table
     objects: tuple[SceneObject, ...]
+    side_tables: tuple[Table, ...] = ()
 
     def object(self, object_id: int) -> SceneObject:
         """The object with ``object_id``; KeyError if there is none."""
@@ -466,27 +482,33 @@ def _parse_object(raw: Any, index: int) -> ObjectSpec:
     texture = _take(raw, "texture", where, str, "plain")
     if texture not in TEXTURES:
         raise _SpecProblem(f"{where}: 'texture' must be one of {TEXTURES}, got {texture!r}")
+    finish = _take(raw, "finish", where, str, "matte")
+    if finish not in FINISHES:
+        raise _SpecProblem(f"{where}: 'finish' must be one of {FINISHES}, got {finish!r}")
     pose = _vector(raw, "pose", where, 3)
     jitter = _vector(raw, "jitter", where, 3, (0.0, 0.0, 0.0))
     if min(jitter) < 0:
         raise _SpecProblem(f"{where}: 'jitter' must be non-negative, got {jitter}")
+    table = _take(raw, "table", where, int, 0)
+    on = _take(raw, "on", where, str, None)
+    lift = _take(raw, "lift", where, float, 0.0)
     raw_parts = _take(raw, "parts", where, list)
     if not raw_parts or not all(isinstance(p, dict) for p in raw_parts):
         raise _SpecProblem(f"{where}: 'parts' must be a non-empty list of tables")
     parts = tuple(_parse_part(p, f"{where}.parts[{k}]") for k, p in enumerate(raw_parts))
     _no_extra(raw, where)
-    return ObjectSpec(object_id, name, parts, color, accent, texture, pose, jitter)
+    return ObjectSpec(object_id, name, parts, color, accent, texture, pose, jitter, finish, table, on, lift)
 
 
-def _parse_table(raw: Any) -> Table:
-    """The ``[table]`` table."""
+def _parse_table(raw: Any, where: str = "table") -> Table:
+    """The ``[table]`` table (or one of ``[[side_tables]]``)."""
     if not isinstance(raw, dict):
-        raise _SpecProblem("table: must be a table")
-    size = _vector(raw, "size", "table", 2)
-    _positive(size, "size", "table")
-    center = _vector(raw, "center", "table", 2)
-    table = Table(size, center, _take(raw, "height", "table", float), _color(raw, "color", "table"))
-    _no_extra(raw, "table")
+        raise _SpecProblem(f"{where}: must be a table")
+    size = _vector(raw, "size", where, 2)
+    _positive(size, "size", where)
+    center = _vector(raw, "center", where, 2)
+    table = Table(size, center, _take(raw, "height", where, float), _color(raw, "color", where))
+    _no_extra(raw, where)
     return table
 
 
@@ -495,17 +517,23 @@ def _parse_scenario(raw: dict[str, Any], path: Path) -> ScenarioSpec:
     name = _take(raw, "name", "scenario", str)
     description = _take(raw, "description", "scenario", str, "")
     table = _parse_table(_take(raw, "table", "scenario", dict))
+    side_tables = tuple(_parse_table(t, f"side_tables[{k}]") for k, t in enumerate(_take(raw, "side_tables", "scenario", list, [])))
     raw_objects = _take(raw, "objects", "scenario", list)
     if not raw_objects:
         raise _SpecProblem("scenario: 'objects' must not be empty")
     objects = tuple(_parse_object(o, k) for k, o in enumerate(raw_objects))
     _no_extra(raw, "scenario")
+    for k, o in enumerate(objects):
+        if not 0 <= o.table <= len(side_tables):
+            raise _SpecProblem(f"objects[{k}] ({o.name}): 'table' must be 0..{len(side_tables)}, got {o.table}")
+        if o.on is not None and o.on not in [p.name for p in objects[:k]]:
+            raise _SpecProblem(f"objects[{k}] ({o.name}): 'on' must name an earlier object, got {o.on!r}")
     for key in ("object_id", "name"):
         values = [getattr(o, key) for o in objects]
         duplicates = sorted({v for v in values if values.count(v) > 1}, key=str)
         if duplicates:
             raise _SpecProblem(f"duplicate object {key}(s) {duplicates}")
-    return ScenarioSpec(name, description, path, table, objects)
+    return ScenarioSpec(name, description, path, table, objects, side_tables)
 
 
 def list_scenarios() -> tuple[str, ...]:
@@ -558,15 +586,29 @@ def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def _place(spec: ScenarioSpec, rng: np.random.Generator) -> list[np.ndarray] | None:
-    """One layout attempt: a pose per object, or None when an object found no free spot."""
-    poses, footprints = [], []
+    """One layout attempt: a pose per object, or None when an object found no free spot.
+
+    An object ``on`` another is posed in its host's frame and may touch the host and the
+    host's other guests, but nothing else."""
+    poses, footprints, hosts = [], [], []
+    index = {o.name: k for k, o in enumerate(spec.objects)}
     for obj in spec.objects:
+        host = index.get(obj.on) if obj.on is not None else None
+        group = {host, *(k for k, h in enumerate(hosts) if h is not None and h == host)} if host is not None else set()
+        table = spec.tables[obj.table]
         for _ in range(_MAX_OBJECT_TRIES):
-            T = _pose_transform(np.array(obj.pose) + rng.uniform(-1.0, 1.0, 3) * np.array(obj.jitter), spec.table)
+            pose = np.array(obj.pose) + rng.uniform(-1.0, 1.0, 3) * np.array(obj.jitter)
+            if host is None:
+                T = _pose_transform(pose, table)
+            else:
+                T = poses[host] @ make_transform(rotation_about_axis(np.array([0.0, 0.0, 1.0]), pose[2]),
+                                                 np.array([pose[0], pose[1], obj.lift]))
             fp = _footprint(obj, T)
-            if spec.table.contains(fp, _TABLE_MARGIN) and not any(_overlap(fp, other) for other in footprints):
+            free = not any(_overlap(fp, other) for k, other in enumerate(footprints) if k not in group)
+            if (host is not None or table.contains(fp, _TABLE_MARGIN)) and free:
                 poses.append(T)
                 footprints.append(fp)
+                hosts.append(host)
                 break
         else:
             return None
@@ -587,5 +629,5 @@ def build_scene(spec: ScenarioSpec, seed: int) -> Scene:
         T.setflags(write=False)
         lo, hi = _parts_bounds(obj.parts)
         size = tuple(round(float(x), 9) for x in hi - lo)
-        objects.append(SceneObject(obj.object_id, obj.name, obj.parts, T, obj.color, obj.accent, obj.texture, size))
-    return Scene(spec.name, seed, spec.table, tuple(objects))
+        objects.append(SceneObject(obj.object_id, obj.name, obj.parts, T, obj.color, obj.accent, obj.texture, size, obj.finish))
+    return Scene(spec.name, seed, spec.table, tuple(objects), spec.side_tables)

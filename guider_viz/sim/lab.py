@@ -1,0 +1,125 @@
+"""Lab frames: a static, oblique D435-like camera 1-1.6 m from a table, the Panda in view, and recall.
+
+These frames are built to be hard the way real lab frames are (issue 10): an external camera
+looking down at 30-50 degrees, the robot arm between camera and objects, 8-12 objects with
+touching and nested pairs, a second table at another height, 1280x720 depth with stereo
+noise, flying pixels at edges and holes on dark and shiny surfaces. ``lab_*`` scenarios
+describe the objects; :data:`LAB_CAMERAS` and :data:`LAB_ARM_TARGETS` the views and arm poses.
+
+Per-object recall: an object is *found* when some candidate's mask covers at least
+``COVER_SHARE`` of the object's visible pixels, or a candidate's anchor lies on it (inside its
+box grown by 1 cm); an object is counted when at least ``MIN_VISIBLE_PX`` of it is visible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from guider_viz.geometry import make_transform
+from guider_viz.robot import PANDA_READY_POSE, RobotModel, solve_ik
+from guider_viz.robot.meshes import posed_meshes
+from guider_viz.sim.render import D435, ROBOT_ID, SceneRenderer
+from guider_viz.sim.scene import Scene, SceneObject, build_scene, list_scenarios, load_scenario
+from guider_viz.types import Candidate, CameraIntrinsics
+
+#: A RealSense D435 colour stream at 1280x720 (69 x 42 degrees).
+D435_1280x720 = CameraIntrinsics(width=1280, height=720, fx=910.0, fy=910.0, cx=639.5, cy=359.5)
+
+#: Static cameras (eye, look-at point) in the base frame: across and beside the table, 1.0-1.6 m away.
+LAB_CAMERAS = (
+    ((1.45, -0.55, 0.80), (0.55, 0.05, 0.02)),
+    ((1.30, 0.75, 0.95), (0.50, -0.05, 0.02)),
+    ((0.95, -1.05, 0.85), (0.55, 0.10, 0.02)),
+)
+#: Where the operator holds the TCP (base frame) in each view's frame: over the objects, in the way.
+LAB_ARM_TARGETS = ((0.45, 0.0, 0.25), (0.55, -0.12, 0.20), (0.40, 0.15, 0.30))
+
+COVER_SHARE = 0.3
+MIN_VISIBLE_PX = 150
+ANCHOR_MARGIN_M = 0.01
+
+
+def lab_scenarios() -> tuple[str, ...]:
+    """The packaged lab scenarios."""
+    return tuple(n for n in list_scenarios() if n.startswith("lab_"))
+
+
+def look_at(eye: tuple[float, float, float], target: tuple[float, float, float]) -> np.ndarray:
+    """T_base_camera of an optical frame (z forward, x right, y down) at ``eye`` looking at ``target``, upright."""
+    z = np.asarray(target, float) - np.asarray(eye, float)
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    return make_transform(np.column_stack([x, np.cross(z, x), z]), np.asarray(eye, float))
+
+
+@lru_cache(maxsize=1)
+def _robot() -> RobotModel:
+    return RobotModel.panda(load_meshes=False)
+
+
+def arm_joints(target: tuple[float, float, float]) -> dict[str, float]:
+    """Panda joint positions with the TCP at ``target`` pointing down (IK from the ready pose), fingers half open."""
+    robot = _robot()
+    q0 = np.array(PANDA_READY_POSE)
+    T = robot.T_base_tcp(q0).copy()
+    T[:3, 3] = target
+    q = solve_ik(robot, T, q0, q_rest=q0).q
+    joints = dict(zip(robot.arm_joint_names, map(float, q)))
+    joints.update(dict.fromkeys(robot.finger_joint_names, 0.02))
+    return joints
+
+
+@dataclass(frozen=True, eq=False)
+class LabFrame:
+    """One rendered lab frame with what perception needs and the truth to score it."""
+
+    scene: Scene
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    object_ids: np.ndarray  # HxW int16: object id, 0 tables, -1 nothing, ROBOT_ID the robot
+    intrinsics: CameraIntrinsics
+    T_base_camera: np.ndarray
+    joint_positions: dict[str, float]
+
+    def visible_objects(self) -> tuple[SceneObject, ...]:
+        """The objects with at least MIN_VISIBLE_PX pixels in view."""
+        counts = np.bincount(np.clip(self.object_ids, 0, None).ravel().astype(np.int64))
+        return tuple(o for o in self.scene.objects if o.object_id < len(counts) and counts[o.object_id] >= MIN_VISIBLE_PX)
+
+
+def render_lab_frame(scenario: str, seed: int, view: int, intrinsics: CameraIntrinsics = D435_1280x720) -> LabFrame:
+    """Scenario ``scenario`` placed with ``seed``, seen from LAB_CAMERAS[view] with the arm at LAB_ARM_TARGETS[view]."""
+    scene = build_scene(load_scenario(scenario), seed)
+    joints = arm_joints(LAB_ARM_TARGETS[view])
+    meshes = tuple(posed_meshes(_robot(), joints, "visual"))
+    T = look_at(*LAB_CAMERAS[view])
+    frame = SceneRenderer(scene, meshes, D435).render(T, intrinsics, np.random.default_rng(seed * 7919 + view))
+    return LabFrame(scene, frame.rgb, frame.depth_mm.astype(np.float32) / 1000.0, np.asarray(frame.object_ids),
+                    intrinsics, T, joints)
+
+
+def _on_object(point_base: np.ndarray, obj: SceneObject) -> bool:
+    lo, hi = obj.local_bounds
+    local = np.linalg.inv(obj.T_base_object) @ np.append(point_base, 1.0)
+    return bool(np.all(local[:3] >= lo - ANCHOR_MARGIN_M) and np.all(local[:3] <= hi + ANCHOR_MARGIN_M))
+
+
+def found_objects(frame: LabFrame, candidates: tuple[Candidate, ...]) -> dict[str, bool]:
+    """Visible object name -> whether a candidate covers COVER_SHARE of it or has its anchor on it."""
+    out = {}
+    for obj in frame.visible_objects():
+        pixels = frame.object_ids == obj.object_id
+        n = int(np.count_nonzero(pixels))
+        out[obj.name] = any(np.count_nonzero(c.mask & pixels) >= COVER_SHARE * n or _on_object(c.anchor_base, obj)
+                            for c in candidates)
+    return out
+
+
+def robot_share(frame: LabFrame, candidate: Candidate) -> float:
+    """Share of a candidate's pixels that show the robot."""
+    n = int(np.count_nonzero(candidate.mask))
+    return float(np.count_nonzero(candidate.mask & (frame.object_ids == ROBOT_ID))) / n if n else 0.0

@@ -1,0 +1,94 @@
+"""F_static on simulated lab frames that look like real ones (issue 10): a static oblique D435 at
+1280x720, the Panda in view, touching and nested objects, a second table, depth holes and flying pixels.
+
+Recall is per object (guider_viz.sim.lab). The issue's goal is >= 90 % in both modes; the bound
+asserted here is what the method reaches today (printed with the table), so that it cannot
+silently get worse. The robot is never a candidate, and objects on the second table are found.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from guider_viz.perception import PerceptionInput, PerceptionMode, Pipeline
+from guider_viz.perception.products import CameraMount
+from guider_viz.sim.lab import LAB_CAMERAS, found_objects, lab_scenarios, render_lab_frame, robot_share
+from guider_viz.sim.render import ROBOT_ID
+
+VIEWS = (0, 1)
+MIN_RECALL = {PerceptionMode.GRASP: 0.4, PerceptionMode.OBJECT: 0.6}  # today's floor per mode (the goal is 0.9: issue 10)
+
+
+def lab_input(frame) -> PerceptionInput:
+    return PerceptionInput(frame.rgb, frame.depth_m, frame.intrinsics, frame.T_base_camera,
+                           camera_mount=CameraMount.STATIC, joint_positions=frame.joint_positions)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    pipeline = Pipeline()
+    out = []
+    for name in lab_scenarios():
+        for view in VIEWS:
+            frame = render_lab_frame(name, 0, view)
+            inp = lab_input(frame)
+            out.append((name, view, frame, {mode: pipeline.run(inp, mode) for mode in PerceptionMode}))
+    return out
+
+
+def test_there_are_lab_scenes_as_hard_as_the_issue_asks():
+    assert len(lab_scenarios()) >= 2
+    for eye, target in LAB_CAMERAS:
+        assert 1.0 <= np.linalg.norm(np.subtract(eye, target)) <= 1.6
+    frame = render_lab_frame(lab_scenarios()[0], 0, 0)
+    assert frame.rgb.shape == (720, 1280, 3)
+    assert 8 <= len(frame.scene.objects) <= 12 and frame.scene.side_tables
+    assert np.count_nonzero(frame.object_ids == ROBOT_ID) > 5000  # the arm is in view
+    assert any(o.finish == "dark" for o in frame.scene.objects) and any(o.finish == "shiny" for o in frame.scene.objects)
+    dark = [o.object_id for o in frame.scene.objects if o.finish == "dark"]
+    on_dark = np.isin(frame.object_ids, dark)
+    assert (frame.depth_m[on_dark] == 0).mean() > 0.3  # holes on dark surfaces
+
+
+@pytest.mark.parametrize("mode", list(PerceptionMode), ids=[m.value for m in PerceptionMode])
+def test_per_object_recall(runs, mode, capsys):
+    found = total = 0
+    lines = []
+    for name, view, frame, results in runs:
+        hits = found_objects(frame, results[mode].candidates)
+        found, total = found + sum(hits.values()), total + len(hits)
+        lines.append(f"  {name} view {view}: {sum(hits.values())}/{len(hits)} (missed: {', '.join(k for k, v in hits.items() if not v) or '-'})")
+    with capsys.disabled():
+        print(f"\n{mode.value} mode recall on lab frames: {found}/{total} = {found / total:.0%}\n" + "\n".join(lines))
+    assert found / total >= MIN_RECALL[mode]
+
+
+def test_the_robot_is_never_a_candidate(runs):
+    for name, view, frame, results in runs:
+        for result in results.values():
+            for c in result.candidates:
+                assert robot_share(frame, c) < 0.02, (name, view, c.candidate_id)
+
+
+def test_the_second_table_is_a_support_and_its_objects_are_found(runs):
+    found, two = [], []
+    for name, view, frame, results in runs:
+        result = results[PerceptionMode.OBJECT]
+        two.append(len(result.plane.supports) >= 2)
+        heights = [t.height for t in frame.scene.side_tables]
+        side = [o.name for o in frame.visible_objects() if np.isclose(o.T_base_object[2, 3], heights).any()]
+        hits = found_objects(frame, result.candidates)
+        found += [hits[n] for n in side]
+    # Not in every view yet: where the workspace cuts the far table to a sliver it is not a support.
+    assert sum(two) >= len(two) / 2 and sum(found) >= len(found) / 2
+
+
+def test_candidates_are_on_the_full_resolution_pixels(runs):
+    _, _, frame, results = runs[0]
+    result = results[PerceptionMode.GRASP]
+    assert result.source.shape == (720, 1280) and result.input.shape == (360, 640)
+    assert result.candidate_set.region_labels.shape == (360, 640)
+    for c in result.candidates:
+        assert c.mask.shape == (720, 1280) and len(c.points_base) > 0
+        assert np.all(np.linalg.norm(c.points_base, axis=1) <= 1.0 + 1e-6)  # the workspace: the arm's reach
