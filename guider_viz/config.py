@@ -28,6 +28,10 @@ CONFIG_FILE_NAME = "guider-viz.toml"
 ROLES = ("color", "depth", "camera_info", "joint_states", "tf", "tf_static", "joy", "robot_description", "end_effector")
 
 
+#: Default pixel limit of one image frame: 4K UHD (3840x2160).
+MAX_IMAGE_PIXELS = 3840 * 2160
+
+
 @dataclass(frozen=True)
 class RecordingConfig:
     """How to read a recording: explicit topics per role and the meaning of Joy buttons."""
@@ -37,6 +41,7 @@ class RecordingConfig:
     gripper_button: int = 1  # Joy button index whose press closes the gripper (first grasp attempt)
     pair_tolerance_s: float = 0.02  # max |t_color - t_depth| for an RGB-D pair
     frame_cache_size: int = 32  # decoded frames kept per image stream
+    max_image_pixels: int = MAX_IMAGE_PIXELS  # a frame whose header claims more is refused before decoding
     time_source: str = "header"  # "header" (header stamps, log time when absent) or "log"
 
     def __post_init__(self) -> None:
@@ -45,8 +50,8 @@ class RecordingConfig:
             raise ConfigError(f"unknown topic roles {sorted(unknown)}; roles are {', '.join(ROLES)}")
         if self.time_source not in ("header", "log"):
             raise ConfigError(f"time_source must be 'header' or 'log', not {self.time_source!r}")
-        if self.pair_tolerance_s < 0 or self.frame_cache_size < 1:
-            raise ConfigError("pair_tolerance_s must be >= 0 and frame_cache_size >= 1")
+        if self.pair_tolerance_s < 0 or self.frame_cache_size < 1 or self.max_image_pixels < 1:
+            raise ConfigError("pair_tolerance_s must be >= 0, frame_cache_size and max_image_pixels >= 1")
 
     @property
     def pair_tolerance_ns(self) -> int:

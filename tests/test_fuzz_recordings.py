@@ -3,12 +3,17 @@
 Each case cuts a small sample recording (an MCAP of many chunks, ROS 1 bags
 uncompressed and lz4) at a seeded byte, or flips a seeded bit (a third of
 them in the first and last 4 KiB, where headers, summaries and indexes live),
-then opens it and reads all of it under a time limit.
+then opens it and reads all of it under a time limit. The decompression bombs of :mod:`bombs`
+(image headers claiming gigapixels, chunks inflating to hundreds of megabytes) are read the same
+way, in a child process whose peak memory is measured.
 """
 
 from __future__ import annotations
 
 import faulthandler
+import os
+import subprocess
+import sys
 import signal
 import traceback
 from collections import Counter
@@ -20,12 +25,14 @@ import pytest
 
 from guider_viz.recording.check import ERROR, FULL, PARTIAL, read_everything
 
+from bombs import BOMBS
 from conftest import write_small_recording
 from test_import import write_ros1_bag
 
 CASES_PER_SAMPLE = 120
 TIME_LIMIT_S = 10
 EDGE_BYTES = 4096
+PEAK_MEMORY_LIMIT = 1 << 30  # the target for any command on any crafted file
 
 
 class _Hang(BaseException):
@@ -104,3 +111,30 @@ def test_fuzzed_recordings_fail_well(samples, tmp_path):
     assert not failures, f"{len(failures)} cases failed badly; first:\n{failures[0]}"
     assert sum(counts.values()) >= 300
     assert counts[ERROR] and counts[PARTIAL] and counts[FULL]
+
+
+_READ_BOMBS = """
+import sys
+sys.path[:0] = sys.argv[1:2]
+from pathlib import Path
+from test_fuzz_recordings import run_case
+for path in sys.argv[2:]:
+    print(Path(path).name, run_case(Path(path)), flush=True)
+"""
+
+
+def test_decompression_bombs_fail_well_within_memory(tmp_path):
+    for name, write in BOMBS.items():
+        write(tmp_path / name)
+    paths = [str(tmp_path / name) for name in BOMBS]
+    tests = str(Path(__file__).parent)
+    child = subprocess.Popen([sys.executable, "-c", _READ_BOMBS, tests, *paths], stdout=subprocess.PIPE, text=True)
+    with child.stdout:
+        out = child.stdout.read()
+    _, status, usage = os.wait4(child.pid, 0)  # this child's own peak memory, not that of every child so far
+    child.returncode = os.waitstatus_to_exitcode(status)
+    assert child.returncode == 0, out
+    outcomes = dict(line.split(" ", 1) for line in out.splitlines())
+    assert set(outcomes) == set(BOMBS)
+    assert all(outcome in (ERROR, PARTIAL) for outcome in outcomes.values()), outcomes  # refused or skipped, never read
+    assert usage.ru_maxrss * 1024 < PEAK_MEMORY_LIMIT, f"peak memory {usage.ru_maxrss // 1024} MiB"

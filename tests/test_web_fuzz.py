@@ -1,7 +1,8 @@
 """Fuzz the REST API from its own OpenAPI schema with schemathesis: no request, valid or not, gets a server error,
 and every response matches the schema (status codes, content types, bodies).
 
-The app serves a tiny recording and a broken one with an access token (so the token path is fuzzed too);
+The app serves a tiny recording, a broken one and a JPEG decompression bomb (its frames' headers claim
+32767x32767 pixels) with an access token (so the token path is fuzzed too);
 generated recording and evaluation ids are swapped for real ones half of the time, so the fuzzing reaches
 past the 404s. Bounded: a few dozen examples per operation.
 """
@@ -22,6 +23,7 @@ from guider_viz.web import api
 from guider_viz.web.app import create_app
 from guider_viz.web.catalog import recording_id
 
+from bombs import CLAIMED, jpeg_claiming, write_image_bomb
 from conftest import write_small_recording
 
 TOKEN = "fuzz-token"
@@ -47,6 +49,7 @@ def app(tmp_path_factory):
     write_small_recording(folder / "small_bag")
     (folder / "broken").mkdir()
     (folder / "broken" / "metadata.yaml").write_text("not yaml: [")
+    write_image_bomb(folder / "bomb.mcap", jpeg_claiming(CLAIMED, CLAIMED))
     app = create_app(folder, root / "labels.sqlite", token=TOKEN, cache=ResultCache(root / "cache"))
     with TestClient(app):
         yield app
@@ -56,7 +59,7 @@ def app(tmp_path_factory):
 def web_schema(app):
     state = app.state.web
     folder = state.catalog.folder
-    real_ids = [recording_id(folder, folder / name) for name in ("small_bag", "broken")]
+    real_ids = [recording_id(folder, folder / name) for name in ("small_bag", "broken", "bomb.mcap")]
     job = state.jobs.submit(state.catalog.entries(), EvaluationConfig())
 
     async def requests_only(scope, receive, send):
@@ -76,7 +79,7 @@ def web_schema(app):
         real = dict(path_parameters)
         rid, job_id, index = (path_parameters.get(k) for k in ("rid", "job_id", "index"))
         if isinstance(rid, str) and len(rid) <= 64:
-            real["rid"] = real_ids[len(rid) % 2]
+            real["rid"] = real_ids[len(rid) % len(real_ids)]
         if isinstance(job_id, str) and len(job_id) <= 64:
             real["job_id"] = job.id
         if isinstance(index, int) and not isinstance(index, bool) and 0 <= index <= api.MAX_STEP_INDEX:
@@ -108,4 +111,14 @@ def test_the_fuzzed_app_still_answers(app):
     """After the fuzzing (and whatever it wrote), the app still lists both recordings."""
     with TestClient(app) as client:
         listed = client.get("/api/recordings", headers=AUTH).json()
-    assert sorted(r["name"] for r in listed) == ["broken", "small_bag"]
+    assert sorted(r["name"] for r in listed) == ["bomb.mcap", "broken", "small_bag"]
+
+
+def test_a_thumbnail_of_a_bomb_is_refused_before_decoding(app):
+    """The thumbnail endpoint reads frames through the recording's image limits (the CameraInfo's 64x48)."""
+    folder = app.state.web.catalog.folder
+    rid = recording_id(folder, folder / "bomb.mcap")
+    with TestClient(app) as client:
+        response = client.get(f"/api/recordings/{rid}/steps/0/thumbnails/trigger", headers=AUTH)
+    assert response.status_code == 409
+    assert "JPEG header claims 32767x32767 pixels, larger than the camera info's 64x48" in response.json()["error"]

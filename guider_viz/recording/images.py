@@ -5,16 +5,23 @@ there is no measurement (NaN, inf and negative values become 0).
 Supported raw encodings: rgb8, bgr8, rgba8, bgra8, mono8, mono16/16UC1
 (millimetres), 32FC1 (metres). Compressed: jpeg and png colour, and the
 ``compressedDepth`` PNG format of image_transport (16UC1 and quantised 32FC1).
+
+Before anything is decoded, the image's size (a raw image's fields, the JPEG
+frame header or the PNG IHDR) is checked against :class:`ImageLimits`: a pixel
+limit and, when the recording has a CameraInfo, the camera's size. A 16x16 JPEG
+whose header claims 32767x32767 is refused, not decoded into gigabytes.
 """
 
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 
+from guider_viz.config import MAX_IMAGE_PIXELS
 from guider_viz.recording import messages
 
 COLOR_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
@@ -23,17 +30,74 @@ _CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
 _COMPRESSED_DEPTH_HEADER = struct.Struct("<iff")  # format enum, depthQuantA, depthQuantB
 _DEPTH_QUANTIZATION = 100.0
 _DEPTH_MAX_M = 10.0
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_JPEG_FRAME_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}  # SOF0..SOF15 (not DHT, JPG, DAC)
 
 
 class ImageDecodeError(ValueError):
     """An image message that cannot be turned into an array; the text says why."""
 
 
-def _pixels(msg: Any, dtype: np.dtype, channels: int) -> np.ndarray:
+@dataclass(frozen=True)
+class ImageLimits:
+    """What size an image may have before it is decoded."""
+
+    max_pixels: int = MAX_IMAGE_PIXELS  # width x height of one frame
+    width: int | None = None  # the CameraInfo's size, when known: no frame may be larger
+    height: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_pixels < 1:
+            raise ValueError("max_pixels must be >= 1")
+
+    def check(self, width: int, height: int, what: str) -> None:
+        """ImageDecodeError unless a ``width`` x ``height`` image (described by ``what``) is within the limits."""
+        if width <= 0 or height <= 0:
+            raise ImageDecodeError(f"zero-sized {what} ({width}x{height})")
+        if self.width and self.height and (width > self.width or height > self.height):
+            raise ImageDecodeError(f"{what} claims {width}x{height} pixels, larger than the camera info's "
+                                   f"{self.width}x{self.height}")
+        if width * height > self.max_pixels:
+            raise ImageDecodeError(f"{what} claims {width}x{height} pixels, more than the limit of {self.max_pixels} "
+                                   "(max_image_pixels in [recording])")
+
+
+def compressed_size(data: bytes) -> tuple[str, int, int]:
+    """Format (``"jpeg"`` or ``"png"``), width and height read from the header of compressed image ``data``."""
+    if data.startswith(_PNG_SIGNATURE):
+        if len(data) < 24 or data[12:16] != b"IHDR":
+            raise ImageDecodeError("PNG image has no IHDR header")
+        width, height = struct.unpack_from(">II", data, 16)
+        return "png", width, height
+    if not data.startswith(b"\xff\xd8"):
+        raise ImageDecodeError("compressed image is neither JPEG nor PNG")
+    pos = 2
+    while pos + 4 <= len(data):
+        if data[pos] != 0xFF:
+            raise ImageDecodeError(f"JPEG header is corrupt at byte {pos}")
+        marker = data[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        if marker == 0x01 or 0xD0 <= marker <= 0xD7:  # no length
+            pos += 2
+            continue
+        if marker in (0xD9, 0xDA):
+            break
+        (length,) = struct.unpack_from(">H", data, pos + 2)
+        if marker in _JPEG_FRAME_MARKERS:
+            if length < 8 or pos + 9 > len(data):
+                raise ImageDecodeError("JPEG frame header is cut short")
+            height, width = struct.unpack_from(">HH", data, pos + 5)
+            return "jpeg", width, height
+        pos += 2 + length
+    raise ImageDecodeError("JPEG image has no frame header before its data")
+
+
+def _pixels(msg: Any, dtype: np.dtype, channels: int, limits: ImageLimits) -> np.ndarray:
     """The HxWxC pixel array of a raw Image, honouring ``step`` padding and endianness."""
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
-    if height == 0 or width == 0:
-        raise ImageDecodeError(f"zero-sized image ({width}x{height})")
+    limits.check(width, height, "image")
     itemsize = np.dtype(dtype).itemsize
     row_bytes = width * channels * itemsize
     if step < row_bytes:
@@ -47,12 +111,12 @@ def _pixels(msg: Any, dtype: np.dtype, channels: int) -> np.ndarray:
     return typed.reshape(height, width, channels).astype(np.dtype(dtype).newbyteorder("="), copy=False)
 
 
-def decode_color(msg: Any) -> np.ndarray:
+def decode_color(msg: Any, limits: ImageLimits = ImageLimits()) -> np.ndarray:
     """RGB uint8 HxWx3 from a raw sensor_msgs/Image."""
     encoding = msg.encoding.lower()
     if encoding not in _CHANNELS:
         raise ImageDecodeError(f"unsupported colour encoding {msg.encoding!r} (supported: {', '.join(COLOR_ENCODINGS)})")
-    px = _pixels(msg, np.uint8, _CHANNELS[encoding])
+    px = _pixels(msg, np.uint8, _CHANNELS[encoding], limits)
     if encoding == "rgb8":
         return px
     if encoding == "bgr8":
@@ -69,41 +133,43 @@ def _clean_depth(depth_m: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(depth) & (depth > 0), depth, np.float32(0)).astype(np.float32)
 
 
-def decode_depth(msg: Any, depth_unit_m: float = 0.001) -> np.ndarray:
+def decode_depth(msg: Any, depth_unit_m: float = 0.001, limits: ImageLimits = ImageLimits()) -> np.ndarray:
     """Depth in metres (float32 HxW) from a raw sensor_msgs/Image: 16UC1 in ``depth_unit_m``
     steps (millimetres by ROS convention) or 32FC1 metres."""
     encoding = msg.encoding.upper()
     if encoding in ("16UC1", "MONO16"):
-        return _pixels(msg, np.uint16, 1)[:, :, 0].astype(np.float32) * np.float32(depth_unit_m)
+        return _pixels(msg, np.uint16, 1, limits)[:, :, 0].astype(np.float32) * np.float32(depth_unit_m)
     if encoding == "32FC1":
-        return _clean_depth(_pixels(msg, np.float32, 1)[:, :, 0])
+        return _clean_depth(_pixels(msg, np.float32, 1, limits)[:, :, 0])
     raise ImageDecodeError(f"unsupported depth encoding {msg.encoding!r} (supported: {', '.join(DEPTH_ENCODINGS)})")
 
 
-def _imdecode(data: Any, flags: int) -> np.ndarray:
+def _imdecode(data: Any, flags: int, limits: ImageLimits) -> np.ndarray:
     buffer = np.asarray(data, dtype=np.uint8)
     if buffer.size == 0:
         raise ImageDecodeError("compressed image has no data")
+    fmt, width, height = compressed_size(buffer.tobytes())
+    limits.check(width, height, f"{fmt.upper()} header")
     image = cv2.imdecode(buffer, flags)
     if image is None:
         raise ImageDecodeError("compressed image data could not be decoded")
     return image
 
 
-def decode_compressed_color(msg: Any) -> np.ndarray:
+def decode_compressed_color(msg: Any, limits: ImageLimits = ImageLimits()) -> np.ndarray:
     """RGB uint8 HxWx3 from a sensor_msgs/CompressedImage (jpeg or png)."""
-    image = _imdecode(msg.data, cv2.IMREAD_COLOR)
+    image = _imdecode(msg.data, cv2.IMREAD_COLOR, limits)
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def decode_compressed_depth(msg: Any, depth_unit_m: float = 0.001) -> np.ndarray:
+def decode_compressed_depth(msg: Any, depth_unit_m: float = 0.001, limits: ImageLimits = ImageLimits()) -> np.ndarray:
     """Depth in metres from a ``compressedDepth`` CompressedImage (12-byte header + PNG), or from
     a plain 16-bit PNG CompressedImage in ``depth_unit_m`` steps."""
     fmt = msg.format.replace(" ", "")
     data = np.asarray(msg.data, dtype=np.uint8)
     if "compressedDepth" not in fmt:
         # Plain PNG depth (some drivers): 16-bit millimetres.
-        raw = _imdecode(data, cv2.IMREAD_UNCHANGED)
+        raw = _imdecode(data, cv2.IMREAD_UNCHANGED, limits)
         if raw.dtype != np.uint16 or raw.ndim != 2:
             raise ImageDecodeError(f"depth image format {msg.format!r} is not a single-channel 16-bit PNG")
         return raw.astype(np.float32) * np.float32(depth_unit_m)
@@ -112,7 +178,7 @@ def decode_compressed_depth(msg: Any, depth_unit_m: float = 0.001) -> np.ndarray
     if data.size <= _COMPRESSED_DEPTH_HEADER.size:
         raise ImageDecodeError("compressedDepth message is shorter than its header")
     _, quant_a, quant_b = _COMPRESSED_DEPTH_HEADER.unpack(data[: _COMPRESSED_DEPTH_HEADER.size].tobytes())
-    raw = _imdecode(data[_COMPRESSED_DEPTH_HEADER.size :], cv2.IMREAD_UNCHANGED)
+    raw = _imdecode(data[_COMPRESSED_DEPTH_HEADER.size :], cv2.IMREAD_UNCHANGED, limits)
     if raw.dtype != np.uint16 or raw.ndim != 2:
         raise ImageDecodeError("compressedDepth PNG is not a single-channel 16-bit image")
     encoding = fmt.split(";")[0]

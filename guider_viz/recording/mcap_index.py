@@ -6,8 +6,9 @@ that follow each chunk: that gives every message's log time and position
 without decompressing anything. A message's bytes are read by decompressing
 its chunk once (bounded LRU cache, CRC checked). Files without a usable
 summary (unindexed, cut short, corrupt) fall back to one linear scan that
-builds the same index and reports what it had to skip. Every length read from
-the file is checked against the file size before anything is allocated.
+builds the same index and reports what it had to skip; its chunks decompress
+within a budget proportional to the file's size. Every length read from the
+file is checked against the file size before anything is allocated.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ import io
 import struct
 import threading
 import zlib
-from collections import OrderedDict
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +27,15 @@ from mcap.reader import SeekingReader
 from mcap.records import Channel, Schema
 
 from guider_viz.errors import RecordingError
-from guider_viz.recording.decompress import DecompressError, decompress
+from guider_viz.recording.decompress import (
+    BudgetExceeded,
+    ChunkCache,
+    DecompressError,
+    ScanBudget,
+    UnreadableChunk,
+    check_size,
+    decompress,
+)
 from guider_viz.recording.source import MAX_RECORD_BYTES, ChannelIndex, ChannelInfo, MessageSource
 
 __all__ = ["MAX_RECORD_BYTES", "UNCHUNKED", "McapIndex"]
@@ -81,11 +89,13 @@ def _parse_chunk(body: bytes) -> _ChunkBody:
     return _ChunkBody(compression, size, crc, view[pos : pos + records_len])
 
 
-def _records(data: bytes) -> Iterator[tuple[int, int, int]]:
+def _records(data: bytes | bytearray) -> Iterator[tuple[int, int, int]]:
     """(opcode, record start, body length) of the records packed in ``data``."""
     p = 0
     while p + 9 <= len(data):
         opcode, length = _RECORD_HEADER.unpack_from(data, p)
+        if opcode == 0:
+            raise _Corrupt(f"record at {p} of its chunk has the invalid opcode 0")
         if p + 9 + length > len(data):
             raise _Corrupt(f"record at {p} runs past the end of its chunk")
         yield opcode, p, length
@@ -100,9 +110,8 @@ class McapIndex(MessageSource):
     def __init__(self, path: str | Path, chunk_cache_size: int = 8) -> None:
         super().__init__(path)
         self._lock = threading.RLock()
-        self._chunk_cache: OrderedDict[int, bytes] = OrderedDict()
-        self._chunk_cache_size = chunk_cache_size
-        self._bad_chunks: dict[int, str] = {}
+        self._chunk_cache = ChunkCache(chunk_cache_size)
+        self._scan_budget = ScanBudget(self.file_size)  # for every chunk whose records are parsed one by one
         self._channel_indexes: dict[int, ChannelIndex] = {}
         self._chunks: list[_ChunkLocation] = []
         self._chunk_sizes: dict[int, int] = {}
@@ -211,7 +220,7 @@ class McapIndex(MessageSource):
         rows: dict[int, list[tuple[int, int, int]]] = {}
         self._chunks = []
 
-        def take(data: bytes, chunk_number: int, base: int) -> None:
+        def take(data: bytes | bytearray, chunk_number: int, base: int) -> None:
             for opcode, p, length in _records(data):
                 body = data[p + 9 : p + 9 + length]
                 if opcode == Opcode.SCHEMA:
@@ -237,9 +246,12 @@ class McapIndex(MessageSource):
                 if opcode == Opcode.CHUNK:
                     number = len(self._chunks)
                     self._chunks.append(_ChunkLocation(pos, {}))
-                    take(self._decompress_chunk(body), number, 0)
+                    take(self._decompress_chunk(body, self._scan_budget), number, 0)
                 elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
                     take(_RECORD_HEADER.pack(opcode, len(body)) + body, UNCHUNKED, pos)
+            except BudgetExceeded as exc:
+                self.warn(f"chunk at byte {pos}: {exc}: the rest was skipped")
+                break
             except (_Corrupt, DecompressError, *_PARSE_ERRORS) as exc:
                 self.warn(f"{'chunk' if opcode == Opcode.CHUNK else 'record'} at byte {pos} skipped: {exc}")
             pos += 9 + len(body)
@@ -251,35 +263,30 @@ class McapIndex(MessageSource):
         self._span_from_indexes()
 
     # -- chunks ------------------------------------------------------------------
-    def _decompress_chunk(self, body: bytes) -> bytes:
+    def _decompress_chunk(self, body: bytes, budget: ScanBudget | None = None) -> bytearray:
         chunk = _parse_chunk(body)
+        if budget is not None:
+            check_size(chunk.compression, len(chunk.records), chunk.uncompressed_size)
+            budget.take(chunk.uncompressed_size)
         data = decompress(chunk.compression, chunk.records, chunk.uncompressed_size)
         if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
             raise _Corrupt("chunk CRC mismatch")
         return data
 
-    def _chunk_data(self, number: int) -> bytes:
+    def _load_chunk(self, start: int) -> bytearray:
+        opcode, body = self._read_record(start)
+        if opcode != Opcode.CHUNK:
+            raise _Corrupt("no chunk record there")
+        return self._decompress_chunk(body)
+
+    def _chunk_data(self, number: int) -> bytes | bytearray:
         """The decompressed records of chunk ``number`` (cached); RecordingError once it proved unreadable."""
-        data = self._chunk_cache.get(number)
-        if data is not None:
-            self._chunk_cache.move_to_end(number)
-            return data
         start = self._chunks[number].start_offset
-        if number not in self._bad_chunks:
-            try:
-                opcode, body = self._read_record(start)
-                if opcode != Opcode.CHUNK:
-                    raise _Corrupt("no chunk record there")
-                data = self._decompress_chunk(body)
-            except (_Corrupt, DecompressError, *_PARSE_ERRORS) as exc:
-                self._bad_chunks[number] = str(exc)
-                self.warn(f"chunk at byte {start} skipped: {exc}")
-        if data is None:
-            raise self.error(f"chunk at byte {start} is unreadable: {self._bad_chunks[number]}")
-        self._chunk_cache[number] = data
-        if len(self._chunk_cache) > self._chunk_cache_size:
-            self._chunk_cache.popitem(last=False)
-        return data
+        try:
+            return self._chunk_cache.get(number, lambda: self._load_chunk(start), (_Corrupt, DecompressError, *_PARSE_ERRORS),
+                                         lambda why: self.warn(f"chunk at byte {start} skipped: {why}"))
+        except UnreadableChunk as exc:
+            raise self.error(f"chunk at byte {start} is unreadable: {exc}") from None
 
     # -- index -------------------------------------------------------------------
     def _message_index(self, number: int, channel_id: int, at: int) -> list[tuple[int, int, int]]:
@@ -299,6 +306,7 @@ class McapIndex(MessageSource):
         except (_Corrupt, *_PARSE_ERRORS) as exc:
             self.warn(f"message index at byte {at} is corrupt ({exc}): its chunk was scanned instead")
         try:
+            self._scan_budget.take(self._chunk_sizes.get(number, 0))
             data = self._chunk_data(number)
             return [
                 (_MESSAGE_HEADER.unpack_from(data, p + 9)[2], number, p)
@@ -306,7 +314,7 @@ class McapIndex(MessageSource):
                 if opcode == Opcode.MESSAGE and length >= _MESSAGE_HEADER.size
                 and _MESSAGE_HEADER.unpack_from(data, p + 9)[0] == channel_id
             ]
-        except (_Corrupt, *_PARSE_ERRORS) as exc:
+        except (_Corrupt, DecompressError, *_PARSE_ERRORS) as exc:
             self.warn(f"chunk at byte {self._chunks[number].start_offset} skipped: {exc}")
         except RecordingError:
             pass  # an unreadable chunk: already reported

@@ -19,6 +19,7 @@ import numpy as np
 from guider_viz.config import RecordingConfig
 from guider_viz.errors import RecordingError
 from guider_viz.recording import messages
+from guider_viz.recording.images import ImageLimits
 from guider_viz.recording.locate import find_recordings, is_recording, open_source, resolve_source_path
 from guider_viz.recording.profile import TopicProfile, detect_profile
 from guider_viz.recording.source import ChannelInfo, MessageSource
@@ -208,7 +209,18 @@ class Recording:
         channel = self._require(role)
         times = self._stamps[channel.channel_id]
         return ImageStream(self.index, channel, times.times_ns, role, self.config.frame_cache_size,
-                           times.positions, self.depth_unit_m)
+                           times.positions, self.depth_unit_m, self._image_limits(role))
+
+    def _image_limits(self, role: str) -> ImageLimits:
+        """The pixel limit, and for colour frames the CameraInfo's size when it is readable."""
+        limits = ImageLimits(self.config.max_image_pixels)
+        if role != "color" or self._channel("camera_info") is None:
+            return limits
+        try:
+            camera = self.intrinsics
+        except RecordingError:
+            return limits
+        return ImageLimits(limits.max_pixels, camera.width or None, camera.height or None)
 
     @cached_property
     def color(self) -> ImageStream:

@@ -17,12 +17,19 @@ from __future__ import annotations
 
 import struct
 import threading
-from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
 from guider_viz.errors import RecordingError
-from guider_viz.recording.decompress import DecompressError, decompress
+from guider_viz.recording.decompress import (
+    BudgetExceeded,
+    ChunkCache,
+    DecompressError,
+    ScanBudget,
+    UnreadableChunk,
+    check_size,
+    decompress,
+)
 from guider_viz.recording.messages import normalize_type_name
 from guider_viz.recording.source import ChannelIndex, ChannelInfo, MessageSource
 
@@ -129,9 +136,7 @@ class Ros1BagIndex(MessageSource):
     def __init__(self, path: str | Path, chunk_cache_size: int = 4) -> None:
         super().__init__(path)
         self._lock = threading.Lock()
-        self._chunk_cache: OrderedDict[int, bytes] = OrderedDict()
-        self._chunk_cache_size = chunk_cache_size
-        self._bad_chunks: dict[int, str] = {}
+        self._chunk_cache = ChunkCache(chunk_cache_size)
         self._chunks: list[_Chunk] = []
         self._connections: dict[int, _Connection] = {}
         self._channel_of: dict[int, int] = {}
@@ -254,7 +259,8 @@ class Ros1BagIndex(MessageSource):
         ))
 
     def _scan(self, pos: int, rows: dict[int, list[tuple[int, int, int]]]) -> None:
-        """Walk the records from ``pos``: chunks (decompressed one at a time) and connections."""
+        """Walk the records from ``pos``: chunks (decompressed one at a time, within a budget) and connections."""
+        budget = ScanBudget(self.file_size)
         while pos < self.file_size:
             try:
                 header, start, length = self._record_header(pos)
@@ -267,14 +273,19 @@ class Ros1BagIndex(MessageSource):
                     number = len(self._chunks)
                     chunk = self._chunk(header, start, length)
                     self._chunks.append(chunk)
+                    check_size(chunk.compression, chunk.data_length, chunk.size)
+                    budget.take(chunk.size)
                     self._scan_chunk(number, self._decompress(chunk), rows)
                 elif op == _OP_CONNECTION:
                     self._add_connection(header, self._read_exact(start, length))
+            except BudgetExceeded as exc:
+                self.warn(f"chunk at byte {pos}: {exc}: the rest was skipped")
+                return
             except (_Corrupt, DecompressError, *_PARSE_ERRORS) as exc:
                 self.warn(f"{'chunk' if op == _OP_CHUNK else 'record'} at byte {pos} skipped: {exc}")
             pos = start + length
 
-    def _scan_chunk(self, number: int, data: bytes, rows: dict[int, list[tuple[int, int, int]]]) -> None:
+    def _scan_chunk(self, number: int, data: bytes | bytearray, rows: dict[int, list[tuple[int, int, int]]]) -> None:
         pos = 0
         while pos < len(data):
             header, start, length, end = _record_in(data, pos)
@@ -304,27 +315,16 @@ class Ros1BagIndex(MessageSource):
         self._span_from_indexes()
 
     # -- reads -------------------------------------------------------------------
-    def _decompress(self, chunk: _Chunk) -> bytes:
+    def _decompress(self, chunk: _Chunk) -> bytearray:
         return decompress(chunk.compression, self._read_exact(chunk.data_offset, chunk.data_length), chunk.size)
 
-    def _chunk_data(self, number: int) -> bytes:
-        data = self._chunk_cache.get(number)
-        if data is not None:
-            self._chunk_cache.move_to_end(number)
-            return data
+    def _chunk_data(self, number: int) -> bytes | bytearray:
         chunk = self._chunks[number]
-        if number not in self._bad_chunks:
-            try:
-                data = self._decompress(chunk)
-            except (_Corrupt, DecompressError) as exc:
-                self._bad_chunks[number] = str(exc)
-                self.warn(f"chunk with data at byte {chunk.data_offset} skipped: {exc}")
-        if data is None:
-            raise self.error(f"chunk with data at byte {chunk.data_offset} is unreadable: {self._bad_chunks[number]}")
-        self._chunk_cache[number] = data
-        if len(self._chunk_cache) > self._chunk_cache_size:
-            self._chunk_cache.popitem(last=False)
-        return data
+        try:
+            return self._chunk_cache.get(number, lambda: self._decompress(chunk), (_Corrupt, DecompressError),
+                                         lambda why: self.warn(f"chunk with data at byte {chunk.data_offset} skipped: {why}"))
+        except UnreadableChunk as exc:
+            raise self.error(f"chunk with data at byte {chunk.data_offset} is unreadable: {exc}") from None
 
     def channel_index(self, channel_id: int) -> ChannelIndex:
         return self._indexes[channel_id]

@@ -136,21 +136,29 @@ class MessageStream:
         return self.times_ns[keep], decoded
 
 
-class ImageStream(MessageStream):
-    """Colour or depth frames, decoded lazily into numpy with a bounded LRU cache.
+#: Decoded frames an image stream keeps, in bytes, whatever the frame count allows.
+FRAME_CACHE_BYTES = 256 << 20
 
-    16-bit depth is ``depth_unit_m`` metres per step (millimetres by ROS convention).
+
+class ImageStream(MessageStream):
+    """Colour or depth frames, decoded lazily into numpy with a bounded LRU cache (frames and bytes).
+
+    16-bit depth is ``depth_unit_m`` metres per step (millimetres by ROS convention); ``limits`` bound
+    each frame's size before it is decoded.
     """
 
     def __init__(self, index: MessageSource, channel: ChannelInfo, stamps_ns: np.ndarray, kind: str, cache_size: int,
-                 positions: np.ndarray | None = None, depth_unit_m: float = 0.001) -> None:
+                 positions: np.ndarray | None = None, depth_unit_m: float = 0.001,
+                 limits: images.ImageLimits = images.ImageLimits()) -> None:
         super().__init__(index, channel, stamps_ns, positions)
         if kind not in ("color", "depth"):
             raise ValueError(kind)
         self.kind = kind
         self.depth_unit_m = depth_unit_m
+        self.limits = limits
         self._cache: OrderedDict[int, ColorImage | DepthImage] = OrderedDict()
         self._cache_size = cache_size
+        self._cache_bytes = 0
         self._lock = threading.Lock()
 
     def frame(self, i: int) -> ColorImage | DepthImage:
@@ -168,18 +176,24 @@ class ImageStream(MessageStream):
         if isinstance(frame, DepthImage) and not frame.depth_m.any():
             self.index.warn(f"depth frame {i} of {self.topic} has no valid depth (all zero or NaN)")
         with self._lock:
-            self._cache[i] = frame
-            if len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
+            if i not in self._cache:
+                self._cache[i] = frame
+                self._cache_bytes += _frame_bytes(frame)
+            while len(self._cache) > self._cache_size or (self._cache_bytes > FRAME_CACHE_BYTES and len(self._cache) > 1):
+                self._cache_bytes -= _frame_bytes(self._cache.popitem(last=False)[1])
         return frame
 
     def _decode(self, msg: Any, t_ns: int) -> ColorImage | DepthImage:
         compressed = self.type_name == messages.COMPRESSED_IMAGE
         if self.kind == "color":
-            rgb = images.decode_compressed_color(msg) if compressed else images.decode_color(msg)
+            rgb = (images.decode_compressed_color if compressed else images.decode_color)(msg, self.limits)
             return ColorImage(t_ns, rgb, msg.header.frame_id)
         decode = images.decode_compressed_depth if compressed else images.decode_depth
-        return DepthImage(t_ns, decode(msg, self.depth_unit_m), msg.header.frame_id)
+        return DepthImage(t_ns, decode(msg, self.depth_unit_m, self.limits), msg.header.frame_id)
+
+
+def _frame_bytes(frame: ColorImage | DepthImage) -> int:
+    return frame.rgb.nbytes if isinstance(frame, ColorImage) else frame.depth_m.nbytes
 
 
 @dataclass(frozen=True)
