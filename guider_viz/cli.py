@@ -43,7 +43,7 @@ def _format_info(rec: Recording) -> str:
     start = datetime.fromtimestamp(rec.start_ns / 1e9, tz=timezone.utc).isoformat(timespec="milliseconds")
     lines = [
         f"recording: {rec.path}",
-        f"  file:     {rec.mcap_path.name} ({rec.mcap_path.stat().st_size / 1e6:.1f} MB)",
+        f"  file:     {rec.mcap_path.name} ({rec.index.file_size / 1e6:.1f} MB)",
         f"  start:    {start}   duration: {rec.duration_s:.2f} s",
         "",
         f"  {'topic':<{width}} {'type':<{type_width}} {'count':>7} {'rate Hz':>8}  role",
@@ -73,7 +73,7 @@ def _format_info(rec: Recording) -> str:
 
 def cmd_info(args: argparse.Namespace) -> int:
     config = load_recording_config(args.config)
-    if not args.path.exists():
+    if not args.path.exists() and not is_recording(args.path):
         raise RecordingError(args.path, "no such file or folder")
     paths = [args.path] if is_recording(args.path) else find_recordings(args.path)
     if not paths:
@@ -102,7 +102,7 @@ def cmd_sample(args: argparse.Namespace) -> int:
 def _recording_paths(paths: list[Path]) -> list[Path]:
     out: list[Path] = []
     for path in paths:
-        if not path.exists():
+        if not path.exists() and not is_recording(path):  # a LeRobot episode names no file
             raise RecordingError(path, "no such file or folder")
         out.extend([path] if is_recording(path) else find_recordings(path))
     if not out:
@@ -160,7 +160,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from guider_viz.export.cli import export_recording
 
     path = args.path
-    if not path.exists():
+    if not path.exists() and not is_recording(path):
         raise RecordingError(path, "no such file or folder")
     if not is_recording(path):
         raise GuiderVizError(f"{path}: export takes one recording, not a folder of them")

@@ -44,7 +44,7 @@ def _expand(paths: Sequence[Path]) -> list[Path]:
     """Each path as a recording, or the recordings in it when it is a folder of them."""
     out = []
     for path in paths:
-        if not path.exists():
+        if not path.exists() and not is_recording(path):  # a LeRobot episode names no file
             raise RecordingError(path, "no such file or folder")
         found = [path] if is_recording(path) else find_recordings(path)
         if not found:

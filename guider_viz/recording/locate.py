@@ -1,8 +1,9 @@
 """Which file holds a recording, in which format, and where recordings are.
 
 A recording is a bare file (``.mcap``, ROS 1 ``.bag``, rosbag2 ``.db3``; the
-format is told by its first bytes, the name only words the error) or a
-rosbag2 folder (``metadata.yaml`` naming one ``.mcap`` or ``.db3`` file).
+format is told by its first bytes, the name only words the error), a
+rosbag2 folder (``metadata.yaml`` naming one ``.mcap`` or ``.db3`` file), or
+an episode ``DATASET/episode_NNNNNN`` of a LeRobot dataset (see :mod:`.lerobot`).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 from ruamel.yaml import YAML, YAMLError
 
 from guider_viz.errors import RecordingError
+from guider_viz.recording import lerobot
 from guider_viz.recording.mcap_index import MAGIC as MCAP_MAGIC
 from guider_viz.recording.mcap_index import McapIndex
 from guider_viz.recording.ros1_bag import MAGIC as BAG_MAGIC
@@ -28,6 +30,8 @@ _STORAGE_SUFFIX = {"mcap": ".mcap", "sqlite3": ".db3"}
 def resolve_source_path(path: str | Path) -> Path:
     """The data file behind a bare file or a rosbag2 folder; RecordingError explains what is wrong."""
     path = Path(path)
+    if lerobot.dataset_root(path) is not None:
+        return path  # an episode is its own source
     if not path.exists():
         raise RecordingError(path, "no such file or folder")
     if path.is_file():
@@ -60,6 +64,8 @@ def resolve_source_path(path: str | Path) -> Path:
 def open_source(path: str | Path) -> MessageSource:
     """The message source of a recording file, its format told by its first bytes."""
     path = Path(path)
+    if lerobot.dataset_root(path) is not None:
+        return lerobot.LeRobotEpisodeSource(path)
     try:
         with open(path, "rb") as f:
             head = f.read(len(SQLITE_MAGIC))
@@ -79,7 +85,8 @@ def open_source(path: str | Path) -> MessageSource:
 
 
 def find_recordings(folder: str | Path) -> list[Path]:
-    """Recordings under ``folder``: rosbag2 folders (with metadata.yaml) and bare .mcap/.bag/.db3 files, sorted."""
+    """Recordings under ``folder``: rosbag2 folders (with metadata.yaml), bare .mcap/.bag/.db3 files and the
+    episodes of LeRobot datasets, sorted."""
     found: list[Path] = []
     seen: set[str] = set()
     for root, dirs, files in os.walk(folder, followlinks=True):  # datasets are often symlinked in
@@ -92,11 +99,15 @@ def find_recordings(folder: str | Path) -> list[Path]:
             found.append(Path(root))
             dirs[:] = []
             continue
+        if lerobot.is_dataset(root):
+            found.extend(lerobot.find_episodes(root))
+            dirs[:] = []
+            continue
         found.extend(Path(root) / f for f in files if Path(f).suffix in SUFFIXES and (Path(root) / f).is_file())
     return sorted(found)
 
 
 def is_recording(path: str | Path) -> bool:
-    """True when ``path`` itself is one recording (a file, or a rosbag2 folder with metadata.yaml)."""
+    """True when ``path`` itself is one recording (a file, a rosbag2 folder with metadata.yaml, a LeRobot episode)."""
     path = Path(path)
-    return path.is_file() or (path / "metadata.yaml").exists()
+    return path.is_file() or (path / "metadata.yaml").exists() or lerobot.dataset_root(path) is not None

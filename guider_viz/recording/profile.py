@@ -64,8 +64,13 @@ REQUIRED_ROLES = {
 }
 _LAYOUT_HINTS = {
     "realsense": {"joint_states": "a RealSense SDK bag holds only the camera; the robot must be recorded too"},
+    "lerobot": {"depth": "a LeRobot dataset holds no depth, so perception (F_static) is unavailable; its episodes "
+                         "can still be viewed and labelled",
+                "camera_info": "a LeRobot dataset holds no camera calibration"},
 }
 _EE_WORDS = frozenset({"ee", "eef", "tcp", "effector"})
+#: Topics of a LeRobot episode (guider_viz.recording.lerobot.TOPIC_PREFIX).
+LEROBOT_PREFIX = "/lerobot/"
 
 
 @dataclass(frozen=True)
@@ -151,6 +156,9 @@ def _assign(role: str, topic_types: dict[str, str], config: RecordingConfig, lay
     if role in _RANKED_ROLES and fitting:
         best = next(ty for ty in ROLE_TYPES[role] if any(topic_types[t] == ty for t in fitting))
         fitting = [t for t in fitting if topic_types[t] == best]
+    if role == "color" and layout == "lerobot" and len(fitting) > 1:
+        wrist = [t for t in fitting if "wrist" in t.lower()]
+        fitting = wrist if len(wrist) == 1 else fitting
     if role == "depth" and len(fitting) > 1:
         aligned = [t for t in fitting if "aligned" in t]
         fitting = aligned if len(aligned) == 1 else fitting
@@ -181,6 +189,8 @@ def _notes(chosen: dict[str, str | None], topic_types: dict[str, str], layout: s
 def detect_profile(topic_types: dict[str, str], config: RecordingConfig) -> TopicProfile:
     """Assign roles to the topics of a recording (``topic -> full type name``)."""
     layout = "realsense" if realsense.is_realsense_layout(topic_types) else "ros"
+    if topic_types and all(t.startswith(LEROBOT_PREFIX) for t in topic_types):
+        layout = "lerobot"
     chosen: dict[str, str | None] = {}
     assignments = []
     for role in ALL_ROLES:

@@ -18,7 +18,7 @@ import numpy as np
 
 from guider_viz.config import RecordingConfig
 from guider_viz.errors import RecordingError
-from guider_viz.recording import messages
+from guider_viz.recording import lerobot, messages
 from guider_viz.recording.images import ImageLimits
 from guider_viz.recording.locate import find_recordings, is_recording, open_source, resolve_source_path
 from guider_viz.recording.profile import TopicProfile, detect_profile
@@ -78,7 +78,10 @@ resolve_mcap_path = resolve_source_path
 
 
 def content_fingerprint(path: Path) -> str:
-    """A hash of a file's size and its first and last MiB: stable when the file moves, cheap for 1 GB files."""
+    """A hash of a file's size and its first and last MiB: stable when the file moves, cheap for 1 GB files
+    (for a LeRobot episode, of the dataset's info and the episode's data)."""
+    if lerobot.dataset_root(path) is not None:
+        return lerobot.episode_fingerprint(path)
     size = path.stat().st_size
     digest = hashlib.sha256(str(size).encode())
     with open(path, "rb") as f:
