@@ -70,7 +70,8 @@ class GeometryConfig:
     plane_candidates: int = 5  # planes extracted one after another; the supports are chosen among them
     support_tilt_deg: float = 12.0  # posed camera: planes within this of horizontal (base z up) are supports
     support_min_area_m2: float = 0.05  # ... when their inlier patch covers this much (more than an object's top)
-    plane_min_share: float = 0.02  # a plane needs this share of the kept points to count at all
+    plane_min_share: float = 0.05  # the main support needs this share of the kept points
+    extra_support_min_share: float = 0.02  # posed camera: another support needs this share (and support_min_area_m2)
     support_relative_share: float = 0.3  # a plane nearer the camera than the dominant one, parallel to it and
     #                                      holding this share of its inliers is the support (a desk over a floor)
     parallel_tolerance_deg: float = 10.0  # "parallel" for the rule above
@@ -91,7 +92,8 @@ class GeometryConfig:
         _check(self.plane_distance_m > 0, "geometry.plane_distance_m must be > 0")
         _check(self.plane_iterations >= 1 and self.plane_sample_points >= 3, "geometry.plane_iterations must be >= 1 and plane_sample_points >= 3")
         _check(self.plane_candidates >= 1, "geometry.plane_candidates must be >= 1")
-        _check(0 < self.plane_min_share < 1, "geometry.plane_min_share must be in (0, 1)")
+        _check(0 < self.plane_min_share < 1 and 0 < self.extra_support_min_share < 1,
+               "geometry.plane_min_share and extra_support_min_share must be in (0, 1)")
         _check(0 < self.support_relative_share <= 1, "geometry.support_relative_share must be in (0, 1]")
         _check(0 <= self.parallel_tolerance_deg < 90, "geometry.parallel_tolerance_deg must be in [0, 90)")
         _check(self.support_margin_m >= 0, "geometry.support_margin_m must be >= 0")

@@ -122,7 +122,7 @@ def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float
     """Planes (normal, offset, inliers in the sample) found one after another, largest first."""
     planes: list[tuple[np.ndarray, float, int]] = []
     remaining = sample.astype(np.float64)
-    min_inliers = max(3, int(math.ceil(config.plane_min_share * len(sample))))
+    min_inliers = max(3, int(math.ceil(min(config.plane_min_share, config.extra_support_min_share) * len(sample))))
     for k in range(config.plane_candidates):
         if len(remaining) < min_inliers:
             break
@@ -205,9 +205,10 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
     if T_base_camera is not None:
         up = T_base_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])  # base z in the camera frame
         planes = [p for p in planes if float(p[0] @ up) >= config.support_tilt_cos]
-    if not planes:
+    big = [k for k, p in enumerate(planes) if p[2] >= config.plane_min_share * len(sample)]
+    if not big:
         return empty
-    main = _choose_support(planes, config)
+    main = big[_choose_support([planes[k] for k in big], config)]
     order = [main] + ([k for k in range(len(planes)) if k != main] if T_base_camera is not None else [])
     supports: list[tuple[SupportPlane, np.ndarray, np.ndarray]] = []  # plane, delta, over its footprint
     with np.errstate(invalid="ignore"):
