@@ -238,3 +238,25 @@ def test_aggregate_by_scenario_and_estimator():
     overall = groups[2]
     assert overall.tcp_ns.mean == pytest.approx(ns(3.0)) and overall.full_stability == 2 and overall.tcp_within == 3
     assert groups[3].tcp_within == 0
+
+
+def test_correct_at_fractions_reads_the_prediction_in_force():
+    from guider_viz.metrics import correct_at_fractions
+
+    times = np.array([0, 100, 600], dtype=np.int64)
+    correct = np.array([False, True, False])
+    # t_s = 0, t_g = 1000: 250 and 500 fall in the correct row [100, 600), 750 and 900 in the wrong one
+    assert correct_at_fractions(times, correct, 0, 1000) == (True, True, False, False)
+    assert correct_at_fractions(times + 300, correct, 0, 1000, (0.1, 0.5)) == (False, True)  # no prediction yet: wrong
+
+
+def test_target_log_probability_is_a_time_average_over_the_approach():
+    from guider_viz.metrics import target_log_probability
+
+    cands = [Candidate(k, CandidateKind.GRASP_REGION, obj, np.zeros((1, 1), bool), np.zeros((1, 3)), np.zeros(3),
+                       np.array([0, 0, -1.0]), 0.04, 1 / 3) for k, obj in enumerate((7, 7, 8))]
+    trace = BeliefTrace((0, 1, 2), np.array([0, 250], dtype=np.int64), np.array([[0.2, 0.2, 0.6], [0.4, 0.5, 0.1]]))
+    # object 7 has two grasp regions: 0.4 for the first quarter, 0.9 for the rest
+    expected = 0.25 * np.log(0.4) + 0.75 * np.log(0.9)
+    assert target_log_probability(trace, cands, 7, 0, 1000) == pytest.approx(expected)
+    assert target_log_probability(trace, cands, 8, 500, 1000) == pytest.approx(np.log(0.1))

@@ -47,7 +47,7 @@ SECTIONS = {"guider": "guider", "guider-uniform": "guider", "dragan": "dragan", 
 
 #: The free parameters of each estimator's published rule (and guider's filter), with the ranges searched.
 SPACES: dict[str, tuple[Parameter, ...]] = {
-    "guider": (Parameter("beta", 0.5, 40.0), Parameter("distance_offset_m", 0.003, 0.3),
+    "guider": (Parameter("beta", 0.5, 200.0), Parameter("distance_offset_m", 0.003, 0.3),
                Parameter("transition_rate_per_s", 0.001, 2.0), Parameter("max_evidence_per_m", 10.0, 2000.0),
                Parameter("motion.smoothing_s", 0.005, 0.5)),
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
@@ -106,14 +106,16 @@ class StepScores:
 
 
 def score_steps(steps: Sequence, estimator: str, base: IntentConfig, vectors: Sequence[dict[str, float]],
-                progress: Callable[[], None] | None = None) -> StepScores:
-    """Run ``estimator`` with every parameter vector over every step (labelled steps only: see ``LabelledStep.labelled``)."""
+                progress: Callable[[], None] | None = None, only: Sequence[int] | None = None) -> StepScores:
+    """Run ``estimator`` with every parameter vector (or the indices ``only``; the rest stay NaN) over every step
+    (labelled steps only: see ``LabelledStep.labelled``)."""
     from guider_viz.labelled_steps import run_estimator
 
     m, s = len(vectors), len(steps)
-    logp, tcp, stab = np.empty((m, s)), np.empty((m, s)), np.full((m, s), np.nan)
-    metrics: list[list[StepMetrics]] = []
-    for i, values in enumerate(vectors):
+    logp, tcp, stab = np.full((m, s), np.nan), np.full((m, s), np.nan), np.full((m, s), np.nan)
+    metrics: list[list[StepMetrics]] = [[] for _ in range(m)]
+    for i in (range(m) if only is None else only):
+        values = vectors[i]
         intent = with_parameters(base, estimator, values)
         row = []
         for j, step in enumerate(steps):
@@ -127,7 +129,7 @@ def score_steps(steps: Sequence, estimator: str, base: IntentConfig, vectors: Se
             tcp[i, j] = (mt.tcp_ns if mt.tcp_ns is not None else mt.human_time_ns) / 1e9
             if mt.stability is not None:
                 stab[i, j] = mt.stability
-        metrics.append(row)
+        metrics[i] = row
         if progress:
             progress()
     return StepScores(logp, tcp, stab, metrics)
@@ -187,21 +189,30 @@ class Calibration:
 
 def calibrate_estimator(steps: Sequence, groups: Sequence[str], estimator: str, base: IntentConfig, objective: str = "logprob",
                         min_stability: float = 0.9, count: int = 48, seed: int = 0,
-                        progress: Callable[[], None] | None = None) -> Calibration:
-    """Fit ``estimator`` on ``steps`` (all labelled); ``groups`` names each step's trial for leave-one-trial-out."""
+                        progress: Callable[[], None] | None = None, follow: Calibration | None = None) -> Calibration:
+    """Fit ``estimator`` on ``steps`` (all labelled); ``groups`` names each step's trial for leave-one-trial-out.
+
+    With ``follow`` (guider's calibration, for guider-uniform: one config section) the vectors, the
+    choice and every fold's choice are ``follow``'s; only the figures are this estimator's.
+    """
     if objective not in OBJECTIVES:
         raise ConfigError(f"unknown objective {objective!r}; valid: {', '.join(OBJECTIVES)}")
     if not steps:
         raise ConfigError("calibration needs labelled steps (a first grasp and a target)")
-    vectors = parameter_vectors(estimator, base, count, seed)
-    scores = score_steps(steps, estimator, base, vectors, progress)
+    vectors = follow.vectors if follow else parameter_vectors(estimator, base, count, seed)
     groups = np.asarray(groups)
-    chosen = int(np.argmax(objective_values(scores, np.arange(len(steps)), objective, min_stability)))
-    picks = np.full(len(steps), chosen)
-    for g in dict.fromkeys(groups.tolist()):
-        train = np.flatnonzero(groups != g)
-        if train.size:
-            picks[groups == g] = int(np.argmax(objective_values(scores, train, objective, min_stability)))
+    if follow:
+        used = sorted({follow.chosen, *follow.picks.tolist(), 0})
+        scores = score_steps(steps, estimator, base, vectors, progress, only=used)
+        chosen, picks = follow.chosen, follow.picks
+    else:
+        scores = score_steps(steps, estimator, base, vectors, progress)
+        chosen = int(np.argmax(objective_values(scores, np.arange(len(steps)), objective, min_stability)))
+        picks = np.full(len(steps), chosen)
+        for g in dict.fromkeys(groups.tolist()):
+            train = np.flatnonzero(groups != g)
+            if train.size:
+                picks[groups == g] = int(np.argmax(objective_values(scores, train, objective, min_stability)))
     return Calibration(
         estimator=estimator, objective=objective, vectors=vectors, scores=scores, chosen=chosen, picks=picks,
         default=figures(scores, np.zeros(len(steps), dtype=int)), train=figures(scores, np.full(len(steps), chosen)),

@@ -106,10 +106,11 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         print("guider-viz: warning: one trial only: the held-out figures equal the defaults", file=sys.stderr)
     calibrations = []
     for name in names:
+        follow = next((c for c in calibrations if c.estimator == "guider"), None) if name == "guider-uniform" else None
         count = args.samples if name in ("guider", "guider-uniform") else max(args.samples // 2, 8)
         with tqdm(total=count, desc=f"calibrating {name}", unit="vector") as bar:
             calibrations.append(calibrate_estimator(labelled, groups, name, base, args.objective, args.min_stability,
-                                                    count, args.seed, progress=bar.update))
+                                                    count, args.seed, progress=bar.update, follow=follow))
     note = f"{len(labelled)} labelled steps in {len(set(groups))} trials from {', '.join(map(str, args.paths))}"
     Path(args.out).write_text(toml_fragment(calibrations, note))
     print(f"objective {args.objective}; figures: mean log P(target) | mean TCP | mean stability ({note})")
