@@ -189,3 +189,20 @@ def test_a_column_of_the_wrong_type_is_left_out_with_a_warning(copy: Path) -> No
         assert rec.profile.topic("joint_states") is None
         assert any("observation.state is string, not a list of numbers" in w for w in rec.warnings)
         assert len(rec.color) == LENGTHS[0]  # the videos still load
+
+
+def test_episodes_are_evaluated_with_a_goal_file(dataset: Path, tmp_path: Path) -> None:
+    """Goal sets need no perception: candidates from the goal file, the TCP from the episode's joint states (FK)."""
+    goals = tmp_path / "goals.json"
+    goals.write_text('{"units": "m", "goals": [{"id": 1, "name": "cup", "position": [0.5, -0.1, 0.03]},'
+                     ' {"id": 2, "name": "box", "position": [0.5, 0.1, 0.03]}]}')
+    labels = tmp_path / "labels.json"
+    labels.write_text('{"trajectories": {"episode_000000": {"steps": [{"name": "reach", "start_s": 0.1, "grasp_s": 1.0,'
+                      ' "target": 1}]}}}')
+    out = tmp_path / "report"
+    assert main(["evaluate", str(dataset), "--goals", str(goals), "--labels", str(labels), "--estimator", "guider",
+                 "--out", str(out)]) == 0
+    rows = (out / "steps.csv").read_text().splitlines()[1:]
+    assert [r.split(",")[0] for r in rows] == ["episode_000000", "episode_000001"]
+    scored = rows[0].split(",")
+    assert scored[2] == "reach" and scored[-1] == "ok" and scored[9] == "0.900"  # human time t_g - t_s
