@@ -341,7 +341,7 @@ BAD_FILES = {
         {**VALID_RECORDING, "steps": [{"index": 0, "trigger": 5}]}]}), "unknown keys trigger"),
     "bad value after a good recording": (json.dumps({"format": "guider-viz-labels/1", "recordings": [
         VALID_RECORDING, {"fingerprint": FP, "path": "/p", "steps": [{"index": 0, "trigger_ns": -5}]}]}),
-        "step 0: trigger time"),
+        "step 1: trigger time"),
     "grasp before stored trigger": (json.dumps({"format": "guider-viz-labels/1", "recordings": [
         VALID_RECORDING, {"fingerprint": FP, "path": "/p", "steps": [{"index": 0, "first_grasp_ns": 50}]}]}),
         "before the trigger"),
@@ -547,7 +547,7 @@ def _write_forever(db: Path) -> None:
     k = 0
     while True:
         k += 1
-        store.set_target(FP, 0, [k, 0.0, 0.0], k, f"object {k}", "looper")
+        store.set_target(FP, 0, [k / 1e6, 0.0, 0.0], k, f"object {k}", "looper")  # inside the workspace
 
 
 def test_a_writer_killed_at_any_moment_leaves_labels_and_audit_consistent(store, db):
@@ -562,7 +562,7 @@ def test_a_writer_killed_at_any_moment_leaves_labels_and_audit_consistent(store,
     with LabelStore(db) as fresh:
         target = fresh.step(FP, 0).target
         last = [e for e in fresh.history(FP, 0) if e.field == "target"][-1]
-        assert last.new == target and target.candidate_id == int(target.point_base[0]) >= 49
+        assert last.new == target and target.candidate_id == round(target.point_base[0] * 1e6) >= 49
         assert len(fresh.history(FP, 0)) == 1 + target.candidate_id
     with sqlite3.connect(db) as raw:
         assert raw.execute("PRAGMA integrity_check").fetchone()[0] == "ok"

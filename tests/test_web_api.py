@@ -283,7 +283,7 @@ def test_malformed_labels_are_refused_and_change_nothing(client, method, case):
     url = labels_url(client)
     before = client.get(url).json()
     body = assert_error(getattr(client, method)(url, json=MALFORMED[case]), 422)
-    assert "invalid" in body["error"] or "ns" in body["error"] or "before" in body["error"]
+    assert any(word in body["error"] for word in ("invalid", "ns", "before", "outside the recording"))
     assert client.get(url).json() == before
 
 
@@ -296,14 +296,79 @@ def test_bodies_that_are_not_valid_json_labels_are_refused(client, raw, status):
     assert_error(response, status)
 
 
-def test_steps_out_of_range_are_404_and_one_past_the_last_adds_a_step(client):
+def test_steps_out_of_range_are_404_and_writing_one_past_the_last_never_adds_a_step(client):
     assert_error(client.get(labels_url(client, step=2)), 404, "does not exist")
-    assert_error(client.patch(labels_url(client, step=3), json={"name": "x"}), 404, "step 2 adds one")
+    for _ in range(3):  # repeated writes past the last step add nothing
+        assert_error(client.patch(labels_url(client, step=2), json={"name": "x"}), 404, "post to its steps adds one")
+        assert_error(client.put(labels_url(client, step=2), json={"name": "x"}), 404, "does not exist")
     assert_error(client.get(labels_url(client, step=-1)), 422)
     assert_error(client.get(labels_url(client, step=10**30)), 422)
-    added = client.put(labels_url(client, step=2), json={"name": "spoon"})
-    assert added.status_code == 200 and added.json()["missing"] == ["trigger", "first_grasp", "target"]
-    assert client.get(f"/api/recordings/{ids(client)[TEA]}").json()["step_count"] == 3
+    assert client.get(f"/api/recordings/{ids(client)[TEA]}").json()["step_count"] == 2
+
+
+def test_steps_are_added_by_time_and_deleted_through_the_api(client):
+    rid = ids(client)[TEA]
+    steps_url = f"/api/recordings/{rid}/steps"
+    added = client.post(steps_url, json={"trigger_ns": str(START + 60 * 10**9), "name": "spoon"})
+    assert added.status_code == 201, added.text
+    assert (added.json()["index"], added.json()["name"], added.json()["trigger_s"]) == (1, "spoon", 60.0)
+    detail = client.get(f"/api/recordings/{rid}").json()
+    assert detail["step_count"] == 3 and [s["labels"]["name"] for s in detail["steps"]] == [
+        "tea bag", "spoon", "water container"]
+    assert_error(client.post(steps_url, json={"trigger_ns": str(START + 30 * 10**9)}), 422,
+                 "step 2's trigger at 30.000 s is not after step 1's first grasp at 50.940 s")
+    assert_error(client.post(steps_url, json={"trigger_ns": str(START - 10**9)}), 422, "outside the recording")
+    assert client.delete(f"{steps_url}/1").json() == {"recording_id": rid, "index": 1, "step_count": 2}
+    assert [s["labels"]["name"] for s in client.get(f"/api/recordings/{rid}").json()["steps"]] == [
+        "tea bag", "water container"]
+    assert client.delete(f"{steps_url}/1").status_code == 200
+    assert client.get(f"/api/recordings/{rid}").json()["step_count"] == 1  # "2/3 forever" no more
+    assert_error(client.delete(f"{steps_url}/1"), 404, "does not exist")
+
+
+def test_labels_are_validated_in_the_store_with_times_in_seconds(client):
+    url = labels_url(client)
+    before = client.get(url).json()
+    assert_error(client.patch(url, json={"first_grasp_ns": str(START + 70 * 10**9)}), 422,
+                 "step 2's trigger at 68.260 s is not after step 1's first grasp at 70.000 s")
+    assert_error(client.patch(url, json={"target": {"point_base": [1000.0, 0.0, 0.0]}}), 422, "outside the workspace")
+    assert_error(client.patch(url, json={"trigger_ns": str(START + 55 * 10**9)}), 422,
+                 "first grasp at 50.940 s is before the trigger at 55.000 s")
+    assert client.get(url).json() == before  # nothing written, still the ground truth
+
+
+def test_eight_clients_putting_one_step_only_ever_leave_a_state_one_of_them_sent(client):
+    """PUT is one transaction: every read (and the final state) is one client's body, never a mix."""
+    url, rounds, writers = labels_url(client), 12, 8
+
+    def body(writer: int, k: int) -> dict:
+        n = writer * 100 + k
+        return {"name": f"client {n}", "trigger_ns": str(START + 10 * 10**9 + n), "first_grasp_ns": str(START + 40 * 10**9 + n),
+                "target": {"point_base": [0.5, 0.001 * n, 0.02], "candidate_id": n, "object_name": f"object {n}"}}
+
+    sent = {json.dumps(body(w, k), sort_keys=True) for w in range(writers) for k in range(rounds)}
+    reads: list[dict] = []
+    failures: list[str] = []
+    barrier = threading.Barrier(writers)
+
+    def put(writer: int) -> None:
+        barrier.wait()
+        for k in range(rounds):
+            response = client.put(url, json=body(writer, k))
+            if response.status_code != 200:
+                failures.append(response.text)
+            reads.append(client.get(url).json())
+
+    threads = [threading.Thread(target=put, args=(w,)) for w in range(writers)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert failures == []
+    fields = ("name", "trigger_ns", "first_grasp_ns", "target")
+    states = [json.dumps({f: r[f] for f in fields}, sort_keys=True) for r in reads + [client.get(url).json()]]
+    torn = [s for s in states if s not in sent]
+    assert len(reads) == writers * rounds and not torn, f"{len(torn)} reads mix two clients' bodies: {torn[:1]}"
 
 
 def test_a_recording_without_ground_truth_is_labelled_from_scratch(client):
@@ -311,7 +376,8 @@ def test_a_recording_without_ground_truth_is_labelled_from_scratch(client):
     assert client.get(url).json()["source"] == "none"
     got = client.patch(url, json={"first_grasp_ns": "1700000000700000000"}).json()
     assert got["source"] == "store" and got["first_grasp_s"] == pytest.approx(0.7)
-    assert got["missing"] == ["name", "trigger", "target"]
+    assert got["missing"] == ["name", "target"]  # the first edit stored the trigger press as the step's trigger
+    assert got["trigger_s"] == pytest.approx(0.3)
 
 
 def test_a_label_written_through_the_api_and_one_through_another_store_are_both_kept(client, db):
@@ -624,13 +690,14 @@ def test_every_api_route_is_documented_with_models(client):
     schema = client.get("/api/openapi.json").json()
     operations = {(m.upper(), p) for p, ops in schema["paths"].items() for m in ops}
     routes = {(m, r.path) for r in api.router.routes for m in r.methods}
-    assert routes == operations and len(operations) == 13
+    assert routes == operations and len(operations) == 15
     for path, ops in schema["paths"].items():
         for method, op in ops.items():
             assert op["responses"]["422"]["content"]["application/json"]["schema"]["$ref"].endswith("/ErrorOut")
             ok = next(r for code, r in op["responses"].items() if code.startswith("2"))
             assert ok.get("content"), (method, path)
-    assert set(schema["components"]["schemas"]) >= {"LabelsIn", "LabelsOut", "RecordingDetail", "JobOut", "ErrorOut"}
+    assert set(schema["components"]["schemas"]) >= {"LabelsIn", "LabelsOut", "StepIn", "StepDeletedOut", "RecordingDetail",
+                                                     "JobOut", "ErrorOut"}
 
 
 def test_serve_starts_the_dashboard_and_the_web_app_and_prints_both_addresses(folder, db, monkeypatch, capsys):

@@ -29,7 +29,8 @@ from __future__ import annotations
 import json
 import os
 import threading
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -178,6 +179,24 @@ def ground_truth_labels(recording_path: str | Path, truth: GroundTruth) -> Recor
                                 Target(target.grasp_point_base, None, step.target_name)))
     fingerprint = content_fingerprint(resolve_mcap_path(recording_path))
     return RecordingLabels(fingerprint, os.path.abspath(recording_path), truth.scenario, str(truth.trial), tuple(steps))
+
+
+def shown_steps(fingerprint: str, path: str | Path, start_ns: int, end_ns: int, labels: RecordingLabels | None,
+                pressed: Sequence[int]) -> RecordingLabels:
+    """A recording's steps as shown before anyone edits them, for :meth:`LabelStore.adopt`.
+
+    ``labels`` are the ones shown (the store's, else the ground truth's); as many steps as they or the trigger
+    presses ``pressed`` reach, a step without a labelled trigger taking its press's time.
+    """
+    by_index = {s.index: s for s in labels.steps} if labels else {}
+    steps = []
+    for i in range(max(len(pressed), max(by_index, default=-1) + 1)):
+        step = by_index.get(i) or StepLabels(i)
+        if step.trigger_ns is None and i < len(pressed):
+            step = replace(step, trigger_ns=int(pressed[i]))
+        steps.append(step)
+    return RecordingLabels(fingerprint, os.path.abspath(path), labels.scenario if labels else None,
+                           labels.trial if labels else None, tuple(steps), int(start_ns), int(end_ns))
 
 
 def import_ground_truth(store: LabelStore, recording_path: str | Path, truth: GroundTruth,

@@ -4,7 +4,14 @@ Labels belong to a recording's content fingerprint (so a moved file keeps
 them) and to its steps: the trigger time t0, the first grasp attempt t_g
 (integer nanoseconds on the recording's clock), the true target (a point in
 the robot base frame, the perception candidate it was picked on and an object
-name) and the step's name. The file is in WAL mode and every change is one
+name) and the step's name. A recording also keeps its span (first and last
+instant) and, once its whole list of steps is stored (after the first edit in
+the dashboard or the web app, see :meth:`LabelStore.adopt`), its step count.
+Every write is validated here, so each entry point gives the same errors:
+times inside the recording, a step's first grasp not before its trigger, steps
+in time order without overlapping, targets inside the workspace. Messages give
+times in seconds since the recording's start and name steps by number from 1
+(the step of index 0 is "step 1"). The file is in WAL mode and every change is one
 ``BEGIN IMMEDIATE`` transaction, so the dashboard, the web app and the CLI can
 write at the same time from several threads and processes, and a crash never
 leaves half a change behind. Every changed field gets an audit row (who, when,
@@ -35,6 +42,10 @@ _ATTRIBUTES = {"name": "name", "trigger": "trigger_ns", "first_grasp": "first_gr
 #: Fields of a recording itself (audit rows with no step).
 RECORDING_FIELDS = ("path", "scenario", "trial")
 _STEP = "step"  # audit field of a step's existence: true when created, null when removed
+_STEP_COUNT = "step_count"  # audit field of a recording's number of steps: a step added or deleted (undo stops there)
+#: Targets farther than this from the robot base's origin are refused: the arms reach about 1 m, so a point
+#: beyond is a mistake (millimetres for metres, a typo), not a target.
+WORKSPACE_RADIUS_M = 5.0
 
 # _MIGRATIONS[v] brings a database from schema version v to v + 1; version 2 is one more tuple.
 _MIGRATIONS: tuple[tuple[str, ...], ...] = (
@@ -87,6 +98,13 @@ _MIGRATIONS: tuple[tuple[str, ...], ...] = (
             FROM audit a JOIN changes c ON c.id = a.change_id""",
         "PRAGMA user_version = 1",
     ),
+    (
+        "ALTER TABLE recordings ADD COLUMN start_ns INTEGER CHECK (start_ns IS NULL OR typeof(start_ns) = 'integer')",
+        "ALTER TABLE recordings ADD COLUMN end_ns INTEGER CHECK (end_ns IS NULL OR typeof(end_ns) = 'integer')",
+        "ALTER TABLE recordings ADD COLUMN step_count INTEGER"
+        " CHECK (step_count IS NULL OR (typeof(step_count) = 'integer' AND step_count >= 0))",
+        "PRAGMA user_version = 2",
+    ),
 )
 SCHEMA_VERSION = len(_MIGRATIONS)
 
@@ -118,13 +136,21 @@ class StepLabels:
 
 @dataclass(frozen=True)
 class RecordingLabels:
-    """A recording (by content fingerprint, with the last path seen, scenario and trial) and its steps."""
+    """A recording (by content fingerprint, with the last path seen, scenario and trial) and its steps.
+
+    ``start_ns``/``end_ns`` are the recording's span (None: unknown, times are then not checked against it);
+    ``step_count`` is None while the steps follow the recording's trigger presses, and the number of steps once
+    the store holds the full list (then steps are only added and deleted explicitly).
+    """
 
     fingerprint: str
     path: str
     scenario: str | None = None
     trial: str | None = None
     steps: tuple[StepLabels, ...] = ()
+    start_ns: int | None = None
+    end_ns: int | None = None
+    step_count: int | None = None
 
 
 @dataclass(frozen=True)
@@ -175,6 +201,19 @@ def _time(what: str, value: object) -> int:
     return int(value)
 
 
+def step_name(index: int) -> str:
+    """How people are told which step: by number, from 1."""
+    return f"step {index + 1}"
+
+
+def _at(t_ns: int, start_ns: int | None) -> str:
+    """An instant for a message: seconds since the recording's start (ns on its clock when the start is unknown)."""
+    if start_ns is None:
+        return f"{t_ns} ns"
+    offset = t_ns - start_ns
+    return f"{offset / 1e9:.3f} s" if offset % 1_000_000 == 0 else f"{offset / 1e9:.9f} s"  # to the ns when it matters
+
+
 def _target(point_base: object, candidate_id: object, object_name: object) -> Target:
     try:
         coords = tuple(point_base)  # type: ignore[call-overload]
@@ -182,6 +221,9 @@ def _target(point_base: object, candidate_id: object, object_name: object) -> Ta
         coords = ()
     if len(coords) != 3 or not all(isinstance(c, Real) and not isinstance(c, bool) and math.isfinite(c) for c in coords):
         raise LabelError(f"target point must be 3 finite numbers (x, y, z in the base frame), got {point_base!r}")
+    if math.dist(coords, (0.0, 0.0, 0.0)) > WORKSPACE_RADIUS_M:
+        raise LabelError(f"target point {[round(float(c), 3) for c in coords]} m is outside the workspace "
+                         f"(more than {WORKSPACE_RADIUS_M} m from the robot base)")
     if candidate_id is not None and (not isinstance(candidate_id, Integral) or isinstance(candidate_id, bool)):
         raise LabelError(f"target candidate id must be an integer or None, got {candidate_id!r}")
     return Target(
@@ -191,7 +233,7 @@ def _target(point_base: object, candidate_id: object, object_name: object) -> Ta
     )
 
 
-def _checked_step(step: StepLabels) -> StepLabels:
+def _checked_step(step: StepLabels, start_ns: int | None = None) -> StepLabels:
     checked = StepLabels(
         _index(step.index),
         _optional_text("step name", step.name),
@@ -200,8 +242,39 @@ def _checked_step(step: StepLabels) -> StepLabels:
         None if step.target is None else _target(step.target.point_base, step.target.candidate_id, step.target.object_name),
     )
     if checked.trigger_ns is not None and checked.first_grasp_ns is not None and checked.first_grasp_ns < checked.trigger_ns:
-        raise LabelError(f"first grasp at {checked.first_grasp_ns} ns is before the trigger at {checked.trigger_ns} ns")
+        raise LabelError(f"first grasp at {_at(checked.first_grasp_ns, start_ns)} is before the trigger at "
+                         f"{_at(checked.trigger_ns, start_ns)}")
     return checked
+
+
+def _times(step: StepLabels) -> list[tuple[int, str]]:
+    return [(t, what) for t, what in ((step.trigger_ns, "trigger"), (step.first_grasp_ns, "first grasp")) if t is not None]
+
+
+def _check_placed(step: StepLabels, others: Iterable[StepLabels], start_ns: int | None, end_ns: int | None) -> None:
+    """``step`` inside the recording's span and in time order with the ``others`` (no overlap); LabelError if not.
+
+    Only for a recording whose span the store knows (every entry point that opens the recording registers it);
+    labels imported for a recording never opened are checked field by field only.
+    """
+    if start_ns is None or end_ns is None:
+        return
+    name = step_name(step.index)
+    for t, what in _times(step):
+        if not start_ns <= t <= end_ns:
+            raise LabelError(f"{name}: {what} at {_at(t, start_ns)} is outside the recording "
+                             f"(0 to {_at(end_ns, start_ns)})")
+    for other in others:
+        if other.index == step.index:
+            continue
+        earlier, later = (other, step) if other.index < step.index else (step, other)
+        for t_a, what_a in _times(earlier):
+            for t_b, what_b in _times(later):
+                if t_a >= t_b:
+                    raise LabelError(
+                        f"{step_name(later.index)}'s {what_b} at {_at(t_b, start_ns)} is not after "
+                        f"{step_name(earlier.index)}'s {what_a} at {_at(t_a, start_ns)} "
+                        "(steps are in time order and do not overlap)")
 
 
 def _checked_recording(rec: RecordingLabels) -> RecordingLabels:
@@ -210,16 +283,34 @@ def _checked_recording(rec: RecordingLabels) -> RecordingLabels:
         steps = []
         for step in rec.steps:
             try:
-                steps.append(_checked_step(step))
+                steps.append(_checked_step(step, rec.start_ns))
             except LabelError as exc:
-                raise LabelError(f"step {step.index!r}: {exc}") from None
+                raise LabelError(f"{_step_label(step.index)}: {exc}") from None
         indexes = [s.index for s in steps]
         if len(set(indexes)) != len(indexes):
             raise LabelError(f"step indexes repeat: {sorted(indexes)}")
+        if (rec.start_ns is None) != (rec.end_ns is None) or (
+                rec.start_ns is not None and _time("recording start", rec.start_ns) > _time("recording end", rec.end_ns)):
+            raise LabelError(f"span {rec.start_ns!r} to {rec.end_ns!r} is not a recording's start and end")
         return RecordingLabels(fingerprint, _text("recording path", rec.path), _optional_text("scenario", rec.scenario),
-                               _optional_text("trial", rec.trial), tuple(steps))
+                               _optional_text("trial", rec.trial), tuple(steps), rec.start_ns, rec.end_ns)
     except LabelError as exc:
         raise LabelError(f"recording {fingerprint}: {exc}") from None
+
+
+def _checked_shown(labels: RecordingLabels | None) -> RecordingLabels | None:
+    """Steps to adopt (see :meth:`LabelStore.adopt`), validated."""
+    if labels is None:
+        return None
+    rec = _checked_recording(labels)
+    if [s.index for s in rec.steps] != list(range(len(rec.steps))):
+        raise LabelError(f"recording {rec.fingerprint}: steps to adopt must be numbered from 0 without gaps")
+    return rec
+
+
+def _step_label(index: object) -> str:
+    valid = isinstance(index, Integral) and not isinstance(index, bool) and index >= 0
+    return step_name(int(index)) if valid else f"step index {index!r}"
 
 
 # -- values in the audit trail -------------------------------------------------------------------------------------
@@ -405,9 +496,14 @@ class LabelStore:
 
     def _get_recording(self, conn: sqlite3.Connection, fingerprint: str) -> RecordingLabels | None:
         row = conn.execute(
-            "SELECT fingerprint, path, scenario, trial FROM recordings WHERE fingerprint = ?", (fingerprint,)
+            "SELECT fingerprint, path, scenario, trial, start_ns, end_ns, step_count FROM recordings WHERE fingerprint = ?",
+            (fingerprint,),
         ).fetchone()
-        return None if row is None else RecordingLabels(*row, steps=tuple(self._get_steps(conn, fingerprint)))
+        if row is None:
+            return None
+        fp, path, scenario, trial, start_ns, end_ns, step_count = row
+        return RecordingLabels(fp, path, scenario, trial, tuple(self._get_steps(conn, fingerprint)), start_ns, end_ns,
+                               step_count)
 
     def recording(self, fingerprint: str) -> RecordingLabels | None:
         """A recording with all its steps, or None when the store does not know it."""
@@ -473,8 +569,8 @@ class LabelStore:
     # -- writing -----------------------------------------------------------------------------------------------
 
     def _put_recording(self, change: _Change, fingerprint: str, path: str | None, scenario: str | None,
-                       trial: str | None) -> None:
-        """Create a recording or update the fields given (None leaves a field as it is)."""
+                       trial: str | None, start_ns: int | None = None, end_ns: int | None = None) -> None:
+        """Create a recording or update the fields given (None leaves a field as it is); the span is not audited."""
         row = change.conn.execute(
             "SELECT path, scenario, trial FROM recordings WHERE fingerprint = ?", (fingerprint,)
         ).fetchone()
@@ -498,6 +594,9 @@ class LabelStore:
         for f in RECORDING_FIELDS:
             if merged[f] != old[f]:
                 change.audit(fingerprint, None, f, old[f], merged[f])
+        if start_ns is not None and end_ns is not None:
+            change.conn.execute("UPDATE recordings SET start_ns = ?, end_ns = ? WHERE fingerprint = ?",
+                                (start_ns, end_ns, fingerprint))
 
     def _put_step(self, change: _Change, fingerprint: str, index: int, values: Mapping[str, Any],
                   undoes: Mapping[str, int] | None = None) -> StepLabels | None:
@@ -510,11 +609,17 @@ class LabelStore:
         undoes = undoes or {}
         conn = change.conn
         old = self._get_step(conn, fingerprint, index)
+        recording = conn.execute("SELECT start_ns, end_ns, step_count FROM recordings WHERE fingerprint = ?",
+                                 (fingerprint,)).fetchone()
+        start_ns, end_ns, step_count = recording if recording is not None else (None, None, None)
         if old is None:
             if all(v is None for v in values.values()):
                 return None
-            if conn.execute("SELECT 1 FROM recordings WHERE fingerprint = ?", (fingerprint,)).fetchone() is None:
+            if recording is None:
                 raise LabelError(f"unknown recording {fingerprint}: register it with upsert_recording first")
+            if step_count is not None and index >= step_count:
+                raise LabelError(f"{step_name(index)} does not exist (the recording has {step_count} steps; "
+                                 "add a step at a trigger time to make one)")
             conn.execute("INSERT INTO steps (fingerprint, step_index) VALUES (?, ?)", (fingerprint, index))
             change.audit(fingerprint, index, _STEP, None, True, undoes.get(_STEP))
             old = StepLabels(index)
@@ -522,7 +627,9 @@ class LabelStore:
         if remove:
             new = StepLabels(index)
         else:
-            new = _checked_step(replace(old, **{_ATTRIBUTES[f]: v for f, v in values.items() if f != _STEP}))
+            new = _checked_step(replace(old, **{_ATTRIBUTES[f]: v for f, v in values.items() if f != _STEP}), start_ns)
+            if _times(new) != _times(old):
+                _check_placed(new, self._get_steps(conn, fingerprint), start_ns, end_ns)
         if new != old:
             conn.execute(
                 "UPDATE steps SET name = ?, trigger_ns = ?, first_grasp_ns = ?, target_x = ?, target_y = ?,"
@@ -549,16 +656,102 @@ class LabelStore:
         return cast(StepLabels, self._set(fingerprint, index, values, actor))
 
     def upsert_recording(self, fingerprint: str, path: str | Path, scenario: str | None = None,
-                         trial: str | None = None, *, actor: str = "api") -> bool:
-        """Register a recording or update its last path seen (and scenario, trial when given); True if anything changed."""
+                         trial: str | None = None, *, actor: str = "api", start_ns: int | None = None,
+                         end_ns: int | None = None) -> bool:
+        """Register a recording or update its last path seen (and scenario, trial, span when given).
+
+        Returns True if a label field changed (the span is a fact of the file, not a label: it is not audited).
+        """
         fingerprint, actor = _text("fingerprint", fingerprint), _text("actor", actor)
         if not isinstance(path, (str, Path)) or not str(path):
             raise LabelError(f"recording path must be a path, got {path!r}")
         path = os.path.abspath(path)
         scenario, trial = _optional_text("scenario", scenario), _optional_text("trial", trial)
+        span = _checked_recording(RecordingLabels(fingerprint, path, start_ns=start_ns, end_ns=end_ns))
         with self._transaction(actor) as change:
-            self._put_recording(change, fingerprint, path, scenario, trial)
+            self._put_recording(change, fingerprint, path, scenario, trial, span.start_ns, span.end_ns)
             return change.rows > 0
+
+    def adopt(self, labels: RecordingLabels, actor: str) -> bool:
+        """Store ``labels`` as the recording's full list of steps, unless the store holds its steps already.
+
+        Before the first edit of a recording whose steps are shown from elsewhere (its ground truth, its trigger
+        presses; see :func:`guider_viz.annotations.io.shown_steps`) they are adopted, so editing one label never
+        hides the others: pass them as ``shown`` to the write (one transaction, nothing stored if the write is
+        refused) or call this. The steps must be numbered 0 to n-1; the recording's step count becomes n.
+        True when it adopted, False when the store had the steps already (the span is stored either way).
+        """
+        with self._transaction(_text("actor", actor)) as change:
+            return self._adopt(change.conn, _checked_shown(labels), actor)
+
+    def _adopt(self, conn: sqlite3.Connection, rec: RecordingLabels | None, actor: str) -> bool:
+        """:meth:`adopt` inside a transaction, as a change of its own (undo of a later change stops there)."""
+        if rec is None:
+            return False
+        change = _Change(conn, actor)
+        stored = self._get_recording(conn, rec.fingerprint)
+        new = stored is None
+        self._put_recording(change, rec.fingerprint, rec.path if new else None, rec.scenario if new else None,
+                            rec.trial if new else None, rec.start_ns, rec.end_ns)
+        if stored is not None and (stored.steps or stored.step_count is not None):
+            return False
+        for s in rec.steps:
+            values = {f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS if getattr(s, _ATTRIBUTES[f]) is not None}
+            self._put_step(change, rec.fingerprint, s.index, {_STEP: True, **values})
+        self._set_step_count(change, rec.fingerprint, None, len(rec.steps))
+        return True
+
+    @staticmethod
+    def _set_step_count(change: _Change, fingerprint: str, old: int | None, new: int) -> None:
+        change.conn.execute("UPDATE recordings SET step_count = ? WHERE fingerprint = ?", (new, fingerprint))
+        change.audit(fingerprint, None, _STEP_COUNT, old, new)
+
+    @staticmethod
+    def _count(change: _Change, fingerprint: str) -> tuple[int | None, int]:
+        """The recording's stored step count (None: it follows the trigger presses) and the count to go on from."""
+        row = change.conn.execute("SELECT step_count FROM recordings WHERE fingerprint = ?", (fingerprint,)).fetchone()
+        if row is None:
+            raise LabelError(f"unknown recording {fingerprint}: register it with upsert_recording first")
+        if row[0] is not None:
+            return row[0], row[0]
+        (top,) = change.conn.execute("SELECT COALESCE(MAX(step_index), -1) FROM steps WHERE fingerprint = ?",
+                                     (fingerprint,)).fetchone()
+        return None, top + 1
+
+    @staticmethod
+    def _renumber(change: _Change, fingerprint: str, first: int, delta: int) -> None:
+        """Move steps ``first``.. (and their audit rows, so a step keeps its history) by ``delta`` (+1 or -1)."""
+        order = "DESC" if delta > 0 else "ASC"  # one row at a time, so no two steps ever share an index
+        indexes = [r[0] for r in change.conn.execute(
+            f"SELECT step_index FROM steps WHERE fingerprint = ? AND step_index >= ? ORDER BY step_index {order}",
+            (fingerprint, first))]
+        for i in indexes:
+            change.conn.execute("UPDATE steps SET step_index = ? WHERE fingerprint = ? AND step_index = ?",
+                                (i + delta, fingerprint, i))
+        change.conn.execute("UPDATE audit SET step_index = step_index + ? WHERE fingerprint = ? AND step_index >= ?",
+                            (delta, fingerprint, first))
+
+    def insert_step(self, fingerprint: str, trigger_ns: int, actor: str, name: str | None = None, *,
+                    shown: RecordingLabels | None = None, shown_by: str | None = None) -> StepLabels:
+        """Add a step with its trigger at ``trigger_ns``, numbered by time among the others (later ones move up).
+
+        LabelError when the time is outside the recording or inside another step (between its trigger and its
+        first grasp). ``shown``: steps to adopt first (as in :meth:`set_step`). Returns the new step. Undo does not
+        go back across an added or deleted step.
+        """
+        fingerprint, actor = _text("fingerprint", fingerprint), _text("actor", actor)
+        trigger_ns = _time("trigger time", trigger_ns)
+        name = _optional_text("step name", name)
+        shown = _checked_shown(shown)
+        with self._transaction(actor) as change:
+            self._adopt(change.conn, shown, shown_by or actor)
+            stored, count = self._count(change, fingerprint)
+            steps = self._get_steps(change.conn, fingerprint)
+            index = max((s.index + 1 for s in steps if any(t < trigger_ns for t, _ in _times(s))), default=0)
+            self._renumber(change, fingerprint, index, +1)
+            self._set_step_count(change, fingerprint, stored, count + 1)
+            values = {_STEP: True, "trigger": trigger_ns, **({"name": name} if name else {})}
+            return cast(StepLabels, self._put_step(change, fingerprint, index, values))
 
     def add_step(self, fingerprint: str, index: int, actor: str, name: str | None = None) -> StepLabels:
         """Make sure a step exists (optionally naming it) and return it."""
@@ -567,14 +760,53 @@ class LabelStore:
             values["name"] = _text("step name", name)
         return self._label(fingerprint, index, values, actor)
 
-    def remove_step(self, fingerprint: str, index: int, actor: str) -> bool:
-        """Remove a step and its labels (audited, so undo brings them back); False when there was none."""
+    def remove_step(self, fingerprint: str, index: int, actor: str, *, shown: RecordingLabels | None = None, shown_by: str | None = None) -> bool:
+        """Delete a step and its labels; False when there was none.
+
+        Once the store holds the recording's list of steps (its step count is set; ``shown`` adopts it first,
+        as in :meth:`set_step`), the later steps move down one number and the count drops (audited; undo does not
+        go back across it). Before that, only this step's labels go (audited, so undo brings them back).
+        """
         fingerprint, index, actor = _text("fingerprint", fingerprint), _index(index), _text("actor", actor)
+        shown = _checked_shown(shown)
         with self._transaction(actor) as change:
-            if self._get_step(change.conn, fingerprint, index) is None:
+            self._adopt(change.conn, shown, shown_by or actor)
+            stored, _ = self._count(change, fingerprint)
+            if stored is not None and index >= stored:
                 return False
-            self._put_step(change, fingerprint, index, {_STEP: None})
+            had_row = self._get_step(change.conn, fingerprint, index) is not None
+            if had_row:
+                self._put_step(change, fingerprint, index, {_STEP: None})
+            if stored is None:
+                return had_row
+            self._renumber(change, fingerprint, index + 1, -1)
+            self._set_step_count(change, fingerprint, stored, stored - 1)
             return True
+
+    def set_step(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str, *,
+                 replace_all: bool = False, shown: RecordingLabels | None = None, shown_by: str | None = None) -> StepLabels:
+        """Set fields of :data:`FIELDS` of one existing step in one transaction (None clears a field).
+
+        ``replace_all``: fields not in ``values`` are cleared (a PUT). The step must exist (or lie within the
+        recording's step count); a step is never added here. ``shown``: steps to adopt first (see :meth:`adopt`),
+        audited under ``shown_by`` (default: ``actor``).
+        Returns the step as it is now.
+        """
+        fingerprint, index, actor = _text("fingerprint", fingerprint), _index(index), _text("actor", actor)
+        unknown = sorted(set(values) - set(FIELDS))
+        if unknown:
+            raise LabelError(f"unknown label fields {', '.join(unknown)} (known: {', '.join(FIELDS)})")
+        values = {f: values.get(f) for f in FIELDS} if replace_all else dict(values)
+        if values.get("target") is not None:
+            t = values["target"]
+            values["target"] = _target(t.point_base, t.candidate_id, t.object_name)
+        shown = _checked_shown(shown)
+        with self._transaction(actor) as change:
+            self._adopt(change.conn, shown, shown_by or actor)
+            stored, count = self._count(change, fingerprint)
+            if self._get_step(change.conn, fingerprint, index) is None and (stored is None or index >= stored):
+                raise LabelError(f"{step_name(index)} does not exist (the recording has {count} steps stored)")
+            return cast(StepLabels, self._put_step(change, fingerprint, index, {_STEP: True, **values}))
 
     def set_step_name(self, fingerprint: str, index: int, name: str, actor: str) -> StepLabels:
         """Name a step (e.g. "tea bag"); returns the step."""
@@ -610,10 +842,14 @@ class LabelStore:
         actor = _optional_text("actor", actor)
         with self._transaction(actor) as change:
             conn = change.conn
+            (boundary,) = conn.execute(  # the latest step added or deleted: undo stops there
+                "SELECT COALESCE(MAX(change_id), 0) FROM audit WHERE fingerprint = ? AND step_index IS NULL AND field = ?",
+                (fingerprint, _STEP_COUNT),
+            ).fetchone()
             (change_id,) = conn.execute(
                 "SELECT MAX(a.change_id) FROM audit a WHERE a.fingerprint = ? AND a.step_index = ? AND a.undoes IS NULL"
-                " AND NOT EXISTS (SELECT 1 FROM audit u WHERE u.undoes = a.id)",
-                (fingerprint, index),
+                " AND a.change_id > ? AND NOT EXISTS (SELECT 1 FROM audit u WHERE u.undoes = a.id)",
+                (fingerprint, index, boundary),
             ).fetchone()
             if change_id is None:
                 return False
@@ -646,11 +882,11 @@ class LabelStore:
                     "SELECT 1 FROM recordings WHERE fingerprint = ?", (rec.fingerprint,)
                 ).fetchone() is not None
                 path = rec.path if update_paths or not known else None
-                self._put_recording(change, rec.fingerprint, path, rec.scenario, rec.trial)
+                self._put_recording(change, rec.fingerprint, path, rec.scenario, rec.trial, rec.start_ns, rec.end_ns)
                 for s in rec.steps:
                     values = {f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS if getattr(s, _ATTRIBUTES[f]) is not None}
                     try:
                         self._put_step(change, rec.fingerprint, s.index, {_STEP: True, **values})
                     except LabelError as exc:
-                        raise LabelError(f"recording {rec.fingerprint}: step {s.index}: {exc}") from None
+                        raise LabelError(f"recording {rec.fingerprint}: {step_name(s.index)}: {exc}") from None
             return change.rows

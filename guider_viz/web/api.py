@@ -4,8 +4,16 @@ Recordings are named by opaque ids (from ``GET /api/recordings``), never by
 paths. Instants are integer nanoseconds on the recording's clock sent as
 decimal strings (``"trigger_ns": "1772445610800000000"``), because they exceed
 2**53; responses add them as seconds since the recording's start
-(``trigger_s``). ``PUT .../labels`` replaces a step's labels, ``PATCH`` changes
-the fields sent (null clears one); the step one past the last adds a step.
+(``trigger_s``). Steps are named by index from 0 in paths and bodies; pages,
+the dashboard, the CLI and error messages number them for people from 1
+(index 0 is "step 1"). ``PUT .../labels`` replaces a step's labels, ``PATCH``
+changes the fields sent (null clears one), each in one transaction; writing a
+step that does not exist is 404 (never adds one). ``POST .../steps`` adds a
+step at a trigger time (numbered by time; later steps move up), ``DELETE
+.../steps/{index}`` deletes one (later steps move down). The label store
+validates every write (422 with the reason, times in seconds since the
+recording's start): times inside the recording, steps in time order without
+overlap, targets inside the workspace.
 ``POST /api/evaluations`` starts an evaluation and returns its id; poll
 ``GET /api/evaluations/{id}`` for progress, then download
 ``GET /api/reports/{id}/{csv|json|md|tex|html}``. Errors are
@@ -36,6 +44,8 @@ from guider_viz.web.models import (
     RecordingDetail,
     RecordingSummary,
     ReportFormat,
+    StepDeletedOut,
+    StepIn,
     ThumbnailEvent,
 )
 from guider_viz.web.views import detail_of, job_out, labels_out, summary_of
@@ -147,6 +157,24 @@ def put_labels(request: Request, body: LabelsIn, rid: str = RecordingIdPath, ind
               summary="Change some of a step's labels (null clears a field)")
 def patch_labels(request: Request, body: LabelsIn, rid: str = RecordingIdPath, index: int = StepPath):
     return _write(request, rid, index, _step_values(body, body.model_fields_set))
+
+
+@router.post("/recordings/{rid}/steps", response_model=LabelsOut, status_code=201, responses=_errors(404, 409),
+             summary="Add a step at a trigger time (numbered by time among the others)")
+def add_step(request: Request, body: StepIn, rid: str = RecordingIdPath):
+    web = _web(request)
+    entry = web.catalog.get(rid)
+    step = web.labels.add(entry, int(body.trigger_ns), body.name)
+    return labels_out(entry, labels_view(entry, web.store), step.index)
+
+
+@router.delete("/recordings/{rid}/steps/{index}", response_model=StepDeletedOut, responses=_errors(404, 409),
+               summary="Delete a step and its labels (later steps move down one)")
+def delete_step(request: Request, rid: str = RecordingIdPath, index: int = StepPath):
+    web = _web(request)
+    entry = web.catalog.get(rid)
+    web.labels.delete(entry, index)
+    return StepDeletedOut(recording_id=entry.id, index=index, step_count=labels_view(entry, web.store).step_count)
 
 
 @router.post("/evaluations", response_model=JobOut, status_code=202, responses=_errors(429),

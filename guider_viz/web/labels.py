@@ -1,22 +1,21 @@
 """A recording's labels as the web app shows and edits them, over the shared label store.
 
 What is shown follows the evaluation (:func:`guider_viz.evaluation.recording_labels`): the store's
-labels when it has steps for the recording, else the simulator's ground truth. The first edit of a
-recording that shows ground truth writes that ground truth into the store first (as
-``guider-viz labels import-ground-truth`` would), so editing one label never hides the others.
-Writes go through :class:`LabelStore` under the actor ``"api"``; the store keeps concurrent
-writers (the dashboard, the CLI, other requests) from losing each other's changes.
+labels when it has steps for the recording, else the simulator's ground truth, with the trigger
+presses giving the steps' count and unlabelled triggers. Viewing writes nothing; the first edit of a
+recording stores the steps shown (:meth:`LabelStore.adopt`), so editing one label never hides the
+others. Writes go through :class:`LabelStore` under the actor ``"api"``; it validates every write
+and makes each one transaction, so concurrent writers (the dashboard, the CLI, other requests)
+never see or leave a mix of two writes.
 """
 
 from __future__ import annotations
 
-import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels
-from guider_viz.annotations.io import GROUND_TRUTH_ACTOR
-from guider_viz.errors import LabelError
+from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, shown_steps
 from guider_viz.web.catalog import CatalogEntry, RecordingInfo
 from guider_viz.web.errors import Conflict, NotFound
 
@@ -33,12 +32,13 @@ class LabelsView:
     scenario: str | None
     trial: str | None
     steps: dict[int, StepLabels]
-    step_count: int  # trigger presses or labelled steps, whichever reach further
+    step_count: int  # the store's once it holds the list, else trigger presses or labelled steps, whichever reach further
 
     def step(self, index: int) -> StepLabels:
         """Step ``index`` (unlabelled fields None); NotFound when the recording has no such step."""
         if not 0 <= index < self.step_count:
-            raise NotFound(f"step {index} does not exist (this recording has {self.step_count} steps)")
+            raise NotFound(f"step index {index} does not exist (this recording has {self.step_count} steps, indexes 0 to "
+                           f"{self.step_count - 1}; POST to its steps adds one)")
         return self.steps.get(index) or StepLabels(index)
 
     @property
@@ -62,7 +62,7 @@ def labels_view(entry: CatalogEntry, store: LabelStore) -> LabelsView:
     info = opened(entry)
     stored = store.recording(info.fingerprint)
     labels: RecordingLabels | None
-    if stored is not None and stored.steps:
+    if stored is not None and (stored.steps or stored.step_count is not None):
         labels, source = stored, "store"
     elif info.truth is not None:
         labels, source = info.truth, "ground_truth"
@@ -72,7 +72,10 @@ def labels_view(entry: CatalogEntry, store: LabelStore) -> LabelsView:
     truth = info.truth
     scenario = (labels.scenario if labels else None) or (truth.scenario if truth else None)
     trial = (labels.trial if labels else None) or (truth.trial if truth else None)
-    count = max(len(info.trigger_times_ns), max(steps, default=-1) + 1)
+    if labels is not None and labels.step_count is not None:
+        count = labels.step_count
+    else:
+        count = max(len(info.trigger_times_ns), max(steps, default=-1) + 1)
     return LabelsView(source, scenario, trial, steps, count)
 
 
@@ -84,42 +87,42 @@ def trigger_ns(info: RecordingInfo, view: LabelsView, index: int) -> int | None:
     return info.trigger_times_ns[index] if index < len(info.trigger_times_ns) else None
 
 
-def _check_time(info: RecordingInfo, what: str, t_ns: int | None) -> None:
-    if t_ns is not None and not info.start_ns <= t_ns <= info.end_ns:
-        raise LabelError(f"{what} {t_ns} ns is outside the recording ({info.start_ns} to {info.end_ns} ns, "
-                         f"{(t_ns - info.start_ns) / 1e9:.3f} s from its start)")
-
-
 class LabelWriter:
-    """Writes a step's labels for the web app; one per app, so seeding ground truth happens once."""
+    """Writes a recording's steps and their labels for the web app, through the store (which validates)."""
 
     def __init__(self, store: LabelStore) -> None:
         self.store = store
-        self._seed = threading.Lock()
+
+    def _shown(self, entry: CatalogEntry, info: RecordingInfo, view: LabelsView) -> dict[str, Any]:
+        """The steps shown (ground truth, trigger presses), which the first edit stores with it (none once stored)."""
+        if view.source == "store":
+            return {}
+        labels = info.truth if view.source == "ground_truth" else self.store.recording(info.fingerprint)
+        shown = shown_steps(info.fingerprint, entry.path, info.start_ns, info.end_ns, labels, info.trigger_times_ns)
+        return {"shown": shown, "shown_by": GROUND_TRUTH_ACTOR if view.source == "ground_truth" else ACTOR}
 
     def write(self, entry: CatalogEntry, index: int, values: Mapping[str, Any]) -> StepLabels:
-        """Set the step attributes in ``values`` (name, trigger_ns, first_grasp_ns, target; None clears).
+        """Set the step attributes in ``values`` (name, trigger_ns, first_grasp_ns, target; None clears), at once.
 
-        ``index`` may be one past the last step, which adds a step. Times must lie within the recording and
-        the first grasp not before the trigger; LabelError says what is wrong and nothing is written.
+        The step must exist (a step is added with :meth:`add`, never by writing one past the last); the store
+        refuses times outside the recording, a first grasp before the trigger, steps out of time order and
+        targets outside the workspace (LabelError, nothing written).
         """
         info = opened(entry)
         view = labels_view(entry, self.store)
-        if not 0 <= index <= view.step_count:
-            raise NotFound(f"step {index} does not exist (this recording has {view.step_count} steps; "
-                           f"step {view.step_count} adds one)")
-        _check_time(info, "trigger", values.get("trigger_ns"))
-        _check_time(info, "first grasp", values.get("first_grasp_ns"))
-        new = replace(view.steps.get(index) or StepLabels(index), **values)
-        if new.trigger_ns is not None and new.first_grasp_ns is not None and new.first_grasp_ns < new.trigger_ns:
-            raise LabelError(f"first grasp at {new.first_grasp_ns} ns is before the trigger at {new.trigger_ns} ns")
-        with self._seed:
-            if view.source == "ground_truth" and not self.store.steps(info.fingerprint):
-                self.store.merge([info.truth], GROUND_TRUTH_ACTOR, update_paths=True)
-        for attribute in (a for a, v in values.items() if v is None):
-            self.store.clear(info.fingerprint, index, _FIELD[attribute], ACTOR)
-        step = StepLabels(index, **{a: v for a, v in values.items() if v is not None})
-        self.store.merge([RecordingLabels(info.fingerprint, str(entry.path), steps=(step,))], ACTOR)
-        stored = self.store.step(info.fingerprint, index)
-        assert stored is not None  # merge created it
-        return stored
+        view.step(index)  # NotFound past the last step
+        return self.store.set_step(info.fingerprint, index, {_FIELD[a]: v for a, v in values.items()}, ACTOR,
+                                   **self._shown(entry, info, view))
+
+    def add(self, entry: CatalogEntry, trigger_ns: int, name: str | None) -> StepLabels:
+        """Add a step whose trigger is ``trigger_ns`` (numbered by time: later steps move up one)."""
+        info = opened(entry)
+        return self.store.insert_step(info.fingerprint, trigger_ns, ACTOR, name,
+                                      **self._shown(entry, info, labels_view(entry, self.store)))
+
+    def delete(self, entry: CatalogEntry, index: int) -> None:
+        """Delete step ``index`` and its labels (later steps move down one)."""
+        info = opened(entry)
+        view = labels_view(entry, self.store)
+        view.step(index)
+        self.store.remove_step(info.fingerprint, index, ACTOR, **self._shown(entry, info, view))

@@ -83,11 +83,28 @@ class LabelsIn(BaseModel):
     target: TargetModel | None = None
 
 
+class StepIn(BaseModel):
+    """A step to add: its trigger (the step is numbered by time among the others) and optionally its name."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    trigger_ns: NsTime = Field(description="trigger t0 of the new step, ns on the recording's clock (string)")
+    name: Text | None = None
+
+
+class StepDeletedOut(BaseModel):
+    """What a deleted step leaves: the recording's step count now (later steps moved down one index)."""
+
+    recording_id: str
+    index: int = Field(description="the index deleted (from 0)")
+    step_count: int
+
+
 class LabelsOut(BaseModel):
     """A step's labels as they stand, where they come from, and which are missing."""
 
     recording_id: str
-    index: int
+    index: int = Field(description="step index, from 0; people see it as step index + 1")
     source: LabelSource = Field(description="store: the label database; ground_truth: the simulator's, until edited")
     name: str | None
     trigger_ns: str | None
