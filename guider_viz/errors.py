@@ -22,6 +22,10 @@ class RecordingError(GuiderVizError):
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
 
+    def __reduce__(self) -> tuple:
+        """Pickled with both arguments, so it crosses process and Ray boundaries intact."""
+        return type(self), (self.path, self.problem)
+
 
 class ConfigError(GuiderVizError):
     """A configuration file or value is invalid."""

@@ -8,10 +8,10 @@ are cached by recording content and configuration.
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Collection, Sequence
 
 import numpy as np
 
@@ -19,6 +19,7 @@ from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Targ
 from guider_viz.annotations.io import ground_truth_labels
 from guider_viz.cache import ResultCache, config_hash
 from guider_viz.config import RecordingConfig
+from guider_viz.engines.base import Engine, LocalEngine
 from guider_viz.intent import IntentConfig
 from guider_viz.metrics import StepMetrics, step_metrics
 from guider_viz.perception.config import PerceptionConfig
@@ -102,17 +103,22 @@ def resolve_target(candidates: Sequence[Candidate], target: Target | None, radiu
 def recording_labels(session: Session, store: LabelStore | None) -> RecordingLabels | None:
     """The store's labels of this recording, else its ground truth as labels, else None."""
     stored = store.recording(session.recording.fingerprint) if store is not None else None
-    if stored is not None and stored.steps:
+    if stored is not None and (stored.steps or stored.step_count is not None):
         return stored
     truth = session.ground_truth
     return ground_truth_labels(session.path, truth) if truth is not None else stored
 
 
 def windows_for(session: Session, labels: RecordingLabels | None) -> tuple[StepWindow, ...]:
-    """Step windows from the labelled triggers where set, else from the trigger button."""
+    """Step windows from the labelled triggers where set, else from the trigger button.
+
+    The steps are the store's once it holds the recording's list (its ``step_count``), else as many as the
+    trigger presses or labelled steps, whichever reach further.
+    """
     pressed = list(session.recording.trigger_times_ns())
     by_index = {s.index: s for s in labels.steps} if labels else {}
-    count = max(len(pressed), max(by_index, default=-1) + 1)
+    count = labels.step_count if labels is not None and labels.step_count is not None else max(
+        len(pressed), max(by_index, default=-1) + 1)
     triggers = []
     for i in range(count):
         labelled = by_index.get(i)
@@ -163,12 +169,29 @@ def replay_cached(session: Session, window: StepWindow, pipeline: Pipeline, conf
     return replay
 
 
-def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | None, cache: ResultCache) -> list[StepEvaluation]:
-    """Every step of one recording, scored for every estimator."""
-    session = Session(path, config.recording)
-    store = LabelStore(db_path) if db_path is not None and Path(db_path).exists() else None
+def labels_from(session: Session, db_path: Path | None) -> RecordingLabels | None:
+    """:func:`recording_labels` with the label store at ``db_path`` (when it exists) opened for the read."""
+    if db_path is None or not Path(db_path).exists():
+        return recording_labels(session, None)
+    with LabelStore(db_path) as store:
+        return recording_labels(session, store)
+
+
+def step_indices(path: Path, recording: RecordingConfig, db_path: Path | None) -> tuple[int, ...]:
+    """The indices of the steps :func:`evaluate_recording` scores in one recording read with ``recording``."""
+    session = Session(path, recording)
     try:
-        labels = recording_labels(session, store)
+        return tuple(w.index for w in windows_for(session, labels_from(session, db_path)))
+    finally:
+        session.close()
+
+
+def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | None, cache: ResultCache,
+                       steps: Collection[int] | None = None) -> list[StepEvaluation]:
+    """Every step of one recording (or those with an index in ``steps``), scored for every estimator."""
+    session = Session(path, config.recording)
+    try:
+        labels = labels_from(session, db_path)
         scenario = (labels.scenario if labels and labels.scenario else None) or (
             session.ground_truth.scenario if session.ground_truth else session.name)
         trial = (labels.trial if labels and labels.trial else None) or (
@@ -178,29 +201,54 @@ def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | Non
         by_index = {s.index: s for s in labels.steps} if labels else {}
         out: list[StepEvaluation] = []
         for window in windows_for(session, labels):
+            if steps is not None and window.index not in steps:
+                continue
             replay = replay_cached(session, window, pipeline, config, cache)
             out.extend(score_step(session, replay, by_index.get(window.index), scenario, trial, config))
         return out
     finally:
-        if store is not None:
-            store.close()
         session.close()
 
 
 def evaluate(paths: Sequence[Path], config: EvaluationConfig, db_path: Path | None, cache: ResultCache,
-             jobs: int = 1, progress: Callable[[Path], None] | None = None) -> list[StepEvaluation]:
-    """Evaluate recordings (in ``jobs`` processes), results in the order of ``paths``."""
-    results: dict[Path, list[StepEvaluation]] = {}
-    if jobs <= 1:
-        for path in paths:
-            results[path] = evaluate_recording(path, config, db_path, cache)
-            if progress:
-                progress(path)
+             jobs: int = 1, progress: Callable[[Path], None] | None = None, engine: Engine | None = None) -> list[StepEvaluation]:
+    """Evaluate recordings on ``engine`` (default: ``jobs`` local processes), results in the order of ``paths``."""
+    report = None if progress is None else (lambda _config, path: progress(path))
+    return evaluate_configs(paths, [config], db_path, cache, engine or LocalEngine(max(jobs, 1)), report)[0]
+
+
+def evaluate_configs(paths: Sequence[Path], configs: Sequence[EvaluationConfig], db_path: Path | None, cache: ResultCache,
+                     engine: Engine, progress: Callable[[int, Path], None] | None = None) -> list[list[StepEvaluation]]:
+    """Every recording under every config, as one batch of tasks on ``engine``: one list per config, in
+    the order of ``paths``. ``progress(config index, path)`` is called once a recording is done.
+
+    An engine that splits steps gets one task per recording-step (after one task per recording and
+    recording config that lists its steps); otherwise one per recording.
+    """
+    jobs = [(k, p) for k in range(len(configs)) for p in paths]
+    if engine.splits_steps:
+        reading = [next(i for i, c in enumerate(configs) if c.recording == config.recording) for config in configs]
+        listing = list(dict.fromkeys((p, reading[k]) for k, p in jobs))  # configs that read recordings alike share one
+        found = dict(zip(listing, engine.map(step_indices, [(p, configs[r].recording, db_path) for p, r in listing])))
+        steps = [found[p, reading[k]] for k, p in jobs]
+        owners = [j for j, indices in enumerate(steps) for _ in indices]
+        tasks = [(p, configs[k], db_path, cache, (i,)) for (k, p), indices in zip(jobs, steps) for i in indices]
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(evaluate_recording, p, config, db_path, cache): p for p in paths}
-            for future in as_completed(futures):
-                results[futures[future]] = future.result()
-                if progress:
-                    progress(futures[future])
-    return [e for p in paths for e in results[p]]
+        owners = list(range(len(jobs)))
+        tasks = [(p, configs[k], db_path, cache) for k, p in jobs]
+    counts = Counter(owners)
+    left = [counts[j] for j in range(len(jobs))]
+
+    def done(task: int) -> None:
+        left[owners[task]] -= 1
+        if progress and not left[owners[task]]:
+            progress(*jobs[owners[task]])
+
+    for j, count in enumerate(left):
+        if progress and not count:
+            progress(*jobs[j])  # no steps: nothing to run
+    results = engine.map(evaluate_recording, tasks, done)
+    out: list[list[StepEvaluation]] = [[] for _ in configs]
+    for owner, result in zip(owners, results):
+        out[jobs[owner][0]].extend(result)
+    return out
