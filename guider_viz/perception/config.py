@@ -166,6 +166,7 @@ class FilterConfig:
     split_share: float = 0.2  # a mask is split by cluster where a second cluster holds this share of it
     merge_by_cluster: bool = True  # masks on the same 3D cluster form one object (right for region
     #                                growing, which over-segments; set false for FastSAM's instance masks)
+    merge_max_chroma: float = 36.0  # ... unless their median hues (|da| + |db|, 8-bit CIELAB) differ by more
 
     def __post_init__(self) -> None:
         _check(self.min_area_m2 >= 0, "filtering.min_area_m2 must be >= 0")

@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 
 _MAX_VOXEL_ROUNDS = 4
 _HULL_POINTS = 5000  # plane inliers used for the support's convex hull
+_RANSAC_POINTS = 1500  # RANSAC hypotheses are scored on an even subsample of at most this many points
 _FOOTPRINT_CELL_M = 0.01  # raster cell of the support footprint
 
 
@@ -119,23 +120,24 @@ def _oriented(model: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float) -> list[tuple[np.ndarray, float, int]]:
-    """Planes (normal, offset, inliers in the sample) found one after another, largest first."""
+    """Planes (normal, offset, inliers in the sample) found one after another, largest first (RANSAC
+    scores its hypotheses on at most _RANSAC_POINTS of the remaining points; a plane takes all of them
+    within the distance)."""
     planes: list[tuple[np.ndarray, float, int]] = []
     remaining = sample.astype(np.float64)
     min_inliers = max(3, int(math.ceil(min(config.plane_min_share, config.extra_support_min_share) * len(sample))))
     for k in range(config.plane_candidates):
         if len(remaining) < min_inliers:
             break
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining[:: max(1, len(remaining) // _RANSAC_POINTS)]))
         o3d.utility.random.seed(config.seed + k)
-        model, inliers = cloud.segment_plane(distance_m, 3, config.plane_iterations)
-        if len(inliers) < min_inliers:
-            break
+        model, _ = cloud.segment_plane(distance_m, 3, config.plane_iterations)
         n, d = _oriented(np.asarray(model))
-        planes.append((n, d, len(inliers)))
-        keep = np.ones(len(remaining), bool)
-        keep[np.asarray(inliers, dtype=np.int64)] = False
-        remaining = remaining[keep]
+        near = np.abs(remaining @ n + d) <= distance_m
+        if np.count_nonzero(near) < min_inliers:
+            break
+        planes.append((n, d, int(np.count_nonzero(near))))
+        remaining = remaining[~near]
     return planes
 
 
@@ -218,11 +220,12 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
             inliers = np.abs(delta) <= np.float32(distance_m)
             count = int(np.count_nonzero(inliers))
             plane = SupportPlane(n.astype(np.float64), float(d), count, count / kept, distance_m)
-            over, area_m2 = _over_support(cloud, plane, inliers, config.support_margin_m)
-            same = any(float(np.nanmedian(np.abs(other[inliers]))) < config.clearance_m for _, other, _ in supports)
-            if supports and (area_m2 < config.support_min_area_m2 or same):
+            patch = _largest_patch(inliers)
+            if supports and (_patch_area_m2(cloud, plane, patch) < config.support_min_area_m2
+                             or any(float(np.nanmedian(np.abs(other[inliers]))) < config.clearance_m for _, other, _ in supports)):
                 continue  # an object's top, or the same surface again
-            supports.append((plane, delta, over if config.restrict_to_support else cloud.kept))
+            over = _over_support(cloud, plane, patch, config.support_margin_m) if config.restrict_to_support else cloud.kept
+            supports.append((plane, delta, over))
         height = supports[0][1].copy()
         labels = np.zeros(shape, np.int8)
         best = np.full(shape, np.inf, np.float32)
@@ -232,22 +235,35 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
             labels[take] = k
         height[labels > 0] = best[labels > 0]
         floor = np.maximum(np.float32(config.clearance_m), np.float32(config.noise_sigmas) * config.noise_std_m(cloud.depth_m))
-        clearance = (height >= floor) & (labels > 0)
+        smooth = cv2.medianBlur(np.nan_to_num(height, nan=-1.0).astype(np.float32), 5)  # depth noise, not object edges
+        clearance = (np.maximum(height, smooth) >= floor) & (labels > 0) & (height >= np.float32(config.clearance_m) / 2)
         inliers = np.zeros(shape, bool)
         for plane, delta, _ in supports:
             inliers |= np.abs(delta) <= np.float32(distance_m)
     return PlaneFit(supports[0][0], tuple(s[0] for s in supports), height, clearance, inliers, labels, config.clearance_m)
 
 
-def _over_support(cloud: PointCloud, plane: SupportPlane, inliers: np.ndarray, margin_m: float) -> tuple[np.ndarray, float]:
-    """Which kept pixels stand over the support: within ``margin_m`` of the convex hull of its largest
-    connected patch of inliers in the image (stray coplanar bits elsewhere do not widen it); and that
-    patch's surface in square metres (each pixel's footprint, corrected for the view's slant)."""
+def _largest_patch(inliers: np.ndarray) -> np.ndarray:
+    """The largest 8-connected patch of ``inliers`` in the image (all False when there is none)."""
     count, labels, stats, _ = cv2.connectedComponentsWithStats(inliers.astype(np.uint8), connectivity=8)
     if count < 2:
-        return np.zeros(inliers.shape, bool), 0.0
-    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    support = plane.in_plane(_sample(cloud, labels == largest, _HULL_POINTS))
+        return np.zeros(inliers.shape, bool)
+    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
+def _patch_area_m2(cloud: PointCloud, plane: SupportPlane, patch: np.ndarray) -> float:
+    """Surface of a patch of the plane in square metres (each pixel's footprint, corrected for the slant)."""
+    points = cloud.points_camera[patch]
+    slant = np.abs(points @ plane.normal.astype(np.float32)) / np.maximum(np.linalg.norm(points, axis=1), 1e-6)
+    return float((points[:, 2] ** 2 / np.maximum(slant, 0.2)).sum()) * cloud.pixel_solid_angle
+
+
+def _over_support(cloud: PointCloud, plane: SupportPlane, patch: np.ndarray, margin_m: float) -> np.ndarray:
+    """Which kept pixels stand over the support: within ``margin_m`` of the convex hull of ``patch``, its
+    largest connected patch of inliers in the image (stray coplanar bits elsewhere do not widen it)."""
+    if not patch.any():
+        return np.zeros(patch.shape, bool)
+    support = plane.in_plane(_sample(cloud, patch, _HULL_POINTS))
     hull = cv2.convexHull(support.astype(np.float32)).reshape(-1, 2)
     low = hull.min(axis=0) - margin_m - _FOOTPRINT_CELL_M
     size = np.ceil((hull.max(axis=0) + margin_m + _FOOTPRINT_CELL_M - low) / _FOOTPRINT_CELL_M).astype(int) + 1
@@ -258,12 +274,9 @@ def _over_support(cloud: PointCloud, plane: SupportPlane, inliers: np.ndarray, m
     cells = np.floor((plane.in_plane(cloud.points_camera[cloud.kept]) - low) / _FOOTPRINT_CELL_M).astype(np.int64)
     inside = (cells >= 0).all(axis=1) & (cells < size).all(axis=1)
     cells = np.clip(cells, 0, [size[0] - 1, size[1] - 1])
-    out = np.zeros(inliers.shape, bool)
+    out = np.zeros(patch.shape, bool)
     out[cloud.kept] = inside & (grid[cells[:, 1], cells[:, 0]] > 0)
-    patch = cloud.points_camera[labels == largest]
-    slant = np.abs(patch @ plane.normal.astype(np.float32)) / np.maximum(np.linalg.norm(patch, axis=1), 1e-6)
-    area_m2 = float((patch[:, 2] ** 2 / np.maximum(slant, 0.2)).sum()) * cloud.pixel_solid_angle
-    return out, area_m2
+    return out
 
 
 class PlaneFittingStage:

@@ -19,9 +19,9 @@ import numpy as np
 
 from guider_viz.perception.backends import make_saliency_backend, make_segmentation_backend
 from guider_viz.perception.candidates import RescalingStage
-from guider_viz.perception.config import PerceptionConfig, PerceptionMode
+from guider_viz.perception.config import GeometryConfig, PerceptionConfig, PerceptionMode
 from guider_viz.perception.fusion import FusionStage, RefinedCombinationStage
-from guider_viz.perception.geometry import ClusteringStage, PlaneFittingStage, ReconstructionStage, reconstruct
+from guider_viz.perception.geometry import ClusteringStage, PlaneFittingStage, ReconstructionStage, workspace_limits
 from guider_viz.perception.graspability import AdvancedGraspabilityStage, GripperBoxStage, MorphologicalStage
 from guider_viz.perception.products import PerceptionInput, PerceptionResult, PipelineState
 from guider_viz.perception.saliency import SaliencyStage
@@ -91,24 +91,30 @@ class Pipeline:
         if working is inp:
             return result
         start = time.perf_counter()
-        mapped = replace(result.candidate_set, candidates=_full_resolution(result.candidates, inp, self.config))
+        mapped = replace(result.candidate_set, candidates=_full_resolution(result.candidates, inp, self.config.geometry))
         *stages, last = result.timings  # mapping back is part of the candidates' stage
         return replace(result, source=inp, candidate_set=mapped,
                        timings=(*stages, StageTiming(last.name, last.seconds + time.perf_counter() - start)))
 
 
-def _full_resolution(candidates: tuple[Candidate, ...], inp: PerceptionInput, config: PerceptionConfig) -> tuple[Candidate, ...]:
+def _full_resolution(candidates: tuple[Candidate, ...], inp: PerceptionInput, geometry: GeometryConfig) -> tuple[Candidate, ...]:
     """The working-resolution candidates on the input's pixels: each mask upsampled, its points the
-    input's kept points under it (the anchor, a 3D point, stays)."""
+    input's points with depth under it inside the workspace (the anchor, a 3D point, stays)."""
     h, w = inp.shape
-    cloud = reconstruct(inp.depth_m, inp.intrinsics, config.geometry, inp.T_base_camera, inp.camera_mount)
+    k = inp.intrinsics
     R, t = inp.T_base_camera[:3, :3], inp.T_base_camera[:3, 3]
+    origin, camera_range, _ = workspace_limits(geometry, inp.T_base_camera, inp.camera_mount)
     out = []
     for c in candidates:
         mask = cv2.resize(c.mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-        points = cloud.points(mask)
-        points = points[np.isfinite(points[:, 0])]
-        points_base = np.einsum("ij,kj->ik", points.astype(np.float64), R) + t if len(points) else c.points_base
+        v, u = np.nonzero(mask & (inp.depth_m > 0))
+        z = inp.depth_m[v, u].astype(np.float64)
+        points = np.column_stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z])
+        if origin is not None:
+            points = points[np.einsum("ij,ij->i", points - origin, points - origin) <= geometry.workspace_radius_m ** 2]
+        if camera_range is not None:
+            points = points[np.einsum("ij,ij->i", points, points) <= camera_range ** 2]
+        points_base = np.einsum("ij,kj->ik", points, R) + t if len(points) else c.points_base
         out.append(replace(c, mask=mask, points_base=points_base))
     return tuple(out)
 

@@ -44,6 +44,7 @@ class RegionGrowingParams:
     step_m: float = 0.003  # smaller depth step that separates regions at a strong colour edge: step_m + step_per_m * z
     step_per_m: float = 0.01
     colour_edge: int = 45  # colour edge: summed absolute difference of neighbours' 8-bit CIELAB channels
+    hue_edge: int = 36  # a hue change (|da| + |db|, 8-bit CIELAB, across 3 px) separates regions whatever the depth
     min_pixels: int = 30  # regions with fewer pixels are dropped
     grow_iterations: int = 2  # cut pixels are given back to the regions beside them this many times
 
@@ -59,6 +60,16 @@ def _cuts(depth: np.ndarray, lab: np.ndarray, axis: int, p: RegionGrowingParams)
     colour = cv2.absdiff(lab[tuple(a)], lab[tuple(b)]).astype(np.uint16).sum(axis=-1)
     cut = (dz > p.jump_m + p.jump_per_m * z) | ((colour > p.colour_edge) & (dz > p.step_m + p.step_per_m * z))
     return cut & (z > 0)  # a pixel without depth cuts nothing (region growing fills it later)
+
+
+def _hue_edges(lab: np.ndarray, threshold: int) -> np.ndarray:
+    """Pixels where the hue changes by more than ``threshold`` (|da| + |db|, 8-bit CIELAB) across three
+    pixels: the outline between two touching objects of different colours (shading changes L, not a, b)."""
+    a, b = (lab[..., c].astype(np.float32) for c in (1, 2))
+    step = np.zeros(a.shape, np.float32)
+    for dx, dy in ((1, 0), (0, 1)):
+        step = np.maximum(step, (np.abs(cv2.Sobel(a, cv2.CV_32F, dx, dy, ksize=3)) + np.abs(cv2.Sobel(b, cv2.CV_32F, dx, dy, ksize=3))) / 4)
+    return step * 2 > threshold  # a 3x3 Sobel / 4 is half the difference across its three pixels
 
 
 class RegionGrowingSegmentation:
@@ -80,7 +91,7 @@ class RegionGrowingSegmentation:
         box = (slice(max(0, rows[0] - 3), rows[-1] + 4), slice(max(0, cols[0] - 3), cols[-1] + 4))
         area, depth = area_full[box], evidence.depth_m[box]
         lab = cv2.cvtColor(cv2.GaussianBlur(np.ascontiguousarray(evidence.rgb[box]), (5, 5), 1.0), cv2.COLOR_RGB2LAB)
-        boundary = np.zeros(area.shape, bool)
+        boundary = _hue_edges(lab, p.hue_edge)
         for axis in (0, 1):
             cut = _cuts(depth, lab, axis, p)
             lo = [slice(None), slice(None)]
@@ -145,22 +156,48 @@ def _pieces(cleared: np.ndarray, labels: np.ndarray, hist: np.ndarray, clusters:
     return out
 
 
-def _objects_of(parts: list[tuple[np.ndarray, list[int], float, Box]], merge: bool) -> list[int]:
-    """Object id of each part: parts sharing a cluster, directly or through others, form one object
-    when ``merge``; otherwise (and for parts on no cluster) each part is its own object."""
-    groups = _groups(sorted({c for _, g, _, _ in parts for c in g}), {(a, b) for _, g, _, _ in parts for a in g for b in g if a < b}) if merge else []
-    out, extra = [], len(groups)
-    for _, group, _, _ in parts:
+def _objects_of(parts: list[tuple[np.ndarray, list[int], float, Box]], merge: bool, chroma: np.ndarray,
+                max_chroma: float) -> list[int]:
+    """Object id of each part: when ``merge``, parts sharing a cluster form one object, directly or
+    through others, unless their colours differ by more than ``max_chroma`` (two touching objects
+    are one 3D cluster; a different hue says they are two); parts on no cluster are objects alone.
+    Objects are numbered by their smallest cluster, then the lone parts in order."""
+    parent = list(range(len(parts)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    if merge:
+        for i, (_, gi, _, _) in enumerate(parts):
+            for j in range(i + 1, len(parts)):
+                if set(gi) & set(parts[j][1]) and float(np.abs(chroma[i] - chroma[j]).sum()) <= max_chroma:
+                    parent[root(j)] = root(i)
+    firsts: dict[int, int] = {}
+    for i, (_, group, _, _) in enumerate(parts):
         if merge and group:
-            out.append(next(i for i, g in enumerate(groups, start=1) if group[0] in g))
+            firsts[root(i)] = min(firsts.get(root(i), group[0]), *group)
+    order = {r: k for k, r in enumerate(sorted(firsts, key=lambda r: (firsts[r], r)), start=1)}
+    out, extra = [], len(order)
+    for i, (_, group, _, _) in enumerate(parts):
+        if merge and group:
+            out.append(order[root(i)])
         else:
             extra += 1
             out.append(extra)
     return out
 
 
+def _chroma(rgb: np.ndarray, mask: np.ndarray, box: Box) -> np.ndarray:
+    """Median CIELAB (a, b) of a part, 8-bit units."""
+    lab = cv2.cvtColor(np.ascontiguousarray(rgb[box]), cv2.COLOR_RGB2LAB)
+    return np.median(lab[mask[box]][:, 1:].astype(np.float32), axis=0)
+
+
 def filter_instances(raw: InstanceMasks, plane: PlaneFit, clusters: Clusters, cloud: PointCloud,
-                     intrinsics: CameraIntrinsics, config: FilterConfig) -> ObjectMasks:
+                     intrinsics: CameraIntrinsics, config: FilterConfig, rgb: np.ndarray) -> ObjectMasks:
     """Keep the object-like masks (F' = F * M), split them by cluster and group them into objects."""
     h, w = plane.clearance_mask.shape
     area_m2 = footprint_m2(cloud.depth_m, intrinsics)
@@ -188,7 +225,8 @@ def filter_instances(raw: InstanceMasks, plane: PlaneFit, clusters: Clusters, cl
             full[box] = piece
             if float(area_m2[box][piece].sum()) >= config.min_area_m2:
                 parts.append((full, group, float(score), box))
-    part_objects = _objects_of(parts, config.merge_by_cluster)
+    chroma = np.array([_chroma(rgb, m, b) for m, _, _, b in parts], np.float32).reshape(len(parts), 2)
+    part_objects = _objects_of(parts, config.merge_by_cluster, chroma, config.merge_max_chroma)
     count = max(part_objects, default=0)
     object_clusters = [min((c for (_, g, _, _), o in zip(parts, part_objects) if o == k for c in g), default=0)
                        for k in range(1, count + 1)]
@@ -219,4 +257,4 @@ class FilteringStage:
         shape = (len(raw),) + cloud.kept.shape
         if raw.masks.shape != shape or raw.scores.shape != (len(raw),):
             raise GuiderVizError(f"segmentation backend {self.backend.name!r} returned masks {raw.masks.shape}, expected {shape}")
-        return replace(state, objects=filter_instances(raw, plane, clusters, cloud, state.input.intrinsics, self.config))
+        return replace(state, objects=filter_instances(raw, plane, clusters, cloud, state.input.intrinsics, self.config, state.input.rgb))
