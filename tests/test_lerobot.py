@@ -206,3 +206,19 @@ def test_episodes_are_evaluated_with_a_goal_file(dataset: Path, tmp_path: Path) 
     assert [r.split(",")[0] for r in rows] == ["episode_000000", "episode_000001"]
     scored = rows[0].split(",")
     assert scored[2] == "reach" and scored[-1] == "ok" and scored[9] == "0.900"  # human time t_g - t_s
+
+
+def test_an_end_effector_column_gives_poses(copy: Path) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    data = LeRobotDataset(copy).episodes[0].data_file
+    table = pq.read_table(data)
+    poses = [[0.4 + 0.01 * i, -0.1, 0.3, 0.0, 0.0, 0.0, 1.0] for i in range(table.num_rows)]
+    pq.write_table(table.append_column("observation.ee_pose", pa.array(poses, pa.list_(pa.float32()))), data)
+    with open_recording(copy / "episode_000000") as rec:
+        assert rec.profile.topic("end_effector") == "/lerobot/end_effector"
+        ee = rec.end_effector
+        first = [i for i, e in enumerate(pq.read_table(data)["episode_index"].to_pylist()) if e == 0]
+        assert np.allclose(ee.T_base_ee[:, :3, 3], np.array(poses)[first, :3], atol=1e-6)
+        assert np.allclose(ee.T_base_ee[0, :3, :3], np.eye(3))

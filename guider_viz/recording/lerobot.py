@@ -102,8 +102,10 @@ class LeRobotColumns:
         if not path.is_file():
             return cls()
         table = read_toml(path).get("lerobot", {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"{path}: [lerobot] must be a table")
         unknown = sorted(set(table) - {"joint_state", "joint_names", "end_effector"})
-        if not isinstance(table, dict) or unknown:
+        if unknown:
             raise ConfigError(f"{path}: [lerobot] knows joint_state, joint_names, end_effector; not {', '.join(unknown)}")
         names = table.get("joint_names")
         if names is not None and not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
@@ -166,8 +168,10 @@ class LeRobotDataset:
         rows: list[dict[str, Any]] = []
         if listing.is_file():
             for n, line in enumerate(listing.read_text(encoding="utf-8", errors="replace").splitlines()):
+                if not line.strip():
+                    continue
                 try:
-                    rows.append(json.loads(line)) if line.strip() else None
+                    rows.append(json.loads(line))
                 except json.JSONDecodeError:
                     self.warnings.append(f"{listing}: line {n + 1} is not JSON (a truncated file?); its episode is left out")
         else:
@@ -178,15 +182,16 @@ class LeRobotDataset:
         for row in rows:
             try:
                 index = int(row["episode_index"])
-            except (KeyError, TypeError, ValueError):
-                self.warnings.append(f"{listing}: an entry without an episode_index is left out")
-                continue
-            chunk = index // self.chunks_size
-            data = self.root / self.data_path.format(episode_chunk=chunk, episode_index=index)
-            videos = {key: (self.root / str(self.video_path).format(episode_chunk=chunk, video_key=key, episode_index=index), 0.0)
-                      for key in self.video_keys} if self.video_path else {}
-            tasks = row.get("tasks") or []
-            out[index] = Episode(index, int(row.get("length", 0)), tuple(str(t) for t in tasks), data, videos)
+                chunk = index // self.chunks_size
+                data = self.root / self.data_path.format(episode_chunk=chunk, episode_index=index)
+                videos = {key: (self.root / str(self.video_path).format(episode_chunk=chunk, video_key=key,
+                                                                         episode_index=index), 0.0)
+                          for key in self.video_keys} if self.video_path else {}
+                tasks = tuple(str(t) for t in row.get("tasks") or [])
+                out[index] = Episode(index, int(row.get("length") or 0), tasks, data, videos)
+            except (KeyError, TypeError, ValueError, AttributeError) as exc:
+                self.warnings.append(f"{listing}: an entry lacks or mistypes {exc} (or info.json's path templates do); "
+                                     "it is left out")
         return out
 
     def _episodes_v3(self) -> dict[int, Episode]:
