@@ -222,3 +222,22 @@ def test_an_end_effector_column_gives_poses(copy: Path) -> None:
         first = [i for i, e in enumerate(pq.read_table(data)["episode_index"].to_pylist()) if e == 0]
         assert np.allclose(ee.T_base_ee[:, :3, 3], np.array(poses)[first, :3], atol=1e-6)
         assert np.allclose(ee.T_base_ee[0, :3, :3], np.eye(3))
+
+
+def test_an_episode_exports_to_mcap(dataset: Path, tmp_path: Path) -> None:
+    """Without labelled steps the export is the episode itself as ROS 2 messages, for Foxglove."""
+    from collections import Counter
+
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out = tmp_path / "episode.mcap"
+    assert main(["export", str(dataset / "episode_000001"), "--out", str(out), "--db", str(tmp_path / "none.sqlite")]) == 0
+    counts, greys = Counter(), []
+    with open(out, "rb") as f:
+        for _, channel, _, message in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            counts[channel.topic] += 1
+            if channel.topic == "/lerobot/observation/images/wrist":
+                greys.append(float(np.frombuffer(bytes(message.data), np.uint8).mean()))
+    assert counts["/lerobot/joint_states"] == counts["/lerobot/action"] == LENGTHS[1]
+    assert np.allclose(greys, [grey(1, i) for i in range(LENGTHS[1])], atol=3)
