@@ -6,12 +6,24 @@ bit (a third of them in the first and last 4 KiB), then opens it and reads
 all of it. Prints the outcome counts (clean error / partial load / full load)
 per sample and overall, and cases per second; exits 1 on any traceback or hang.
 
-    python benchmarks/bench_fuzz.py [--cases 5000] [--seed 0] [--time-limit 10]
+Then the decompression bombs of tests/bombs.py (image headers claiming
+gigapixels, chunks inflating to hundreds of megabytes, thousands of small
+chunks): each guider-viz command that reads a recording (info, import,
+perceive, evaluate) runs on each bomb in its own process, and its wall time and
+peak memory (its own maximum resident set) are printed beside the same command
+on a small valid recording of the same layout (the baseline, measured in the
+same run). Exits 1 when a command crashes (a traceback), or exceeds the targets:
+1 GB, and 10 s beyond the same command on the baseline (most of a command's
+time on a tiny file is starting Python and loading the robot and the models).
+
+    python benchmarks/bench_fuzz.py [--cases 5000] [--seed 0] [--time-limit 10] [--no-bombs]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -25,12 +37,16 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the mutations and watchdog the CI test uses
 
+from bombs import BOMBS, write_image_bomb  # noqa: E402
 from test_fuzz_recordings import _Hang, mutations, run_case  # noqa: E402
 
 from guider_viz.recording import RecordingWriter
 from guider_viz.types import CameraIntrinsics, StampedTransform
 
 INTRINSICS = CameraIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)
+PEAK_LIMIT_BYTES = 1 << 30
+TIME_LIMIT_S = 10.0
+GUIDER_VIZ = [sys.executable, "-m", "guider_viz.cli"]
 T0 = 1_700_000_000_000_000_000
 
 
@@ -96,11 +112,76 @@ def write_sample_bag(path: Path, compression: str, n: int = 4) -> None:
                 bag.write(conns[topic], t, store.serialize_ros1(msg, topics[topic]))
 
 
+def _commands(path: Path, folder: Path) -> dict[str, list[str]]:
+    """The commands that read a recording, on ``path`` (outputs under ``folder``)."""
+    out = folder / f"out_{path.stem}"
+    return {
+        "info": [*GUIDER_VIZ, "info", str(path)],
+        "import": [*GUIDER_VIZ, "import", str(path), str(out / "imported.mcap"), "--force", "--no-progress"],
+        "perceive": [*GUIDER_VIZ, "perceive", str(path), "--step", "1", "--out", str(out / "perceive")],
+        "evaluate": [*GUIDER_VIZ, "evaluate", str(path), "--out", str(out / "report"), "--db", str(out / "labels.sqlite"),
+                     "--no-cache"],
+    }
+
+
+def _measure(command: list[str], log: Path, timeout_s: float) -> tuple[float, int, int, str]:
+    """Wall seconds, peak resident bytes, exit code and output of ``command`` in its own process."""
+    start = time.perf_counter()
+    with open(log, "w") as out:
+        child = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT,
+                                 env=dict(os.environ, GUIDER_VIZ_CACHE=str(log.with_suffix(".cache"))))
+    while True:
+        pid, status, usage = os.wait4(child.pid, os.WNOHANG)
+        if pid:
+            break
+        if time.perf_counter() - start > timeout_s:
+            child.kill()
+        time.sleep(0.02)
+    seconds = time.perf_counter() - start
+    child.returncode = os.waitstatus_to_exitcode(status)
+    return seconds, usage.ru_maxrss * 1024, child.returncode, log.read_text(errors="replace")
+
+
+def run_bombs(folder: Path) -> list[str]:
+    """Every command on every bomb and on the baseline; prints a table; returns the failures."""
+    import cv2
+
+    ok, jpeg = cv2.imencode(".jpg", np.full((48, 64, 3), 128, np.uint8))
+    baseline = folder / "baseline_valid.mcap"
+    write_image_bomb(baseline, jpeg.tobytes())  # the image bombs' layout with an honest 64x48 JPEG
+    for name, write in BOMBS.items():
+        write(folder / name)
+    failures = []
+    worst_s, worst_extra, worst_bytes = (0.0, ""), (0.0, ""), (0, "")
+    base_s: dict[str, float] = {}
+    print(f"\n{'recording':<30} {'bytes':>8} {'command':<9} {'seconds':>8} {'ratio':>6} {'peak MB':>8}  exit  last line")
+    for name in ["baseline_valid.mcap", *BOMBS]:
+        path = folder / name
+        for command_name, command in _commands(path, folder).items():
+            seconds, peak, code, out = _measure(command, folder / f"{name}.{command_name}.log", 6 * TIME_LIMIT_S)
+            base_s.setdefault(command_name, seconds)
+            last = next((line for line in reversed(out.strip().splitlines()) if line.strip()), "")
+            print(f"{name:<30} {path.stat().st_size:>8} {command_name:<9} {seconds:>8.2f} {seconds / base_s[command_name]:>6.2f} "
+                  f"{peak / 1e6:>8.0f}  {code:>4}  {last[:80]}")
+            if name != "baseline_valid.mcap":
+                what = f"{command_name} {name}"
+                worst_s, worst_bytes = max(worst_s, (seconds, what)), max(worst_bytes, (peak, what))
+                worst_extra = max(worst_extra, (seconds - base_s[command_name], what))
+            if ("Traceback" in out or code not in (0, 2) or peak > PEAK_LIMIT_BYTES
+                    or seconds - base_s[command_name] > TIME_LIMIT_S):
+                failures.append(f"{command_name} {name}: exit {code}, {seconds:.1f} s, {peak / 1e6:.0f} MB\n{out[-2000:]}")
+    print(f"worst case on a bomb: {worst_s[0]:.2f} s ({worst_s[1]}), {worst_extra[0]:.2f} s beyond the baseline "
+          f"({worst_extra[1]}); peak memory {worst_bytes[0] / 1e6:.0f} MB ({worst_bytes[1]}); "
+          f"targets {PEAK_LIMIT_BYTES / 1e6:.0f} MB and {TIME_LIMIT_S:.0f} s")
+    return failures
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", type=int, default=5000, help="cases in all, shared among the samples")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--time-limit", type=float, default=10.0, help="seconds per case before it counts as a hang")
+    parser.add_argument("--no-bombs", action="store_true", help="only the mutations, not the decompression bombs")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -127,6 +208,8 @@ def main() -> int:
             total.update(counts)
             print(f"{name:<18} {len(data):>7} bytes  {per_sample:>5} cases  {dict(sorted(counts.items()))}")
         elapsed = time.perf_counter() - start
+        if not args.no_bombs:
+            failures += run_bombs(folder)
     cases = sum(total.values()) + len(failures)
     print(f"all                              {cases:>5} cases  {dict(sorted(total.items()))}")
     print(f"{cases / elapsed:.0f} cases/s ({elapsed:.1f} s); {len(failures)} tracebacks or hangs")

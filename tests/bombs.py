@@ -92,7 +92,7 @@ def _zstd_of_messages(size: int) -> bytes:
     head = _SCHEMA + _CHANNEL
     out = [compressor.compress(head)]
     block = _MESSAGE * ((8 << 20) // len(_MESSAGE))
-    left = size - len(head)
+    left = (size - len(head)) // len(_MESSAGE) * len(_MESSAGE)  # whole records: a valid chunk, just a huge one
     while left > 0:
         out.append(compressor.compress(block[:left]))
         left -= min(left, len(block))
@@ -112,15 +112,21 @@ def _mcap(records: bytes) -> bytes:
     return magic + header + records + _record(0x0F, struct.pack("<I", 0)) + footer + magic
 
 
+def _inflated_size(size: int) -> int:
+    head = len(_SCHEMA) + len(_CHANNEL)
+    return head + (size - head) // len(_MESSAGE) * len(_MESSAGE)
+
+
 def write_mcap_chunk_bomb(path: Path, inflated: int = 256 << 20, declared: int | None = None) -> None:
-    """One zstd chunk of ``inflated`` bytes of messages (a few KB compressed), declaring ``declared`` (default: the truth)."""
-    path.write_bytes(_mcap(_chunk(_zstd_of_messages(inflated), inflated if declared is None else declared)))
+    """One zstd chunk of about ``inflated`` bytes of messages (a few KB compressed), declaring ``declared``
+    (default: the truth)."""
+    declared = _inflated_size(inflated) if declared is None else declared
+    path.write_bytes(_mcap(_chunk(_zstd_of_messages(inflated), declared)))
 
 
 def write_mcap_many_chunks(path: Path, chunks: int = 400, each: int = 4 << 20) -> None:
-    """``chunks`` zstd chunks of ``each`` bytes each (within the per-chunk bound), gigabytes in all."""
-    compressed = _zstd_of_messages(each)
-    path.write_bytes(_mcap(_chunk(compressed, each) * chunks))
+    """``chunks`` zstd chunks of about ``each`` bytes each (within the per-chunk bound), gigabytes in all."""
+    path.write_bytes(_mcap(_chunk(_zstd_of_messages(each), _inflated_size(each)) * chunks))
 
 
 # -- ROS 1 bag chunk bombs -------------------------------------------------------

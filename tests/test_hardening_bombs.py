@@ -91,12 +91,16 @@ def test_chunks_are_bounded_before_they_are_inflated():
 def test_a_scan_budget_grows_with_the_file():
     budget = ScanBudget(1 << 30)
     budget.take(4 << 30)
-    with pytest.raises(BudgetExceeded, match="8 times the file's size"):
+    with pytest.raises(BudgetExceeded, match="8 times the file.s size, 256 bytes a record"):
         budget.take(5 << 30)
     small = ScanBudget(100)
     small.take(8 << 20)  # small files get a floor
     with pytest.raises(BudgetExceeded):
         small.take(1)
+    records = ScanBudget(100)
+    records.take_records((8 << 20) // 256)  # tiny records cost their parsing, whatever they compress to
+    with pytest.raises(BudgetExceeded):
+        records.take_records(1)
 
 
 def test_the_chunk_cache_is_bounded_in_bytes_and_remembers_bad_chunks():

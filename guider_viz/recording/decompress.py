@@ -26,6 +26,9 @@ MAX_RATIO = 256
 #: :data:`FREE_SCAN_BYTES`): parsing records one by one is what makes a small bomb slow, not inflating it.
 MAX_SCAN_RATIO = 8
 FREE_SCAN_BYTES = 8 << 20
+#: What each record found by a scan costs beyond its bytes: every record is parsed, indexed and, on import,
+#: converted one by one, so a chunk of millions of tiny identical records is charged for them.
+RECORD_COST = 256
 #: Decompressed chunks a file keeps in memory, in bytes (and at most its chunk count).
 CHUNK_CACHE_BYTES = 256 << 20
 _STEP = 8 << 20
@@ -115,7 +118,8 @@ class BudgetExceeded(DecompressError):
 
 
 class ScanBudget:
-    """How many decompressed bytes one linear scan of a ``file_size``-byte file may still produce."""
+    """How much one scan of a ``file_size``-byte file may still decompress and parse: bytes, plus
+    :data:`RECORD_COST` per record found."""
 
     def __init__(self, file_size: int) -> None:
         self.limit = max(FREE_SCAN_BYTES, file_size * MAX_SCAN_RATIO)
@@ -123,10 +127,17 @@ class ScanBudget:
 
     def take(self, size: int) -> None:
         """Count a chunk of ``size`` decompressed bytes; BudgetExceeded (before it is decompressed) past the limit."""
-        if self.used + size > self.limit:
-            raise BudgetExceeded(f"its chunks would decompress to more than {self.limit} bytes "
-                                 f"({MAX_SCAN_RATIO} times the file's size)")
-        self.used += size
+        self._charge(size)
+
+    def take_records(self, count: int) -> None:
+        """Count ``count`` records a chunk held; BudgetExceeded past the limit (the scan stops there)."""
+        self._charge(count * RECORD_COST)
+
+    def _charge(self, cost: int) -> None:
+        if self.used + cost > self.limit:
+            raise BudgetExceeded(f"its chunks would decompress and parse to more than {self.limit} bytes "
+                                 f"({MAX_SCAN_RATIO} times the file's size, {RECORD_COST} bytes a record)")
+        self.used += cost
 
 
 class UnreadableChunk(Exception):

@@ -275,7 +275,10 @@ class Ros1BagIndex(MessageSource):
                     self._chunks.append(chunk)
                     check_size(chunk.compression, chunk.data_length, chunk.size)
                     budget.take(chunk.size)
-                    self._scan_chunk(number, self._decompress(chunk), rows)
+                    found: dict[int, list[tuple[int, int, int]]] = {}
+                    budget.take_records(self._scan_chunk(number, self._decompress(chunk), found))
+                    for conn, found_rows in found.items():
+                        rows.setdefault(conn, []).extend(found_rows)
                 elif op == _OP_CONNECTION:
                     self._add_connection(header, self._read_exact(start, length))
             except BudgetExceeded as exc:
@@ -285,9 +288,11 @@ class Ros1BagIndex(MessageSource):
                 self.warn(f"{'chunk' if op == _OP_CHUNK else 'record'} at byte {pos} skipped: {exc}")
             pos = start + length
 
-    def _scan_chunk(self, number: int, data: bytes | bytearray, rows: dict[int, list[tuple[int, int, int]]]) -> None:
-        pos = 0
+    def _scan_chunk(self, number: int, data: bytes | bytearray, rows: dict[int, list[tuple[int, int, int]]]) -> int:
+        """Add the connections and messages of a chunk's ``data``; how many records it held."""
+        pos = count = 0
         while pos < len(data):
+            count += 1
             header, start, length, end = _record_in(data, pos)
             op = _op(header)
             if op == _OP_CONNECTION:
@@ -295,6 +300,7 @@ class Ros1BagIndex(MessageSource):
             elif op == _OP_MESSAGE:
                 rows.setdefault(_u32(header, "conn"), []).append((_time_ns(header.get("time", b"")), number, pos))
             pos = end
+        return count
 
     def _make_channels(self, rows: dict[int, list[tuple[int, int, int]]]) -> None:
         """One channel per (topic, type); a channel's messages come from all its connections."""
