@@ -20,6 +20,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
+from tqdm import tqdm
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))  # the ground-truth helpers the tests use
 
@@ -96,24 +98,32 @@ def main() -> None:
 
 
 def bench_1280x720(repeats: int) -> None:
-    """Median F_static (Grasping Mode) over the 1280x720 lab frames, against the paper's median total."""
+    """Median F_static (Grasping Mode) over the 1280x720 lab frames, against the paper's median total;
+    then per-object recall per scene and mode (guider_viz.sim.lab's definition)."""
     from guider_viz.perception import PerceptionInput
     from guider_viz.perception.products import CameraMount
-    from guider_viz.sim.lab import lab_scenarios, render_lab_frame
+    from guider_viz.sim.lab import LAB_CAMERAS, found_objects, lab_scenarios, render_lab_frame, robot_share
 
-    frames = [render_lab_frame(name, 0, view) for name in lab_scenarios() for view in (0, 1)]
+    keys = [(name, seed, view) for name in lab_scenarios() for seed in (0, 1) for view in range(len(LAB_CAMERAS))]
+    frames = [render_lab_frame(name, seed, view) for name, seed, view in tqdm(keys, desc="rendering lab frames")]
     inputs = [PerceptionInput(f.rgb, f.depth_m, f.intrinsics, f.T_base_camera, camera_mount=CameraMount.STATIC,
                               joint_positions=f.joint_positions) for f in frames]
     pipeline = Pipeline()
     pipeline.run(inputs[0])  # warm-up
     per_stage: dict[str, list[float]] = {name: [] for name in STAGE_NAMES}
     totals = []
-    for inp in inputs:
-        for _ in range(repeats):
-            result = pipeline.run(inp)
-            for t in result.timings:
-                per_stage[t.name].append(t.seconds)
-            totals.append(result.total_seconds)
+    found: dict[tuple[str, PerceptionMode], list[bool]] = {}
+    worst_robot = 0.0
+    for key, frame, inp in tqdm(list(zip(keys, frames, inputs)), desc="F_static on lab frames"):
+        for mode in PerceptionMode:
+            for _ in range(repeats if mode is PerceptionMode.GRASP else 1):
+                result = pipeline.run(inp, mode)
+                if mode is PerceptionMode.GRASP:
+                    for t in result.timings:
+                        per_stage[t.name].append(t.seconds)
+                    totals.append(result.total_seconds)
+            found.setdefault((key[0], mode), []).extend(found_objects(frame, result.candidates).values())
+            worst_robot = max([worst_robot] + [robot_share(frame, c) for c in result.candidates])
     w, h = result.input.shape[1], result.input.shape[0]
     print(f"\nF_static at 1280x720 (working resolution {w}x{h}, robot self-filter on): {len(inputs)} lab frames, {repeats} runs each")
     for name in STAGE_NAMES:
@@ -121,6 +131,14 @@ def bench_1280x720(repeats: int) -> None:
     total = statistics.median(totals)
     print(f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, ours/paper {total / PAPER_TOTAL[1]:.3f}; "
           f"target {TARGET_1280x720_S} s: {'met' if total <= TARGET_1280x720_S else 'NOT met'}")
+    print(f"\nper-object recall ({len(LAB_CAMERAS)} views x 2 seeds per scene; robot pixels in a candidate at most {worst_robot:.1%})")
+    for scene in lab_scenarios():
+        cells = [f"{mode.value} {sum(found[scene, mode])}/{len(found[scene, mode])} = {sum(found[scene, mode]) / len(found[scene, mode]):.0%}"
+                 for mode in PerceptionMode]
+        print(f"  {scene:<14} " + "   ".join(cells))
+    for mode in PerceptionMode:
+        hits = [h for scene in lab_scenarios() for h in found[scene, mode]]
+        print(f"  {'all':<14} {mode.value} {sum(hits)}/{len(hits)} = {sum(hits) / len(hits):.0%}")
 
 
 if __name__ == "__main__":

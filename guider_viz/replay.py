@@ -86,14 +86,15 @@ class PerceptionMaps:
             n_cam = np.asarray(plane.normal, dtype=float) / np.linalg.norm(plane.normal)
             normal = T[:3, :3] @ n_cam
             point = T[:3, :3] @ (-plane.offset_m * n_cam) + T[:3, 3]
+        up = result.at_source  # products are at the working resolution; views draw on the source frame
         return cls(
-            saliency=np.clip(result.saliency.cleared * 255, 0, 255).astype(np.uint8),
-            clearance=result.plane.clearance_mask.copy(),
-            instances=instances,
-            fused=np.clip(result.fused.probability * 255, 0, 255).astype(np.uint8),
-            grasp=result.refined.grasp_mask.copy(),
-            regions=result.candidate_set.region_labels.astype(np.int32),
-            rectangles=np.array(corners, dtype=np.float32).reshape(-1, 4, 2),
+            saliency=up(np.clip(result.saliency.cleared * 255, 0, 255).astype(np.uint8)),
+            clearance=up(result.plane.clearance_mask.copy()),
+            instances=up(instances),
+            fused=up(np.clip(result.fused.probability * 255, 0, 255).astype(np.uint8)),
+            grasp=up(result.refined.grasp_mask.copy()),
+            regions=up(result.candidate_set.region_labels.astype(np.int32)),
+            rectangles=np.array(corners, dtype=np.float32).reshape(-1, 4, 2) * np.float32(result.source_scale),
             plane_normal_base=normal,
             plane_point_base=point,
         )

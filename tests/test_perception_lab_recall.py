@@ -89,6 +89,10 @@ def test_candidates_are_on_the_full_resolution_pixels(runs):
     result = results[PerceptionMode.GRASP]
     assert result.source.shape == (720, 1280) and result.input.shape == (360, 640)
     assert result.candidate_set.region_labels.shape == (360, 640)
+    labels = result.at_source(result.candidate_set.region_labels)
+    assert labels.shape == (720, 1280) and result.source_scale == 2.0
+    for c in result.candidates:  # the upsampled labels and the mapped masks are the same pixels
+        assert np.array_equal(labels == c.candidate_id, c.mask)
     for c in result.candidates:
         assert c.mask.shape == (720, 1280) and len(c.points_base) > 0
         assert np.all(np.linalg.norm(c.points_base, axis=1) <= 1.0 + 1e-6)  # the workspace: the arm's reach

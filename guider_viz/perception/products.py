@@ -407,6 +407,20 @@ class PerceptionResult:
         return self.candidate_set.candidates
 
     @property
+    def source_scale(self) -> float:
+        """Source pixels per working-resolution pixel (1.0 when the frame was not scaled)."""
+        return self.source.shape[1] / self.input.shape[1]
+
+    def at_source(self, image: np.ndarray) -> np.ndarray:
+        """A working-resolution HxW(xC) product on the source frame's pixels (nearest neighbour, any dtype)."""
+        (h, w), (ih, iw) = self.source.shape, self.input.shape
+        if (h, w) == (ih, iw):
+            return image
+        rows = np.minimum(((np.arange(h) + 0.5) * ih / h).astype(np.int64), ih - 1)
+        cols = np.minimum(((np.arange(w) + 0.5) * iw / w).astype(np.int64), iw - 1)
+        return image[rows][:, cols]
+
+    @property
     def reason(self) -> str | None:
         return self.candidate_set.reason
 

@@ -8,7 +8,8 @@ describe the objects; :data:`LAB_CAMERAS` and :data:`LAB_ARM_TARGETS` the views 
 
 Per-object recall: an object is *found* when some candidate's mask covers at least
 ``COVER_SHARE`` of the object's visible pixels, or a candidate's anchor lies on it (inside its
-box grown by 1 cm); an object is counted when at least ``MIN_VISIBLE_PX`` of it is visible.
+box grown by 1 cm); an object is counted when at least ``MIN_VISIBLE_PX`` of it is visible and
+its grasp point is within the arm's reach (``REACH_M`` from the base, the default workspace).
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ LAB_ARM_TARGETS = ((0.45, 0.0, 0.25), (0.55, -0.12, 0.20), (0.40, 0.15, 0.30))
 COVER_SHARE = 0.3
 MIN_VISIBLE_PX = 150
 ANCHOR_MARGIN_M = 0.01
+REACH_M = 1.0  # GeometryConfig.workspace_radius_m's default
 
 
 def lab_scenarios() -> tuple[str, ...]:
@@ -86,9 +88,10 @@ class LabFrame:
     joint_positions: dict[str, float]
 
     def visible_objects(self) -> tuple[SceneObject, ...]:
-        """The objects with at least MIN_VISIBLE_PX pixels in view."""
+        """The objects within reach with at least MIN_VISIBLE_PX pixels in view."""
         counts = np.bincount(np.clip(self.object_ids, 0, None).ravel().astype(np.int64))
-        return tuple(o for o in self.scene.objects if o.object_id < len(counts) and counts[o.object_id] >= MIN_VISIBLE_PX)
+        return tuple(o for o in self.scene.objects if o.object_id < len(counts) and counts[o.object_id] >= MIN_VISIBLE_PX
+                     and np.linalg.norm(o.grasp_point_base) <= REACH_M)
 
 
 def render_lab_frame(scenario: str, seed: int, view: int, intrinsics: CameraIntrinsics = D435_1280x720) -> LabFrame:
