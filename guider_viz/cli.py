@@ -171,6 +171,30 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from guider_viz.cache import ResultCache
+    from guider_viz.engines import make_engine
+    from guider_viz.sweep import check_ranking, is_setting, overridden, parse_axis, points, run_sweep, write_sweep
+
+    paths = _recording_paths([Path(w) for w in args.items if not is_setting(w)])
+    base = _evaluation_config(args, paths)
+    settings = points([parse_axis(w, base) for w in args.items if is_setting(w)], args.search, args.samples, args.seed)
+    estimator = args.best_for or base.estimators[0]
+    check_ranking(args.objective, estimator, base)
+    db = args.db if args.db is not None else default_db_path(paths)
+    cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
+    notes = overridden(base, list(settings[0]))
+    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus) as engine, \
+            tqdm(total=len(settings) * len(paths), desc=f"sweeping {len(settings)} points ({engine.describe()})", unit="recording") as bar:
+        results = run_sweep(paths, base, settings, db, cache, engine, lambda _point, p: (bar.set_postfix_str(p.name), bar.update()))
+    best = write_sweep(results, args.out, args.objective, estimator, notes)
+    for note in notes:
+        print(f"note: {note}")
+    print(f"{len(settings)} points x {len(paths)} recordings -> {args.out / 'sweep.md'}; best for {estimator} by {args.objective}: "
+          + ", ".join(f"{k}={v}" for k, v in best.settings.items()) + f" ({args.out / 'best.toml'})")
+    return 0
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     import time
 
@@ -249,6 +273,22 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--format", choices=("mcap", "rerun"), help="default: from the --out suffix (.rrd: rerun)")
     _add_replay_options(export)
     export.set_defaults(func=cmd_export)
+
+    sweep = sub.add_parser("sweep", help="evaluate a grid or random sample of settings over recordings; summary table, "
+                                         "figure and the best setting as TOML")
+    sweep.add_argument("items", nargs="+", metavar="PATH|NAME=VALUES",
+                       help="recordings or folders, and swept settings such as intent.guider.beta=1,2,4,8 or "
+                            "perception.geometry.clearance_m=0.01,0.015")
+    sweep.add_argument("--out", type=Path, required=True, help="sweep folder (sweep.csv, sweep.md, sweep.png/.svg, best.toml)")
+    sweep.add_argument("--search", choices=("grid", "random"), default="grid", help="every combination (default) or --samples drawn at random")
+    sweep.add_argument("--samples", type=int, help="with --search random: how many distinct combinations")
+    sweep.add_argument("--seed", type=int, default=0, help="with --search random: the draw's seed")
+    sweep.add_argument("--objective", default="tcp_within_8s",
+                       help="what ranks the points: tcp_within_8s (default), tcp_mean, tcp_median, rtcp_mean, stability_mean, "
+                            "full_stability or target_within (ties: lower mean TCP)")
+    sweep.add_argument("--best-for", help="the estimator whose results rank the points (default: the first of --estimator)")
+    _add_evaluation_options(sweep)
+    sweep.set_defaults(func=cmd_sweep)
 
     register_labels(sub)
     register_import(sub)

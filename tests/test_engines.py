@@ -128,3 +128,13 @@ def test_missing_ray_is_a_clear_error(monkeypatch, capsys, tmp_path, recordings)
         RayEngine()
     assert main(["evaluate", str(recordings[0]), "--out", str(tmp_path / "r"), "--engine", "ray"]) == 2
     assert "guider-viz[ray]" in capsys.readouterr().err
+
+
+def test_a_sweep_on_ray_ranks_like_the_local_engine(ray_engine, recordings, config, tmp_path):
+    from guider_viz.sweep import parse_axis, points, run_sweep, sweep_csv
+
+    settings = points([parse_axis("intent.guider.beta=1,16", config)])
+    cache = ResultCache(tmp_path, enabled=False)
+    local = run_sweep(recordings[:1], config, settings, None, cache, LocalEngine(1))
+    remote = run_sweep(recordings[:1], config, settings, None, cache, ray_engine)
+    assert remote == local and sweep_csv(remote) == sweep_csv(local)
