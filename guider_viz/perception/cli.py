@@ -317,7 +317,7 @@ def _overlay_names(text: str | None) -> tuple[str, ...]:
 
 def run_perceive(args: argparse.Namespace) -> int:
     """The ``perceive`` subcommand: 0 when it ran (zero candidates included, with the reason printed)."""
-    clock = [("start", time.perf_counter())]
+    clock = [("start", time.perf_counter(), time.process_time())]
     overlays = _overlay_names(args.overlays)
     if args.recording is not None and (args.color is not None or args.depth is not None):
         raise GuiderVizError("give either a recording or --color/--depth, not both")
@@ -325,17 +325,17 @@ def run_perceive(args: argparse.Namespace) -> int:
         args = _recording_defaults(args)
     config = _config(args)
     inp, source = _input_from_recording(args) if args.recording is not None else _input_from_images(args)
-    clock.append(("read the input", time.perf_counter()))
+    clock.append(("read the input", time.perf_counter(), time.process_time()))
     from guider_viz.perception.pipeline import Pipeline  # open3d and scikit-learn: only when perceiving
 
     pipeline = Pipeline(config)
     if inp.joint_positions is not None and config.robot_filter.enabled:
         pipeline.robot()
-    clock.append(("load the pipeline (open3d, scikit-learn, robot model)", time.perf_counter()))
+    clock.append(("load the pipeline (open3d, scikit-learn, robot model)", time.perf_counter(), time.process_time()))
     result = pipeline.run(inp, PerceptionMode(args.mode))
-    clock.append((f"F_static ({inp.shape[1]}x{inp.shape[0]} -> {result.input.shape[1]}x{result.input.shape[0]})", time.perf_counter()))
+    clock.append((f"F_static ({inp.shape[1]}x{inp.shape[0]} -> {result.input.shape[1]}x{result.input.shape[0]})", time.perf_counter(), time.process_time()))
     write_outputs(result, source, args.out, overlays)
-    clock.append((f"write the outputs ({len(overlays)} overlays)", time.perf_counter()))
+    clock.append((f"write the outputs ({len(overlays)} overlays)", time.perf_counter(), time.process_time()))
     print(f"{len(result.candidates)} candidates ({result.mode.value} mode) in {result.total_seconds:.3f} s -> {args.out}")
     if result.reason:
         print(f"  no candidates: {result.reason}")
@@ -343,14 +343,15 @@ def run_perceive(args: argparse.Namespace) -> int:
         x, y, z = c.anchor_base
         print(f"  {c.candidate_id:>3}  object {c.object_id:>2}  p={c.probability:.3f}  anchor ({x:+.3f}, {y:+.3f}, {z:+.3f}) m"
               f"  width {c.grasp_width_m * 1000:.0f} mm")
-    if args.profile:
+    if args.profile:  # wall and CPU seconds: on a busy machine the wall time is mostly waiting for a core
         age = _process_age_s()
         if age is not None:
-            print(f"time: {age - (time.perf_counter() - clock[0][1]):7.3f} s  start-up (interpreter, imports, arguments)")
-        for (_, before), (what, after) in zip(clock[:-1], clock[1:]):
-            print(f"time: {after - before:7.3f} s  {what}")
+            print(f"time: {age - (time.perf_counter() - clock[0][1]):7.3f} s wall {clock[0][2]:7.3f} s CPU  "
+                  "start-up (interpreter, imports, arguments)")
+        for (_, wall0, cpu0), (what, wall1, cpu1) in zip(clock[:-1], clock[1:]):
+            print(f"time: {wall1 - wall0:7.3f} s wall {cpu1 - cpu0:7.3f} s CPU  {what}")
         for t in result.timings:
-            print(f"time: {t.seconds:7.3f} s    stage {t.name}")
+            print(f"time: {t.seconds:7.3f} s wall                stage {t.name}")
     return 0
 
 
