@@ -102,7 +102,7 @@ def bench_1280x720(repeats: int) -> None:
     then per-object recall per scene and mode (guider_viz.sim.lab's definition)."""
     from guider_viz.perception import PerceptionInput
     from guider_viz.perception.products import CameraMount
-    from guider_viz.sim.lab import LAB_CAMERAS, found_objects, lab_scenarios, render_lab_frame, robot_share
+    from guider_viz.sim.lab import LAB_CAMERAS, found_objects, graspable, lab_scenarios, render_lab_frame, robot_share
 
     keys = [(name, seed, view) for name in lab_scenarios() for seed in (0, 1) for view in range(len(LAB_CAMERAS))]
     frames = [render_lab_frame(name, seed, view) for name, seed, view in tqdm(keys, desc="rendering lab frames")]
@@ -122,7 +122,11 @@ def bench_1280x720(repeats: int) -> None:
                     for t in result.timings:
                         per_stage[t.name].append(t.seconds)
                     totals.append(result.total_seconds)
-            found.setdefault((key[0], mode), []).extend(found_objects(frame, result.candidates).values())
+            hits = found_objects(frame, result.candidates)
+            found.setdefault((key[0], mode), []).extend(hits.values())
+            if mode is PerceptionMode.GRASP:
+                fits = {o.name for o in frame.scene.objects if graspable(o)}
+                found.setdefault((key[0], "grasp, objects the hand fits"), []).extend(v for k, v in hits.items() if k in fits)
             worst_robot = max([worst_robot] + [robot_share(frame, c) for c in result.candidates])
     w, h = result.input.shape[1], result.input.shape[0]
     print(f"\nF_static at 1280x720 (working resolution {w}x{h}, robot self-filter on): {len(inputs)} lab frames, {repeats} runs each")
@@ -132,13 +136,14 @@ def bench_1280x720(repeats: int) -> None:
     print(f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, ours/paper {total / PAPER_TOTAL[1]:.3f}; "
           f"target {TARGET_1280x720_S} s: {'met' if total <= TARGET_1280x720_S else 'NOT met'}")
     print(f"\nper-object recall ({len(LAB_CAMERAS)} views x 2 seeds per scene; robot pixels in a candidate at most {worst_robot:.1%})")
-    for scene in lab_scenarios():
-        cells = [f"{mode.value} {sum(found[scene, mode])}/{len(found[scene, mode])} = {sum(found[scene, mode]) / len(found[scene, mode]):.0%}"
-                 for mode in PerceptionMode]
-        print(f"  {scene:<14} " + "   ".join(cells))
-    for mode in PerceptionMode:
-        hits = [h for scene in lab_scenarios() for h in found[scene, mode]]
-        print(f"  {'all':<14} {mode.value} {sum(hits)}/{len(hits)} = {sum(hits) / len(hits):.0%}")
+    columns = [mode.value for mode in PerceptionMode] + ["grasp, objects the hand fits"]
+    for scene in [*lab_scenarios(), "all"]:
+        cells = []
+        for column in columns:
+            mode = PerceptionMode(column) if column in PerceptionMode._value2member_map_ else column
+            hits = [h for s in (lab_scenarios() if scene == "all" else [scene]) for h in found[s, mode]]
+            cells.append(f"{column} {sum(hits)}/{len(hits)} = {sum(hits) / len(hits):.0%}")
+        print(f"  {scene:<12} " + "   ".join(cells))
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import pytest
 
 from guider_viz.perception import PerceptionInput, PerceptionMode, Pipeline
 from guider_viz.perception.products import CameraMount
-from guider_viz.sim.lab import LAB_CAMERAS, found_objects, lab_scenarios, render_lab_frame, robot_share
+from guider_viz.sim.lab import LAB_CAMERAS, found_objects, graspable, lab_scenarios, render_lab_frame, robot_share
 from guider_viz.sim.render import ROBOT_ID
 
 VIEWS = (0, 1)
@@ -53,14 +53,17 @@ def test_there_are_lab_scenes_as_hard_as_the_issue_asks():
 
 @pytest.mark.parametrize("mode", list(PerceptionMode), ids=[m.value for m in PerceptionMode])
 def test_per_object_recall(runs, mode, capsys):
-    found = total = 0
+    found = total = fit_found = fit_total = 0
     lines = []
     for name, view, frame, results in runs:
         hits = found_objects(frame, results[mode].candidates)
         found, total = found + sum(hits.values()), total + len(hits)
+        fits = [v for k, v in hits.items() if graspable(next(o for o in frame.scene.objects if o.name == k))]
+        fit_found, fit_total = fit_found + sum(fits), fit_total + len(fits)
         lines.append(f"  {name} view {view}: {sum(hits.values())}/{len(hits)} (missed: {', '.join(k for k, v in hits.items() if not v) or '-'})")
     with capsys.disabled():
-        print(f"\n{mode.value} mode recall on lab frames: {found}/{total} = {found / total:.0%}\n" + "\n".join(lines))
+        print(f"\n{mode.value} mode recall on lab frames: {found}/{total} = {found / total:.0%} "
+              f"(objects the hand fits: {fit_found}/{fit_total})\n" + "\n".join(lines))
     assert found / total >= MIN_RECALL[mode]
 
 

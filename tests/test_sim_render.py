@@ -270,3 +270,30 @@ def test_unknown_scenario_and_impossible_layout(tmp_path: Path):
     path.write_text(TABLE + GOOD_OBJECT + second)
     with pytest.raises(ConfigError, match="without overlap"):
         build_scene(load_scenario(str(path)), 0)
+
+
+def test_a_d435_has_flying_pixels_and_dark_and_shiny_holes():
+    from guider_viz.sim.render import D435, LIGHT_DIR, SensorModel
+    from guider_viz.sim.scene import SceneObject
+
+    scene = build_scene(load_scenario("making_tea"), SEED)
+    T = overhead_pose(scene, 0.9, back=0.3)
+    plain = SceneRenderer(scene, sensor=SensorModel(max_range_m=3.0)).render(T, INTRINSICS, np.random.default_rng(0))
+    d435 = SceneRenderer(scene, sensor=D435).render(T, INTRINSICS, np.random.default_rng(0))
+    z_plain, z_fly = plain.depth_mm.astype(float), d435.depth_mm.astype(float)
+    filled = (z_plain == 0) & (z_fly > 0)  # edge pixels that a D405 leaves empty and a D435 fills
+    assert filled.sum() > 100
+    near = cv2.erode(np.where(z_plain > 0, z_plain, 1e9), np.ones((5, 5), np.uint8))
+    far = cv2.dilate(z_plain, np.ones((5, 5), np.uint8))
+    between = (z_fly[filled] > near[filled] + 5) & (z_fly[filled] < far[filled] - 5)
+    assert between.mean() > 0.3  # many are flying pixels: between the two surfaces
+    dark = [SceneObject(**{**o.__dict__, "finish": "dark"}) if o.object_id == 5 else o for o in scene.objects]
+    shiny = [SceneObject(**{**o.__dict__, "finish": "shiny"}) if o.object_id == 1 else o for o in scene.objects]
+    top = scene.object(1).center_base
+    glint = look_at(top + 0.6 * LIGHT_DIR * np.array([-1.0, -1.0, 1.0]), top, np.array([0.0, 0.0, 1.0]))  # the light's mirror view
+    for objects, object_id, pose in ((dark, 5, T), (shiny, 1, glint)):
+        matte = SceneRenderer(scene).render(pose, INTRINSICS, np.random.default_rng(0))
+        frame = SceneRenderer(Scene(scene.scenario, scene.seed, scene.table, tuple(objects))).render(pose, INTRINSICS, np.random.default_rng(0))
+        on = frame.object_ids == object_id
+        assert on.sum() > 200
+        assert (frame.depth_mm[on] == 0).mean() > (matte.depth_mm[on] == 0).mean() + 0.2

@@ -10,6 +10,8 @@ Per-object recall: an object is *found* when some candidate's mask covers at lea
 ``COVER_SHARE`` of the object's visible pixels, or a candidate's anchor lies on it (inside its
 box grown by 1 cm); an object is counted when at least ``MIN_VISIBLE_PX`` of it is visible and
 its grasp point is within the arm's reach (``REACH_M`` from the base, the default workspace).
+In Grasping Mode an object can only be found where the open Panda hand fits a part of it
+(:func:`graspable`); recall is reported over all objects and over those.
 """
 
 from __future__ import annotations
@@ -19,11 +21,12 @@ from functools import lru_cache
 
 import numpy as np
 
-from guider_viz.geometry import make_transform
+from guider_viz.geometry import look_at
 from guider_viz.robot import PANDA_READY_POSE, RobotModel, solve_ik
 from guider_viz.robot.meshes import posed_meshes
 from guider_viz.sim.render import D435, ROBOT_ID, SceneRenderer
-from guider_viz.sim.scene import Scene, SceneObject, build_scene, list_scenarios, load_scenario
+from guider_viz.robot import PANDA_MAX_OPENING_M
+from guider_viz.sim.scene import Ring, Scene, SceneObject, build_scene, list_scenarios, load_scenario
 from guider_viz.types import Candidate, CameraIntrinsics
 
 #: A RealSense D435 colour stream at 1280x720 (69 x 42 degrees).
@@ -42,20 +45,19 @@ COVER_SHARE = 0.3
 MIN_VISIBLE_PX = 150
 ANCHOR_MARGIN_M = 0.01
 REACH_M = 1.0  # GeometryConfig.workspace_radius_m's default
+FIT_MARGIN_M = 0.006  # GripperConfig.opening_margin_m's default
+
+
+def graspable(obj: SceneObject) -> bool:
+    """Whether a top grasp of the Panda hand fits some part: a ring's wall, or a part whose narrower
+    horizontal side is at most the opening less the margin."""
+    return any(isinstance(p, Ring) or min(np.subtract(*p.bounds()[::-1])[:2]) <= PANDA_MAX_OPENING_M - FIT_MARGIN_M
+               for p in obj.parts)
 
 
 def lab_scenarios() -> tuple[str, ...]:
     """The packaged lab scenarios."""
     return tuple(n for n in list_scenarios() if n.startswith("lab_"))
-
-
-def look_at(eye: tuple[float, float, float], target: tuple[float, float, float]) -> np.ndarray:
-    """T_base_camera of an optical frame (z forward, x right, y down) at ``eye`` looking at ``target``, upright."""
-    z = np.asarray(target, float) - np.asarray(eye, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    return make_transform(np.column_stack([x, np.cross(z, x), z]), np.asarray(eye, float))
 
 
 @lru_cache(maxsize=1)
@@ -99,7 +101,8 @@ def render_lab_frame(scenario: str, seed: int, view: int, intrinsics: CameraIntr
     scene = build_scene(load_scenario(scenario), seed)
     joints = arm_joints(LAB_ARM_TARGETS[view])
     meshes = tuple(posed_meshes(_robot(), joints, "visual"))
-    T = look_at(*LAB_CAMERAS[view])
+    eye, target = LAB_CAMERAS[view]
+    T = look_at(np.array(eye), np.array(target), np.array([0.0, 0.0, 1.0]))  # upright
     frame = SceneRenderer(scene, meshes, D435).render(T, intrinsics, np.random.default_rng(seed * 7919 + view))
     return LabFrame(scene, frame.rgb, frame.depth_mm.astype(np.float32) / 1000.0, np.asarray(frame.object_ids),
                     intrinsics, T, joints)
