@@ -49,7 +49,7 @@ SECTIONS = {"guider": "guider", "guider-uniform": "guider", "dragan": "dragan", 
 SPACES: dict[str, tuple[Parameter, ...]] = {
     "guider": (Parameter("beta", 0.5, 200.0), Parameter("distance_offset_m", 0.003, 0.3),
                Parameter("transition_rate_per_s", 0.001, 2.0), Parameter("max_evidence_per_m", 10.0, 2000.0),
-               Parameter("motion.smoothing_s", 0.005, 0.5)),
+               Parameter("motion.smoothing_s", 0.005, 0.5), Parameter("lateral_scale", 1.0, 6.0)),
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
     "javdani": (Parameter("huber_delta_m", 0.005, 0.3), Parameter("cost_per_m", 2.0, 400.0)),
     "vosa": (Parameter("direction_weight", 0.01, 3.0), Parameter("proximity_scale_m", 0.02, 2.0),
