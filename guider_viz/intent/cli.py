@@ -63,16 +63,13 @@ def evaluate_goal_set(args: argparse.Namespace) -> int:
     """``evaluate --goals``: every step of the trajectories scored for every estimator, the usual report."""
     from guider_viz.labelled_steps import evaluate_steps
     from guider_viz.report import write_report
-    from guider_viz.report.comparison import comparison_rows, markdown
 
     names = estimator_names(args.estimator)
     steps = _goal_set_steps(args)
     with tqdm(total=len(steps), desc="evaluating goal set", unit="step") as bar:
         evaluations = evaluate_steps(steps, names, _intent_config(args), progress=bar.update)
     report = write_report(evaluations, args.out)
-    table = markdown({"this run": comparison_rows([e.metrics for e in evaluations])})
-    (Path(args.out) / "comparison.md").write_text(table)
-    print(table)
+    print((Path(args.out) / "comparison.md").read_text())
     print(f"{len(evaluations)} step evaluations ({len(names)} estimators) -> {report}")
     return 0
 

@@ -41,6 +41,15 @@ def _sec(v: object) -> str:
     return "-" if v is None else f"{float(v):.1f}"
 
 
+def formatted_rows(rows: Sequence[dict[str, object]]) -> list[dict[str, str]]:
+    """``comparison_rows`` as display strings (percentages, seconds)."""
+    out = []
+    for r in rows:
+        out.append({k: (_pct(v) if k.startswith("correct_at") or k == "stability_mean" else _sec(v) if k == "tcp_mean_s"
+                        else str(v)) for k, v in r.items()})
+    return out
+
+
 def markdown(results: Mapping[str, Sequence[dict[str, object]]]) -> str:
     """A markdown table of ``comparison_rows`` per parameter set (e.g. {"default": rows, "calibrated": rows}),
     the sets side by side in each cell as ``default / calibrated``."""

@@ -4,6 +4,7 @@
     summary.json   aggregates per scenario, per estimator and overall, stage runtimes, the paper's figures
     summary.md     the same as Markdown tables
     tables.tex     booktabs tables shaped like the paper's Tables I and II
+    comparison.md  per estimator: accuracy at 25/50/75/90 % of the approach, mean TCP and stability
     figures/       belief over time per step (a panel per estimator), distance figure, runtime per stage (PNG + SVG)
     report.html    the tables and figures on one page
 """
@@ -16,7 +17,7 @@ from pathlib import Path
 from typing import Sequence
 
 from guider_viz.evaluation import StepEvaluation
-from guider_viz.report import figures, tables
+from guider_viz.report import comparison, figures, tables
 
 
 def _slug(text: str) -> str:
@@ -45,6 +46,8 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path) -> Path:
     _write(out / "summary.json", tables.summary_json(evaluations))
     _write(out / "summary.md", tables.markdown(evaluations))
     _write(out / "tables.tex", tables.latex(evaluations))
+    accuracy = comparison.comparison_rows([e.metrics for e in evaluations])
+    _write(out / "comparison.md", comparison.markdown({"this run": accuracy}))
     estimators = list(dict.fromkeys(e.estimator for e in evaluations))
     belief_images = []
     steps: dict[tuple[str, int], list[StepEvaluation]] = {}
@@ -62,6 +65,9 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path) -> Path:
         f"<p><strong>{html.escape(tables.NO_STEPS)}</strong></p>" if not evaluations else "",
         "<h2>Comparison</h2><p>Cells are mean / median over the scored steps.</p>",
         _html_table(tables.comparison_rows(evaluations)),
+        "<h2>Accuracy over normalised time</h2><p>Share of scored steps predicted correctly at 25 / 50 / 75 / 90 % "
+        "of the approach [t_s, t_g]; means over the scored steps.</p>",
+        _html_table(comparison.formatted_rows(accuracy)),
         "<h2>Steps</h2>", _html_table([{k: str(v) for k, v in r.items()} for r in tables.step_rows(evaluations)]),
         "<h2>Runtime per stage</h2>",
         f'<img src="{runtime.relative_to(out)}" alt="runtime per stage">' if runtime else "<p>No stage timings.</p>",
