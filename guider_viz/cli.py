@@ -198,8 +198,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_view(args: argparse.Namespace) -> int:
     import time
 
-    from guider_viz.dashboard.app import Dashboard, dashboard_options
+    from guider_viz.dashboard.app import Dashboard, check_loopback, dashboard_options
 
+    check_loopback(args.host)  # before anything is loaded
     paths = _recording_paths([args.path])
     options = dashboard_options(paths, args.host, args.port, args.config, args.db, None if args.no_cache else default_cache_dir())
     dashboard = Dashboard(paths, options)

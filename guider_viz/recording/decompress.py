@@ -15,6 +15,7 @@ from __future__ import annotations
 import bz2
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
+from typing import TypeVar
 
 #: No chunk may decompress to more than this, whatever its header says.
 MAX_CHUNK_BYTES = 256 << 20
@@ -29,9 +30,11 @@ FREE_SCAN_BYTES = 8 << 20
 #: What each record found by a scan costs beyond its bytes: every record is parsed, indexed and, on import,
 #: converted one by one, so a chunk of millions of tiny identical records is charged for them.
 RECORD_COST = 256
+RECORD_BATCH = 1024
 #: Decompressed chunks a file keeps in memory, in bytes (and at most its chunk count).
 CHUNK_CACHE_BYTES = 256 << 20
 _STEP = 8 << 20
+T = TypeVar("T")
 CODECS = ("", "none", "zstd", "lz4", "bz2")
 
 
@@ -130,8 +133,15 @@ class ScanBudget:
         self._charge(size)
 
     def take_records(self, count: int) -> None:
-        """Count ``count`` records a chunk held; BudgetExceeded past the limit (the scan stops there)."""
+        """Count ``count`` records about to be parsed; BudgetExceeded past the limit (the scan stops there)."""
         self._charge(count * RECORD_COST)
+
+    def counted(self, records: Iterator[T]) -> Iterator[T]:
+        """``records``, paid for in batches of :data:`RECORD_BATCH` before they are parsed."""
+        for count, record in enumerate(records):
+            if count % RECORD_BATCH == 0:
+                self.take_records(RECORD_BATCH)
+            yield record
 
     def _charge(self, cost: int) -> None:
         if self.used + cost > self.limit:

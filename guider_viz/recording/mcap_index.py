@@ -221,11 +221,9 @@ class McapIndex(MessageSource):
         self._chunks = []
 
         def take(data: bytes | bytearray, chunk_number: int, base: int) -> None:
-            """Add the records of ``data``, once the budget allows for as many as it holds."""
+            """Add the records of ``data`` (paid for from the scan budget), once all of them parsed."""
             found: dict[int, list[tuple[int, int, int]]] = {}
-            count = 0
-            for opcode, p, length in _records(data):
-                count += 1
+            for opcode, p, length in self._scan_budget.counted(_records(data)):
                 body = data[p + 9 : p + 9 + length]
                 if opcode == Opcode.SCHEMA:
                     s = Schema.read(ReadDataStream(io.BytesIO(body)))
@@ -236,7 +234,6 @@ class McapIndex(MessageSource):
                 elif opcode == Opcode.MESSAGE and length >= _MESSAGE_HEADER.size:
                     channel_id, _, log_time, _ = _MESSAGE_HEADER.unpack_from(body)
                     found.setdefault(channel_id, []).append((log_time, chunk_number, p if chunk_number != UNCHUNKED else base + p))
-            self._scan_budget.take_records(count)
             for channel_id, found_rows in found.items():
                 rows.setdefault(channel_id, []).extend(found_rows)
 
@@ -315,11 +312,9 @@ class McapIndex(MessageSource):
         try:
             self._scan_budget.take(self._chunk_sizes.get(number, 0))
             data = self._chunk_data(number)
-            records = list(_records(data))
-            self._scan_budget.take_records(len(records))
             return [
                 (_MESSAGE_HEADER.unpack_from(data, p + 9)[2], number, p)
-                for opcode, p, length in records
+                for opcode, p, length in self._scan_budget.counted(_records(data))
                 if opcode == Opcode.MESSAGE and length >= _MESSAGE_HEADER.size
                 and _MESSAGE_HEADER.unpack_from(data, p + 9)[0] == channel_id
             ]

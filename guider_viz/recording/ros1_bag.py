@@ -22,6 +22,7 @@ from pathlib import Path
 
 from guider_viz.errors import RecordingError
 from guider_viz.recording.decompress import (
+    RECORD_BATCH,
     BudgetExceeded,
     ChunkCache,
     DecompressError,
@@ -276,7 +277,7 @@ class Ros1BagIndex(MessageSource):
                     check_size(chunk.compression, chunk.data_length, chunk.size)
                     budget.take(chunk.size)
                     found: dict[int, list[tuple[int, int, int]]] = {}
-                    budget.take_records(self._scan_chunk(number, self._decompress(chunk), found))
+                    self._scan_chunk(number, self._decompress(chunk), found, budget)
                     for conn, found_rows in found.items():
                         rows.setdefault(conn, []).extend(found_rows)
                 elif op == _OP_CONNECTION:
@@ -288,10 +289,13 @@ class Ros1BagIndex(MessageSource):
                 self.warn(f"{'chunk' if op == _OP_CHUNK else 'record'} at byte {pos} skipped: {exc}")
             pos = start + length
 
-    def _scan_chunk(self, number: int, data: bytes | bytearray, rows: dict[int, list[tuple[int, int, int]]]) -> int:
-        """Add the connections and messages of a chunk's ``data``; how many records it held."""
+    def _scan_chunk(self, number: int, data: bytes | bytearray, rows: dict[int, list[tuple[int, int, int]]],
+                    budget: ScanBudget) -> None:
+        """Add the connections and messages of a chunk's ``data``, its records paid for from ``budget``."""
         pos = count = 0
         while pos < len(data):
+            if count % RECORD_BATCH == 0:
+                budget.take_records(RECORD_BATCH)
             count += 1
             header, start, length, end = _record_in(data, pos)
             op = _op(header)
@@ -300,7 +304,6 @@ class Ros1BagIndex(MessageSource):
             elif op == _OP_MESSAGE:
                 rows.setdefault(_u32(header, "conn"), []).append((_time_ns(header.get("time", b"")), number, pos))
             pos = end
-        return count
 
     def _make_channels(self, rows: dict[int, list[tuple[int, int, int]]]) -> None:
         """One channel per (topic, type); a channel's messages come from all its connections."""

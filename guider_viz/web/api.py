@@ -48,6 +48,7 @@ from guider_viz.web.models import (
     StepIn,
     ThumbnailEvent,
 )
+from guider_viz.web.reports import figure_key
 from guider_viz.web.views import detail_of, job_out, labels_out, summary_of
 
 if TYPE_CHECKING:
@@ -128,7 +129,7 @@ def get_belief_figure(request: Request, rid: str = RecordingIdPath, index: int =
     if not found:
         wanted = f" of {', '.join(estimator)}" if estimator else ""
         raise NotFound(f"step {index} of {entry.name} has no evaluation{wanted}; start one with POST /api/evaluations")
-    key = ("belief", job.id, entry.id, index, tuple(e.estimator for e in found))
+    key = figure_key("belief", job.id, entry.id, index, tuple(e.estimator for e in found))
     return Response(web.reports.figure(key, lambda: figures.belief_figure(found)), media_type="image/svg+xml")
 
 
@@ -223,7 +224,7 @@ def get_report(request: Request, fmt: ReportFormat, job_id: str = JobIdPath):
 def get_runtime_figure(request: Request, job_id: str = JobIdPath):
     web = _web(request)
     job = web.jobs.finished(job_id)
-    return Response(web.reports.figure(("runtime", job.id), lambda: figures.runtime_figure(job.evaluations)),
+    return Response(web.reports.figure(figure_key("runtime", job.id), lambda: figures.runtime_figure(job.evaluations)),
                     media_type="image/svg+xml")
 
 
@@ -234,7 +235,7 @@ def get_distance_figure(request: Request, estimator: Estimator, job_id: str = Jo
     job = web.jobs.finished(job_id)
     if estimator not in job.config.estimators:
         raise NotFound(f"evaluation {job.id} did not run {estimator}")
-    svg = web.reports.figure(("distance", job.id, estimator),
+    svg = web.reports.figure(figure_key("distance", job.id, estimator),
                              lambda: figures.distance_figure(job.evaluations, estimator))
     return Response(svg, media_type="image/svg+xml")
 

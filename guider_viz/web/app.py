@@ -9,6 +9,7 @@ elsewhere, never a stack trace. The OpenAPI schema is at /api/openapi.json.
 from __future__ import annotations
 
 import logging
+import re
 import tempfile
 import threading
 from collections.abc import AsyncIterator
@@ -37,6 +38,7 @@ from guider_viz.web.security import Guard
 from guider_viz.web.templating import STATIC_DIR
 
 log = logging.getLogger(__name__)
+_HTTP_METHODS = frozenset({"get", "put", "post", "delete", "patch", "head", "options", "trace"})
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,8 @@ class WebState:
     def open(cls, folder: Path, db_path: Path, cache: ResultCache, dashboard_url: str | None) -> "WebState":
         store = LabelStore(db_path)
         report_dir = tempfile.TemporaryDirectory(prefix="guider-viz-reports-")
-        return cls(Catalog(folder), store, LabelWriter(store), JobManager(store, cache), Reports(Path(report_dir.name)),
+        reports = Reports(Path(report_dir.name))
+        return cls(Catalog(folder), store, LabelWriter(store), JobManager(store, cache, prepare=reports.prepare), reports,
                    dashboard_url, report_dir)
 
     def close(self) -> None:
@@ -71,13 +74,26 @@ def _validation_detail(exc: RequestValidationError) -> list[dict[str, Any]]:
             for e in exc.errors()]
 
 
+def _allowed_methods(request: Request) -> list[str]:
+    """The methods the OpenAPI schema lists for the request's path (so that ``Allow`` and the schema agree)."""
+    methods: set[str] = set()
+    for template, operations in request.app.openapi().get("paths", {}).items():
+        if re.fullmatch(re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template)), request.url.path):
+            methods |= {m.upper() for m in operations if m in _HTTP_METHODS}
+    return sorted(methods)
+
+
 def _install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
         message = exc.detail if isinstance(exc.detail, str) else "request refused"
         if exc.status_code == 404 and message == "Not Found":  # no route matched
             message = f"nothing at {request.url.path}"
-        return error_response(request, exc.status_code, message, headers=exc.headers)
+        headers = exc.headers
+        if exc.status_code == 405:  # every method of the path, as the schema lists them (not only one route's)
+            headers = {**(headers or {}), "Allow": ", ".join(_allowed_methods(request))}
+            message = f"{request.method} is not allowed on {request.url.path} (allowed: {headers['Allow']})"
+        return error_response(request, exc.status_code, message, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def invalid_request(request: Request, exc: RequestValidationError) -> Response:
@@ -104,13 +120,14 @@ def _install_error_handlers(app: FastAPI) -> None:
 
 
 def create_app(folder: str | Path, db_path: str | Path, token: str | None = None, cache: ResultCache | None = None,
-               dashboard_url: str | None = None) -> FastAPI:
+               dashboard_url: str | None = None, tls: bool = False) -> FastAPI:
     """The web app over the recordings in ``folder`` and the label database ``db_path``.
 
     Its state (open recordings, the label store, evaluation jobs) lives from startup to shutdown of the
     app's lifespan, as uvicorn or ``with TestClient(app)`` run it. Without ``token`` it answers loopback clients only; with one, every request must carry it (see
     :mod:`guider_viz.web.security`). ``cache`` holds replayed steps (default: the CLI's cache folder);
-    ``dashboard_url`` is where "open in 3D" links point.
+    ``dashboard_url`` is where "open in 3D" links point; ``tls`` (the server speaks HTTPS) marks the token cookie
+    ``Secure``.
     """
     if cache is None:
         from guider_viz.cache import default_cache_dir
@@ -135,7 +152,7 @@ def create_app(folder: str | Path, db_path: str | Path, token: str | None = None
         openapi_url="/api/openapi.json", docs_url=None, redoc_url=None,
     )
     _install_error_handlers(app)
-    app.add_middleware(Guard, token=token)
+    app.add_middleware(Guard, token=token, secure_cookie=tls)
     app.include_router(api.router)
     app.include_router(pages.router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")

@@ -12,20 +12,20 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 from pathlib import Path
-from urllib.parse import quote
+from urllib.parse import quote, urlsplit
 
 from guider_viz.errors import GuiderVizError, RecordingError
 
 LOOPBACK = "127.0.0.1"
 
 
-def _url(host: str, port: int, token: str | None = None) -> str:
+def _url(host: str, port: int, token: str | None = None, scheme: str = "http") -> str:
     name = f"[{host}]" if ":" in host else host
-    return f"http://{name}:{port}/" + (f"?token={quote(token)}" if token else "")
+    return f"{scheme}://{name}:{port}/" + (f"?token={quote(token)}" if token else "")
 
 
 def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int = 8080, token: str | None = None,
-          db: Path | None = None) -> int:
+          db: Path | None = None, ssl_certfile: Path | None = None, ssl_keyfile: Path | None = None) -> int:
     """Start the 3D dashboard (in the background) and the web app (until interrupted); returns the exit code."""
     import uvicorn
 
@@ -36,6 +36,8 @@ def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int 
     from guider_viz.web.app import create_app
     from guider_viz.web.security import access_token, is_loopback
 
+    if (ssl_certfile is None) != (ssl_keyfile is None):
+        raise GuiderVizError("TLS needs both --ssl-certfile and --ssl-keyfile")
     if not folder.is_dir():
         raise RecordingError(folder, "not a folder of recordings")
     paths = find_recordings(folder)
@@ -50,21 +52,27 @@ def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int 
     dashboard = Dashboard(paths, replace(dashboard_options(paths, dashboard_host, viser_port, None, db, default_cache_dir()),
                                          token=token))
     try:
-        app = create_app(folder, db, token=token, dashboard_url=dashboard.url)
+        app = create_app(folder, db, token=token, dashboard_url=dashboard.url, tls=ssl_certfile is not None)
         print(f"{len(paths)} recordings in {folder}; labels in {db}")
-        print(f"web app:      {_url(host, port, token)}")
-        print(f"3D dashboard: {_url(dashboard_host, dashboard.guard.port, token)}")
+        print(f"web app:      {_url(host, port, token, 'https' if ssl_certfile else 'http')}")
+        dashboard_port = urlsplit(dashboard.url).port
+        print(f"3D dashboard: {_url(dashboard_host, dashboard_port, token)}")
         if not is_loopback(host):
             print(f"  the 3D dashboard stays on {LOOPBACK}; from another machine: "
-                  f"ssh -L {dashboard.guard.port}:{LOOPBACK}:{dashboard.guard.port} <this host>")
-        uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning")).run()
+                  f"ssh -L {dashboard_port}:{LOOPBACK}:{dashboard_port} <this host>")
+        if not is_loopback(host) and ssl_certfile is None:
+            print("  no TLS: the token crosses the network in clear; give --ssl-certfile/--ssl-keyfile, or serve behind "
+                  "a reverse proxy with TLS that marks the guider_viz_token cookie Secure")
+        uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", ssl_certfile=ssl_certfile,
+                                      ssl_keyfile=ssl_keyfile)).run()
     finally:
         dashboard.stop()
     return 0
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    return serve(args.folder, args.host, args.port, args.viser_port, args.token, args.db)
+    return serve(args.folder, args.host, args.port, args.viser_port, args.token, args.db, args.ssl_certfile,
+                 args.ssl_keyfile)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -76,4 +84,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--viser-port", type=int, default=8080, help="port of the 3D dashboard (default 8080)")
     p.add_argument("--token", help="access token (default: none on loopback, else a random one, printed)")
     p.add_argument("--db", type=Path, help="label database (default: labels.sqlite in DIR)")
+    p.add_argument("--ssl-certfile", type=Path, help="serve the web app over HTTPS with this certificate (PEM)")
+    p.add_argument("--ssl-keyfile", type=Path, help="the certificate's private key (PEM)")
     p.set_defaults(func=cmd_serve)

@@ -4,7 +4,9 @@ A job evaluates its recordings one by one with
 :func:`guider_viz.evaluation.evaluate_recording`; a recording that fails is
 recorded with its error and the job goes on. At most ``max_pending`` jobs wait
 or run at once (more is refused, so a client cannot queue unbounded work), and
-only the latest ``keep`` finished jobs are kept.
+only the latest ``keep`` finished jobs are kept. Before a job with results says
+it is done, ``prepare`` (the app's report renderer) runs on the same worker
+thread, so figures and HTML reports are drawn there, not inside a request.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import logging
 import secrets
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from enum import Enum
@@ -79,9 +82,10 @@ class JobManager:
     """Runs evaluation jobs over recordings of the catalog with the shared label database and result cache."""
 
     def __init__(self, store: LabelStore, cache: ResultCache, max_pending: int = MAX_PENDING,
-                 keep: int = KEEP_FINISHED) -> None:
+                 keep: int = KEEP_FINISHED, prepare: Callable[[Job], None] | None = None) -> None:
         self.store = store
         self.cache = cache
+        self.prepare = prepare  # runs on the worker with each job that has results, before it is marked done
         self.max_pending = max_pending
         self.keep = keep
         self._jobs: dict[str, Job] = {}
@@ -134,6 +138,12 @@ class JobManager:
                 continue
             self._update(job_id, errors=job.errors + (JobError(entry.id, entry.name, error),))
         job = self.get(job_id)
+        if job.results and self.prepare is not None and not self._closing.is_set():
+            job = self._update(job_id, current="report")
+            try:
+                self.prepare(job)
+            except Exception:  # the report is drawn again on request; the evaluation itself is fine
+                log.exception("preparing the report of evaluation %s failed", job_id)
         self._update(job_id, current=None, finished_ns=time.time_ns(),
                      state=JobState.DONE if job.results or not job.entries else JobState.FAILED)
 

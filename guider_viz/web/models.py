@@ -17,6 +17,8 @@ from guider_viz.intent import ESTIMATOR_NAMES
 
 #: Largest integer SQLite stores.
 INT64_MAX = 2**63 - 1
+#: Largest candidate id: the largest INT64 that OpenAPI's (floating-point) ``maximum`` states exactly.
+CANDIDATE_ID_MAX = 2**63 - 1024
 ESTIMATOR_DOC = f"one of {', '.join(ESTIMATOR_NAMES)}"
 RECORDING_ID_PATTERN = r"^[0-9a-f]{16}$"
 JOB_ID_PATTERN = r"^[0-9a-f]{16}$"
@@ -67,7 +69,7 @@ class TargetModel(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
     point_base: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3, description="x, y, z in metres")]
-    candidate_id: Annotated[int, Field(ge=0, le=INT64_MAX)] | None = None
+    candidate_id: Annotated[int, Field(ge=0, le=CANDIDATE_ID_MAX)] | None = None
     object_name: Text | None = None
 
 

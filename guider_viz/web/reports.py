@@ -1,11 +1,14 @@
-"""Report documents and figures of finished evaluations, made on demand and kept.
+"""Report documents and figures of finished evaluations, drawn when the job finishes and kept.
 
 Tables come straight from :mod:`guider_viz.report.tables`; the HTML report is
 :func:`guider_viz.report.write_report`'s, written once per job into a folder
 of the app's and served as one file with its figures inlined. Figures are
 :mod:`guider_viz.report.figures`' (saved by its ``save``, so they are the
 report's own SVG), drawn under one lock (pyplot keeps global state) and kept
-in memory.
+in memory. :meth:`Reports.prepare` draws all of a job's report (the HTML and
+every figure the API serves) on the job's worker thread before the job says
+it is done; a request draws only what was never drawn or was evicted (a
+belief figure of a subset of the estimators, figures of many old jobs).
 """
 
 from __future__ import annotations
@@ -45,6 +48,12 @@ _TABLES: dict[str, tuple[str, str, Callable[..., str]]] = {
 }
 
 
+def figure_key(kind: str, job_id: str, *what: object) -> tuple[object, ...]:
+    """The cache key of a figure: ``runtime``; ``distance``, estimator; ``belief``, recording id, step index,
+    estimators (as the API builds them)."""
+    return (kind, job_id, *what)
+
+
 class Reports:
     """Report documents of jobs (HTML reports written under ``root``) and cached figures."""
 
@@ -68,6 +77,19 @@ class Reports:
             while len(self._figures) > FIGURE_CACHE:
                 self._figures.popitem(last=False)
         return svg
+
+    def prepare(self, job: Job) -> None:
+        """Draw every figure of ``job`` that the API serves, and write its HTML report."""
+        evaluations = job.evaluations
+        self.figure(figure_key("runtime", job.id), lambda: figures.runtime_figure(evaluations))
+        for estimator in job.config.estimators:
+            self.figure(figure_key("distance", job.id, estimator), lambda: figures.distance_figure(evaluations, estimator))
+        for entry_id, results in job.results.items():
+            for index in dict.fromkeys(e.step_index for e in results):
+                step = [e for e in results if e.step_index == index]
+                self.figure(figure_key("belief", job.id, entry_id, index, tuple(e.estimator for e in step)),
+                            lambda: figures.belief_figure(step))
+        self._html(job)
 
     def document(self, job: Job, fmt: str) -> ReportFile:
         """Report ``fmt`` (csv, json, md, tex, html) of a finished job."""

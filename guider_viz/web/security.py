@@ -6,11 +6,19 @@ rebinding. With a token every request must carry it: ``Authorization: Bearer
 <token>``, the ``guider_viz_token`` cookie, or ``?token=<token>``, which sets the
 cookie (a page request is then redirected to its address without the token).
 Requests that change something must come from this origin (``Origin``) and send
-JSON under /api; request bodies are limited to :data:`MAX_BODY_BYTES`.
+JSON under /api; request bodies are limited to :data:`MAX_BODY_BYTES` and must
+arrive within :data:`BODY_TIMEOUT_S` (a client trickling a body gets 408).
+
+The cookie is ``HttpOnly`` and ``SameSite=Strict``, and ``Secure`` when the app
+is served over TLS (``serve --ssl-certfile``). Off loopback without TLS the
+token and cookie cross the network in clear: put a reverse proxy with TLS in
+front, and have it mark the cookie ``Secure`` (e.g. nginx ``proxy_cookie_flags
+guider_viz_token secure``).
 """
 
 from __future__ import annotations
 
+import asyncio
 import ipaddress
 import secrets
 from urllib.parse import urlencode, urlsplit
@@ -23,6 +31,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from guider_viz.web.errors import error_response, is_api
 
 MAX_BODY_BYTES = 64 * 1024
+BODY_TIMEOUT_S = 30.0
 COOKIE = "guider_viz_token"
 _UNSAFE = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 SECURITY_HEADERS = {
@@ -66,10 +75,13 @@ def same_secret(a: str, b: str) -> bool:
 class Guard:
     """ASGI middleware enforcing the rules of this module and adding security headers to every response."""
 
-    def __init__(self, app: ASGIApp, token: str | None, max_body: int = MAX_BODY_BYTES) -> None:
+    def __init__(self, app: ASGIApp, token: str | None, max_body: int = MAX_BODY_BYTES,
+                 body_timeout_s: float = BODY_TIMEOUT_S, secure_cookie: bool = False) -> None:
         self.app = app
         self.token = token
         self.max_body = max_body
+        self.body_timeout_s = body_timeout_s
+        self.secure_cookie = secure_cookie  # served over TLS: the cookie is never sent in clear
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -119,7 +131,7 @@ class Guard:
 
     def _set_cookie(self, response: Response) -> None:
         assert self.token is not None
-        response.set_cookie(COOKIE, self.token, httponly=True, samesite="strict", path="/")
+        response.set_cookie(COOKIE, self.token, httponly=True, samesite="strict", path="/", secure=self.secure_cookie)
 
     def _check(self, request: Request) -> tuple[Response | None, bool]:
         """A refusal (or None) and whether the request authenticated by ``?token=`` (so the cookie is set)."""
@@ -164,8 +176,13 @@ class Guard:
         if declared.isdigit() and int(declared) > self.max_body:
             return too_large
         chunks, size = [], 0
+        deadline = asyncio.get_running_loop().time() + self.body_timeout_s
         while True:
-            message = await receive()
+            try:
+                async with asyncio.timeout_at(deadline):
+                    message = await receive()
+            except TimeoutError:
+                return error_response(request, 408, f"the request body did not arrive within {self.body_timeout_s:g} s")
             if message["type"] != "http.request":
                 break
             chunks.append(message.get("body", b""))
