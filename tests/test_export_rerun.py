@@ -52,16 +52,16 @@ def test_robot_cloud_and_candidates_are_there(exported) -> None:
     states = trial.session.recording.joint_states
     assert len(states.names) == 9  # the arm's seven and two fingers
     assert len(joint_times) == len(states.names) * len(states)  # every joint, every sample
-    cloud_times = _times_ns(rows["/cloud"])
-    assert cloud_times == sorted(cloud_times) and len(cloud_times) == len(trial.session.recording.color)
+    cloud_times = sorted(_times_ns(rows["/cloud"]))  # chunks come in no set order
+    assert cloud_times == trial.session.recording.color.times_ns.tolist()  # every frame has its depth here
     positions = _column(rows["/cloud"], "Points3D:positions")
     assert all(0 < len(p) <= 20_000 for p in positions)
     (step,) = trial.steps
     for c in step.replay.candidates:
         batches = rows["/" + candidate_entity(1, c.candidate_id)]
-        (points,) = _column(batches, "Points3D:positions")
+        (points,) = [p for p in _column(batches, "Points3D:positions") if p]
         assert np.allclose(np.array(points), c.points_base, atol=1e-6)
-        assert _times_ns(batches)[0] == step.replay.frame_ns
+        assert min(_times_ns(batches)) == step.replay.frame_ns
         assert "/" + candidate_entity(1, c.candidate_id) + "/approach" in rows
     assert "/overlays/step_1/saliency" in rows
 
@@ -71,9 +71,9 @@ def test_belief_series_are_the_traces(exported) -> None:
     for estimator, trace in step.replay.traces.items():
         for j, candidate_id in enumerate(trace.candidate_ids):
             batches = rows["/" + belief_entity(estimator, 1, candidate_id)]
-            assert _times_ns(batches) == trace.times_ns.tolist()
-            values = [v[0] for v in _column(batches, "Scalars:scalars")]
-            assert np.allclose(values, trace.probabilities[:, j])
+            series = sorted(zip(_times_ns(batches), (v[0] for v in _column(batches, "Scalars:scalars"))))
+            assert [t for t, _ in series] == trace.times_ns.tolist()
+            assert np.allclose([p for _, p in series], trace.probabilities[:, j])
 
 
 def test_labels_are_on_the_timeline(exported) -> None:

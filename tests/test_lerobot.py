@@ -241,3 +241,20 @@ def test_an_episode_exports_to_mcap(dataset: Path, tmp_path: Path) -> None:
                 greys.append(float(np.frombuffer(bytes(message.data), np.uint8).mean()))
     assert counts["/lerobot/joint_states"] == counts["/lerobot/action"] == LENGTHS[1]
     assert np.allclose(greys, [grey(1, i) for i in range(LENGTHS[1])], atol=3)
+
+
+def test_missing_libraries_are_a_clear_error(dataset: Path, monkeypatch) -> None:
+    import builtins
+
+    from guider_viz.errors import GuiderVizError
+
+    real_import = builtins.__import__
+
+    def without_av(name, *args, **kwargs):
+        if name in ("av", "pyarrow"):
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", without_av)
+    with pytest.raises(GuiderVizError, match=r"pip install 'guider-viz\[lerobot\]'"):
+        open_recording(dataset / "episode_000000")
