@@ -11,6 +11,7 @@ import pytest
 
 from guider_viz.perception import STAGE_NAMES
 from guider_viz.perception.cli import main, register
+from guider_viz.types import CameraIntrinsics
 
 from conftest import real_data, write_small_recording
 from test_perception_truth import synthetic_scene
@@ -150,3 +151,23 @@ def test_the_real_tum_frame(tmp_path, capsys):
     assert main(argv) == 0
     doc = json.loads((out / "candidates.json").read_text())
     assert doc["candidates"] and doc["plane"]["inlier_share"] > 0.05
+
+
+def test_a_static_camera_pose_and_joint_state(tmp_path):
+    from guider_viz.sim.lab import render_lab_frame
+
+    k = CameraIntrinsics(640, 360, 455.0, 455.0, 319.5, 179.5)
+    frame = render_lab_frame("lab_kitchen", 0, 1, k)
+    cv2.imwrite(str(tmp_path / "c.png"), frame.rgb[..., ::-1])
+    cv2.imwrite(str(tmp_path / "d.png"), np.round(frame.depth_m * 1000).astype(np.uint16))
+    np.save(tmp_path / "pose.npy", frame.T_base_camera)
+    (tmp_path / "joints.json").write_text(json.dumps(frame.joint_positions))
+    out = tmp_path / "out"
+    argv = ["--color", str(tmp_path / "c.png"), "--depth", str(tmp_path / "d.png"), "--intrinsics", "455,455,319.5,179.5",
+            "--camera-pose", str(tmp_path / "pose.npy"), "--joints", str(tmp_path / "joints.json"), "--out", str(out), "--overlays", "robot"]
+    assert main(argv) == 0
+    doc = json.loads((out / "candidates.json").read_text())
+    assert doc["source"]["camera_mount"] == "static" and doc["source"]["frame"] == "base"
+    assert doc["robot_pixels_removed"] > 1000 and doc["candidates"]
+    assert all(0.0 <= c["anchor_base"][2] < 0.3 for c in doc["candidates"])  # on the tables, in the base frame
+    assert (out / "robot.png").is_file()

@@ -29,7 +29,7 @@ FAMILIES = [GeometryConfig, ClusterConfig, FilterConfig, FusionConfig, GripperCo
 
 def test_defaults_follow_the_paper_and_the_panda():
     config = PerceptionConfig()
-    assert config.geometry.camera_range_m == 1.0 and config.geometry.clearance_m == 0.015
+    assert config.geometry.camera_range_m == 1.0 and config.geometry.clearance_m == 0.01 and config.geometry.workspace_radius_m == 1.0
     assert config.gripper.max_opening_m == PANDA_MAX_OPENING_M == 0.08 and config.gripper.finger_width_m == 0.02
     assert config.saliency == BackendConfig() and config.segmentation.backend == "default"
     assert load_perception_config(None) == config

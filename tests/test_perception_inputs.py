@@ -49,12 +49,13 @@ def test_too_few_points_for_a_plane():
 def test_a_bare_table_has_nothing_above_the_plane():
     result = Pipeline().run(synthetic_scene([]))
     assert result.plane.plane is not None and result.plane.plane.inlier_share > 0.95
-    assert result.candidates == () and result.reason == "nothing above the support plane (clearance 0.015 m)"
+    assert result.candidates == () and result.reason == "nothing above the support plane (clearance 0.01 m)"
 
 
 def test_objects_flatter_than_the_clearance_are_ignored():
-    result = Pipeline().run(synthetic_scene([(0.0, 0.0, 0.08, 0.05, 0.008)]))  # a 8 mm high booklet
-    assert result.candidates == () and result.reason.startswith("nothing above the support plane")
+    result = Pipeline().run(synthetic_scene([(0.0, 0.0, 0.08, 0.05, 0.006)]))  # a 6 mm high booklet (tau is 1 cm)
+    assert result.candidates == () and result.reason.startswith(("nothing above the support plane", "no object-like region"))
+    assert result.plane.clearance_mask.sum() < 50  # at most a few noisy pixels clear tau
 
 
 def test_an_object_too_big_for_the_hand_has_no_grasp_region_but_is_an_object():

@@ -6,7 +6,7 @@ per-scenario overrides (the paper chooses the plane clearance per scenario)::
     [perception.geometry]
     workspace_radius_m = 1.0      # workspace truncation in the robot base frame (the arm's reach)
     camera_range_m = 1.0          # the paper's camera-distance limit (wrist cameras, unposed frames)
-    clearance_m = 0.015           # tau
+    clearance_m = 0.01            # tau
 
     [perception.resolution]
     working_width_px = 640        # F_static runs at this width; candidates are mapped back
@@ -77,7 +77,8 @@ class GeometryConfig:
     parallel_tolerance_deg: float = 10.0  # "parallel" for the rule above
     restrict_to_support: bool = True  # M also needs the point over the support (its inliers' convex hull)
     support_margin_m: float = 0.02  # ... grown by this (objects at the edge of the view or of the table)
-    clearance_m: float = 0.015  # tau: evidence must be at least this far above the plane (paper: 0.01-0.03)
+    clearance_m: float = 0.01  # tau: evidence must be at least this far above the plane (paper: 0.01-0.03; the low end
+    #                           keeps 1.5 cm objects; far, noisy depth raises it per pixel, see noise_sigmas)
     depth_noise_m: float = 0.0005  # sensor noise model sigma(z) = depth_noise_m + depth_noise_per_m2 * z^2
     depth_noise_per_m2: float = 0.002  # (defaults: a RealSense D405; 0.9 mm at 0.45 m, 2.5 mm at 1 m)
     noise_sigmas: float = 2.5  # RANSAC distance and tau are never below this many sigma(z) (far, noisy depth)
