@@ -258,3 +258,23 @@ def test_missing_libraries_are_a_clear_error(dataset: Path, monkeypatch) -> None
     monkeypatch.setattr(builtins, "__import__", without_av)
     with pytest.raises(GuiderVizError, match=r"pip install 'guider-viz\[lerobot\]'"):
         open_recording(dataset / "episode_000000")
+
+
+def test_a_labelled_episode_exports_its_labels_without_a_replay(dataset: Path, tmp_path: Path, capsys) -> None:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    episode = dataset / "episode_000000"
+    with open_recording(episode) as rec:
+        fingerprint = rec.fingerprint
+    db = tmp_path / "labels.sqlite"
+    with LabelStore(db) as store:
+        store.merge([RecordingLabels(fingerprint, str(episode), None, None, (StepLabels(0, "reach", 200_000_000, 900_000_000),))],
+                    "test")
+    out = tmp_path / "episode.mcap"
+    assert main(["export", str(episode), "--out", str(out), "--db", str(db)]) == 0
+    assert "no step replayed (no aligned depth topic" in capsys.readouterr().err
+    with open(out, "rb") as f:
+        events = [(m.log_time, {kv.key: kv.value for kv in e.metadata}["name"]) for _, c, m, e in
+                  make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/guider/events"])]
+    assert events == [(200_000_000, "trigger"), (900_000_000, "first_grasp")]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from guider_viz.cache import ResultCache
@@ -33,4 +34,7 @@ def export_recording(path: Path, out: Path, chosen: str | None, config: Evaluati
     else:
         from guider_viz.export.to_mcap import write_mcap as write
     with collect_trial(path, config, db_path, cache) as trial:
+        if trial.replay_missing:
+            print(f"guider-viz: warning: {path}: no step replayed ({'; '.join(trial.replay_missing)}); "
+                  "the recording and its labels are exported", file=sys.stderr)
         return write(trial, out, progress=True)

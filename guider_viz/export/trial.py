@@ -40,11 +40,16 @@ class ExportedStep:
 
 @dataclass(frozen=True)
 class ExportedTrial:
-    """A recording's steps with their labels; ``session`` stays open until :meth:`close`."""
+    """A recording's steps with their labels; ``session`` stays open until :meth:`close`.
+
+    ``replay_missing`` says why no step was replayed (the recording lacks what F_static needs); its labels
+    are exported all the same.
+    """
 
     session: Session
     labels: RecordingLabels | None
     steps: tuple[ExportedStep, ...]
+    replay_missing: tuple[str, ...] = ()
 
     def close(self) -> None:
         self.session.close()
@@ -75,6 +80,9 @@ def collect_trial(path: Path, config: EvaluationConfig, db_path: Path | None, ca
         perception = config.perception.for_scenario(scenario) if scenario in config.perception.scenarios else config.perception
         pipeline = Pipeline(perception)
         by_index = {s.index: s for s in labels.steps} if labels else {}
+        missing = tuple(session.recording.profile.missing_for_replay())
+        if missing:
+            return ExportedTrial(session, labels, (), missing)
         steps = []
         for window in windows_for(session, labels):
             replay = replay_cached(session, window, pipeline, config, cache)
