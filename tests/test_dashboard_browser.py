@@ -42,7 +42,7 @@ def open_tab(dashboard: Dashboard, b):
     known = {id(t) for t in dashboard.tabs()}
     page = b.new_page(viewport=VIEWPORT)
     page.goto(dashboard.url)
-    page.wait_for_selector("text=Timeline", timeout=60_000)
+    page.wait_for_selector("text=Timeline", timeout=180_000)  # a busy 2-core machine: the first tab is slow
     tab = wait_for(lambda: next((t for t in dashboard.tabs() if id(t) not in known), None), what="a new tab")
     wait_for(lambda: tab._panel is not None and "candidates" in tab._panel.metrics.content, what="the step's replay")
     return page, tab

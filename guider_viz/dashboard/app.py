@@ -23,6 +23,7 @@ from guider_viz.dashboard.scene import SceneOptions, SceneView
 from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
 from guider_viz.dashboard.trial import TrialState
+from guider_viz.dashboard.widgets import chosen, on_user_update
 from guider_viz.errors import ConfigError, GuiderVizError
 from guider_viz.evaluation import EvaluationConfig
 from guider_viz.config import find_config, load_recording_config
@@ -113,8 +114,15 @@ class TabView:
         names = [p.name for p in pool.paths]
         self.picker = client.gui.add_dropdown("recording", names, initial_value=names[0])
         self.status = client.gui.add_markdown("")
-        self.picker.on_update(lambda _: self.show(self.pool.paths[names.index(self.picker.value)]))
+        on_user_update(self.picker, self._picked)
         self.show(pool.paths[0])
+
+    def _picked(self) -> None:
+        name = chosen(self.picker)
+        if name is None:
+            self.status.content = f"**no such recording:** {self.picker.value!r}"
+            return
+        self.show(self.pool.paths[[p.name for p in self.pool.paths].index(name)])
 
     def _teardown(self, connected: bool = True) -> None:
         for part in (self._timeline, self._panel):

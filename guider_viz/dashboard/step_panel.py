@@ -1,8 +1,14 @@
-"""The step panel of one tab: step list, labelling, metrics, overlays, the p_k(t) plot, exports.
+"""The step panel of one tab: status line, step list, labelling, metrics, overlays, the p_k(t) plot, exports.
 
-Labels are written through the shared TrialState at once; the panel redraws
-when the playhead enters another step, when a replay finishes and when any tab
-changes a label (it polls the store's change counter).
+Labels are written through the shared TrialState at once (the label store
+validates them; a refusal is shown in the status line at the top). The step
+labelled is the one chosen in "step" (by default the one under the playhead),
+so a trigger can be moved anywhere. Only what a person does in the browser
+edits labels: the program's own widget updates never reach the callbacks (see
+:mod:`guider_viz.dashboard.widgets`). The panel redraws when the playhead
+enters another step, when a replay finishes and when any tab or the web app
+changes a label (it polls the store's change counter); the widgets keep their
+places while background work runs.
 """
 
 from __future__ import annotations
@@ -14,19 +20,26 @@ from typing import Callable
 import numpy as np
 import viser
 
+from guider_viz.annotations import FIELDS
 from guider_viz.dashboard.belief_plot import BeliefPlot
 from guider_viz.dashboard.candidates import CandidateLayer
 from guider_viz.dashboard.overlays import Overlay, candidate_colors, overlay_colors
 from guider_viz.dashboard.scene import nearest_to_ray
 from guider_viz.dashboard.trial import StepView, TrialState
+from guider_viz.dashboard.widgets import chosen, on_user_update
 from guider_viz.errors import GuiderVizError
-from guider_viz.evaluation import StepEvaluation, evaluate
+from guider_viz.evaluation import StepEvaluation, evaluate, resolve_target
 from guider_viz.metrics import aggregate
 from guider_viz.report import write_report
 from guider_viz.types import Candidate
 
 _POLL_S = 0.5
+NONE = "(none)"
 LABELLED_POINT = "(labelled point)"
+FOLLOW = "under the playhead"
+LABEL_ACTIONS = ("trigger here", "first grasp here", "undo", "clear")
+STEP_ACTIONS = ("add step here", "delete step")
+SOURCES = {"store": "label store", "ground_truth": "ground truth, not edited", "none": "no labels yet"}
 
 
 def _s(ns: int | None) -> str:
@@ -51,23 +64,35 @@ def metrics_markdown(evaluation: StepEvaluation | None, view: StepView) -> str:
     return "\n\n".join(lines)
 
 
+def stale_markdown(old: str) -> str:
+    """The metrics of before a change, greyed (quoted) under a recomputing note, so nobody reads them as new."""
+    quoted = "\n>\n".join(f"> *{line}*" for line in old.split("\n\n") if line)
+    return "**recomputing perception and belief…** (below: before the change)\n\n" + quoted
+
+
 def step_list_markdown(trial: TrialState, current: int | None) -> str:
-    """A table of the trial's steps with their label status."""
+    """A table of the trial's steps: labelled times (seconds since the start), target, and where labels come from."""
     labels = trial.labels()
     by_index = {s.index: s for s in labels.steps} if labels else {}
-    rows = ["| | step | trigger | grasp | target |", "|---|---|---|---|---|"]
+    start = trial.session.recording.start_ns
+    at = lambda t: "–" if t is None else f"{(t - start) / 1e9:.2f} s"  # noqa: E731
+    rows = ["| | step | trigger | first grasp | target |", "|---|---|---|---|---|"]
     for w in trial.windows():
         s = by_index.get(w.index)
-        mark = lambda ok: "✓" if ok else "✗"  # noqa: E731
-        name = (s.name if s and s.name else f"step {w.index + 1}")
-        rows.append(f"| {'▶' if w.index == current else ''} | {name} | {mark(s is not None and s.trigger_ns is not None)} | "
-                    f"{mark(s is not None and s.first_grasp_ns is not None)} | {mark(s is not None and s.target is not None)} |")
+        name = f"{w.index + 1}" + (f" {s.name}" if s and s.name else "")
+        target = "–"
+        if s is not None and s.target is not None:
+            t = s.target
+            target = t.object_name or (f"#{t.candidate_id}" if t.candidate_id is not None else "point")
+        rows.append(f"| {'▶' if w.index == current else ''} | {name} | {at(s.trigger_ns if s else None)} | "
+                    f"{at(s.first_grasp_ns if s else None)} | {target} |")
     scenario = (labels.scenario if labels and labels.scenario else "?")
-    return f"**{scenario}** · trial {labels.trial if labels and labels.trial else '?'}\n\n" + "\n".join(rows)
+    return (f"**{scenario}** · trial {labels.trial if labels and labels.trial else '?'} · labels: {SOURCES[trial.source()]}"
+            "\n\n" + "\n".join(rows))
 
 
 class StepPanel:
-    """GUI and 3D layer of the step under the playhead, for one tab."""
+    """GUI and 3D layer of the step chosen (by default: under the playhead), for one tab."""
 
     def __init__(self, client: viser.ClientHandle, trial: TrialState, actor: str, now: Callable[[], int],
                  seek: Callable[[int], None], project: Callable[[np.ndarray | None, int | None], None],
@@ -82,6 +107,8 @@ class StepPanel:
         self._cloud_points = cloud_points
         self._index: int | None = None
         self._view: StepView | None = None
+        self._drawn: tuple | None = None  # (replay, overlay settings) the 3D layer and image show
+        self._metrics_of: dict[int, str] = {}  # the last metrics shown per step, greyed while it is recomputed
         self._token = trial.store.change_token()
         self._lock = threading.RLock()
         self._closed = threading.Event()
@@ -89,31 +116,48 @@ class StepPanel:
         gui = client.gui
         self.folder = gui.add_folder("Step")
         with self.folder:
+            self.message = gui.add_markdown("*ready*")  # the status line: every confirmation and refusal
             self.steps = gui.add_markdown("")
-            self.progress = gui.add_progress_bar(0.0, animated=True, visible=False)
+            self.progress = gui.add_progress_bar(0.0, animated=False)
+            self.step_choice = gui.add_dropdown("step", (FOLLOW,), initial_value=FOLLOW)
             self.estimator = gui.add_dropdown("estimator", trial.config.estimators, initial_value=trial.config.estimators[0])
-            buttons = gui.add_button_group("label", ("trigger here", "first grasp here", "undo", "clear"))
-            self.target = gui.add_dropdown("true target", ("(none)",), initial_value="(none)")
+            self.label_buttons = gui.add_button_group("label", LABEL_ACTIONS)
+            self.step_buttons = gui.add_button_group("steps", STEP_ACTIONS)
+            self.target = gui.add_dropdown("true target", (NONE,), initial_value=NONE)
             self.pick_point = gui.add_checkbox("pick target point in 3D", initial_value=False)
             self.metrics = gui.add_markdown("")
             self.summary = gui.add_markdown("")
             self.overlay = gui.add_dropdown("overlay", tuple(o.value for o in Overlay), initial_value=Overlay.GRASP.value)
             self.on_cloud = gui.add_checkbox("overlay on point cloud", initial_value=False)
             self.image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="trigger frame")
-            self.plot = BeliefPlot(gui)
+            self.plot = BeliefPlot(gui, self.folder)
             exports = gui.add_button_group("report", ("export trial", "export folder"))
-            self.message = gui.add_markdown("")
-        buttons.on_click(lambda event: self._label(event.target.value))
-        self.target.on_update(lambda _: self._target_chosen())
-        self.pick_point.on_update(lambda _: self._arm_point_picking())
-        self.estimator.on_update(lambda _: self.refresh(force=True))
-        self.overlay.on_update(lambda _: self._draw_overlay())
-        self.on_cloud.on_update(lambda _: self._draw_overlay())
+        self.label_buttons.on_click(lambda event: self._label(event.target.value))
+        self.step_buttons.on_click(lambda event: self._step_action(event.target.value))
+        on_user_update(self.step_choice, self._step_chosen)
+        on_user_update(self.target, self._target_chosen)
+        on_user_update(self.pick_point, self._arm_point_picking)
+        on_user_update(self.estimator, lambda: self.refresh(force=True))
+        on_user_update(self.overlay, self._draw_overlay)
+        on_user_update(self.on_cloud, self._draw_overlay)
         exports.on_click(lambda event: threading.Thread(target=self._export, args=(event.target.value,), daemon=True).start())
         trial.on_change(lambda: self.refresh(force=True))
         threading.Thread(target=self._poll, daemon=True).start()
         for window in trial.windows():
             trial.request(window)
+
+    # -- which step -------------------------------------------------------------------------
+    def _pinned(self) -> int | None:
+        """The step chosen in the "step" dropdown (None: the one under the playhead)."""
+        value = chosen(self.step_choice)
+        if value is None or value == FOLLOW:
+            return None
+        index = int(value.split()[1]) - 1
+        return index if 0 <= index < len(self.trial.windows()) else None
+
+    def _active(self, t_ns: int) -> int | None:
+        pinned = self._pinned()
+        return pinned if pinned is not None else self.trial.step_at(t_ns)
 
     # -- drawing ------------------------------------------------------------------------
     def refresh(self, force: bool = False) -> None:
@@ -122,7 +166,7 @@ class StepPanel:
             return
         with self._lock:
             t = self._now()
-            index = self.trial.step_at(t)
+            index = self._active(t)
             if force or index != self._index or (self._view is not None and self._view.replay is None):
                 self._index = index
                 self._view = self.trial.step(index) if index is not None else None
@@ -132,7 +176,8 @@ class StepPanel:
     def _evaluation(self) -> StepEvaluation | None:
         if self._view is None:
             return None
-        return next((e for e in self._view.evaluations if e.estimator == self.estimator.value), None)
+        wanted = chosen(self.estimator)
+        return next((e for e in self._view.evaluations if e.estimator == wanted), None)
 
     def _colors(self) -> np.ndarray:
         ids = [c.candidate_id for c in self._view.replay.candidates] if self._view and self._view.replay else []
@@ -140,30 +185,54 @@ class StepPanel:
 
     def _redraw(self) -> None:
         view = self._view
+        windows = self.trial.windows()
         self.steps.content = step_list_markdown(self.trial, self._index)
+        options = (FOLLOW,) + tuple(f"step {w.index + 1}" for w in windows)
+        if self.step_choice.options != options:
+            self.step_choice.options = options  # a programmatic update: no callback runs
         pending = self.trial.pending()
-        self.progress.visible = pending > 0
-        self.progress.value = 100.0 * (1 - pending / max(len(self.trial.windows()), 1))
-        self.metrics.content = "no steps: set a trigger" if view is None else metrics_markdown(self._evaluation(), view)
+        self.progress.animated = pending > 0
+        self.progress.value = 100.0 * (1 - pending / max(len(windows), 1))
+        self.metrics.content = self._metrics_text(view)
         self.summary.content = self._trial_summary()
         if view is None or view.replay is None:
             self.layer.clear()
+            self._drawn = None
             self.plot.show(None, 0, np.zeros((0, 3)), [])
+            self._draw_targets((NONE,), NONE)
             return
         candidates = view.replay.candidates
         colors = self._colors()
-        self.layer.show(candidates, colors)
-        chosen = view.labels.target if view.labels else None
-        options = ("(none)",) + tuple(f"#{c.candidate_id} (object {c.object_id})" for c in candidates)
-        matching = next((o for o, c in zip(options[1:], candidates) if chosen and chosen.candidate_id == c.candidate_id), None)
-        if chosen is not None and matching is None:
+        if self._drawn is None or self._drawn[0] is not view.replay:
+            self.layer.show(candidates, colors)
+        chosen_target = view.labels.target if view.labels else None
+        options = (NONE,) + tuple(f"#{c.candidate_id} (object {c.object_id})" for c in candidates)
+        matching = next((o for o, c in zip(options[1:], candidates)
+                         if chosen_target and chosen_target.candidate_id == c.candidate_id), None)
+        if chosen_target is not None and matching is None:
             options += (LABELLED_POINT,)  # a target labelled as a point (e.g. ground truth), on no listed candidate id
-        self.target.options = options
-        self.target.value = matching or (LABELLED_POINT if chosen is not None else "(none)")
+        self._draw_targets(options, matching or (LABELLED_POINT if chosen_target is not None else NONE))
         evaluation = self._evaluation()
         self.plot.show(evaluation.trace if evaluation else None, view.replay.start_ns, colors,
                        [f"#{c.candidate_id}" for c in candidates])
-        self._draw_overlay()
+        if self._drawn is None or self._drawn[0] is not view.replay:
+            self._draw_overlay()
+
+    def _draw_targets(self, options: tuple[str, ...], value: str) -> None:
+        """The "true target" dropdown; both assignments are programmatic, so they never edit the label."""
+        if self.target.options != options:
+            self.target.options = options
+        self.target.value = value
+
+    def _metrics_text(self, view: StepView | None) -> str:
+        if view is None:
+            return "no steps: add a step at the playhead"
+        if view.replay is None and view.window.index in self._metrics_of:
+            return stale_markdown(self._metrics_of[view.window.index])
+        text = metrics_markdown(self._evaluation(), view)
+        if view.replay is not None:
+            self._metrics_of[view.window.index] = text
+        return text
 
     def _at_time(self, t_ns: int) -> None:
         evaluation = self._evaluation()
@@ -178,62 +247,115 @@ class StepPanel:
 
     def _draw_overlay(self) -> None:
         view = self._view
-        if view is None or view.replay is None:
+        overlay = chosen(self.overlay)
+        if view is None or view.replay is None or overlay is None:
             self._project(None, None)
             return
         frame = self.trial.session.recording.rgbd_at(view.replay.frame_ns)
-        colored = overlay_colors(frame.color.rgb, view.replay.maps, Overlay(self.overlay.value))
+        colored = overlay_colors(frame.color.rgb, view.replay.maps, Overlay(overlay))
         self.image.image = colored[::2, ::2]
-        self._project(colored if self.on_cloud.value else None, view.replay.frame_ns if self.on_cloud.value else None)
+        on_cloud = self.on_cloud.value is True
+        self._project(colored if on_cloud else None, view.replay.frame_ns if on_cloud else None)
+        self._drawn = (view.replay, overlay, on_cloud)
 
     def _trial_summary(self) -> str:
-        """Aggregates over the trial's computed steps for the chosen estimator."""
+        """Aggregates over the trial's computed steps for the chosen estimator (scores are cached per step)."""
         metrics = []
+        wanted = chosen(self.estimator)
         for window in self.trial.windows():
             view = self.trial.step(window.index)
-            metrics += [e.metrics for e in (view.evaluations if view else ()) if e.estimator == self.estimator.value]
+            metrics += [e.metrics for e in (view.evaluations if view else ()) if e.estimator == wanted]
         if not metrics:
             return ""
-        a = aggregate(metrics, None, self.estimator.value)
+        a = aggregate(metrics, None, wanted)
         tcp = "–" if a.tcp_ns.mean is None else f"{a.tcp_ns.mean / 1e9:.2f} s"
         stability = "–" if a.stability.mean is None else f"{100 * a.stability.mean:.1f} %"
         return (f"**trial ({a.steps} steps, {a.scored} scored):** within {a.target_within}/{a.steps} · mean TCP {tcp} · "
                 f"mean stability {stability} · 100 % stable {a.full_stability} · TCP ≤ 8 s {a.tcp_within}")
 
     # -- labelling ------------------------------------------------------------------------
+    def _since_start(self, t_ns: int) -> str:
+        return f"{(t_ns - self.trial.session.recording.start_ns) / 1e9:.2f} s"
+
     def _label(self, action: str) -> None:
-        index = self._index if self._index is not None else 0  # with no steps yet, a trigger makes step 1
-        t = self._now()
+        index, t = self._index, self._now()
+        if action not in LABEL_ACTIONS:
+            self.message.content = f"**unknown action {action!r}**"
+            return
+        if index is None:
+            self.message.content = f"**{action}:** there are no steps yet; add a step at the playhead first"
+            return
+        step = f"step {index + 1}"
         try:
             if action == "trigger here":
-                self.trial.set_trigger(index, t, self.actor)
-                self.message.content = f"step {index + 1}: trigger saved"
+                self.trial.set_step(index, {"trigger": t}, self.actor)
+                self.message.content = f"{step}: trigger saved at {self._since_start(t)}"
             elif action == "first grasp here":
-                self.trial.set_first_grasp(index, t, self.actor)
-                self.message.content = f"step {index + 1}: first grasp saved"
+                self.trial.set_step(index, {"first_grasp": t}, self.actor)
+                self.message.content = f"{step}: first grasp saved at {self._since_start(t)}"
             elif action == "undo":
                 done = self.trial.undo(index, self.actor)
-                self.message.content = f"step {index + 1}: " + ("change undone" if done else "nothing to undo")
-            elif action == "clear":
-                self.trial.clear(index, None, self.actor)
-                self.message.content = f"step {index + 1}: labels cleared"
+                self.message.content = f"{step}: " + ("change undone" if done else "nothing to undo")
+            else:
+                self.trial.set_step(index, dict.fromkeys(FIELDS), self.actor)
+                self.message.content = f"{step}: labels cleared"
         except GuiderVizError as exc:
-            self.message.content = f"**{action} failed:** {exc}"
+            self.message.content = f"**{action} refused:** {exc}"
         self.refresh(force=True)
+
+    def _step_action(self, action: str) -> None:
+        t = self._now()
+        try:
+            if action == "add step here":
+                step = self.trial.add_step(t, self.actor)
+                self.step_choice.value = FOLLOW
+                self.message.content = f"step {step.index + 1} added, triggered at {self._since_start(t)}"
+            elif action == "delete step" and self._index is not None:
+                index = self._index
+                self.trial.delete_step(index, self.actor)
+                self.step_choice.value = FOLLOW
+                self.message.content = f"step {index + 1} deleted (the audit trail keeps its labels)"
+            else:
+                self.message.content = f"**{action}:** no step to act on"
+        except GuiderVizError as exc:
+            self.message.content = f"**{action} refused:** {exc}"
+        self.refresh(force=True)
+
+    def _step_chosen(self) -> None:
+        pinned = self._pinned()
+        if pinned is None and chosen(self.step_choice) != FOLLOW:
+            self.message.content = f"**no such step:** {self.step_choice.value!r}"
+            return
+        if pinned is not None:
+            self.message.content = f"step {pinned + 1} chosen: labels go to it wherever the playhead is"
+            self._seek(self.trial.windows()[pinned].trigger_ns)
+        else:
+            self.message.content = "labels go to the step under the playhead"
+            self.refresh(force=True)
+
+    def _object_name(self, candidate: Candidate) -> str | None:
+        """The labelled target's object name, kept when the candidate chosen is that same object."""
+        view = self._view
+        old = view.labels.target if view and view.labels else None
+        if old is None or old.object_name is None or view.replay is None:
+            return None
+        same = resolve_target(view.replay.candidates, old, self.trial.config.target_radius_m) == candidate.object_id
+        return old.object_name if same else None
 
     def _pick(self, candidate: Candidate) -> None:
         if self._index is None:
             return
         try:
-            self.trial.set_target(self._index, candidate.anchor_base, candidate.candidate_id, self.actor)
-            self.message.content = f"true target: #{candidate.candidate_id}"
+            name = self._object_name(candidate)
+            self.trial.set_target(self._index, candidate.anchor_base, candidate.candidate_id, name, self.actor)
+            self.message.content = f"step {self._index + 1}: true target #{candidate.candidate_id}" + (f" ({name})" if name else "")
         except GuiderVizError as exc:
-            self.message.content = f"**target failed:** {exc}"
+            self.message.content = f"**target refused:** {exc}"
         self.refresh(force=True)
 
     def _arm_point_picking(self) -> None:
         scene = self.client.scene
-        if not self.pick_point.value:
+        if self.pick_point.value is not True:
             scene.remove_click_callback()
             return
 
@@ -241,33 +363,48 @@ class StepPanel:
         def _clicked(event: viser.SceneClickEvent) -> None:
             if self._index is None:
                 return
-            point = nearest_to_ray(self._cloud_points(), np.array(event.ray_origin), np.array(event.ray_direction), 0.02)
+            try:
+                origin, direction = np.asarray(event.ray_origin, float), np.asarray(event.ray_direction, float)
+            except (TypeError, ValueError):
+                origin = direction = np.full(3, np.nan)
+            if origin.shape != (3,) or direction.shape != (3,) or not np.isfinite([*origin, *direction]).all():
+                self.message.content = "**target refused:** the click's ray is not 3 finite numbers"
+                return
+            point = nearest_to_ray(self._cloud_points(), origin, direction, 0.02)
             if point is None:
                 self.message.content = "no point of the cloud under the click"
                 return
             try:
-                self.trial.set_target(self._index, point, None, self.actor)
-                self.message.content = f"true target: point {np.round(point, 3).tolist()}"
+                self.trial.set_target(self._index, point, None, None, self.actor)
+                self.message.content = f"step {self._index + 1}: true target at point {np.round(point, 3).tolist()}"
             except GuiderVizError as exc:
-                self.message.content = f"**target failed:** {exc}"
+                self.message.content = f"**target refused:** {exc}"
             self.pick_point.value = False
+            scene.remove_click_callback()
             self.refresh(force=True)
 
     def _target_chosen(self) -> None:
         view = self._view
         if view is None or view.replay is None or self._index is None:
             return
-        value = self.target.value
-        current = view.labels.target.candidate_id if view.labels and view.labels.target else None
+        value = chosen(self.target)
+        if value is None:
+            self.message.content = f"**no such target:** {self.target.value!r}"
+            return
+        current = view.labels.target if view.labels else None
         if value == LABELLED_POINT:
             return
-        if value == "(none)":
-            if view.labels is not None and view.labels.target is not None:
-                self.trial.clear(self._index, "target", self.actor)
+        if value == NONE:
+            if current is not None:
+                try:
+                    self.trial.set_step(self._index, {"target": None}, self.actor)
+                    self.message.content = f"step {self._index + 1}: true target cleared"
+                except GuiderVizError as exc:
+                    self.message.content = f"**target refused:** {exc}"
                 self.refresh(force=True)
             return
         candidate_id = int(value.split()[0][1:])
-        if candidate_id != current:
+        if current is None or candidate_id != current.candidate_id:
             self._pick(next(c for c in view.replay.candidates if c.candidate_id == candidate_id))
 
     # -- background -----------------------------------------------------------------------
@@ -293,3 +430,4 @@ class StepPanel:
 
     def close(self) -> None:
         self._closed.set()
+

@@ -13,6 +13,8 @@ from typing import Callable
 import numpy as np
 import viser
 
+from guider_viz.dashboard.widgets import chosen, finite_in, on_user_update
+
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x", "8x")
 _TICK_S = 1 / 30  # playback refresh period
 
@@ -29,15 +31,19 @@ class Timeline:
         self._on_time = on_time
         self._playing = threading.Event()
         self._closed = threading.Event()
+        self._value_s = 0.0  # the playhead, seconds since the start (the slider's value once checked)
+        self._duration_s = max((end_ns - start_ns) / 1e9, 0.01)
         gui = client.gui
         self.folder = gui.add_folder("Timeline")
         with self.folder:
             self.readout = gui.add_markdown("")
-            self.slider = gui.add_slider("time (s)", min=0.0, max=max((end_ns - start_ns) / 1e9, 0.01), step=0.01, initial_value=0.0)
+            marks = tuple(round((t - start_ns) / 1e9, 2) for t, _ in sorted(events()) if start_ns <= t <= end_ns)
+            self.slider = gui.add_slider("time (s)", min=0.0, max=self._duration_s, step=0.01, initial_value=0.0,
+                                         marks=marks or None)
             self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1x")
             steps = gui.add_button_group("step", ("◀ frame", "frame ▶", "◀ event", "event ▶"))
-        self.slider.on_update(lambda _: self._moved())
+        on_user_update(self.slider, self._dragged)
         self.play.on_click(lambda _: self.toggle())
         steps.on_click(lambda event: self._step(event.target.value))
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -45,16 +51,23 @@ class Timeline:
 
     @property
     def t_ns(self) -> int:
-        return self.start_ns + int(round(self.slider.value * 1e9))
+        return self.start_ns + int(round(self._value_s * 1e9))
 
     def seek(self, t_ns: int) -> None:
         """Move the playhead (clamped to the recording)."""
         t_ns = min(max(int(t_ns), self.start_ns), self.end_ns)
-        value = (t_ns - self.start_ns) / 1e9
-        if value == self.slider.value:
-            self._moved()  # setting the same value fires no update
-        else:
-            self.slider.value = value
+        self._value_s = (t_ns - self.start_ns) / 1e9
+        self.slider.value = self._value_s  # a programmatic update: its callback does nothing
+        self._moved()
+
+    def _dragged(self) -> None:
+        value = finite_in(self.slider.value, 0.0, self._duration_s)
+        if value is None:  # a client can send any number: refuse it and put the slider back
+            self.readout.content = f"**ignored a time of {self.slider.value!r} s:** outside 0 to {self._duration_s:.2f} s"
+            self.slider.value = self._value_s
+            return
+        self._value_s = value
+        self._moved()
 
     def toggle(self) -> None:
         if self._playing.is_set():
@@ -101,7 +114,8 @@ class Timeline:
             while self._playing.is_set() and not self._closed.is_set():
                 time.sleep(_TICK_S)
                 now = time.monotonic()
-                target = self.t_ns + int((now - last) * float(self.speed.value.rstrip("x")) * 1e9)
+                speed = float((chosen(self.speed) or "1x").rstrip("x"))
+                target = self.t_ns + int((now - last) * speed * 1e9)
                 last = now
                 self.seek(target)
                 if target >= self.end_ns and self._playing.is_set():

@@ -1,8 +1,11 @@
 """The shared state of one trial in the dashboard: its steps, their replays, labels and metrics.
 
 All tabs showing a recording share one TrialState. Labels live in the label
-store (every change at once, actor ``dashboard:<tab>``); replays are computed in
-a background thread (and cached on disk), so moving a trigger never freezes a tab.
+store (every change at once, actor ``dashboard:<tab>``), which validates them;
+viewing writes nothing, and the first edit stores the steps shown (ground truth,
+trigger presses) with it. Replays are computed in a background thread (and
+cached on disk), so moving a trigger never freezes a tab; labels, windows and
+per-step scores are cached until the store or the replay changes.
 """
 
 from __future__ import annotations
@@ -15,13 +18,15 @@ from typing import Callable
 
 import numpy as np
 
-from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels
-from guider_viz.annotations.io import import_ground_truth
+from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Target
+from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, shown_steps
 from guider_viz.cache import ResultCache
-from guider_viz.evaluation import EvaluationConfig, StepEvaluation, recording_labels, replay_cached, score_step, windows_for
-from guider_viz.perception.pipeline import Pipeline
+from guider_viz.evaluation import (EvaluationConfig, StepEvaluation, recording_labels, recording_scenario, replay_cached,
+                                   scenario_pipeline, score_step, windows_for)
 from guider_viz.replay import StepReplay, StepWindow
 from guider_viz.session import Session
+
+_MAX_SCORES = 256  # cached per-step scores (replay x labels) before the cache starts over
 
 
 @dataclass(frozen=True)
@@ -42,18 +47,14 @@ class TrialState:
         self.store = store
         self.config = config
         self.cache = cache
-        self._pipeline = Pipeline(config.perception)
+        self._pipeline = scenario_pipeline(config, recording_scenario(session, recording_labels(session, store)))
         self._lock = threading.RLock()
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"replay-{session.name}")
         self._replays: dict[tuple[int, int], StepReplay] = {}
         self._pending: dict[tuple[int, int], Future] = {}
         self._listeners: list[Callable[[], None]] = []
-        stored = store.recording(session.recording.fingerprint)
-        if stored is None or not stored.steps:
-            if session.ground_truth is not None:
-                import_ground_truth(store, session.path, session.ground_truth)
-            else:
-                store.upsert_recording(session.recording.fingerprint, str(session.path), actor="dashboard")
+        self._labels: tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]] | None = None
+        self._scores: dict[tuple, tuple[StepEvaluation, ...]] = {}
 
     @property
     def fingerprint(self) -> str:
@@ -64,12 +65,30 @@ class TrialState:
         with self._lock:
             self._listeners.append(listener)
 
+    def _current(self) -> tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]]:
+        """(store token, labels, their source, step windows), read again only after a change to the store."""
+        token = self.store.change_token()
+        with self._lock:
+            if self._labels is None or self._labels[0] != token:
+                stored = self.store.recording(self.fingerprint)
+                if stored is not None and (stored.steps or stored.step_count is not None):
+                    labels, source = stored, "store"
+                else:  # nothing edited yet: the ground truth, if any, is shown (not copied)
+                    labels = recording_labels(self.session, self.store)
+                    source = "ground_truth" if self.session.ground_truth is not None else "none"
+                self._labels = (token, labels, source, windows_for(self.session, labels))
+            return self._labels
+
     def labels(self) -> RecordingLabels | None:
         """Stored labels, or (for a recording never labelled) its simulator ground truth."""
-        return recording_labels(self.session, self.store)
+        return self._current()[1]
+
+    def source(self) -> str:
+        """Where the labels shown come from: "store", "ground_truth" (not edited yet) or "none"."""
+        return self._current()[2]
 
     def windows(self) -> tuple[StepWindow, ...]:
-        return windows_for(self.session, self.labels())
+        return self._current()[3]
 
     def step_at(self, t_ns: int) -> int | None:
         """Index of the step whose window holds ``t_ns`` (the first step before its trigger)."""
@@ -112,31 +131,46 @@ class TrialState:
         labels = self.labels()
         step_labels = next((s for s in labels.steps if s.index == index), None) if labels else None
         replay = self.request(window)
+        return StepView(window, step_labels, replay, self._scored(window, replay, step_labels, labels) if replay else ())
+
+    def _scored(self, window: StepWindow, replay: StepReplay, step_labels: StepLabels | None,
+                labels: RecordingLabels | None) -> tuple[StepEvaluation, ...]:
+        """The step's scores, computed again only when its replay or labels change."""
         scenario = (labels.scenario if labels else None) or self.session.name
         trial = (labels.trial if labels else None) or self.session.name
-        evaluations = tuple(score_step(self.session, replay, step_labels, scenario, trial, self.config)) if replay else ()
-        return StepView(window, step_labels, replay, evaluations)
+        key = (window, id(replay), step_labels, scenario, trial)
+        with self._lock:
+            if key not in self._scores:
+                if len(self._scores) > _MAX_SCORES:
+                    self._scores.clear()
+                self._scores[key] = tuple(score_step(self.session, replay, step_labels, scenario, trial, self.config))
+            return self._scores[key]
 
-    # -- labelling (each call is one transaction in the store) -----------------------------
-    def _ensure_step(self, index: int, actor: str) -> None:
-        if self.store.step(self.fingerprint, index) is None:
-            self.store.add_step(self.fingerprint, index, actor)
+    # -- labelling (each call is one transaction in the store, which validates it) --------------
+    def _shown(self) -> dict:
+        """The steps shown now, for the store to adopt with the first edit (and the recording's span)."""
+        _, labels, source, _ = self._current()
+        rec = self.session.recording
+        shown = shown_steps(self.fingerprint, self.session.path, rec.start_ns, rec.end_ns, labels,
+                            [int(t) for t in rec.trigger_times_ns()])
+        return {"shown": shown, "shown_by": GROUND_TRUTH_ACTOR if source == "ground_truth" else None}
 
-    def set_trigger(self, index: int, t_ns: int, actor: str) -> None:
-        self._ensure_step(index, actor)
-        self.store.set_trigger(self.fingerprint, index, int(t_ns), actor)
+    def set_step(self, index: int, values: dict, actor: str) -> StepLabels:
+        """Set fields (trigger, first_grasp, target, name; None clears) of step ``index``."""
+        return self.store.set_step(self.fingerprint, index, values, actor, **self._shown())
 
-    def set_first_grasp(self, index: int, t_ns: int, actor: str) -> None:
-        self._ensure_step(index, actor)
-        self.store.set_first_grasp(self.fingerprint, index, int(t_ns), actor)
+    def set_target(self, index: int, point_base: np.ndarray, candidate_id: int | None, object_name: str | None,
+                   actor: str) -> StepLabels:
+        target = Target(tuple(float(v) for v in point_base), candidate_id, object_name)
+        return self.set_step(index, {"target": target}, actor)
 
-    def set_target(self, index: int, point_base: np.ndarray, candidate_id: int | None, actor: str) -> None:
-        self._ensure_step(index, actor)
-        self.store.set_target(self.fingerprint, index, tuple(float(v) for v in point_base), candidate_id, None, actor)
+    def add_step(self, t_ns: int, actor: str) -> StepLabels:
+        """A new step triggered at ``t_ns`` (numbered by time; later steps move up one)."""
+        return self.store.insert_step(self.fingerprint, int(t_ns), actor, **self._shown())
 
-    def clear(self, index: int, field: str | None, actor: str) -> None:
-        if self.store.step(self.fingerprint, index) is not None:
-            self.store.clear(self.fingerprint, index, field, actor)
+    def delete_step(self, index: int, actor: str) -> bool:
+        """Delete step ``index`` and its labels (later steps move down one)."""
+        return self.store.remove_step(self.fingerprint, index, actor, **self._shown())
 
     def undo(self, index: int, actor: str) -> bool:
         """Revert the latest change to step ``index``, whoever made it (the undo is audited under ``actor``)."""

@@ -1,0 +1,38 @@
+"""GUI callbacks that run only for what a person did in the browser, never for the program's own updates.
+
+viser calls a handle's update callbacks both when a browser changes a widget
+and when the program assigns ``handle.value`` (or ``options``, which may reset
+the value); the latter events carry no client. :func:`on_user_update` drops
+those, so redrawing a widget can never be taken for a user's edit.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import viser
+
+
+def on_user_update(handle: Any, callback: Callable[[], None]) -> None:
+    """Call ``callback()`` when a browser (not this program) changes ``handle``."""
+
+    def run(event: viser.GuiEvent) -> None:
+        if event.client_id is not None:
+            callback()
+
+    handle.on_update(run)
+
+
+def chosen(handle: Any) -> str | None:
+    """A dropdown's value when it is one of its options (a client can send anything), else None."""
+    value = handle.value
+    return value if isinstance(value, str) and value in handle.options else None
+
+
+def finite_in(value: object, low: float, high: float) -> float | None:
+    """``value`` as a float when it is a finite number in ``[low, high]``, else None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    value = float(value)
+    return value if math.isfinite(value) and low <= value <= high else None

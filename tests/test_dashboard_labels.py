@@ -1,0 +1,154 @@
+"""Labelling in the dashboard, driven as a browser drives it: a WebSocket speaking viser's protocol to the real
+viser server (GUI updates, clicks on scene nodes and on the scene), a real SQLite label store.
+
+The program's own widget updates are never taken for a user's edit (the label-losing sequence of issue 17),
+the belief plot belongs to its recording's Step folder, every value from a GUI event is checked (a bad one gets
+a message in the panel, never a traceback), steps are added, deleted and moved from the dashboard with the
+store's validation, and viewing a trial copies nothing into the store.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import pytest
+import viser
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from guider_viz.dashboard.app import Dashboard, DashboardOptions, TabView
+from guider_viz.dashboard.step_panel import FOLLOW, LABELLED_POINT
+from guider_viz.evaluation import resolve_target
+
+from browser import free_port
+
+TEA = "making_tea_trial1"
+MEDICINE = "fetching_medicine_trial1"
+
+
+def wait_for(condition, timeout_s: float = 180.0, what: str = "condition"):
+    """Poll until ``condition()`` is truthy (a busy machine: generous, but it waits for state, not time)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+class Browser:
+    """One tab as viser's web client is to the server: a WebSocket reading all it is sent and sending events."""
+
+    def __init__(self, dashboard: Dashboard) -> None:
+        known = {id(t) for t in dashboard.tabs()}
+        self._ws = connect(f"ws://127.0.0.1:{dashboard.server.get_port()}", subprotocols=[f"viser-v{viser.__version__}"],
+                           max_size=None, open_timeout=60)
+        self._reader = threading.Thread(target=self._drain, daemon=True)
+        self._reader.start()
+        # A client counts as connected once it reports its camera, as viser's web client does first.
+        self.send("ViewerCameraMessage", wxyz=(1.0, 0.0, 0.0, 0.0), position=(1.0, 1.0, 1.0), fov=1.0, near=0.01,
+                  far=100.0, image_height=800, image_width=860, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0))
+        self.tab: TabView = wait_for(lambda: next((t for t in dashboard.tabs() if id(t) not in known), None),
+                                     what="the tab's view")
+
+    def _drain(self) -> None:
+        try:
+            while True:
+                self._ws.recv()
+        except ConnectionClosed:
+            pass
+
+    def send(self, message_type: str, **fields) -> None:
+        self._ws.send(msgspec.msgpack.encode({"type": message_type, **fields}))
+
+    def set(self, handle, value) -> None:
+        """What a person's edit of a widget sends (also a click on one button of a group: its label)."""
+        self.send("GuiUpdateMessage", uuid=handle._impl.uuid, updates={"value": value})
+
+    def click_node(self, name: str) -> None:
+        # The web client echoes the owner of the node (this tab's scene) it was told when the node was added.
+        self.send("SceneNodeClickMessage", name=name, instance_index=None, ray_origin=(0.0, 0.0, 1.0),
+                  ray_direction=(0.0, 0.0, -1.0), screen_pos=(0.5, 0.5), modifier=None,
+                  owner=self.tab.client.scene._owner_id)
+
+    def click_scene(self, origin, direction) -> None:
+        self.send("ScenePointerMessage", event_type="click", ray_origin=tuple(map(float, origin)),
+                  ray_direction=tuple(map(float, direction)), screen_pos=((0.5, 0.5),), modifier=None)
+
+    def close(self) -> None:
+        self._ws.close()
+        self._reader.join(10)
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("replays")  # shared: each step is computed once for the module
+
+
+@pytest.fixture
+def dashboard(sample_dir: Path, tmp_path: Path, cache_dir: Path):
+    d = Dashboard([sample_dir / TEA, sample_dir / MEDICINE],
+                  DashboardOptions(port=free_port(), db_path=tmp_path / "labels.sqlite", cache_dir=cache_dir))
+    yield d
+    d.stop()
+
+
+@pytest.fixture
+def browser(dashboard):
+    b = Browser(dashboard)
+    yield b
+    b.close()
+
+
+def computed(tab: TabView):
+    """The tab's panel once its step's replay is drawn."""
+    return wait_for(lambda: tab._panel is not None and tab._panel._view is not None and tab._panel._view.replay is not None
+                    and "candidates" in tab._panel.metrics.content and tab._panel, what="the step's replay")
+
+
+def target_changes(store, fingerprint: str, index: int) -> list:
+    return [e for e in store.history(fingerprint, index) if e.field == "target"]
+
+
+def test_the_programs_own_widget_updates_never_lose_a_label(dashboard, browser):
+    """Issue 17's sequence: candidate sphere, pick a point in 3D, undo twice: the ground truth target is back."""
+    panel = computed(browser.tab)
+    trial, store = panel.trial, dashboard.store
+    truth = trial.labels().steps[0]
+    assert truth.target is not None and trial.source() == "ground_truth"
+    wait_for(lambda: panel.target.value == LABELLED_POINT, what="the ground truth's target in the dropdown")
+    assert store.recording(trial.fingerprint) is None, "viewing a trial wrote into the store"
+
+    candidates = panel._view.replay.candidates
+    same = resolve_target(candidates, truth.target, trial.config.target_radius_m)
+    chosen = next((c for c in candidates if c.object_id == same), candidates[0])
+    browser.click_node(f"/step/candidate_{chosen.candidate_id}/handle")
+    wait_for(lambda: store.step(trial.fingerprint, 0) is not None
+             and store.step(trial.fingerprint, 0).target.candidate_id == chosen.candidate_id, what="the picked candidate")
+    wait_for(lambda: panel.target.value.startswith(f"#{chosen.candidate_id} "), what="the dropdown showing it")
+    time.sleep(1.0)  # room for any echo of the redraw to (wrongly) write again
+    assert len(target_changes(store, trial.fingerprint, 0)) == 2  # the adopted ground truth, then the one click
+    picked = store.step(trial.fingerprint, 0).target
+    assert picked.object_name == (truth.target.object_name if chosen.object_id == same else None)
+    assert (store.step(trial.fingerprint, 0).trigger_ns, store.step(trial.fingerprint, 0).first_grasp_ns) == (
+        truth.trigger_ns, truth.first_grasp_ns)
+
+    browser.set(panel.pick_point, True)
+    wait_for(lambda: panel.pick_point.value is True, what="point picking armed")
+    point = browser.tab._scene.points[len(browser.tab._scene.points) // 2]
+    browser.click_scene(point + np.array([0.0, 0.0, 0.5]), (0.0, 0.0, -1.0))
+    wait_for(lambda: store.step(trial.fingerprint, 0).target.candidate_id is None, what="the picked point")
+    assert panel.pick_point.value is False
+
+    for expected in (picked, truth.target):
+        browser.set(panel.label_buttons, "undo")
+        wait_for(lambda: store.step(trial.fingerprint, 0).target == expected, what="an undo")
+    wait_for(lambda: panel.target.value == LABELLED_POINT, what="the dropdown back on the labelled point")
+    time.sleep(1.0)
+    assert store.step(trial.fingerprint, 0) == truth, "the ground truth was not restored"
+    assert len(target_changes(store, trial.fingerprint, 0)) == 5  # truth, candidate, point, two undos: no echo
