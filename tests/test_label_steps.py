@@ -12,7 +12,11 @@ from pathlib import Path
 import pytest
 
 from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Target
+from guider_viz.cli import main
 from guider_viz.errors import LabelError
+from guider_viz.recording import open_recording
+
+from conftest import write_small_recording
 
 FP = "0123456789abcdef0123456789abcdef"
 START = 1_700_000_000_000_000_000
@@ -137,3 +141,28 @@ def test_eight_processes_putting_one_step_leave_only_states_they_wrote(store):
     with multiprocessing.get_context("spawn").Pool(WRITERS) as pool:
         results = pool.starmap(_write_rounds, [(store.path, w) for w in range(WRITERS)])
     _check([s for seen in results for s in seen], store.step(FP, 1))
+
+
+# -- the same from the command line (steps numbered from 1, times in seconds since the start) ------------------------
+
+def test_labels_commands_add_move_and_delete_steps_with_the_stores_validation(tmp_path, capsys):
+    bag = tmp_path / "bags" / "bag"
+    write_small_recording(bag, n=10)  # 0.9 s; one trigger press at 0.3 s
+    with open_recording(bag) as rec:
+        fingerprint, start = rec.fingerprint, rec.start_ns
+    assert main(["labels", "add-step", str(bag), "--at", "0.6", "--name", "late"]) == 0
+    assert "step 2 added, triggered at 0.600 s" in capsys.readouterr().out
+    assert main(["labels", "set", str(bag), "2", "--first-grasp", "0.8"]) == 0
+    with LabelStore(tmp_path / "bags" / "labels.sqlite") as store:
+        assert [(s.index, s.trigger_ns, s.first_grasp_ns) for s in store.steps(fingerprint)] == [
+            (0, start + 300_000_000, None), (1, start + 600_000_000, start + 800_000_000)]
+    for argv, problem in ([["set", str(bag), "1", "--first-grasp", "0.7"], "step 2's trigger at 0.600 s is not after "
+                                                                           "step 1's first grasp at 0.700 s"],
+                          [["add-step", str(bag), "--at", "5"], "outside the recording (0 to 0.900 s)"],
+                          [["set", str(bag), "3", "--name", "x"], "step 3 does not exist"],
+                          [["delete-step", str(bag), "3"], "step 3 does not exist"]):
+        assert main(["labels", *argv]) != 0
+        assert problem in capsys.readouterr().err
+    assert main(["labels", "delete-step", str(bag), "1"]) == 0
+    out = capsys.readouterr().out
+    assert "step 1 deleted" in out and out.splitlines()[-1].split()[:2] == ["1", "late"]

@@ -422,9 +422,9 @@ def test_labels_commands_import_show_export_and_import(tmp_path, capsys):
     table = capsys.readouterr().out.splitlines()
     assert "trial: 3" in table[3]
     assert table[4].split() == ["step", "name", "trigger", "first", "grasp", "target", "missing"]
-    assert table[5].split()[:3] == ["0", "tea", "bag"] and table[5].split()[-1] == "-"
+    assert table[5].split()[:3] == ["1", "tea", "bag"] and table[5].split()[-1] == "-"  # steps numbered from 1
     assert "0.000 s" in table[5] and "obj_2 (0.500, 0.200, 0.100)" in table[5]
-    assert table[6].rstrip().endswith("target") and table[7].split() == ["2", "-", "-", "-", "-",
+    assert table[6].rstrip().endswith("target") and table[7].split() == ["3", "-", "-", "-", "-",
                                                                          "name,", "trigger,", "first_grasp,", "target"]
 
     out_file = tmp_path / "export.json"

@@ -1,23 +1,27 @@
-"""``guider-viz labels ...``: export, import and show labels, and import simulated ground truth.
+"""``guider-viz labels ...``: export, import and show labels, import simulated ground truth, and manage steps.
 
 The label database defaults to ``labels.sqlite`` in the folder that holds the
-recordings named on the command line (see :func:`default_db_path`).
+recordings named on the command line (see :func:`default_db_path`). Steps are
+numbered from 1 and times given in seconds since the recording's start, as the
+dashboard and the pages show them; the label store validates every change.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, export_json, ground_truth_labels, import_json
-from guider_viz.annotations.store import LabelStore, StepLabels
+from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, export_json, ground_truth_labels, import_json, shown_steps
+from guider_viz.annotations.store import LabelStore, RecordingLabels, StepLabels
 from guider_viz.errors import LabelError, RecordingError
 from guider_viz.recording import find_recordings, is_recording, open_recording
 from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
 from guider_viz.sim.ground_truth import load_ground_truth
 
 DB_NAME = "labels.sqlite"
+ACTOR = "cli"
 
 
 def recordings_folder(path: Path) -> Path:
@@ -110,10 +114,11 @@ def _target(step: StepLabels) -> str:
 
 
 def format_steps(steps: Sequence[StepLabels], start_ns: int) -> str:
-    """A table of steps: name, trigger and first grasp (seconds from the recording's start), target, missing labels."""
+    """A table of steps: number (from 1), name, trigger and first grasp (seconds from the recording's start), target,
+    missing labels."""
     header = ("step", "name", "trigger", "first grasp", "target", "missing")
     rows = [header] + [
-        (str(s.index), s.name or "-", _seconds(s.trigger_ns, start_ns), _seconds(s.first_grasp_ns, start_ns),
+        (str(s.index + 1), s.name or "-", _seconds(s.trigger_ns, start_ns), _seconds(s.first_grasp_ns, start_ns),
          _target(s), ", ".join(s.missing) or "-")
         for s in steps
     ]
@@ -134,6 +139,84 @@ def cmd_show(args: argparse.Namespace) -> int:
     print(f"  scenario: {labels.scenario or '-'}   trial: {labels.trial or '-'}   last seen at: {labels.path}")
     print(format_steps(labels.steps, start_ns) if labels.steps else "  no steps yet")
     return 0
+
+
+def _shown(path: Path, fingerprint: str, start_ns: int, end_ns: int, pressed: Sequence[int],
+           store: LabelStore) -> dict:
+    """The steps shown for a recording (the store's, else its ground truth's, with the trigger presses), for the
+    store to adopt with the first change."""
+    stored = store.recording(fingerprint)
+    labels: RecordingLabels | None = stored
+    shown_by = ACTOR
+    if stored is None or (not stored.steps and stored.step_count is None):
+        truth = load_ground_truth(path)
+        if truth is not None:
+            labels, shown_by = ground_truth_labels(path, truth), GROUND_TRUTH_ACTOR
+    return {"shown": shown_steps(fingerprint, path, start_ns, end_ns, labels, pressed), "shown_by": shown_by}
+
+
+def _change(args: argparse.Namespace, change) -> int:
+    """Run ``change(store, fingerprint, to_ns, shown)`` on the recording ``args.recording``, then show its steps."""
+    with open_recording(args.recording) as rec:
+        fingerprint, start_ns, end_ns = rec.fingerprint, rec.start_ns, rec.end_ns
+        pressed = [int(t) for t in rec.trigger_times_ns()]
+    db = args.db or default_db_path([args.recording])
+    to_ns = lambda seconds: start_ns + round(seconds * 1e9)  # noqa: E731
+    with LabelStore(db) as store:
+        message = change(store, fingerprint, to_ns, _shown(args.recording, fingerprint, start_ns, end_ns, pressed, store))
+        print(message)
+        print(format_steps(store.steps(fingerprint), start_ns))
+    return 0
+
+
+def _step_index(number: int) -> int:
+    if number < 1:
+        raise LabelError(f"steps are numbered from 1, got {number}")
+    return number - 1
+
+
+def cmd_add_step(args: argparse.Namespace) -> int:
+    def add(store: LabelStore, fingerprint: str, to_ns, shown: dict) -> str:
+        step = store.insert_step(fingerprint, to_ns(args.at), ACTOR, args.name, **shown)
+        return f"step {step.index + 1} added, triggered at {args.at:.3f} s"
+    return _change(args, add)
+
+
+def cmd_delete_step(args: argparse.Namespace) -> int:
+    def delete(store: LabelStore, fingerprint: str, to_ns, shown: dict) -> str:
+        index = _step_index(args.step)
+        if not store.remove_step(fingerprint, index, ACTOR, **shown):
+            raise LabelError(f"step {args.step} does not exist in {args.recording}")
+        return f"step {args.step} deleted (later steps moved down one)"
+    return _change(args, delete)
+
+
+def cmd_set(args: argparse.Namespace) -> int:
+    if all(v is None for v in (args.name, args.trigger, args.first_grasp, args.clear)):
+        raise LabelError("nothing to set: give --name, --trigger, --first-grasp or --clear")
+
+    def set_step(store: LabelStore, fingerprint: str, to_ns, shown: dict) -> str:
+        values: dict = dict.fromkeys(args.clear or ())
+        if args.name is not None:
+            values["name"] = args.name
+        if args.trigger is not None:
+            values["trigger"] = to_ns(args.trigger)
+        if args.first_grasp is not None:
+            values["first_grasp"] = to_ns(args.first_grasp)
+        store.set_step(fingerprint, _step_index(args.step), values, ACTOR, **shown)
+        return f"step {args.step}: {', '.join(values)} saved"
+    return _change(args, set_step)
+
+
+def _seconds_arg(text: str) -> float:
+    """An argparse type: a finite number of seconds."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite number of seconds: {text!r}")
+    return value
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -164,3 +247,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show.add_argument("recording", type=Path, help="a rosbag2 folder or .mcap file")
     show.add_argument("--db", type=Path, help=db_help)
     show.set_defaults(func=cmd_show)
+
+    add = sub.add_parser("add-step", help="add a step at a trigger time (numbered by time; later steps move up)")
+    add.add_argument("recording", type=Path, help="a rosbag2 folder or .mcap file")
+    add.add_argument("--at", type=_seconds_arg, required=True, metavar="SECONDS", help="trigger, seconds since the start")
+    add.add_argument("--name", help="the step's name")
+    add.add_argument("--db", type=Path, help=db_help)
+    add.set_defaults(func=cmd_add_step)
+
+    delete = sub.add_parser("delete-step", help="delete a step and its labels (later steps move down)")
+    delete.add_argument("recording", type=Path, help="a rosbag2 folder or .mcap file")
+    delete.add_argument("step", type=int, help="step number, from 1")
+    delete.add_argument("--db", type=Path, help=db_help)
+    delete.set_defaults(func=cmd_delete_step)
+
+    change = sub.add_parser("set", help="set or clear a step's labels (move its trigger or first grasp)")
+    change.add_argument("recording", type=Path, help="a rosbag2 folder or .mcap file")
+    change.add_argument("step", type=int, help="step number, from 1")
+    change.add_argument("--name", help="the step's name")
+    change.add_argument("--trigger", type=_seconds_arg, metavar="SECONDS", help="trigger, seconds since the start")
+    change.add_argument("--first-grasp", type=_seconds_arg, metavar="SECONDS", help="first grasp, seconds since the start")
+    change.add_argument("--clear", action="append", choices=("name", "trigger", "first_grasp", "target"),
+                        help="clear a label (repeat for several)")
+    change.add_argument("--db", type=Path, help=db_help)
+    change.set_defaults(func=cmd_set)
