@@ -116,7 +116,16 @@ document.querySelectorAll("form[data-evaluate]").forEach((form) => {
       setStatus(status, "choose at least one estimator", true);
       return;
     }
-    const ids = form.dataset.recordings.split(",").filter((id) => id);
+    let ids = form.dataset.recordings.split(",").filter((id) => id);
+    const listed = form.dataset.listedIn && document.getElementById(form.dataset.listedIn);
+    if (listed) {  // only the trials the filter shows
+      const shown = new Set(Array.from(listed.tBodies[0].rows).filter((r) => !r.hidden).map((r) => r.dataset.id));
+      ids = ids.filter((id) => shown.has(id));
+      if (ids.length === 0) {
+        setStatus(status, "no trials listed: clear the filter", true);
+        return;
+      }
+    }
     const button = form.querySelector("button");
     button.disabled = true;
     try {

@@ -152,3 +152,80 @@ def test_the_programs_own_widget_updates_never_lose_a_label(dashboard, browser):
     time.sleep(1.0)
     assert store.step(trial.fingerprint, 0) == truth, "the ground truth was not restored"
     assert len(target_changes(store, trial.fingerprint, 0)) == 5  # truth, candidate, point, two undos: no echo
+
+
+def test_every_value_from_a_gui_event_is_checked_and_a_bad_one_gets_a_message(dashboard, browser, capfd):
+    panel = computed(browser.tab)
+    timeline = browser.tab._timeline
+    before = timeline.t_ns
+    for bad in (1e308, -5.0, float("nan"), float("inf")):
+        browser.set(timeline.slider, bad)
+        wait_for(lambda: "ignored a time" in timeline.readout.content, what=f"the slider's refusal of {bad}")
+        assert timeline.t_ns == before
+        timeline.readout.content = ""
+    browser.set(timeline.slider, 12.5)
+    wait_for(lambda: timeline.t_ns == timeline.start_ns + 12_500_000_000, what="a good slider value")
+    browser.set(panel.target, "#999 (object 1)")
+    wait_for(lambda: "no such target" in panel.message.content, what="the target's refusal")
+    browser.set(panel.step_choice, "step 42")
+    wait_for(lambda: "no such step" in panel.message.content, what="the step's refusal")
+    browser.set(browser.tab.picker, "../../etc/passwd")
+    wait_for(lambda: "no such recording" in browser.tab.status.content, what="the recording's refusal")
+    browser.set(panel.label_buttons, "format disk")
+    wait_for(lambda: "unknown action" in panel.message.content, what="the action's refusal")
+    assert dashboard.store.change_token() == 0, "a refused value was written"
+    assert "Traceback" not in capfd.readouterr().err
+
+
+def test_the_belief_plot_belongs_to_its_recordings_step_folder(dashboard, browser):
+    tab = browser.tab
+    panel = computed(tab)
+    wait_for(lambda: "computing" not in (panel.plot._plot.title or ""), what="the belief plot")
+    old_plot, old_folder = panel.plot._plot, panel.folder
+    assert old_plot._impl.parent_container_id == old_folder._impl.uuid
+    assert old_plot.scales["x"]["time"] is False  # seconds since t_s, not clock times of 1 January 1970
+    browser.set(tab.picker, MEDICINE)
+    new_panel = wait_for(lambda: tab._panel is not None and tab._panel is not panel and tab._panel, what="the switch")
+    assert old_plot._impl.removed and old_folder._impl.removed  # nothing of the previous recording stays
+    computed(tab)
+    new_plot = wait_for(lambda: "computing" not in (new_panel.plot._plot.title or "") and new_panel.plot._plot,
+                        what="the new belief plot")
+    assert new_plot._impl.parent_container_id == new_panel.folder._impl.uuid
+    assert new_plot.order == new_panel.plot._order  # in the place it was made, above the report buttons
+
+
+def test_steps_are_chosen_moved_added_and_deleted_from_the_dashboard(dashboard, browser):
+    panel = computed(browser.tab)
+    trial, store, timeline = panel.trial, dashboard.store, browser.tab._timeline
+    w0, w1 = trial.windows()[:2]
+    truth = trial.labels().steps
+    # Choose step 2, put the playhead inside step 1's window: "trigger here" moves step 2's trigger there.
+    browser.set(panel.step_choice, "step 2")
+    wait_for(lambda: panel._index == 1, what="step 2 chosen")
+    t_move = truth[0].first_grasp_ns + 2 * 10**9
+    timeline.seek(t_move)
+    wait_for(lambda: panel._index == 1 and timeline.t_ns == t_move, what="the playhead in step 1's window")
+    browser.set(panel.label_buttons, "trigger here")
+    wait_for(lambda: store.step(trial.fingerprint, 1) is not None and store.step(trial.fingerprint, 1).trigger_ns == t_move,
+             what="step 2's trigger moved")
+    wait_for(lambda: "step 2: trigger saved at" in panel.message.content, what="the confirmation")
+    # A refusal says why, in seconds since the start.
+    timeline.seek(truth[0].trigger_ns + 10**9)
+    wait_for(lambda: timeline.t_ns == truth[0].trigger_ns + 10**9, what="the playhead")
+    browser.set(panel.label_buttons, "trigger here")
+    wait_for(lambda: "trigger here refused" in panel.message.content, what="the refusal")
+    start = trial.session.recording.start_ns
+    assert f"{(truth[0].first_grasp_ns - start) / 1e9:.3f} s" in panel.message.content
+    assert " ns" not in panel.message.content
+    # Add a step after the last one, then delete it: the trial has its two steps again.
+    browser.set(panel.step_choice, FOLLOW)
+    t_new = trial.session.recording.end_ns - 10**9
+    timeline.seek(t_new)
+    wait_for(lambda: timeline.t_ns == t_new, what="the playhead at the end")
+    browser.set(panel.step_buttons, "add step here")
+    wait_for(lambda: len(trial.windows()) == 3 and store.recording(trial.fingerprint).step_count == 3, what="a new step")
+    wait_for(lambda: "step 3 added" in panel.message.content and panel._index == 2, what="the new step active")
+    browser.set(panel.step_buttons, "delete step")
+    wait_for(lambda: store.recording(trial.fingerprint).step_count == 2 and len(trial.windows()) == 2, what="the deletion")
+    wait_for(lambda: "step 3 deleted" in panel.message.content, what="the deletion's confirmation")
+    assert [s.name for s in store.steps(trial.fingerprint)] == [s.name for s in truth]

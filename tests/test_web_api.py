@@ -446,7 +446,8 @@ def test_reports_in_every_format(evaluated):
     for fmt, url in job["reports"].items():
         response = client.get(url)
         assert response.status_code == 200, response.text
-        assert "attachment" in response.headers["content-disposition"]
+        disposition = "inline" if fmt == "html" else "attachment"  # the HTML report opens in the browser
+        assert response.headers["content-disposition"].startswith(disposition)
         got[fmt] = response.content.decode()
     assert got["csv"].splitlines()[0] == ",".join(STEP_COLUMNS) and len(got["csv"].splitlines()) == 1 + 4
     assert "making_tea,1,tea bag,guider" in got["csv"]

@@ -203,3 +203,11 @@ def test_an_evaluation_started_on_the_page_shows_metrics_and_its_report_download
     assert all(r["status"] == "ok" and float(r["tcp_s"]) > 0 for r in rows)
     assert json.loads(downloads["JSON"])["estimators"] == ["guider"]
     assert page.errors == []
+
+
+def test_evaluate_the_trials_listed_sends_only_the_rows_the_filter_shows(page, api):
+    page.get_by_label("Filter").fill("small")
+    assert visible_rows(page) == ["small_bag"]
+    with page.expect_request(lambda r: r.url.endswith("/api/evaluations") and r.method == "POST") as request:
+        page.locator("form.evaluate").get_by_role("button", name="Evaluate").click()
+    assert json.loads(request.value.post_data)["recordings"] == [ids(api)["small_bag"]]

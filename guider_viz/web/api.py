@@ -215,8 +215,9 @@ def get_evaluation(request: Request, job_id: str = JobIdPath):
 def get_report(request: Request, fmt: ReportFormat, job_id: str = JobIdPath):
     web = _web(request)
     document = web.reports.document(web.jobs.finished(job_id), fmt)
+    disposition = "inline" if fmt == "html" else "attachment"  # the HTML report opens in the browser
     return Response(document.content, media_type=document.media_type,
-                    headers={"Content-Disposition": f'attachment; filename="{document.filename}"'})
+                    headers={"Content-Disposition": f'{disposition}; filename="{document.filename}"'})
 
 
 @router.get("/reports/{job_id}/figures/runtime.svg", response_class=Response, responses={**_errors(404, 409), **SVG},
