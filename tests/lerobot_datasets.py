@@ -67,10 +67,11 @@ def _rows(episodes: tuple[int, ...], first_index: int = 0) -> pa.Table:
     })
 
 
-def write_video(path: Path, episodes: tuple[int, ...], camera: int) -> None:
-    """An H.264 mp4 whose frames are the uniform greys of ``episodes`` one after the other, at FPS."""
+def write_video(path: Path, episodes: tuple[int, ...], camera: int, faststart: bool = False) -> None:
+    """An H.264 mp4 whose frames are the uniform greys of ``episodes`` one after the other, at FPS
+    (with ``faststart``, its index before the frames, as for streaming)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    with av.open(str(path), "w") as container:
+    with av.open(str(path), "w", options={"movflags": "faststart"} if faststart else {}) as container:
         stream = container.add_stream("libx264", rate=FPS)
         stream.width, stream.height, stream.pix_fmt = WIDTH, HEIGHT, "yuv420p"
         stream.options = {"crf": "10", "g": "4"}

@@ -19,7 +19,7 @@ from guider_viz.recording.lerobot import LeRobotDataset
 from guider_viz.recording.streams import PANDA_JOINTS
 from guider_viz.web.app import create_app
 
-from lerobot_datasets import CAMERAS, FPS, LENGTHS, TASKS, grey, state, write_v21, write_v30
+from lerobot_datasets import CAMERAS, FPS, LENGTHS, TASKS, grey, state, write_v21, write_v30, write_video
 
 WRITERS = {"v2.1": write_v21, "v3.0": write_v30}
 
@@ -159,21 +159,52 @@ def test_a_truncated_parquet_fails_its_episode_only(copy: Path, capsys) -> None:
 
 def test_a_truncated_video_leaves_the_rest(copy: Path) -> None:
     (path, _) = LeRobotDataset(copy).episodes[0].videos[CAMERAS[0]]
-    _truncate(path, 0.5)
+    _truncate(path, 0.5)  # the mp4's index (moov) is at its end: the file no longer opens
     with open_recording(copy / "episode_000000") as rec:
         assert len(rec.joint_states) == LENGTHS[0]  # the frames' other columns load
         problems = " ".join(rec.warnings)
-        if rec.profile.topic("color") == "/lerobot/observation/images/wrist":
-            times, frames = [], []
-            for i in range(len(rec.color)):
-                try:
-                    frames.append(rec.color.frame(i))
-                except RecordingError as exc:
-                    assert str(path) in str(exc)
-                    break
-            assert len(frames) < LENGTHS[0] or problems
-        else:
-            assert "cannot open the video" in problems and str(path) in problems
+        assert f"{path}: cannot open the video" in problems and "the camera observation.images.wrist is left out" in problems
+        assert rec.profile.topic("color") == "/lerobot/observation/images/front"  # the other camera
+        assert [abs(float(rec.color.frame(i).rgb.mean()) - grey(0, i, 1)) < 3 for i in range(LENGTHS[0])] == [True] * LENGTHS[0]
+
+
+def _decodable_frames(path: Path) -> int:
+    import av
+
+    count = 0
+    try:
+        with av.open(str(path)) as container:
+            for _ in container.decode(container.streams.video[0]):
+                count += 1
+    except av.error.FFmpegError:
+        pass
+    return count
+
+
+def _cut_mid_episode(path: Path) -> None:
+    """Cut ``path`` where PyAV still decodes some, not all, of episode 0's frames (where depends on the encoder)."""
+    full = path.read_bytes()
+    for keep in np.arange(0.5, 1.0, 0.01):
+        path.write_bytes(full[: int(len(full) * keep)])
+        if 0 < _decodable_frames(path) < LENGTHS[0]:
+            return
+    raise AssertionError(f"no cut of {path} leaves part of episode 0")
+
+
+def test_a_video_cut_short_gives_its_first_frames(copy: Path) -> None:
+    (path, offset_s) = LeRobotDataset(copy).episodes[0].videos[CAMERAS[0]]
+    write_video(path, (0, 1) if "file-" in path.name else (0,), 0, faststart=True)  # v3.0: both episodes in one file
+    _cut_mid_episode(path)
+    with open_recording(copy / "episode_000000") as rec:
+        assert rec.profile.topic("color") == "/lerobot/observation/images/wrist"
+        decoded = []
+        for i in range(LENGTHS[0]):
+            try:
+                decoded.append(abs(float(rec.color.frame(i).rgb.mean()) - grey(0, i)) < 3)
+            except RecordingError as exc:
+                assert str(path) in str(exc) and ("truncated" in str(exc) or "cannot decode" in str(exc))
+                break
+        assert 0 < len(decoded) < LENGTHS[0] and all(decoded)
 
 
 def test_a_column_of_the_wrong_type_is_left_out_with_a_warning(copy: Path) -> None:

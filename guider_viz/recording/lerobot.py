@@ -30,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+import struct
 import threading
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -50,6 +51,9 @@ VERSIONS = ("v2.1", "v3.0")
 TOPIC_PREFIX = "/lerobot/"
 _EPISODE_NAME = re.compile(r"episode_(\d{6,})$")
 _NUMERIC = ("float", "int", "uint", "double")
+_CDR_LE = b"\x00\x01\x00\x00"
+_STAMP = struct.Struct("<iI")
+_HEADER_BYTES = len(_CDR_LE) + _STAMP.size
 #: Frames of one episode we agree to index, and the largest video frame we decode (pixels).
 MAX_FRAMES = 10_000_000
 MAX_VIDEO_PIXELS = 8192 * 8192
@@ -456,6 +460,9 @@ class LeRobotEpisodeSource(MessageSource):
     def read_message(self, channel_id: int, position: int, limit: int | None = None) -> bytes:
         if channel_id in self._messages:
             data = self._messages[channel_id][position]
+        elif limit is not None and limit <= _HEADER_BYTES:  # a header stamp (read_stamps): no need to decode the frame
+            t_ns = int(self.times_ns[position])
+            data = _CDR_LE + _STAMP.pack(t_ns // 1_000_000_000, t_ns % 1_000_000_000)
         else:
             video, offset_s = self._videos[channel_id]
             rgb = video.frame(offset_s + float(self.seconds[position]))
