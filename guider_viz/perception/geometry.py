@@ -141,6 +141,42 @@ def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float
     return planes
 
 
+def _horizontal_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float, up: np.ndarray) -> list[tuple[np.ndarray, float, int]]:
+    """Posed camera: the first horizontal plane RANSAC finds (walls and the like are set aside), and every
+    plane parallel to it, found as a peak of the sample's heights along its normal (a second table, a
+    shelf); largest first. One RANSAC instead of one per plane: tables in a room are level."""
+    remaining = sample.astype(np.float64)
+    min_inliers = max(3, int(math.ceil(config.extra_support_min_share * len(sample))))
+    first = None
+    for k in range(config.plane_candidates):
+        if len(remaining) < min_inliers:
+            break
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining[:: max(1, len(remaining) // _RANSAC_POINTS)]))
+        o3d.utility.random.seed(config.seed + k)
+        n, d = _oriented(np.asarray(cloud.segment_plane(distance_m, 3, config.plane_iterations)[0]))
+        if float(n @ up) >= config.support_tilt_cos:
+            first = (n, d)
+            break
+        remaining = remaining[np.abs(remaining @ n + d) > distance_m]
+    if first is None:
+        return []
+    n, d = first
+    heights = sample.astype(np.float64) @ n + d  # along the normal, towards the camera
+    low = float(heights.min())
+    counts = np.bincount(((heights - low) / distance_m).astype(np.int64))
+    window = np.convolve(counts, np.ones(3), mode="same")  # points within about one distance of a bin
+    planes = []
+    for b in np.flatnonzero(window >= min_inliers):
+        if window[b] < window[max(0, b - 2): b + 3].max():
+            continue  # not the highest bin around: the same plane
+        centre = low + (b + 0.5) * distance_m
+        near = np.abs(heights - centre) <= distance_m
+        offset = d - float(np.median(heights[near]))
+        if offset > 0:  # below the camera
+            planes.append((n, offset, int(np.count_nonzero(near))))
+    return sorted(planes, key=lambda p: -p[2])
+
+
 def _choose_support(planes: list[tuple[np.ndarray, float, int]], config: GeometryConfig) -> int:
     """Index of the dominant plane, or of the nearest parallel plane with enough of its inliers."""
     n0, d0, count0 = planes[0]
@@ -203,10 +239,10 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
         return empty
     sample = _sample(cloud, cloud.kept, config.plane_sample_points)
     distance_m = max(config.plane_distance_m, config.noise_sigmas * float(config.noise_std_m(np.median(sample[:, 2]))))
-    planes = _ransac_planes(sample, config, distance_m)
-    if T_base_camera is not None:
-        up = T_base_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])  # base z in the camera frame
-        planes = [p for p in planes if float(p[0] @ up) >= config.support_tilt_cos]
+    if T_base_camera is None:
+        planes = _ransac_planes(sample, config, distance_m)
+    else:
+        planes = _horizontal_planes(sample, config, distance_m, T_base_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
     big = [k for k, p in enumerate(planes) if p[2] >= config.plane_min_share * len(sample)]
     if not big:
         return empty
