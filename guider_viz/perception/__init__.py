@@ -12,11 +12,12 @@ from typing import Any
 _EXPORTS = {
     "guider_viz.perception.config": (
         "CandidateConfig", "ClusterConfig", "FilterConfig", "FusionConfig", "GeometryConfig", "GripperConfig",
-        "PerceptionConfig", "PerceptionMode", "load_perception_config", "parse_perception_config",
+        "PerceptionConfig", "PerceptionMode", "ResolutionConfig", "RobotFilterConfig", "load_perception_config",
+        "parse_perception_config",
     ),
     "guider_viz.perception.pipeline": ("Pipeline", "Stage", "build_stages", "run_pipeline"),
     "guider_viz.perception.products": (
-        "STAGE_NAMES", "AdvancedGraspability", "CandidateSet", "Clusters", "FusedMap", "GraspRectangle", "GripperCheck",
+        "STAGE_NAMES", "AdvancedGraspability", "CameraMount", "CandidateSet", "Clusters", "FusedMap", "GraspRectangle", "GripperCheck",
         "MorphGraspability", "ObjectMasks", "PerceptionInput", "PerceptionInputError", "PerceptionResult", "PlaneFit",
         "PointCloud", "RefinedMap", "SaliencyMaps", "SupportPlane",
     ),
