@@ -459,6 +459,17 @@ def test_default_db_path_is_in_the_folder_of_the_recordings(tmp_path):
         default_db_path([])
 
 
+def test_a_recording_opened_through_symbolic_links_finds_the_labels_beside_it(tmp_path):
+    write_small_recording(tmp_path / "real" / "bag", n=1)
+    (tmp_path / "linked").symlink_to(tmp_path / "real")
+    assert default_db_path([tmp_path / "linked" / "bag"]) == tmp_path / "linked" / "labels.sqlite"
+    (tmp_path / "mine" / "bag").mkdir(parents=True)  # a rosbag2 folder of links to someone else's files
+    for f in (tmp_path / "real" / "bag").iterdir():
+        (tmp_path / "mine" / "bag" / f.name).symlink_to(f)
+    mcap = resolve_mcap_path(tmp_path / "mine" / "bag")
+    assert default_db_path([mcap]) == default_db_path([tmp_path / "mine" / "bag"]) == tmp_path / "mine" / "labels.sqlite"
+
+
 # -- concurrent writers -------------------------------------------------------------------------------------------
 
 def _label_many(db: Path, index: int, shared: LabelStore | None = None, barrier=None) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,8 +26,12 @@ ACTOR = "cli"
 
 
 def recordings_folder(path: Path) -> Path:
-    """The folder holding a recording (a rosbag2 folder, its .mcap, a bare .mcap), or a folder of recordings itself."""
-    path = Path(path).resolve()
+    """The folder holding a recording (a rosbag2 folder, its .mcap, a bare .mcap), or a folder of recordings itself.
+
+    Symbolic links are not followed: a recording opened through a linked folder (or a linked .mcap) has its
+    labels beside the path given, where its user looks for them.
+    """
+    path = Path(os.path.abspath(path))
     if not is_recording(path):
         return path
     if path.is_file():
