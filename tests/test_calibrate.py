@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import tomllib
 from dataclasses import replace
 
 import numpy as np
@@ -82,8 +83,6 @@ def test_toml_fragment_round_trips(fast_steps):
     _, steps = fast_steps
     groups = [s.trial for s in steps]
     cals = [calibrate_estimator(steps, groups, name, IntentConfig(), count=5) for name in ("guider", "velocity-angle")]
-    import tomllib
-
     parsed = intent_config_from_dict(tomllib.loads(toml_fragment(cals, "test"))["intent"])
     assert parsed == calibrated_intent(IntentConfig(), cals)
     assert parsed.guider.beta == pytest.approx(cals[0].parameters["beta"])

@@ -10,9 +10,8 @@ import pytest
 from guider_viz.cli import main
 from guider_viz.errors import ConfigError, LabelError, RecordingError
 from guider_viz.goals import goal_candidates, load_goal_set
-from guider_viz.intent import ESTIMATOR_NAMES
+from guider_viz.intent import ESTIMATOR_NAMES, IntentConfig
 from guider_viz.labelled_steps import evaluate_steps, goal_set_dataset
-from guider_viz.intent import IntentConfig
 from guider_viz.metrics import StepStatus
 from guider_viz.trajectory_csv import load_trajectory_csv, write_trajectory_csv
 
