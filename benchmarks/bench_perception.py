@@ -14,6 +14,7 @@ The machine is shared (2 cores, other jobs running): medians, never assertions.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -111,14 +112,16 @@ def bench_1280x720(repeats: int) -> None:
     pipeline = Pipeline()
     pipeline.run(inputs[0])  # warm-up
     per_stage: dict[str, list[float]] = {name: [] for name in STAGE_NAMES}
-    totals = []
+    totals, cpu = [], []
     found: dict[tuple[str, PerceptionMode], list[bool]] = {}
     worst_robot = 0.0
     for key, frame, inp in tqdm(list(zip(keys, frames, inputs)), desc="F_static on lab frames"):
         for mode in PerceptionMode:
             for _ in range(repeats if mode is PerceptionMode.GRASP else 1):
+                start = time.process_time()
                 result = pipeline.run(inp, mode)
                 if mode is PerceptionMode.GRASP:
+                    cpu.append(time.process_time() - start)
                     for t in result.timings:
                         per_stage[t.name].append(t.seconds)
                     totals.append(result.total_seconds)
@@ -135,6 +138,8 @@ def bench_1280x720(repeats: int) -> None:
     total = statistics.median(totals)
     print(f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, ours/paper {total / PAPER_TOTAL[1]:.3f}; "
           f"target {TARGET_1280x720_S} s: {'met' if total <= TARGET_1280x720_S else 'NOT met'}")
+    print(f"{'CPU seconds per frame (median)':<36} {statistics.median(cpu):>14.4f}   (all threads; on a busy machine wall >> CPU; "
+          f"load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(f"\nper-object recall ({len(LAB_CAMERAS)} views x 2 seeds per scene; robot pixels in a candidate at most {worst_robot:.1%})")
     columns = [mode.value for mode in PerceptionMode] + ["grasp, objects the hand fits"]
     for scene in [*lab_scenarios(), "all"]:
