@@ -156,10 +156,26 @@ def score_step(session: Session, replay: StepReplay, labels: StepLabels | None, 
     return out
 
 
+def recording_scenario(session: Session, labels: RecordingLabels | None) -> str:
+    """The scenario a recording belongs to: its labels', else its ground truth's, else its name."""
+    return (labels.scenario if labels and labels.scenario else None) or (
+        session.ground_truth.scenario if session.ground_truth else session.name)
+
+
+def scenario_pipeline(config: EvaluationConfig, scenario: str) -> Pipeline:
+    """F_static as it runs for ``scenario``: the perception config with that scenario's overrides."""
+    perception = config.perception.for_scenario(scenario) if scenario in config.perception.scenarios else config.perception
+    return Pipeline(perception)
+
+
 def replay_cached(session: Session, window: StepWindow, pipeline: Pipeline, config: EvaluationConfig,
                   cache: ResultCache) -> StepReplay:
-    """The replay of one step, from the cache when this recording and configuration ran before."""
-    key = config_hash(config.estimators, config.mode, config.perception, config.intent, config.replay)
+    """The replay of one step, from the cache when this recording and configuration ran before.
+
+    The key is taken from the pipeline's own (resolved) perception config, so two callers that
+    resolve a scenario's overrides differently can never share an entry.
+    """
+    key = config_hash(config.estimators, config.mode, pipeline.config, config.intent, config.replay)
     name = f"step_{window.trigger_ns}_{window.end_ns}"
     hit = cache.get(session.recording.fingerprint, key, name)
     if isinstance(hit, StepReplay):
@@ -192,12 +208,10 @@ def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | Non
     session = Session(path, config.recording)
     try:
         labels = labels_from(session, db_path)
-        scenario = (labels.scenario if labels and labels.scenario else None) or (
-            session.ground_truth.scenario if session.ground_truth else session.name)
+        scenario = recording_scenario(session, labels)
         trial = (labels.trial if labels and labels.trial else None) or (
             str(session.ground_truth.trial) if session.ground_truth else session.name)
-        perception = config.perception.for_scenario(scenario) if scenario in config.perception.scenarios else config.perception
-        pipeline = Pipeline(perception)
+        pipeline = scenario_pipeline(config, scenario)
         by_index = {s.index: s for s in labels.steps} if labels else {}
         out: list[StepEvaluation] = []
         for window in windows_for(session, labels):
