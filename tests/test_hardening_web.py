@@ -72,6 +72,18 @@ def _serve(app, port: int) -> uvicorn.Server:
     return server
 
 
+def _answer(s: socket.socket) -> str:
+    """What the server sends until it closes the connection (or is quiet for 5 s)."""
+    s.settimeout(5)
+    data = b""
+    try:
+        while chunk := s.recv(65536):
+            data += chunk
+    except TimeoutError:
+        pass
+    return data.decode()
+
+
 def test_a_trickled_request_body_times_out():
     async def echo(request):
         return PlainTextResponse(f"got {len(await request.body())} bytes")
@@ -83,13 +95,13 @@ def test_a_trickled_request_body_times_out():
         with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
             s.sendall(f"POST /api/echo HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
                       "Content-Length: 100\r\n\r\n{\"a\": ".encode())  # and then nothing more
-            answer = s.recv(65536).decode()
+            answer = _answer(s)
         assert answer.startswith("HTTP/1.1 408"), answer
         assert "did not arrive within 1 s" in answer
         with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
             s.sendall(f"POST /api/echo HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
                       "Content-Length: 2\r\nConnection: close\r\n\r\n{}".encode())
-            assert "got 2 bytes" in s.recv(65536).decode()
+            assert "got 2 bytes" in _answer(s)
     finally:
         server.should_exit = True
 
