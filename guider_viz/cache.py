@@ -21,7 +21,7 @@ from typing import Any
 from guider_viz import __version__
 
 #: Bump when the cached records change shape.
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 
 
 def default_cache_dir() -> Path:

@@ -9,8 +9,10 @@ trigger or the recording's end. Every estimator sees the same candidates.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import cache
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -68,6 +70,7 @@ class PerceptionMaps:
     instances: np.ndarray = field(repr=False)  # HxW int16: 0 none, else the object id of the kept mask
     fused: np.ndarray = field(repr=False)  # HxW uint8: P scaled to 0..255
     grasp: np.ndarray = field(repr=False)  # HxW bool: G = closing(A_rect)
+    robot: np.ndarray = field(repr=False)  # HxW bool: pixels the robot self-filter removed
     regions: np.ndarray = field(repr=False)  # HxW int32: candidate id per pixel, 0 none
     rectangles: np.ndarray = field(repr=False)  # (R, 4, 2) float32 pixel corners of the grasp rectangles
     plane_normal_base: np.ndarray | None = field(repr=False)  # (3,) support plane in the base frame ...
@@ -93,6 +96,7 @@ class PerceptionMaps:
             instances=up(instances),
             fused=up(np.clip(result.fused.probability * 255, 0, 255).astype(np.uint8)),
             grasp=up(result.refined.grasp_mask.copy()),
+            robot=up(result.cloud.robot.copy()),
             regions=up(result.candidate_set.region_labels.astype(np.int32)),
             rectangles=np.array(corners, dtype=np.float32).reshape(-1, 4, 2) * np.float32(result.source_scale),
             plane_normal_base=normal,
@@ -125,15 +129,47 @@ def frame_at_or_before(session: Session, t_ns: int) -> int:
     return max(int(np.searchsorted(times, t_ns, side="right")) - 1, 0)
 
 
-def perceive_at(session: Session, t_ns: int, pipeline: Pipeline, mode: PerceptionMode) -> tuple[int, PerceptionResult]:
-    """F_static on the frame the system had at ``t_ns`` (its stamp, the result), in the base frame of that moment."""
+@cache
+def _say_filter_off(path: str, why: str) -> None:
+    """Print, once per recording, why the robot self-filter is off in its replays."""
+    print(f"guider-viz: warning: {path}: {why}; the robot self-filter is off in its replays", file=sys.stderr)
+
+
+def joints_at(session: Session, t_ns: int, pipeline: Pipeline) -> dict[str, float] | None:
+    """The joint state at ``t_ns`` for the pipeline's robot self-filter; None (said once per
+    recording) when the recording has no joint states or they lack an arm joint of that robot."""
+    if not pipeline.config.robot_filter.enabled:
+        return None
+    rec = session.recording
+    try:
+        state = rec.joint_states.at(t_ns).as_dict()
+    except RecordingError as exc:
+        _say_filter_off(str(rec.path), exc.problem)
+        return None
+    missing = [n for n in pipeline.robot().arm_joint_names if n not in state]
+    if missing:
+        _say_filter_off(str(rec.path), f"its joint states lack {', '.join(missing)} of the self-filter's robot")
+        return None
+    return {n: float(v) for n, v in state.items() if np.isfinite(v)}
+
+
+def perception_input_at(session: Session, t_ns: int, pipeline: Pipeline) -> PerceptionInput:
+    """The frame the system had at ``t_ns`` with its pose in the base frame of that moment and the
+    joint state at its stamp (the robot self-filter's input)."""
     rec = session.recording
     i = frame_at_or_before(session, t_ns)
     frame = rec.rgbd_at(int(rec.color.times_ns[i]))
     if frame.intrinsics is None:
         raise RecordingError(rec.path, "no camera info: intrinsics are needed for perception")
     T_base_camera = camera_pose(rec, session.robot, frame.stamp_ns)
-    return frame.stamp_ns, pipeline.run(PerceptionInput(frame.color.rgb, frame.depth.depth_m, frame.intrinsics, T_base_camera), mode)
+    return PerceptionInput(frame.color.rgb, frame.depth.depth_m, frame.intrinsics, T_base_camera, frame.stamp_ns,
+                           joint_positions=joints_at(session, frame.stamp_ns, pipeline))
+
+
+def perceive_at(session: Session, t_ns: int, pipeline: Pipeline, mode: PerceptionMode) -> tuple[int, PerceptionResult]:
+    """F_static on the frame the system had at ``t_ns`` (its stamp, the result), robot filtered out."""
+    inp = perception_input_at(session, t_ns, pipeline)
+    return inp.stamp_ns, pipeline.run(inp, mode)
 
 
 def replay_step(session: Session, window: StepWindow, pipeline: Pipeline, mode: PerceptionMode,

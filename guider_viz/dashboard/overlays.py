@@ -14,6 +14,7 @@ class Overlay(str, Enum):
     """Which product to draw over the image."""
 
     NONE = "none"
+    ROBOT = "robot self-filter"
     SALIENCY = "saliency S'"
     INSTANCES = "instance masks F'"
     CLEARANCE = "plane clearance M"
@@ -38,6 +39,9 @@ def overlay_colors(rgb: np.ndarray, maps: PerceptionMaps, overlay: Overlay) -> n
     out = (rgb * 0.45).astype(np.uint8)
     if overlay is Overlay.CLEARANCE:
         out[maps.clearance] = (0.5 * rgb[maps.clearance] + [0, 127, 0]).astype(np.uint8)
+        return out
+    if overlay is Overlay.ROBOT:  # magenta, as in perceive's robot overlay
+        out[maps.robot] = (0.35 * rgb[maps.robot] + [166, 0, 130]).astype(np.uint8)
         return out
     labels = {Overlay.INSTANCES: maps.instances, Overlay.CANDIDATES: maps.regions}.get(overlay)
     if labels is not None:
