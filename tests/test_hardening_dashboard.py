@@ -109,6 +109,29 @@ def test_a_token_is_needed_for_the_page_and_the_websocket(token_dashboard):
     assert get(token_dashboard, Cookie=f"{COOKIE}={TOKEN}").status == 200
 
 
+def test_a_configured_public_name_is_admitted_too():
+    from websockets.datastructures import Headers
+    from websockets.http11 import Request
+
+    from guider_viz.dashboard.guard import DashboardGuard
+
+    def request(host: str, origin: str | None = None) -> Request:
+        headers = Headers(Host=host)
+        if origin is not None:
+            headers["Origin"] = origin
+        return Request("/", headers)
+
+    guard = DashboardGuard(free_port(), "127.0.0.1", 0, public_name="Lab-PC.example")
+    try:
+        assert guard.refusal(request("lab-pc.example:8080", "http://lab-pc.example:8080")) is None
+        assert guard.refusal(request("[::1]:8080", "http://[::1]:8080")) is None
+        assert guard.refusal(request("other.example:8080"))[0] == 403
+        assert guard.refusal(request("lab-pc.example:8080", "http://other.example:8080"))[0] == 403
+        assert guard.refusal(request("lab-pc.example:8080", "http://lab-pc.example:9999"))[0] == 403
+    finally:
+        guard.stop()
+
+
 def test_the_loopback_check_is_the_web_apps(tmp_path):
     for host in ("127.0.0.1", "::1", "[::1]", "localhost", "127.0.0.2"):
         check_loopback(host)
