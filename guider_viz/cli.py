@@ -144,7 +144,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     config = _evaluation_config(args, paths)
     db = args.db if args.db is not None else default_db_path(paths)
     cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
-    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus) as engine, \
+    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine, \
             tqdm(total=len(paths), desc=f"evaluating ({engine.describe()})", unit="recording") as bar:
         evaluations = evaluate(paths, config, db, cache, engine=engine, progress=lambda p: (bar.set_postfix_str(p.name), bar.update()))
     report = write_report(evaluations, args.out)
@@ -184,7 +184,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     db = args.db if args.db is not None else default_db_path(paths)
     cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
     notes = overridden(base, list(settings[0]))
-    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus) as engine, \
+    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine, \
             tqdm(total=len(settings) * len(paths), desc=f"sweeping {len(settings)} points ({engine.describe()})", unit="recording") as bar:
         results = run_sweep(paths, base, settings, db, cache, engine, lambda _point, p: (bar.set_postfix_str(p.name), bar.update()))
     best = write_sweep(results, args.out, args.objective, estimator, notes)
@@ -233,6 +233,8 @@ def _add_evaluation_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=int, default=1, help="local engine: recordings evaluated in parallel processes")
     parser.add_argument("--address", help="Ray engine: join the cluster at this address (default: start a local Ray)")
     parser.add_argument("--ray-cpus", type=int, help="Ray engine without --address: CPUs of the local Ray (default: all)")
+    parser.add_argument("--ray-tasks", choices=("step", "recording"),
+                        help="Ray engine: a task per recording-step (default) or per recording (reads each recording once)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -62,6 +62,10 @@ def test_ray_gives_the_local_engines_results(ray_engine, recordings, config, loc
     assert sorted(done) == sorted(recordings)  # once per recording, after its last step
     assert len(evaluations) == 2 * 2 * 2  # two recordings, two steps each, two estimators
     assert without_runtime(steps_csv(evaluations)) == without_runtime(local_csv)
+    per_recording = RayEngine(per_step=False)  # the same Ray, a task per recording
+    assert not per_recording.splits_steps
+    evaluations = evaluate(recordings, config, None, ResultCache(tmp_path, enabled=False), engine=per_recording)
+    assert without_runtime(steps_csv(evaluations)) == without_runtime(local_csv)
 
 
 def test_local_processes_give_the_same_results(recordings, config, local_csv, tmp_path):
@@ -116,6 +120,8 @@ def test_a_bad_recording_is_the_same_one_line_error_on_ray(ray_engine, config, t
 def test_engine_options_are_checked():
     with pytest.raises(ConfigError, match="need --engine ray"):
         make_engine("local", address="127.0.0.1:6379")
+    with pytest.raises(ConfigError, match="need --engine ray"):
+        make_engine("local", ray_tasks="recording")
     with pytest.raises(ConfigError, match="--jobs"):
         make_engine("ray", jobs=2)
     with pytest.raises(ConfigError, match=">= 1"):

@@ -66,16 +66,20 @@ class LocalEngine(Engine):
         return results
 
 
-def make_engine(name: str, jobs: int = 1, address: str | None = None, cpus: int | None = None) -> Engine:
-    """The engine ``--engine name`` asks for: ``jobs`` local processes, or Ray (a local one, or the cluster at ``address``)."""
+def make_engine(name: str, jobs: int = 1, address: str | None = None, cpus: int | None = None,
+                ray_tasks: str | None = None) -> Engine:
+    """The engine ``--engine name`` asks for: ``jobs`` local processes, or Ray (a local one, or the cluster at
+    ``address``) with a task per ``ray_tasks`` ("step", the default, or "recording")."""
     if name == "local":
-        if address is not None or cpus is not None:
-            raise ConfigError("--address and --ray-cpus are Ray options: they need --engine ray")
+        if address is not None or cpus is not None or ray_tasks is not None:
+            raise ConfigError("--address, --ray-cpus and --ray-tasks are Ray options: they need --engine ray")
         return LocalEngine(jobs)
     if name == "ray":
         if jobs != 1:
             raise ConfigError("--jobs sizes the local engine; the Ray engine uses every CPU of its Ray (--ray-cpus)")
         from guider_viz.engines.ray_engine import RayEngine
 
-        return RayEngine(address=address, num_cpus=cpus)
+        if ray_tasks not in (None, "step", "recording"):
+            raise ConfigError(f"--ray-tasks is step or recording, not {ray_tasks!r}")
+        return RayEngine(address=address, num_cpus=cpus, per_step=ray_tasks != "recording")
     raise ConfigError(f"unknown engine {name!r}; choose from {', '.join(ENGINE_NAMES)}")

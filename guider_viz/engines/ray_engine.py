@@ -31,12 +31,16 @@ def import_ray() -> Any:
 class RayEngine(Engine):
     """One Ray task per evaluation task. Without ``address`` it starts a local Ray with ``num_cpus``
     workers (default: every core) and stops it on close; with one it joins that cluster ("auto": the
-    one this machine belongs to) and only disconnects on close."""
+    one this machine belongs to) and only disconnects on close.
 
-    splits_steps = True
+    Evaluations give it a task per recording-step (``per_step``, the default: the most parallel), or a
+    task per recording: each task reads its recording's joint states and TF again, which on few cores
+    costs more than the finer split gains (see benchmarks/bench_scale.py).
+    """
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None,
-                 object_store_bytes: int = LOCAL_OBJECT_STORE_BYTES) -> None:
+                 object_store_bytes: int = LOCAL_OBJECT_STORE_BYTES, per_step: bool = True) -> None:
+        self.splits_steps = per_step
         if address is not None and num_cpus is not None:
             raise ConfigError("--ray-cpus sizes a local Ray; a cluster joined with --address has its own")
         if num_cpus is not None and num_cpus < 1:
@@ -58,7 +62,8 @@ class RayEngine(Engine):
 
     def describe(self) -> str:
         cpus = int(self._ray.cluster_resources().get("CPU", 0))
-        return f"Ray at {self.address}, {cpus} CPUs" if self.address else f"local Ray, {cpus} CPUs"
+        where = f"Ray at {self.address}" if self.address else "local Ray"
+        return f"{where}, {cpus} CPUs, a task per {'step' if self.splits_steps else 'recording'}"
 
     def map(self, function: Callable[..., Any], tasks: Sequence[tuple], done: Done | None = None) -> list[Any]:
         ray = self._ray
