@@ -68,7 +68,11 @@ def dashboard_options(paths: list[Path], host: str, port: int, config_path: Path
 
 
 class TrialPool:
-    """Opens each recording once, on first use, for every tab; remembers failures as messages."""
+    """Opens each recording once, for every tab; remembers failures as messages.
+
+    :meth:`warm` opens them all in the background (and starts the first one's replays), so the first tab and
+    a switch of recording find them ready; a tab asking for one being opened waits for that one only.
+    """
 
     def __init__(self, paths: list[Path], store: LabelStore, options: DashboardOptions) -> None:
         self.paths = list(paths)
@@ -77,26 +81,52 @@ class TrialPool:
         self._cache = ResultCache(options.cache_dir or Path(), enabled=options.cache_dir is not None)
         self._trials: dict[Path, TrialState] = {}
         self._errors: dict[Path, str] = {}
-        self._lock = threading.Lock()
+        self._opening = {path: threading.Lock() for path in self.paths}
+        self._lock = threading.Lock()  # guards the dictionaries, never held while a recording opens
+        self._closed = False
 
     def get(self, path: Path) -> TrialState | str:
         """The trial of ``path``, or the error message that opening it gave."""
         with self._lock:
-            if path in self._trials:
-                return self._trials[path]
-            if path in self._errors:
-                return self._errors[path]
+            opening = self._opening.setdefault(path, threading.Lock())
+        with opening:
+            with self._lock:
+                if self._closed:
+                    return "the dashboard is stopping"
+                if path in self._trials or path in self._errors:
+                    return self._trials.get(path) or self._errors[path]
             try:
                 session = Session(path, self._options.evaluation.recording)
                 session.tcp  # fail now, not inside a scene update
-                self._trials[path] = TrialState(session, self.store, self._options.evaluation, self._cache)
-                return self._trials[path]
+                trial: TrialState | str = TrialState(session, self.store, self._options.evaluation, self._cache)
             except GuiderVizError as exc:
-                self._errors[path] = str(exc)
-                return self._errors[path]
+                trial = str(exc)
+            with self._lock:
+                if isinstance(trial, str):
+                    self._errors[path] = trial
+                elif self._closed:
+                    trial.close()
+                    trial.session.close()
+                    return "the dashboard is stopping"
+                else:
+                    self._trials[path] = trial
+            return trial
+
+    def warm(self) -> None:
+        """Open every recording, and start computing the first one's steps (run it in a background thread)."""
+        for k, path in enumerate(self.paths):
+            trial = self.get(path)
+            if self._closed:
+                return
+            if k == 0 and not isinstance(trial, str):
+                for window in trial.windows():
+                    trial.request(window)
 
     def close(self) -> None:
-        for trial in self._trials.values():
+        with self._lock:
+            self._closed = True
+            trials = list(self._trials.values())
+        for trial in trials:
             trial.close()
             trial.session.close()
 
@@ -212,6 +242,7 @@ class Dashboard:
         self._tabs: dict[int, TabView] = {}
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
+        threading.Thread(target=self.pool.warm, name="open-recordings", daemon=True).start()
 
     def tabs(self) -> list[TabView]:
         """The open tabs, oldest first."""

@@ -13,6 +13,7 @@ places while background work runs.
 
 from __future__ import annotations
 
+import logging
 import threading
 from pathlib import Path
 from typing import Callable
@@ -33,6 +34,7 @@ from guider_viz.metrics import aggregate
 from guider_viz.report import write_report
 from guider_viz.types import Candidate
 
+log = logging.getLogger(__name__)
 _POLL_S = 0.5
 NONE = "(none)"
 LABELLED_POINT = "(labelled point)"
@@ -49,7 +51,7 @@ def _s(ns: int | None) -> str:
 def metrics_markdown(evaluation: StepEvaluation | None, view: StepView) -> str:
     """The metrics panel of one step for one estimator."""
     if view.replay is None:
-        return "*computing perception and belief…*"
+        return f"**cannot compute this step:** {view.failure}" if view.failure else "*computing perception and belief…*"
     lines = [f"**F_static** {view.replay.runtime_s:.3f} s · {len(view.replay.candidates)} candidates"
              + (f" · {view.replay.reason}" if view.replay.reason else "")]
     if evaluation is None:
@@ -161,9 +163,19 @@ class StepPanel:
 
     # -- drawing ------------------------------------------------------------------------
     def refresh(self, force: bool = False) -> None:
-        """Redraw for the playhead: everything on a new step (or ``force``), else only time-dependent parts."""
+        """Redraw for the playhead: everything on a new step (or ``force``), else only time-dependent parts.
+
+        A bug while redrawing is logged and shown in the status line; it never stops the panel's threads.
+        """
         if self._closed.is_set():
             return
+        try:
+            self._refresh(force)
+        except Exception:
+            log.exception("redrawing the step panel of %s failed", self.trial.session.name)
+            self.message.content = "**internal error while redrawing** (see the server log)"
+
+    def _refresh(self, force: bool) -> None:
         with self._lock:
             t = self._now()
             index = self._active(t)
@@ -227,7 +239,7 @@ class StepPanel:
     def _metrics_text(self, view: StepView | None) -> str:
         if view is None:
             return "no steps: add a step at the playhead"
-        if view.replay is None and view.window.index in self._metrics_of:
+        if view.replay is None and view.failure is None and view.window.index in self._metrics_of:
             return stale_markdown(self._metrics_of[view.window.index])
         text = metrics_markdown(self._evaluation(), view)
         if view.replay is not None:

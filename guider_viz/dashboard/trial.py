@@ -10,6 +10,7 @@ per-step scores are cached until the store or the replay changes.
 
 from __future__ import annotations
 
+import logging
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -24,19 +25,22 @@ from guider_viz.cache import ResultCache
 from guider_viz.evaluation import (EvaluationConfig, StepEvaluation, recording_labels, recording_scenario, replay_cached,
                                    scenario_pipeline, score_step, windows_for)
 from guider_viz.replay import StepReplay, StepWindow
+from guider_viz.errors import GuiderVizError
 from guider_viz.session import Session
 
+log = logging.getLogger(__name__)
 _MAX_SCORES = 256  # cached per-step scores (replay x labels) before the cache starts over
 
 
 @dataclass(frozen=True)
 class StepView:
-    """What a tab shows for one step: its window, labels, replay (None while computing) and scores."""
+    """What a tab shows for one step: its window, labels, replay (None while computing or failed) and scores."""
 
     window: StepWindow
     labels: StepLabels | None
     replay: StepReplay | None
     evaluations: tuple[StepEvaluation, ...]
+    failure: str | None = None  # why the replay could not be computed
 
 
 class TrialState:
@@ -55,6 +59,8 @@ class TrialState:
         self._listeners: list[Callable[[], None]] = []
         self._labels: tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]] | None = None
         self._scores: dict[tuple, tuple[StepEvaluation, ...]] = {}
+        self._failures: dict[tuple[int, int], str] = {}
+        self._closed = False
 
     @property
     def fingerprint(self) -> str:
@@ -105,12 +111,26 @@ class TrialState:
             return sum(1 for f in self._pending.values() if not f.done())
 
     def _compute(self, window: StepWindow) -> None:
-        replay = replay_cached(self.session, window, self._pipeline, self.config, self.cache)
+        key = (window.trigger_ns, window.end_ns)
+        try:
+            replay = replay_cached(self.session, window, self._pipeline, self.config, self.cache)
+        except Exception as exc:  # a step that cannot be replayed is reported, not retried on every redraw
+            log.exception("replaying %s step %d failed", self.session.name, window.index + 1)
+            message = str(exc) if isinstance(exc, GuiderVizError) else "internal error (see the server log)"
+            with self._lock:
+                self._failures[key] = message
+        else:
+            with self._lock:
+                self._replays[key] = replay
         with self._lock:
-            self._replays[(window.trigger_ns, window.end_ns)] = replay
             listeners = list(self._listeners)
         for listener in listeners:
             listener()
+
+    def failure(self, window: StepWindow) -> str | None:
+        """Why ``window`` could not be replayed (None: it was, or it is being computed)."""
+        with self._lock:
+            return self._failures.get((window.trigger_ns, window.end_ns))
 
     def request(self, window: StepWindow) -> StepReplay | None:
         """The replay of ``window`` if ready; otherwise schedule it and return None."""
@@ -118,6 +138,8 @@ class TrialState:
         with self._lock:
             if key in self._replays:
                 return self._replays[key]
+            if self._closed or key in self._failures:
+                return None
             if key not in self._pending or self._pending[key].done():
                 self._pending[key] = self._worker.submit(self._compute, window)
         return None
@@ -131,7 +153,8 @@ class TrialState:
         labels = self.labels()
         step_labels = next((s for s in labels.steps if s.index == index), None) if labels else None
         replay = self.request(window)
-        return StepView(window, step_labels, replay, self._scored(window, replay, step_labels, labels) if replay else ())
+        scores = self._scored(window, replay, step_labels, labels) if replay else ()
+        return StepView(window, step_labels, replay, scores, None if replay else self.failure(window))
 
     def _scored(self, window: StepWindow, replay: StepReplay, step_labels: StepLabels | None,
                 labels: RecordingLabels | None) -> tuple[StepEvaluation, ...]:
@@ -177,6 +200,8 @@ class TrialState:
         return self.store.undo(self.fingerprint, index, actor)
 
     def close(self) -> None:
+        with self._lock:
+            self._closed = True
         self._worker.shutdown(wait=False, cancel_futures=True)
 
 
