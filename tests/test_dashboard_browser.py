@@ -116,3 +116,31 @@ def test_two_tabs_labelling_different_steps_lose_nothing(dashboard):
         # Each tab sees the other's label (labels are shared; playheads are not).
         wait_for(lambda: tab_b._panel.trial.step(0).labels.first_grasp_ns == last[0], what="tab B to see tab A's label")
         assert tab_a._timeline.t_ns != tab_b._timeline.t_ns
+
+
+def test_a_full_step_labelled_in_the_browser_shows_each_confirmation(dashboard):
+    """Trigger, true target and first grasp from the page; each confirmation appears in the status line."""
+    with browser() as b:
+        page, tab = open_tab(dashboard, b)
+        panel = tab._panel
+        trial = panel.trial
+        window = trial.windows()[0]
+        start = trial.session.recording.start_ns
+        for action, t in (("trigger here", window.trigger_ns + 500_000_000), ("first grasp here", window.trigger_ns + 25 * 10**9)):
+            tab._timeline.seek(t)
+            wait_for(lambda: tab._panel._index == 0 and tab._timeline.t_ns == t, what="the playhead placed")
+            page.get_by_role("button", name=action).click()
+            saved = f"{action.replace(' here', '')} saved at {(t - start) / 1e9:.2f} s"
+            page.get_by_text(saved).wait_for(timeout=180_000)
+        field = {"trigger": "trigger_ns", "first grasp": "first_grasp_ns"}
+        step = stored_step(dashboard, trial.fingerprint, 0)
+        assert (step[field["trigger"]], step[field["first grasp"]]) == (window.trigger_ns + 500_000_000,
+                                                                          window.trigger_ns + 25 * 10**9)
+        wait_for(lambda: tab._panel._view is not None and tab._panel._view.replay is not None
+                 and len(tab._panel.target.options) > 2, what="the recomputed step's candidates")
+        option = tab._panel.target.options[1]
+        page.get_by_label("true target").click()
+        page.get_by_role("option", name=option).click()
+        page.get_by_text(f"true target {option.split()[0]}").wait_for(timeout=180_000)
+        step = stored_step(dashboard, trial.fingerprint, 0)
+        assert step["target_candidate_id"] == int(option.split()[0][1:])

@@ -172,6 +172,8 @@ class StepPanel:
         try:
             self._refresh(force)
         except Exception:
+            if self._closed.is_set():
+                return  # the tab showed another recording while this redraw ran: its widgets are gone
             log.exception("redrawing the step panel of %s failed", self.trial.session.name)
             self.message.content = "**internal error while redrawing** (see the server log)"
 
