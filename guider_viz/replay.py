@@ -19,9 +19,10 @@ import numpy as np
 
 from guider_viz.errors import ConfigError, RecordingError
 from guider_viz.intent import IntentConfig, belief_trace, make_estimator
-from guider_viz.kinematics_trace import camera_pose
+from guider_viz.kinematics_trace import camera_frame_id, camera_pose
+from guider_viz.perception.cli import WRIST_MOTION_M
 from guider_viz.perception.pipeline import Pipeline
-from guider_viz.perception.products import PerceptionInput, PerceptionMode, PerceptionResult
+from guider_viz.perception.products import CameraMount, PerceptionInput, PerceptionMode, PerceptionResult
 from guider_viz.session import Session
 from guider_viz.types import BeliefTrace, Candidate, StageTiming
 
@@ -153,9 +154,21 @@ def joints_at(session: Session, t_ns: int, pipeline: Pipeline) -> dict[str, floa
     return {n: float(v) for n, v in state.items() if np.isfinite(v)}
 
 
+def camera_mount(session: Session) -> CameraMount:
+    """WRIST for a camera posed by forward kinematics or one that moves in the base frame during the
+    recording (as ``perceive`` decides), else STATIC: it picks the workspace limits."""
+    rec, robot = session.recording, session.robot
+    frame = camera_frame_id(rec)
+    if not (frame and rec.tf.can_transform(robot.base_link, frame)):
+        return CameraMount.WRIST
+    times = np.linspace(rec.start_ns, rec.end_ns, 9).astype(np.int64)
+    positions = np.array([camera_pose(rec, robot, int(t))[:3, 3] for t in times])
+    return CameraMount.WRIST if float(np.ptp(positions, axis=0).max()) > WRIST_MOTION_M else CameraMount.STATIC
+
+
 def perception_input_at(session: Session, t_ns: int, pipeline: Pipeline) -> PerceptionInput:
-    """The frame the system had at ``t_ns`` with its pose in the base frame of that moment and the
-    joint state at its stamp (the robot self-filter's input)."""
+    """The frame the system had at ``t_ns`` with its pose in the base frame of that moment, the
+    camera's mount and the joint state at its stamp (the robot self-filter's input)."""
     rec = session.recording
     i = frame_at_or_before(session, t_ns)
     frame = rec.rgbd_at(int(rec.color.times_ns[i]))
@@ -163,7 +176,7 @@ def perception_input_at(session: Session, t_ns: int, pipeline: Pipeline) -> Perc
         raise RecordingError(rec.path, "no camera info: intrinsics are needed for perception")
     T_base_camera = camera_pose(rec, session.robot, frame.stamp_ns)
     return PerceptionInput(frame.color.rgb, frame.depth.depth_m, frame.intrinsics, T_base_camera, frame.stamp_ns,
-                           joint_positions=joints_at(session, frame.stamp_ns, pipeline))
+                           camera_mount(session), joints_at(session, frame.stamp_ns, pipeline))
 
 
 def perceive_at(session: Session, t_ns: int, pipeline: Pipeline, mode: PerceptionMode) -> tuple[int, PerceptionResult]:

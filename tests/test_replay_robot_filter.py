@@ -14,7 +14,7 @@ from guider_viz.dashboard.overlays import Overlay, overlay_colors
 from guider_viz.evaluation import EvaluationConfig
 from guider_viz.geometry import make_transform
 from guider_viz.perception.pipeline import Pipeline
-from guider_viz.perception.products import PerceptionMode
+from guider_viz.perception.products import CameraMount, PerceptionMode
 from guider_viz.recording import RecordingWriter
 from guider_viz.replay import Latency, ReplayConfig, perceive_at, perception_input_at, replay_step, step_windows
 from guider_viz.robot import DEFAULT_T_HAND_CAMERA, RobotModel
@@ -73,6 +73,7 @@ def test_the_replay_input_carries_the_recorded_joints(wrist_scene):
     for name, value in wrist_scene["joints"].items():
         assert inp.joint_positions[name] == pytest.approx(value, abs=1e-9)
     np.testing.assert_allclose(inp.T_base_camera, wrist_scene["T"], atol=1e-6)
+    assert inp.camera_mount is CameraMount.WRIST  # posed by forward kinematics: on the hand
 
 
 def test_a_replayed_step_loses_the_fingers_and_shows_them_as_an_overlay(wrist_scene, tmp_path):
@@ -108,7 +109,8 @@ def test_without_joint_states_the_filter_is_off_and_said_once(wrist_scene, capsy
         assert stamp == t
         assert result.input.joint_positions is None
         assert not result.cloud.robot.any()
-    np.testing.assert_allclose(result.input.T_base_camera, wrist_scene["T"], atol=1e-6)  # posed from TF
+    np.testing.assert_allclose(result.input.T_base_camera, wrist_scene["T"], atol=1e-6)  # posed from TF ...
+    assert result.input.camera_mount is CameraMount.STATIC  # ... that never moves
     err = capsys.readouterr().err
     assert err.count("robot self-filter is off") == 1
     assert str(wrist_scene["without_joints"]) in err

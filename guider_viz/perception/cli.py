@@ -40,7 +40,7 @@ if TYPE_CHECKING:
 
 #: Overlay names --overlays accepts (guider_viz.perception.overlays.OVERLAYS, listed here to keep start-up light).
 OVERLAY_NAMES = ("robot", "plane", "clusters", "saliency", "masks", "fused", "grasp", "candidates")
-_WRIST_MOTION_M = 0.005  # a camera whose base-frame position changes more than this during a recording is on the wrist
+WRIST_MOTION_M = 0.005  # a camera whose base-frame position changes more than this during a recording is on the wrist
 
 CANDIDATES_FORMAT = "guider-viz-candidates/1"
 DEFAULT_CAMERA_FRAME = "camera_color_optical_frame"
@@ -158,7 +158,7 @@ def _camera_moves(tf, base: str, camera: str, start_ns: int, end_ns: int) -> boo
     """Whether the camera's position in the base frame changes during the recording (a wrist camera)."""
     times = np.linspace(start_ns, end_ns, 9).astype(np.int64)
     positions = np.array([tf.lookup(base, camera, int(t))[:3, 3] for t in times])
-    return float(np.ptp(positions, axis=0).max()) > _WRIST_MOTION_M
+    return float(np.ptp(positions, axis=0).max()) > WRIST_MOTION_M
 
 
 def _joints_at(rec, t_ns: int) -> dict[str, float] | None:
