@@ -12,7 +12,6 @@ import pytest
 from guider_viz.cache import ResultCache
 from guider_viz.dashboard.overlays import Overlay, overlay_colors
 from guider_viz.evaluation import EvaluationConfig
-from guider_viz.geometry import make_transform
 from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import CameraMount, PerceptionMode
 from guider_viz.recording import RecordingWriter
