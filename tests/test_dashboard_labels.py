@@ -147,7 +147,7 @@ def test_the_programs_own_widget_updates_never_lose_a_label(dashboard, browser):
 
     for expected in (picked, truth.target):
         browser.set(panel.label_buttons, "undo")
-        wait_for(lambda: store.step(trial.fingerprint, 0).target == expected, what="an undo")
+        wait_for(lambda expected=expected: store.step(trial.fingerprint, 0).target == expected, what="an undo")
     wait_for(lambda: panel.target.value == LABELLED_POINT, what="the dropdown back on the labelled point")
     time.sleep(1.0)
     assert store.step(trial.fingerprint, 0) == truth, "the ground truth was not restored"
@@ -197,7 +197,6 @@ def test_the_belief_plot_belongs_to_its_recordings_step_folder(dashboard, browse
 def test_steps_are_chosen_moved_added_and_deleted_from_the_dashboard(dashboard, browser):
     panel = computed(browser.tab)
     trial, store, timeline = panel.trial, dashboard.store, browser.tab._timeline
-    w0, w1 = trial.windows()[:2]
     truth = trial.labels().steps
     # Choose step 2, put the playhead inside step 1's window: "trigger here" moves step 2's trigger there.
     browser.set(panel.step_choice, "step 2")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import socket
 import threading
 import time
 from pathlib import Path
@@ -743,3 +744,11 @@ def test_serve_refuses_a_folder_without_recordings(tmp_path):
 
     with pytest.raises(GuiderVizError, match="no recordings"):
         web_cli.serve(tmp_path)
+
+
+def test_the_printed_address_of_a_wildcard_host_is_one_a_browser_opens():
+    from guider_viz.web.cli import _url
+
+    assert _url("0.0.0.0", 8000, "t") == f"http://{socket.gethostname()}:8000/?token=t"
+    assert _url("::", 8000) == f"http://{socket.gethostname()}:8000/"
+    assert _url("127.0.0.1", 8000) == "http://127.0.0.1:8000/"

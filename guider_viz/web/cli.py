@@ -10,6 +10,7 @@ or ``?token=``; see :mod:`guider_viz.dashboard.guard`).
 from __future__ import annotations
 
 import argparse
+import socket
 from dataclasses import replace
 from pathlib import Path
 from urllib.parse import quote, urlsplit
@@ -20,6 +21,8 @@ LOOPBACK = "127.0.0.1"
 
 
 def _url(host: str, port: int, token: str | None = None, scheme: str = "http") -> str:
+    if host in ("0.0.0.0", "::", ""):  # listening on every address: print one a browser can open
+        host = socket.gethostname()
     name = f"[{host}]" if ":" in host else host
     return f"{scheme}://{name}:{port}/" + (f"?token={quote(token)}" if token else "")
 
