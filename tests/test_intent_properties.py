@@ -159,7 +159,8 @@ def test_guider_ignores_millimetre_noise_at_standstill(anchors, data, seed):
     t, _ = feed(est, line(rest, target, 0.04) + hold(target, 1.0), 30 * 10**9)
     settled = est.probabilities.copy()
     _, p = feed(est, [target + rng.uniform(-0.001, 0.001, 3) for _ in range(1500)], t)
-    assert np.max(np.abs(p - settled)) < 0.02
+    cfg = est.config  # that one step spreads at most max_transition_gap_s of transition, plus its small evidence
+    assert np.max(np.abs(p - settled)) < 1 - np.exp(-cfg.transition_rate_per_s * cfg.max_transition_gap_s) + 0.02
 
 
 @FEW
@@ -239,9 +240,10 @@ paths = st.integers(2, 5).flatmap(lambda n: st.lists(
 
 
 def fine_gate(**guider):
-    """guider with a 1 mm gate (so the comparison is not limited by the default 5 mm step resolution)."""
+    """guider with a 0.1 mm gate: every sample here is scored, so the belief at a vertex is the belief of the vertex
+    (with the default 5 mm gate the anchor may lag up to 5 mm behind it, which near a candidate is visible)."""
     from guider_viz.intent import GuiderConfig, MotionConfig
-    motion = MotionConfig(smoothing_s=guider.pop("smoothing_s", 0.1), min_step_m=0.001, min_speed_mps=0.0)
+    motion = MotionConfig(smoothing_s=guider.pop("smoothing_s", 0.1), min_step_m=0.0001, min_speed_mps=0.0)
     return GuiderConfig(motion=motion, **guider)
 
 

@@ -22,8 +22,10 @@ Invariances (tested in tests/test_intent_properties.py):
   candidates only depend on where the path started and where it is now, so jitter,
   detours and back-and-forth moves cancel, and neither the sample rate nor the speed
   changes the belief at a point of the path;
-* the saturation is per metre of the step (E L), not per step, so it binds the same way
-  whether a metre is cut into 200 steps (100 Hz, slow) or into 5 (20 Hz, fast);
+* the saturation is per metre of the step (E L), not per step, and a step longer than
+  ``min_step_m`` is scored piece by piece (pieces of at most ``min_step_m``: transition,
+  saturation and floor, the parts that do not telescope), so they act the same way whether a metre is cut into 200 steps (100 Hz, slow) or into 5
+  (20 Hz, fast);
 * the transition is a rate per second of motion: mixing over dt1 then dt2 equals mixing
   over dt1 + dt2, so it does not depend on the sample rate either. It does depend on
   the time a path takes (that is what re-targeting is: changing one's mind takes
@@ -103,6 +105,7 @@ class GuiderEstimator(GatedEstimator):
         self._ratio_log_bound = 2 * config.max_evidence_per_m / config.beta  # |e_k| <= E L as a bound on ln(ratio) per metre
         self._rate_per_ns = config.transition_rate_per_s * 1e-9
         self._gap_ns = config.max_transition_gap_s * 1e9
+        self._resolution = config.motion.min_step_m  # the saturation acts on pieces of at most this length
 
     def _prepare(self, candidates: Sequence[Candidate], anchors: np.ndarray) -> None:
         cfg = self.config
@@ -116,22 +119,34 @@ class GuiderEstimator(GatedEstimator):
     def _start(self, gate: MotionGate) -> None:
         np.dot(self._coef, features(gate.x, gate.y, gate.z), out=self._d_ref)
 
+    def _clipped_ratio(self, d_from: np.ndarray, d_to: np.ndarray, length: float) -> np.ndarray:
+        """exp(e_k) of a straight piece of ``length`` metres: the distance ratio clipped at E L, to the power beta/2."""
+        ratio = d_from / d_to
+        bound = math.exp(min(self._ratio_log_bound * length, 700.0))  # 700: below float overflow
+        np.minimum(ratio, bound, out=ratio)
+        np.maximum(ratio, 1 / bound, out=ratio)
+        return np.power(ratio, self._half_beta, out=ratio)
+
     def _score(self, gate: MotionGate) -> np.ndarray:
         d = self._d
         np.dot(self._coef, features(gate.x, gate.y, gate.z), out=d)
-        ratio = self._d_ref / d  # exp(e_k) = ratio_k ** (beta / 2)
-        self._d, self._d_ref = self._d_ref, d
-        bound = math.exp(min(self._ratio_log_bound * gate.step_length, 700.0))  # 700: below float overflow
-        np.minimum(ratio, bound, out=ratio)
-        np.maximum(ratio, 1 / bound, out=ratio)
-        np.power(ratio, self._half_beta, out=ratio)
-        p = self._p
+        # a long step (fast motion, sparse samples) is scored piece by piece, as if it had been sampled densely:
+        # transition, saturation and floor are what does not telescope
+        pieces = max(math.ceil(gate.step_length / self._resolution - 1e-9), 1)
+        spread = 0.0
         if self._rate_per_ns > 0:
-            w = -math.expm1(-self._rate_per_ns * min(gate.step_ns, self._gap_ns))
-            p = p + w / (len(p) * (1 - w))  # (1 - w) p + w / N, up to the normaliser
-        p = p * ratio
-        p /= np.add.reduce(p)
-        if p.min() < self._floor:
-            np.maximum(p, self._floor, out=p)
+            w = -math.expm1(-self._rate_per_ns * min(gate.step_ns, self._gap_ns) / pieces)
+            spread = w / (len(d) * (1 - w))  # (1 - w) p + w / N, up to the normaliser
+        start = np.array((gate.x - gate.dx, gate.y - gate.dy, gate.z - gate.dz))
+        p, d_from = self._p, self._d_ref
+        for i in range(1, pieces + 1):
+            d_to = d if i == pieces else self._coef @ features(*(start + gate.step * (i / pieces)))
+            p = p + spread
+            p *= self._clipped_ratio(d_from, d_to, gate.step_length / pieces)
             p /= np.add.reduce(p)
+            if p.min() < self._floor:
+                np.maximum(p, self._floor, out=p)
+                p /= np.add.reduce(p)
+            d_from = d_to
+        self._d, self._d_ref = self._d_ref, d
         return frozen(p)
