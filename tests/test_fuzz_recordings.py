@@ -11,7 +11,6 @@ way, in a child process whose peak memory is measured.
 from __future__ import annotations
 
 import faulthandler
-import os
 import subprocess
 import sys
 import signal
@@ -120,6 +119,8 @@ from pathlib import Path
 from test_fuzz_recordings import run_case
 for path in sys.argv[2:]:
     print(Path(path).name, run_case(Path(path)), flush=True)
+status = Path("/proc/self/status").read_text()
+print("peak_kib", next(line.split()[1] for line in status.splitlines() if line.startswith("VmHWM:")), flush=True)
 """
 
 
@@ -131,10 +132,11 @@ def test_decompression_bombs_fail_well_within_memory(tmp_path):
     child = subprocess.Popen([sys.executable, "-c", _READ_BOMBS, tests, *paths], stdout=subprocess.PIPE, text=True)
     with child.stdout:
         out = child.stdout.read()
-    _, status, usage = os.wait4(child.pid, 0)  # this child's own peak memory, not that of every child so far
-    child.returncode = os.waitstatus_to_exitcode(status)
-    assert child.returncode == 0, out
+    assert child.wait() == 0, out
     outcomes = dict(line.split(" ", 1) for line in out.splitlines())
+    # The child's own high-water mark (VmHWM starts afresh at exec); getrusage's ru_maxrss would carry over
+    # the RSS of the test process that spawned it, which in a full run is well above the limit by itself.
+    peak_bytes = int(outcomes.pop("peak_kib")) * 1024
     assert set(outcomes) == set(BOMBS)
     assert all(outcome in (ERROR, PARTIAL) for outcome in outcomes.values()), outcomes  # refused or skipped, never read
-    assert usage.ru_maxrss * 1024 < PEAK_MEMORY_LIMIT, f"peak memory {usage.ru_maxrss // 1024} MiB"
+    assert peak_bytes < PEAK_MEMORY_LIMIT, f"peak memory {peak_bytes >> 20} MiB"
