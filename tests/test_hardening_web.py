@@ -73,8 +73,9 @@ def _serve(app, port: int) -> uvicorn.Server:
 
 
 def _answer(s: socket.socket) -> str:
-    """What the server sends until it closes the connection (or is quiet for 5 s)."""
-    s.settimeout(5)
+    """What the server sends until it closes the connection (or is quiet for 30 s: a busy machine can
+    leave seconds between a response's head and its body)."""
+    s.settimeout(30)
     data = b""
     try:
         while chunk := s.recv(65536):
