@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
@@ -59,6 +60,7 @@ def main() -> None:
     parser.add_argument("--clicks", type=int, default=10)
     parser.add_argument("--scrubs", type=int, default=40)
     parser.add_argument("--play-s", type=float, default=8.0)
+    parser.add_argument("--recomputes", type=int, default=3, help="moved triggers timed (0: none)")
     args = parser.parse_args()
     samples = ROOT / "sample_data" / "generated"
     generate_sample_data(ROOT / "sample_data" / "trials.toml", samples)
@@ -126,19 +128,26 @@ def main() -> None:
 
                 progress("moved triggers")
                 recompute, recomputed = [], []
-                for k in range(3):
-                    t = panel.trial.windows()[0].trigger_ns - (k + 1) * 10**8
+                for k in range(args.recomputes):
+                    t = panel.trial.windows()[0].trigger_ns - 10**8
                     tab._timeline.seek(t)
                     wait(lambda: panel._index == 0 and panel._view is not None and panel._view.replay is not None)
                     t0 = time.perf_counter()
                     page.get_by_role("button", name="trigger here").click()
-                    page.get_by_text("recomputing perception and belief").first.wait_for(timeout=600_000)
+                    try:
+                        page.get_by_text("recomputing perception and belief").first.wait_for(timeout=120_000)
+                    except PlaywrightTimeout:
+                        progress(f"moved trigger {k + 1}: the page showed no recomputing state within 120 s; "
+                                 f"the panel's status line says {panel.message.content!r}")
+                        break
                     recompute.append(time.perf_counter() - t0)
                     wait(lambda: panel._view is not None and panel._view.replay is not None
                          and "recomputing" not in panel.metrics.content)
                     recomputed.append(time.perf_counter() - t0)
-                table.append(row("trigger moved until the page shows it recomputing", recompute, 0.2))
-                table.append(row("trigger moved until the new metrics (perception + belief)", recomputed, None))
+                    progress(f"moved trigger {k + 1}: recomputed in {recomputed[-1]:.1f} s")
+                if recompute:
+                    table.append(row("trigger moved until the page shows it recomputing", recompute, 0.2))
+                    table.append(row("trigger moved until the new metrics (perception + belief)", recomputed, None))
 
                 progress("switching recordings")
                 switches = []
