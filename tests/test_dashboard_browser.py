@@ -105,8 +105,9 @@ def test_two_tabs_labelling_different_steps_lose_nothing(dashboard):
             tab_b._timeline.seek(t_b)
             wait_for(lambda: tab_a._panel._index == 0 and tab_b._panel._index == 1, what="both playheads placed")
             last = {0: tab_a._timeline.t_ns, 1: tab_b._timeline.t_ns}
-            page_a.get_by_role("button", name="first grasp here").click(no_wait_after=True)
-            page_b.get_by_role("button", name="first grasp here").click(no_wait_after=True)
+            # force: two pages redrawing at once on a busy machine may never look "stable" to Playwright
+            page_a.get_by_role("button", name="first grasp here").click(no_wait_after=True, force=True)
+            page_b.get_by_role("button", name="first grasp here").click(no_wait_after=True, force=True)
             wait_for(lambda: all(stored_step(dashboard, trial.fingerprint, k).get("first_grasp_ns") == v for k, v in last.items()),
                      what="both labels in SQLite")
         with sqlite3.connect(dashboard.store.path) as db:

@@ -166,7 +166,11 @@ class TrialState:
             if key not in self._scores:
                 if len(self._scores) > _MAX_SCORES:
                     self._scores.clear()
-                self._scores[key] = tuple(score_step(self.session, replay, step_labels, scenario, trial, self.config))
+                try:
+                    self._scores[key] = tuple(score_step(self.session, replay, step_labels, scenario, trial, self.config))
+                except Exception:  # one step that cannot be scored must not stop the panel (logged once)
+                    log.exception("scoring %s step %d failed", self.session.name, window.index + 1)
+                    self._scores[key] = ()
             return self._scores[key]
 
     # -- labelling (each call is one transaction in the store, which validates it) --------------
