@@ -735,7 +735,7 @@ def test_serve_starts_the_dashboard_and_the_web_app_and_prints_both_addresses(fo
     args = parser.parse_args(["serve", str(folder), "--db", str(db), "--host", "0.0.0.0", "--port", "9000"])
     assert args.func(args) == 0
     out = capsys.readouterr().out
-    assert "http://0.0.0.0:9000/?token=" in out and "stays on 127.0.0.1" in out
+    assert f"http://{socket.gethostname()}:9000/?token=" in out and "stays on 127.0.0.1" in out
     assert started["dashboard"][1] == "127.0.0.1"  # never off loopback
 
 
