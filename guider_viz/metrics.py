@@ -219,7 +219,7 @@ def _normalized(trace: BeliefTrace, t_ns: int) -> tuple[float, ...] | None:
     if row < 0:
         return None
     p = np.asarray(trace.probabilities[row], dtype=float)
-    top = float(p.max())
+    top = float(p.max(initial=0.0))  # a step without candidates has an empty row
     return tuple(float(v) for v in (p / top if top > 0 else p))
 
 

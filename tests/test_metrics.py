@@ -260,3 +260,11 @@ def test_target_log_probability_is_a_time_average_over_the_approach():
     expected = 0.25 * np.log(0.4) + 0.75 * np.log(0.9)
     assert target_log_probability(trace, cands, 7, 0, 1000) == pytest.approx(expected)
     assert target_log_probability(trace, cands, 8, 500, 1000) == pytest.approx(np.log(0.1))
+
+
+def test_a_step_without_candidates_scores_as_never_correct():
+    """Perception found nothing (or the step is too short to replay): the metrics say so, no exception."""
+    trace = BeliefTrace((), np.array([0, 10], dtype=np.int64), np.zeros((2, 0)))
+    m = step_metrics(trace, [], start_ns=0, grasp_ns=100, target_object_id=3)
+    assert m.target_within is False and m.tcp_ns is None and m.stability is None
+    assert m.probabilities_at_start == () and not any(m.correct_at)
