@@ -29,6 +29,7 @@ demo: sample
 
 test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
+	$(BIN)/ruff check guider_viz tests benchmarks setup.py
 	$(BIN)/python -m pytest -p no:cacheprovider
 
 bench: system-deps $(VENV)/.installed

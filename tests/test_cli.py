@@ -14,7 +14,7 @@ def test_info_lists_topics_roles_and_rates(tmp_path, capsys):
     assert "/camera/camera/color/image_raw" in out and "sensor_msgs/msg/Image" in out
     assert "replay:   ready" in out
     assert "triggers: 0.3 s (Joy button 0)" in out
-    line = next(l for l in out.splitlines() if l.strip().startswith("/joint_states"))
+    line = next(row for row in out.splitlines() if row.strip().startswith("/joint_states"))
     assert line.split()[2:5] == ["5", "10.00", "joint_states"]
 
 

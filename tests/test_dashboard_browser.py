@@ -108,7 +108,7 @@ def test_two_tabs_labelling_different_steps_lose_nothing(dashboard):
             # force: two pages redrawing at once on a busy machine may never look "stable" to Playwright
             page_a.get_by_role("button", name="first grasp here").click(no_wait_after=True, force=True)
             page_b.get_by_role("button", name="first grasp here").click(no_wait_after=True, force=True)
-            wait_for(lambda: all(stored_step(dashboard, trial.fingerprint, k).get("first_grasp_ns") == v for k, v in last.items()),
+            wait_for(lambda last=last: all(stored_step(dashboard, trial.fingerprint, k).get("first_grasp_ns") == v for k, v in last.items()),
                      what="both labels in SQLite")
         with sqlite3.connect(dashboard.store.path) as db:
             actors = dict(db.execute("SELECT c.actor, count(*) FROM audit a JOIN changes c ON a.change_id = c.id "
@@ -129,7 +129,7 @@ def test_a_full_step_labelled_in_the_browser_shows_each_confirmation(dashboard):
         start = trial.session.recording.start_ns
         for action, t in (("trigger here", window.trigger_ns + 500_000_000), ("first grasp here", window.trigger_ns + 25 * 10**9)):
             tab._timeline.seek(t)
-            wait_for(lambda: tab._panel._index == 0 and tab._timeline.t_ns == t, what="the playhead placed")
+            wait_for(lambda t=t: tab._panel._index == 0 and tab._timeline.t_ns == t, what="the playhead placed")
             page.get_by_role("button", name=action).click()
             saved = f"{action.replace(' here', '')} saved at {(t - start) / 1e9:.2f} s"
             page.get_by_text(saved).wait_for(timeout=180_000)

@@ -19,7 +19,6 @@ import pytest
 from guider_viz.annotations import (
     SCHEMA_VERSION,
     LabelStore,
-    RecordingLabels,
     StepLabels,
     Target,
     export_data,

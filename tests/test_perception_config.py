@@ -41,7 +41,7 @@ def test_every_field_has_a_comment():
         block = source[source.index(f"class {cls.__name__}"):]
         block = block[: block.index("def __post_init__")]
         for f in fields(cls):
-            line = next(l for l in block.splitlines() if l.strip().startswith(f"{f.name}:"))
+            line = next(row for row in block.splitlines() if row.strip().startswith(f"{f.name}:"))
             assert "#" in line, f"{cls.__name__}.{f.name} has no comment"
 
 

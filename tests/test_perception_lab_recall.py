@@ -76,7 +76,7 @@ def test_the_robot_is_never_a_candidate(runs):
 
 def test_the_second_table_is_a_support_and_its_objects_are_found(runs):
     found, two = [], []
-    for name, view, frame, results in runs:
+    for _, _, frame, results in runs:
         result = results[PerceptionMode.OBJECT]
         two.append(len(result.plane.supports) >= 2)
         heights = [t.height for t in frame.scene.side_tables]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -124,7 +123,7 @@ def test_out_of_order_stamps_are_sorted(tmp_path):
     path = tmp_path / "shuffled.mcap"
     order = [3, 0, 4, 1, 2]
     with RecordingWriter(path) as w:
-        for k, i in enumerate(order):
+        for i in order:
             w.write_color("/camera/camera/color/image_raw", T0 + i * 10**8, "cam", np.full((2, 2, 3), i, np.uint8))
     with open_recording(path) as rec:
         assert rec.color.times_ns.tolist() == sorted(T0 + i * 10**8 for i in order)

@@ -97,7 +97,7 @@ class TrialPool:
                     return self._trials.get(path) or self._errors[path]
             try:
                 session = Session(path, self._options.evaluation.recording)
-                session.tcp  # fail now, not inside a scene update
+                session.tcp  # noqa: B018 - fail now, not inside a scene update
                 trial: TrialState | str = TrialState(session, self.store, self._options.evaluation, self._cache)
             except GuiderVizError as exc:
                 trial = str(exc)

@@ -34,7 +34,6 @@ import websockets.asyncio.server
 import websockets.exceptions
 from websockets.asyncio.server import ServerConnection
 from websockets.datastructures import Headers
-from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
 from guider_viz.errors import ConfigError

@@ -274,7 +274,7 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
         smooth = cv2.medianBlur(np.nan_to_num(height, nan=-1.0).astype(np.float32), 5)  # depth noise, not object edges
         clearance = (np.maximum(height, smooth) >= floor) & (labels > 0) & (height >= np.float32(config.clearance_m) / 2)
         inliers = np.zeros(shape, bool)
-        for plane, delta, _ in supports:
+        for _, delta, _ in supports:
             inliers |= np.abs(delta) <= np.float32(distance_m)
     return PlaneFit(supports[0][0], tuple(s[0] for s in supports), height, clearance, inliers, labels, config.clearance_m)
 

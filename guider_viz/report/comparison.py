@@ -61,7 +61,7 @@ def markdown(results: Mapping[str, Sequence[dict[str, object]]]) -> str:
     lines = [f"values: {' / '.join(labels)}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name in names:
         rows = [s.get(name, {}) for s in by_set]
-        def cell(key, fmt):
+        def cell(key, fmt, rows=rows):
             return " / ".join(fmt(r.get(key)) for r in rows)
         lines.append("| " + " | ".join([name, str(rows[0].get("steps", "-"))] + [cell(k, _pct) for k in fractions]
                                        + [cell("tcp_mean_s", _sec), cell("stability_mean", _pct),

@@ -60,7 +60,7 @@ def step_rows(evaluations: Sequence[StepEvaluation]) -> list[dict[str, object]]:
             "tcp_s": _fmt(_s(m.tcp_ns)), "rtcp_s": _fmt(_s(m.rtcp_ns)), "stability": _fmt(m.stability, 4),
             "human_time_s": _fmt(_s(m.human_time_ns)), "runtime_s": _fmt(m.runtime_s, 4),
             "dist_trigger_m": _fmt(m.distance_at_start_m, 4), "dist_tcp_m": _fmt(m.distance_at_tcp_m, 4),
-            "status": m.status.value if not m.missing else f"{m.status.value}: missing " + " ".join(l.value for l in m.missing),
+            "status": m.status.value if not m.missing else f"{m.status.value}: missing " + " ".join(label.value for label in m.missing),
         })
     return rows
 
