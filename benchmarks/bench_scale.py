@@ -39,7 +39,7 @@ from guider_viz.evaluation import EvaluationConfig, evaluate, step_indices  # no
 from guider_viz.perception.config import load_perception_config  # noqa: E402
 from guider_viz.replay import Latency, ReplayConfig  # noqa: E402
 from guider_viz.report.tables import step_rows  # noqa: E402
-from guider_viz.sim.ground_truth import load_ground_truth  # noqa: E402
+from guider_viz.annotations.ground_truth import load_ground_truth  # noqa: E402
 from guider_viz.sim.sample import load_trials  # noqa: E402
 from guider_viz.sim.trial import SimSettings, simulate_trial, spec_hash  # noqa: E402
 from guider_viz.types import CameraIntrinsics  # noqa: E402

@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
-from guider_viz.annotations.cli import default_db_path, register as register_labels
+from guider_viz.annotations.cli import register as register_labels
+from guider_viz.annotations.location import default_db_path
 from guider_viz.cache import default_cache_dir
 from guider_viz.config import find_config, load_recording_config
 from guider_viz.perception.cli import register as register_perceive
@@ -23,7 +24,7 @@ from guider_viz.web.cli import register as register_serve
 from guider_viz.intent.cli import add_goal_set_options, register as register_intent
 from guider_viz.errors import ConfigError, GuiderVizError, RecordingError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
-from guider_viz.sim.ground_truth import load_ground_truth
+from guider_viz.annotations.ground_truth import load_ground_truth
 
 if TYPE_CHECKING:
     from guider_viz.evaluation import EvaluationConfig

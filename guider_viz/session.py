@@ -13,8 +13,9 @@ from pathlib import Path
 from guider_viz.config import RecordingConfig
 from guider_viz.kinematics_trace import TcpTrajectory, tcp_trajectory
 from guider_viz.recording import Recording, open_recording
+from guider_viz.recording.profile import REQUIRED_ROLES
 from guider_viz.robot import RobotModel, robot_for_recording
-from guider_viz.sim.ground_truth import GroundTruth, load_ground_truth
+from guider_viz.annotations.ground_truth import GroundTruth, load_ground_truth
 
 
 class Session:
@@ -45,6 +46,13 @@ class Session:
     def robot_with_meshes(self) -> RobotModel:
         """The same robot with its visual meshes, for display."""
         return self._robot(load_meshes=True)
+
+    @cached_property
+    def perception_unavailable(self) -> str | None:
+        """Why F_static cannot run on this recording (no colour, depth or camera calibration), or None when it can."""
+        motion = REQUIRED_ROLES["joint_states"]
+        missing = [text for text in self.recording.profile.missing_for_replay() if not text.startswith(motion)]
+        return "; ".join(missing) or None
 
     @cached_property
     def tcp(self) -> TcpTrajectory:

@@ -27,10 +27,11 @@ from guider_viz.annotations import (
     import_json,
 )
 from guider_viz.annotations import store as store_module
-from guider_viz.annotations.cli import default_db_path, register
+from guider_viz.annotations.cli import register
+from guider_viz.annotations.location import default_db_path
 from guider_viz.errors import GuiderVizError, LabelError
 from guider_viz.recording.recording import content_fingerprint, open_recording, resolve_mcap_path
-from guider_viz.sim.ground_truth import GroundTruth, GroundTruthObject, GroundTruthStep
+from guider_viz.annotations.ground_truth import GroundTruth, GroundTruthObject, GroundTruthStep
 
 from conftest import SMALL, T0, write_small_recording
 

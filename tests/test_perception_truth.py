@@ -14,7 +14,7 @@ import numpy as np
 
 from guider_viz.perception import PerceptionConfig, PerceptionInput, parse_perception_config
 from guider_viz.recording import open_recording
-from guider_viz.sim.ground_truth import GroundTruth, GroundTruthObject, GroundTruthStep, load_ground_truth
+from guider_viz.annotations.ground_truth import GroundTruth, GroundTruthObject, GroundTruthStep, load_ground_truth
 from guider_viz.types import CameraIntrinsics, Candidate
 
 BOX_MARGIN_M = 0.01

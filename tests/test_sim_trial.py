@@ -9,7 +9,7 @@ import pytest
 
 from guider_viz.recording import open_recording
 from guider_viz.robot import RobotModel
-from guider_viz.sim.ground_truth import load_ground_truth
+from guider_viz.annotations.ground_truth import load_ground_truth
 from guider_viz.sim.sample import load_trials
 from guider_viz.sim.trial import SimSettings, StepSpec, TrialSpec, simulate_trial
 

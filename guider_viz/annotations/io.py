@@ -38,7 +38,7 @@ from guider_viz.annotations.events import events_document, is_events_document, p
 from guider_viz.annotations.store import LabelStore, RecordingLabels, StepLabels, Target
 from guider_viz.errors import LabelError
 from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
-from guider_viz.sim.ground_truth import GroundTruth
+from guider_viz.annotations.ground_truth import GroundTruth
 
 FORMAT = "guider-viz-labels/1"
 GROUND_TRUTH_ACTOR = "import:ground-truth"

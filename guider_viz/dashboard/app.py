@@ -16,7 +16,7 @@ import numpy as np
 import viser
 
 from guider_viz.annotations import LabelStore
-from guider_viz.annotations.cli import default_db_path
+from guider_viz.annotations.location import default_db_path
 from guider_viz.cache import ResultCache
 from guider_viz.dashboard.guard import DashboardGuard
 from guider_viz.dashboard.scene import SceneOptions, SceneView

@@ -83,7 +83,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         steps = _goal_set_steps(args)
         base = _intent_config(args)
     else:
-        from guider_viz.annotations.cli import default_db_path
+        from guider_viz.annotations.location import default_db_path
         from guider_viz.cache import ResultCache, default_cache_dir
         from guider_viz.cli import _evaluation_config, _recording_paths
         from guider_viz.labelled_steps import recorded_steps

@@ -216,7 +216,7 @@ def _recording_defaults(args: argparse.Namespace) -> argparse.Namespace:
     """For a recording: the guider-viz.toml beside it when no --config is given, and its simulated
     scenario's overrides when no --scenario is given and the config has some."""
     from guider_viz.config import find_config
-    from guider_viz.sim.ground_truth import load_ground_truth
+    from guider_viz.annotations.ground_truth import load_ground_truth
 
     config_path = args.config or find_config([args.recording])
     scenario = args.scenario

@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from guider_viz.config import CONFIG_FILE_NAME, read_toml
 from guider_viz.errors import ConfigError
-from guider_viz.sim.ground_truth import load_ground_truth
+from guider_viz.annotations.ground_truth import load_ground_truth
 from guider_viz.sim.trial import SimSettings, StepSpec, TrialSpec, simulate_trial, spec_hash
 
 _TRIAL_SPACING_NS = 3600 * 10**9  # each trial starts an hour after the previous one

@@ -20,7 +20,7 @@ from guider_viz.errors import ConfigError
 from guider_viz.geometry import make_transform, rotation_about_axis
 from guider_viz.recording import RecordingWriter
 from guider_viz.robot import DEFAULT_T_HAND_CAMERA, PANDA_MAX_OPENING_M, PANDA_READY_POSE, RobotModel, panda_urdf_path, solve_ik
-from guider_viz.sim.ground_truth import GroundTruth, GroundTruthObject, GroundTruthStep
+from guider_viz.annotations.ground_truth import GroundTruth, GroundTruthObject, GroundTruthStep
 from guider_viz.sim.operator import OperatorParams, OperatorTrace, StepGoal, simulate_operator
 from guider_viz.sim.render import SceneRenderer
 from guider_viz.sim.scene import Scene, SceneObject, build_scene, load_scenario

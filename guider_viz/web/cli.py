@@ -32,7 +32,7 @@ def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int 
     """Start the 3D dashboard (in the background) and the web app (until interrupted); returns the exit code."""
     import uvicorn
 
-    from guider_viz.annotations.cli import default_db_path
+    from guider_viz.annotations.location import default_db_path
     from guider_viz.cache import default_cache_dir
     from guider_viz.dashboard.app import Dashboard, dashboard_options
     from guider_viz.recording import find_recordings
