@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from guider_viz.recording.check import ERROR, FULL, PARTIAL, read_everything
+from recording_check import ERROR, FULL, PARTIAL, read_everything
 
 from bombs import BOMBS
 from conftest import write_small_recording

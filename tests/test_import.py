@@ -16,7 +16,7 @@ from guider_viz.config import RecordingConfig, load_recording_config
 from guider_viz.errors import GuiderVizError, RecordingError
 from guider_viz.geometry import make_transform, matrix_to_quaternion, rotation_about_axis
 from guider_viz.recording import RecordingWriter, detect_profile, find_recordings, messages, open_recording
-from guider_viz.recording.check import FULL, PARTIAL, read_everything
+from recording_check import FULL, PARTIAL, read_everything
 from guider_viz.recording.cli import register
 from guider_viz.recording.convert import import_recording
 from guider_viz.recording.decompress import DecompressError, decompress
