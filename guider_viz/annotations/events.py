@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from guider_viz.annotations.store import RecordingLabels, StepLabels, Target
+from guider_viz.annotations.json_checks import json_list, json_object
 from guider_viz.errors import LabelError
 
 EVENTS_FORMAT = "guider-viz-label-events/1"
@@ -106,26 +107,8 @@ def is_events_document(document: Any) -> bool:
     return isinstance(document, dict) and document.get("format") == EVENTS_FORMAT
 
 
-def _object(value: Any, where: str, keys: set[str], required: set[str]) -> Mapping[str, Any]:
-    if not isinstance(value, dict):
-        raise LabelError(f"{where}: expected an object, got {type(value).__name__}")
-    unknown = sorted(set(value) - keys)
-    if unknown:
-        raise LabelError(f"{where}: unknown keys {', '.join(unknown)} (known: {', '.join(sorted(keys))})")
-    absent = sorted(required - set(value))
-    if absent:
-        raise LabelError(f"{where}: missing keys {', '.join(absent)}")
-    return value
-
-
-def _list(value: Any, where: str) -> list[Any]:
-    if not isinstance(value, list):
-        raise LabelError(f"{where}: expected a list, got {type(value).__name__}")
-    return value
-
-
 def _time_ns(value: Any, where: str) -> int:
-    t = _object(value, where, {"sec", "nsec"}, {"sec", "nsec"})
+    t = json_object(value, where, {"sec", "nsec"}, {"sec", "nsec"})
     sec, nsec = t["sec"], t["nsec"]
     if not all(isinstance(v, int) and not isinstance(v, bool) for v in (sec, nsec)) or sec < 0 or not 0 <= nsec < _NS:
         raise LabelError(f"{where}: sec must be an integer >= 0 and nsec an integer in [0, 1e9), got {sec!r}, {nsec!r}")
@@ -134,8 +117,8 @@ def _time_ns(value: Any, where: str) -> int:
 
 def _metadata(value: Any, where: str) -> dict[str, str]:
     out: dict[str, str] = {}
-    for i, raw in enumerate(_list(value, where)):
-        pair = _object(raw, f"{where}[{i}]", {"key", "value"}, {"key", "value"})
+    for i, raw in enumerate(json_list(value, where)):
+        pair = json_object(raw, f"{where}[{i}]", {"key", "value"}, {"key", "value"})
         if not isinstance(pair["key"], str) or not isinstance(pair["value"], str):
             raise LabelError(f"{where}[{i}]: key and value must be strings")
         if pair["key"] in out:
@@ -146,7 +129,7 @@ def _metadata(value: Any, where: str) -> dict[str, str]:
 
 def parse_event(raw: Any, where: str) -> LabelEvent:
     """One event of a document; LabelError names the problem."""
-    e = _object(raw, where, _EVENT_KEYS, _EVENT_KEYS)
+    e = json_object(raw, where, _EVENT_KEYS, _EVENT_KEYS)
     if e["name"] not in _NAMES:
         raise LabelError(f"{where}: unknown event name {e['name']!r} (known: {', '.join(_NAMES)})")
     start, end = _time_ns(e["start_time"], f"{where}.start_time"), _time_ns(e["end_time"], f"{where}.end_time")
@@ -196,17 +179,17 @@ def parse_label_events(document: Any) -> list[RecordingLabels]:
 
     As for :func:`~guider_viz.annotations.io.parse_labels`, values are validated by the store's merge.
     """
-    doc = _object(document, "document", {"format", "recordings", "events"}, {"format", "recordings", "events"})
+    doc = json_object(document, "document", {"format", "recordings", "events"}, {"format", "recordings", "events"})
     if doc["format"] != EVENTS_FORMAT:
         raise LabelError(f"format is {doc['format']!r}, expected {EVENTS_FORMAT!r}")
     headers: dict[str, Mapping[str, Any]] = {}
-    for i, raw in enumerate(_list(doc["recordings"], "recordings")):
-        r = _object(raw, f"recordings[{i}]", _RECORDING_KEYS, {"fingerprint", "path"})
+    for i, raw in enumerate(json_list(doc["recordings"], "recordings")):
+        r = json_object(raw, f"recordings[{i}]", _RECORDING_KEYS, {"fingerprint", "path"})
         if r["fingerprint"] in headers:
             raise LabelError(f"recordings[{i}]: recording {r['fingerprint']} appears twice")
         headers[r["fingerprint"]] = r
     steps: dict[str, dict[int, StepLabels]] = {fp: {} for fp in headers}
-    for i, raw in enumerate(_list(doc["events"], "events")):
+    for i, raw in enumerate(json_list(doc["events"], "events")):
         where = f"events[{i}]"
         event = parse_event(raw, where)
         fingerprint = event.metadata.get("recording")

@@ -29,13 +29,14 @@ from __future__ import annotations
 import json
 import os
 import threading
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from guider_viz.annotations.events import events_document, is_events_document, parse_label_events
 from guider_viz.annotations.store import LabelStore, RecordingLabels, StepLabels, Target
+from guider_viz.annotations.json_checks import json_list, json_object
 from guider_viz.errors import LabelError
 from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
 from guider_viz.annotations.ground_truth import GroundTruth
@@ -100,29 +101,11 @@ def export_json(store: LabelStore, out: str | Path, fingerprints: Iterable[str] 
     return out
 
 
-def _object(value: Any, where: str, keys: set[str], required: set[str]) -> Mapping[str, Any]:
-    if not isinstance(value, dict):
-        raise LabelError(f"{where}: expected an object, got {type(value).__name__}")
-    unknown = sorted(set(value) - keys)
-    if unknown:
-        raise LabelError(f"{where}: unknown keys {', '.join(unknown)} (known: {', '.join(sorted(keys))})")
-    absent = sorted(required - set(value))
-    if absent:
-        raise LabelError(f"{where}: missing keys {', '.join(absent)}")
-    return value
-
-
-def _list(value: Any, where: str) -> list[Any]:
-    if not isinstance(value, list):
-        raise LabelError(f"{where}: expected a list, got {type(value).__name__}")
-    return value
-
-
 def _step(raw: Any, where: str) -> StepLabels:
-    s = _object(raw, where, _STEP_KEYS, {"index"})
+    s = json_object(raw, where, _STEP_KEYS, {"index"})
     target = s.get("target")
     if target is not None:
-        t = _object(target, f"{where}.target", _TARGET_KEYS, {"point_base"})
+        t = json_object(target, f"{where}.target", _TARGET_KEYS, {"point_base"})
         target = Target(t["point_base"], t.get("candidate_id"), t.get("object_name"))
     return StepLabels(s["index"], s.get("name"), s.get("trigger_ns"), s.get("first_grasp_ns"), target)
 
@@ -132,14 +115,14 @@ def parse_labels(document: Any) -> list[RecordingLabels]:
 
     Only the structure is checked here; values are validated by :meth:`LabelStore.merge`.
     """
-    doc = _object(document, "document", {"format", "recordings"}, {"format", "recordings"})
+    doc = json_object(document, "document", {"format", "recordings"}, {"format", "recordings"})
     if doc["format"] != FORMAT:
         raise LabelError(f"format is {doc['format']!r}, expected {FORMAT!r}")
     recordings = []
-    for i, raw in enumerate(_list(doc["recordings"], "recordings")):
+    for i, raw in enumerate(json_list(doc["recordings"], "recordings")):
         where = f"recordings[{i}]"
-        r = _object(raw, where, _RECORDING_KEYS, {"fingerprint", "path"})
-        steps = tuple(_step(s, f"{where}.steps[{j}]") for j, s in enumerate(_list(r.get("steps", []), f"{where}.steps")))
+        r = json_object(raw, where, _RECORDING_KEYS, {"fingerprint", "path"})
+        steps = tuple(_step(s, f"{where}.steps[{j}]") for j, s in enumerate(json_list(r.get("steps", []), f"{where}.steps")))
         recordings.append(RecordingLabels(r["fingerprint"], r["path"], r.get("scenario"), r.get("trial"), steps))
     return recordings
 
