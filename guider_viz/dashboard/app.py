@@ -175,7 +175,8 @@ class TabView:
         self.status.content = f"**{trial.session.name}** · {rec.duration_s:.1f} s"
         try:
             self._scene = SceneView(self.client, trial.session, self.options.scene)
-            self._timeline = Timeline(self.client, rec.start_ns, rec.end_ns, rec.color.times_ns,
+            frame_times_ns = rec.color.times_ns if rec.profile.topic("color") else trial.session.tcp.times_ns
+            self._timeline = Timeline(self.client, rec.start_ns, rec.end_ns, frame_times_ns,
                                       lambda: self.events(trial), self._moved)
             self._panel = StepPanel(self.client, trial, f"dashboard:{self.client.client_id}", lambda: self._timeline.t_ns,
                                     self._timeline.seek, self._project, lambda: (self.pool.paths, self._folder_report()),

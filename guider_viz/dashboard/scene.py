@@ -1,7 +1,9 @@
 """The 3D scene of one browser tab, in the robot base frame: robot, point cloud, camera, trail.
 
 Every update happens inside ``client.atomic()`` so a tab never shows a robot
-from one time and a point cloud from another.
+from one time and a point cloud from another. A recording on which perception
+is unavailable (no depth or camera calibration, e.g. a LeRobot episode) shows
+no camera and no cloud; one without joint states shows no robot.
 """
 
 from __future__ import annotations
@@ -52,12 +54,16 @@ class SceneView:
         scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1, position=(0.5, 0.0, 0.0))
         self.robot_frame = scene.add_frame("/robot", show_axes=False)
         robot = session.robot_with_meshes
-        self._urdf = ViserUrdf(client, robot.urdf, root_node_name="/robot") if robot.urdf.scene is not None else None
+        has_joints = session.recording.profile.topic("joint_states") is not None
+        self._urdf = (ViserUrdf(client, robot.urdf, root_node_name="/robot")
+                      if has_joints and robot.urdf.scene is not None else None)
         self._actuated = self._urdf.get_actuated_joint_names() if self._urdf else ()
-        intr = session.recording.intrinsics
-        fov = 2 * np.arctan2(intr.height / 2, intr.fy)
-        self._frustum = scene.add_camera_frustum("/camera", fov=float(fov), aspect=intr.width / intr.height,
-                                                 scale=options.frustum_scale_m, color=(40, 120, 255))
+        self._frustum = None
+        if session.perception_unavailable is None:
+            intr = session.recording.intrinsics
+            fov = 2 * np.arctan2(intr.height / 2, intr.fy)
+            self._frustum = scene.add_camera_frustum("/camera", fov=float(fov), aspect=intr.width / intr.height,
+                                                     scale=options.frustum_scale_m, color=(40, 120, 255))
         self._cloud = scene.add_point_cloud("/cloud", np.zeros((1, 3), np.float32), np.zeros((1, 3), np.uint8),
                                             point_size=options.point_size_m, point_shape="square", point_shading="flat")
         self._trail = scene.add_spline_catmull_rom("/trail", np.zeros((2, 3)), color=(255, 140, 0), thickness=0.003)
@@ -70,13 +76,13 @@ class SceneView:
         self.update(t_ns)
 
     def update(self, t_ns: int) -> None:
-        """Show the recording at ``t_ns``: joints, camera pose and image, point cloud, trail."""
+        """Show the recording at ``t_ns``: joints, camera pose and image, point cloud (when perception is available), trail."""
         session = self.session
         rec = session.recording
-        state = rec.joint_states.at(t_ns).as_dict()
-        frame_index = rec.color.nearest(self._projection[1] if self._projection else t_ns)
+        state = rec.joint_states.at(t_ns).as_dict() if self._urdf is not None else {}
+        frame_index = rec.color.nearest(self._projection[1] if self._projection else t_ns) if self._frustum else None
         cloud = None
-        if frame_index != self._frame_index:
+        if self._frustum is not None and frame_index != self._frame_index:
             frame = rec.rgbd_at(int(rec.color.times_ns[frame_index]))
             T_base_camera = camera_pose(rec, session.robot, frame.stamp_ns)
             rgb = self._projection[0] if self._projection else frame.color.rgb

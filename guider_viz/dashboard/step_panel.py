@@ -109,6 +109,7 @@ class StepPanel:
         self._cloud_points = cloud_points
         self._index: int | None = None
         self._view: StepView | None = None
+        self._drawn_once = False  # a trial without steps is drawn once too (its index stays None)
         self._drawn: tuple | None = None  # (replay, overlay settings) the 3D layer and image show
         self._metrics_of: dict[int, str] = {}  # the last metrics shown per step, greyed while it is recomputed
         self._token = trial.store.change_token()
@@ -181,7 +182,9 @@ class StepPanel:
         with self._lock:
             t = self._now()
             index = self._active(t)
-            if force or index != self._index or (self._view is not None and self._view.replay is None):
+            waiting = self._view is not None and self._view.replay is None and self._view.failure is None
+            if force or not self._drawn_once or index != self._index or waiting:
+                self._drawn_once = True
                 self._index = index
                 self._view = self.trial.step(index) if index is not None else None
                 self._redraw()
@@ -240,7 +243,9 @@ class StepPanel:
 
     def _metrics_text(self, view: StepView | None) -> str:
         if view is None:
-            return "no steps: add a step at the playhead"
+            unavailable = self.trial.session.perception_unavailable
+            return "no steps: add a step at the playhead" + (
+                f"\n\n**perception unavailable:** {unavailable}" if unavailable is not None else "")
         if view.replay is None and view.failure is None and view.window.index in self._metrics_of:
             return stale_markdown(self._metrics_of[view.window.index])
         text = metrics_markdown(self._evaluation(), view)

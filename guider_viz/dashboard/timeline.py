@@ -42,10 +42,10 @@ class Timeline:
                                          marks=marks or None)
             self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1x")
-            steps = gui.add_button_group("step", ("◀ frame", "frame ▶", "◀ event", "event ▶"))
+            self.steps = gui.add_button_group("step", ("◀ frame", "frame ▶", "◀ event", "event ▶"))
         on_user_update(self.slider, self._dragged)
         self.play.on_click(lambda _: self.toggle())
-        steps.on_click(lambda event: self._step(event.target.value))
+        self.steps.on_click(lambda event: self._step(event.target.value))
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 

@@ -129,11 +129,15 @@ class TrialState:
 
     def failure(self, window: StepWindow) -> str | None:
         """Why ``window`` could not be replayed (None: it was, or it is being computed)."""
+        if self.session.perception_unavailable is not None:
+            return f"perception unavailable: {self.session.perception_unavailable}"
         with self._lock:
             return self._failures.get((window.trigger_ns, window.end_ns))
 
     def request(self, window: StepWindow) -> StepReplay | None:
-        """The replay of ``window`` if ready; otherwise schedule it and return None."""
+        """The replay of ``window`` if ready; otherwise schedule it (unless perception is unavailable) and return None."""
+        if self.session.perception_unavailable is not None:
+            return None
         key = (window.trigger_ns, window.end_ns)
         with self._lock:
             if key in self._replays:
