@@ -162,6 +162,12 @@ def recording_scenario(session: Session, labels: RecordingLabels | None) -> str:
         session.ground_truth.scenario if session.ground_truth else session.name)
 
 
+def recording_trial(session: Session, labels: RecordingLabels | None) -> str:
+    """The trial a recording is: its labels', else its ground truth's, else its name."""
+    return (labels.trial if labels and labels.trial else None) or (
+        str(session.ground_truth.trial) if session.ground_truth else session.name)
+
+
 def scenario_pipeline(config: EvaluationConfig, scenario: str) -> Pipeline:
     """F_static as it runs for ``scenario``: the perception config with that scenario's overrides."""
     perception = config.perception.for_scenario(scenario) if scenario in config.perception.scenarios else config.perception
@@ -209,8 +215,7 @@ def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | Non
     try:
         labels = labels_from(session, db_path)
         scenario = recording_scenario(session, labels)
-        trial = (labels.trial if labels and labels.trial else None) or (
-            str(session.ground_truth.trial) if session.ground_truth else session.name)
+        trial = recording_trial(session, labels)
         pipeline = scenario_pipeline(config, scenario)
         by_index = {s.index: s for s in labels.steps} if labels else {}
         out: list[StepEvaluation] = []

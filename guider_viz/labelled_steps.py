@@ -225,8 +225,8 @@ def recorded_steps(paths: Sequence[Path], config, db_path: Path | None, cache,
                    progress: Callable[[Path], None] | None = None) -> list[LabelledStep]:
     """The labelled steps of recordings: F_static replayed (cached) once per step, labels from the store or ground truth."""
     from guider_viz.annotations import LabelStore
-    from guider_viz.evaluation import NO_OBJECT, recording_labels, replay_cached, resolve_target, windows_for
-    from guider_viz.perception.pipeline import Pipeline
+    from guider_viz.evaluation import (NO_OBJECT, recording_labels, recording_scenario, recording_trial, replay_cached,
+                                       resolve_target, scenario_pipeline, windows_for)
     from guider_viz.session import Session
 
     out: list[LabelledStep] = []
@@ -235,11 +235,8 @@ def recorded_steps(paths: Sequence[Path], config, db_path: Path | None, cache,
         store = LabelStore(db_path) if db_path is not None and Path(db_path).exists() else None
         try:
             labels = recording_labels(session, store)
-            truth = session.ground_truth
-            scenario = (labels.scenario if labels and labels.scenario else None) or (truth.scenario if truth else session.name)
-            trial = (labels.trial if labels and labels.trial else None) or (str(truth.trial) if truth else session.name)
-            perception = config.perception.for_scenario(scenario) if scenario in config.perception.scenarios else config.perception
-            pipeline = Pipeline(perception)
+            scenario, trial = recording_scenario(session, labels), recording_trial(session, labels)
+            pipeline = scenario_pipeline(config, scenario)
             by_index = {s.index: s for s in labels.steps} if labels else {}
             for window in windows_for(session, labels):
                 replay = replay_cached(session, window, pipeline, config, cache)

@@ -15,8 +15,8 @@ from pathlib import Path
 from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels
 from guider_viz.annotations.events import LabelEvent, recording_events
 from guider_viz.cache import ResultCache
-from guider_viz.evaluation import EvaluationConfig, StepEvaluation, recording_labels, replay_cached, score_step, windows_for
-from guider_viz.perception.pipeline import Pipeline
+from guider_viz.evaluation import (EvaluationConfig, StepEvaluation, recording_labels, recording_scenario, recording_trial,
+                                   replay_cached, scenario_pipeline, score_step, windows_for)
 from guider_viz.replay import StepReplay
 from guider_viz.session import Session
 
@@ -74,11 +74,8 @@ def collect_trial(path: Path, config: EvaluationConfig, db_path: Path | None, ca
     session = Session(path, config.recording)
     try:
         labels = _read_labels(session, db_path)
-        truth = session.ground_truth
-        scenario = (labels.scenario if labels and labels.scenario else None) or (truth.scenario if truth else session.name)
-        trial = (labels.trial if labels and labels.trial else None) or (str(truth.trial) if truth else session.name)
-        perception = config.perception.for_scenario(scenario) if scenario in config.perception.scenarios else config.perception
-        pipeline = Pipeline(perception)
+        scenario, trial = recording_scenario(session, labels), recording_trial(session, labels)
+        pipeline = scenario_pipeline(config, scenario)
         by_index = {s.index: s for s in labels.steps} if labels else {}
         missing = tuple(session.recording.profile.missing_for_replay())
         if missing:
