@@ -51,10 +51,12 @@ def test_a_lerobot_episode_opens_with_robot_trail_timeline_and_a_reason_for_no_p
     b.set(timeline.slider, 0.5)
     wait_for(lambda: timeline.t_ns == timeline.start_ns + 500_000_000, what="the slider")
     t = timeline.t_ns
-    assert np.allclose(scene._tcp.position, trial.session.tcp.at(t))
+    # The playhead moves first, the scene follows in the same update: wait for the scene, not for time.
+    wait_for(lambda: np.allclose(scene._tcp.position, trial.session.tcp.at(t)), what="the TCP marker at the playhead")
     b.set(timeline.steps, "frame ▶")
     wait_for(lambda: timeline.t_ns == t + 10**9 // FPS, what="the next frame")
-    assert len(scene._trail.points) == int(round(0.6 * FPS)) + 1  # the TCP of every frame up to the playhead
+    frames = int(round(0.6 * FPS)) + 1  # the TCP of every frame up to the playhead
+    wait_for(lambda: len(scene._trail.points) == frames, what=f"a trail of {frames} points")
 
     # Labelling works: a step added at the playhead, its first grasp later; nothing is replayed.
     b.set(panel.step_buttons, "add step here")
