@@ -19,7 +19,6 @@ The file appears only when complete.
 
 from __future__ import annotations
 
-import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,6 +28,7 @@ import numpy as np
 
 from guider_viz.dashboard.overlays import Overlay, candidate_colors, overlay_colors
 from guider_viz.errors import GuiderVizError
+from guider_viz.export.atomic import atomic_output
 from guider_viz.export import ros_messages as ros
 from guider_viz.export.trial import ExportedStep, ExportedTrial, trial_events
 from guider_viz.geometry import matrix_to_quaternion
@@ -183,9 +183,7 @@ def write_mcap(trial: ExportedTrial, out: str | Path, *, progress: bool = False)
     rec = trial.session.recording
     if out.resolve() == rec.source_path.resolve():
         raise GuiderVizError(f"{out}: the export would overwrite its own recording")
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.mcap")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(out) as tmp:
         with RecordingWriter(tmp) as writer:
             copy_messages(rec, writer, progress)
             for step in trial.steps:
@@ -197,9 +195,4 @@ def write_mcap(trial: ExportedTrial, out: str | Path, *, progress: bool = False)
                     continue
                 writer.write_serialized(EVENTS_TOPIC, ros.EVENT, ros.serialize(ros.event_message(event), ros.EVENT),
                                         event.start_ns, schema=ros.schema_text(ros.EVENT))
-        os.replace(tmp, out)
-    except OSError as exc:
-        raise GuiderVizError(f"{out}: cannot write the export: {exc.strerror or exc}") from None
-    finally:
-        tmp.unlink(missing_ok=True)
     return out

@@ -16,7 +16,6 @@ Entities (the 3D ones in the robot's base frame, named by ``CoordinateFrame``)::
 
 from __future__ import annotations
 
-import os
 import re
 import tempfile
 from pathlib import Path
@@ -29,6 +28,7 @@ from tqdm import tqdm
 from guider_viz.dashboard.overlays import Overlay, candidate_colors, overlay_colors
 from guider_viz.dashboard.pointcloud import rgbd_to_points
 from guider_viz.errors import GuiderVizError, RecordingError
+from guider_viz.export.atomic import atomic_output
 from guider_viz.export.to_mcap import slug
 from guider_viz.export.trial import ExportedStep, ExportedTrial, trial_events
 from guider_viz.kinematics_trace import camera_pose
@@ -150,9 +150,7 @@ def write_rrd(trial: ExportedTrial, out: str | Path, *, progress: bool = False) 
     """Write the trial to ``out`` (.rrd), atomically; returns ``out``."""
     rr = rerun_module()
     out = Path(out)
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp.rrd")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_output(out) as tmp:
         rec = rr.RecordingStream("guider-viz", recording_id=trial.session.recording.fingerprint, send_properties=False)
         rec.save(tmp)
         with tempfile.TemporaryDirectory(prefix="guider-viz-rrd-") as folder:
@@ -163,9 +161,4 @@ def write_rrd(trial: ExportedTrial, out: str | Path, *, progress: bool = False) 
             _log_events(rr, rec, trial)
             rec.flush()
         rec.disconnect()
-        os.replace(tmp, out)
-    except OSError as exc:
-        raise GuiderVizError(f"{out}: cannot write the export: {exc.strerror or exc}") from None
-    finally:
-        tmp.unlink(missing_ok=True)
     return out
