@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,17 @@ def real_data(*parts: str) -> Path:
     if not path.exists():
         pytest.skip(f"real data not available: {path}")
     return path
+
+
+def wait_for(condition, timeout_s: float = 180.0, what: str = "condition"):
+    """Poll until ``condition()`` is truthy (a busy machine: generous, but it waits for state, not time)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
 
 
 SMALL = CameraIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)

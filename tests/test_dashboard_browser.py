@@ -13,19 +13,11 @@ import pytest
 from guider_viz.dashboard.app import Dashboard, DashboardOptions
 
 from browser import browser, free_port
+from conftest import wait_for
 
 VIEWPORT = {"width": 1280, "height": 800}
 PANEL_PX = 420  # the GUI panel on the right; the 3D canvas is the rest
 
-
-def wait_for(condition, timeout_s: float = 90.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.2)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 @pytest.fixture(scope="module")

@@ -25,20 +25,11 @@ from guider_viz.dashboard.step_panel import FOLLOW, LABELLED_POINT
 from guider_viz.evaluation import resolve_target
 
 from browser import free_port
+from conftest import wait_for
 
 TEA = "making_tea_trial1"
 MEDICINE = "fetching_medicine_trial1"
 
-
-def wait_for(condition, timeout_s: float = 180.0, what: str = "condition"):
-    """Poll until ``condition()`` is truthy (a busy machine: generous, but it waits for state, not time)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 class Browser:

@@ -15,7 +15,8 @@ from guider_viz.dashboard.app import Dashboard, DashboardOptions
 
 from browser import free_port
 from lerobot_datasets import FPS, LENGTHS, write_v21, write_v30
-from test_dashboard_labels import Browser, wait_for
+from conftest import wait_for
+from test_dashboard_labels import Browser
 
 WRITERS = {"v2.1": write_v21, "v3.0": write_v30}
 NO_DEPTH = "perception unavailable:** no aligned depth topic; a LeRobot dataset holds no depth"

@@ -6,7 +6,6 @@ import http.client
 import http.server
 import socket
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -19,20 +18,11 @@ from guider_viz.errors import ConfigError
 from guider_viz.web.security import COOKIE
 
 from browser import CHROMIUM_ARGS, chromium_path, free_port
-from conftest import write_small_recording
+from conftest import wait_for, write_small_recording
 
 TOKEN = "s3cret-token"
 PROTOCOL = f"viser-v{viser.__version__}"
 
-
-def wait_for(condition, timeout_s: float = 60.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def start_dashboard(folder: Path, token: str | None) -> Dashboard:
