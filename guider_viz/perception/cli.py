@@ -322,6 +322,10 @@ def run_perceive(args: argparse.Namespace) -> int:
     if args.recording is not None and (args.color is not None or args.depth is not None):
         raise GuiderVizError("give either a recording or --color/--depth, not both")
     if args.recording is not None:
+        from guider_viz.recording import is_recording
+
+        if not Path(args.recording).exists() and not is_recording(Path(args.recording)):  # before asking for --at
+            raise RecordingError(args.recording, "no such file or folder")
         args = _recording_defaults(args)
     config = _config(args)
     inp, source = _input_from_recording(args) if args.recording is not None else _input_from_images(args)
