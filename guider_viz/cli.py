@@ -197,6 +197,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
+    if args.goals is not None:  # goal sets: trajectories and a goal file, no camera (guider_viz.intent.cli)
+        from guider_viz.intent.cli import view_goal_set
+
+        return view_goal_set(args)
     import time
 
     from guider_viz.dashboard.app import Dashboard, check_loopback, dashboard_options
@@ -268,6 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections "
                                                   "(default: guider-viz.toml beside the recordings)")
     view.add_argument("--no-cache", action="store_true", help="recompute replays instead of using the cache")
+    add_goal_set_options(view)  # --goals: the path is a trajectory CSV or a folder of them
     view.set_defaults(func=cmd_view)
 
     export = sub.add_parser("export", help="a recording with its replayed steps, belief and labels as MCAP (Foxglove, "

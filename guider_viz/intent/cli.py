@@ -1,4 +1,4 @@
-"""``guider-viz calibrate``, ``guider-viz simulate-goals`` and goal-set ``evaluate --goals``: thin wiring.
+"""``guider-viz calibrate``, ``guider-viz simulate-goals``, goal-set ``evaluate --goals`` and ``view --goals``: thin wiring.
 
 Examples::
 
@@ -8,6 +8,8 @@ Examples::
     guider-viz calibrate out/goalsets/fast/trajectories --goals out/goalsets/fast/goals.json \\
         --labels out/goalsets/fast/labels.json --estimator all --out fast_intent.toml
     guider-viz calibrate sample_data/generated --estimator all --latency fixed --out sample_intent.toml
+    guider-viz view out/goalsets/fast/trajectories --goals out/goalsets/fast/goals.json \\
+        --labels out/goalsets/fast/labels.json                     # the goal-set dashboard
 """
 
 from __future__ import annotations
@@ -74,6 +76,32 @@ def evaluate_goal_set(args: argparse.Namespace) -> int:
     return 0
 
 
+def view_goal_set(args: argparse.Namespace) -> int:
+    """``view --goals``: the goal-set dashboard (trajectory, goals, belief per estimator) until Ctrl+C."""
+    import time
+
+    from guider_viz.dashboard.app import check_loopback
+    from guider_viz.dashboard.goalset_trials import GoalSetPool
+    from guider_viz.dashboard.goalset_view import GoalSetDashboard, GoalSetViewOptions
+    from guider_viz.goals import load_goal_set
+    from guider_viz.intent import ESTIMATOR_NAMES
+    from guider_viz.labelled_steps import find_trajectories, load_goal_labels
+
+    check_loopback(args.host)  # before anything is loaded
+    args.paths = [args.path]
+    goals, labels = load_goal_set(args.goals), load_goal_labels(args.labels)
+    pool = GoalSetPool(find_trajectories(args.path), goals, labels, str(args.labels or "labels"), ESTIMATOR_NAMES,
+                       _intent_config(args), args.time_unit, args.length_unit)
+    dashboard = GoalSetDashboard(pool, GoalSetViewOptions(args.host, args.port))
+    print(f"guider-viz goal-set dashboard on {dashboard.url} ({len(pool.paths)} trajectories, goals from {args.goals}); "
+          "Ctrl+C stops it")
+    try:
+        while True:
+            time.sleep(3600)
+    finally:
+        dashboard.stop()
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from guider_viz.intent.calibrate import calibrate_estimator, summary_rows, toml_fragment
     from guider_viz.report.comparison import comparison_rows, markdown
@@ -104,7 +132,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     calibrations = []
     for name in names:
         follow = next((c for c in calibrations if c.estimator == "guider"), None) if name == "guider-uniform" else None
-        count = args.samples if name in ("guider", "guider-uniform") else max(args.samples // 2, 8)
+        count = args.samples  # one budget for every estimator: a fair comparison
         with tqdm(total=count, desc=f"calibrating {name}", unit="vector") as bar:
             calibrations.append(calibrate_estimator(labelled, groups, name, base, args.objective, args.min_stability,
                                                     count, args.seed, progress=bar.update, follow=follow))
@@ -155,7 +183,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                            help="logprob: maximise the log-probability of the target over the approach (default); "
                                 "tcp: minimise mean TCP subject to mean stability >= --min-stability")
     calibrate.add_argument("--min-stability", type=float, default=0.9, help="with --objective tcp (default 0.9)")
-    calibrate.add_argument("--samples", type=int, default=48, help="parameter vectors searched for guider (half for the others)")
+    calibrate.add_argument("--samples", type=int, default=48, help="parameter vectors searched per estimator (the same for every one)")
     calibrate.add_argument("--seed", type=int, default=0, help="of the Sobol sample")
     calibrate.add_argument("--comparison", type=Path, help="also write the default-vs-calibrated table (markdown) here")
     _add_replay_options(calibrate)
