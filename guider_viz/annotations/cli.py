@@ -4,6 +4,8 @@ The label database defaults to ``labels.sqlite`` in the folder that holds the
 recordings named on the command line (see :func:`default_db_path`). Steps are
 numbered from 1 and times given in seconds since the recording's start, as the
 dashboard and the pages show them; the label store validates every change.
+``--annotator NAME`` reads and writes that annotator's labels (default: the
+default annotator); ``labels agreement`` compares the annotators.
 """
 
 from __future__ import annotations
@@ -14,7 +16,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, export_json, ground_truth_labels, import_json, shown_steps
-from guider_viz.annotations.store import LabelStore, RecordingLabels, StepLabels
+from guider_viz.annotations.agreement import Agreement, agreement
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR, LabelStore, RecordingLabels, StepLabels, annotator_name
 from guider_viz.errors import LabelError, RecordingError
 from guider_viz.recording import find_recordings, is_recording, open_recording
 from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
@@ -49,14 +52,14 @@ def cmd_export(args: argparse.Namespace) -> int:
     db = _existing_db(args, args.recordings)
     fingerprints = [content_fingerprint(resolve_mcap_path(p)) for p in recordings] if recordings else None
     with LabelStore(db) as store:
-        export_json(store, args.out, fingerprints, events=args.events)
+        export_json(store, args.out, fingerprints, events=args.events, annotator=args.annotator)
     print(f"labels of {f'{len(recordings)} recordings' if recordings else 'all recordings'} written to {args.out}")
     return 0
 
 
 def cmd_import(args: argparse.Namespace) -> int:
     with LabelStore(args.db) as store:
-        changed = import_json(store, args.file)
+        changed = import_json(store, args.file, annotator=args.annotator)
     print(f"{args.file}: {changed} label changes imported into {args.db}")
     return 0
 
@@ -111,8 +114,8 @@ def cmd_show(args: argparse.Namespace) -> int:
         fingerprint, start_ns = rec.fingerprint, rec.start_ns
     db = _existing_db(args, [args.recording])
     with LabelStore(db) as store:
-        labels = store.recording(fingerprint)
-    print(f"recording: {args.recording}\n  fingerprint: {fingerprint}\n  labels: {db}")
+        labels = store.recording(fingerprint, annotator=args.annotator)
+    print(f"recording: {args.recording}\n  fingerprint: {fingerprint}\n  labels: {db} (annotator {args.annotator})")
     if labels is None:
         print("  no labels yet")
         return 0
@@ -122,17 +125,18 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def _shown(path: Path, fingerprint: str, start_ns: int, end_ns: int, pressed: Sequence[int],
-           store: LabelStore) -> dict:
-    """The steps shown for a recording (the store's, else its ground truth's, with the trigger presses), for the
-    store to adopt with the first change."""
-    stored = store.recording(fingerprint)
+           store: LabelStore, annotator: str) -> dict:
+    """The steps shown for a recording (the annotator's, else its ground truth's, with the trigger presses), for
+    the store to adopt with the first change."""
+    stored = store.recording(fingerprint, annotator=annotator)
     labels: RecordingLabels | None = stored
     shown_by = ACTOR
     if stored is None or (not stored.steps and stored.step_count is None):
         truth = load_ground_truth(path)
         if truth is not None:
             labels, shown_by = ground_truth_labels(path, truth), GROUND_TRUTH_ACTOR
-    return {"shown": shown_steps(fingerprint, path, start_ns, end_ns, labels, pressed), "shown_by": shown_by}
+    return {"shown": shown_steps(fingerprint, path, start_ns, end_ns, labels, pressed), "shown_by": shown_by,
+            "annotator": annotator}
 
 
 def _change(args: argparse.Namespace, change) -> int:
@@ -143,9 +147,10 @@ def _change(args: argparse.Namespace, change) -> int:
     db = args.db or default_db_path([args.recording])
     to_ns = lambda seconds: start_ns + round(seconds * 1e9)  # noqa: E731
     with LabelStore(db) as store:
-        message = change(store, fingerprint, to_ns, _shown(args.recording, fingerprint, start_ns, end_ns, pressed, store))
+        shown = _shown(args.recording, fingerprint, start_ns, end_ns, pressed, store, args.annotator)
+        message = change(store, fingerprint, to_ns, shown)
         print(message)
-        print(format_steps(store.steps(fingerprint), start_ns))
+        print(format_steps(store.steps(fingerprint, annotator=args.annotator), start_ns))
     return 0
 
 
@@ -188,6 +193,35 @@ def cmd_set(args: argparse.Namespace) -> int:
     return _change(args, set_step)
 
 
+def format_agreement(result: Agreement, names: dict[str, str]) -> str:
+    """Agreement as text: per step each annotator's target and times' differences, the status; then the totals."""
+    lines = [f"annotators: {', '.join(result.annotators) or '-'}"
+             + (f"   reviewer: {result.reviewer}" if result.reviewer else "")]
+    for fingerprint, step in result.steps:
+        targets = ", ".join(f"{who}: {(s.target.object_name or '?') if s.target else '-'}" for who, s in step.labels.items())
+        diff = lambda d: "-" if d is None else f"{d:.3f} s"  # noqa: E731
+        lines.append(f"  {names.get(fingerprint, fingerprint)} step {step.index + 1}: {step.status}; targets {targets};"
+                     f" trigger differs {diff(step.trigger_diff_s)}, first grasp {diff(step.first_grasp_diff_s)}")
+    kappa = "n/a" if result.kappa is None else f"{result.kappa:.3f}"
+    share = "n/a" if result.target_agreement is None else f"{result.target_agreement:.0%}"
+    lines.append(f"target: same object in {share} of {result.target_steps} steps, {result.kappa_kind} kappa {kappa}")
+    for what, t in (("trigger", result.trigger), ("first grasp", result.first_grasp)):
+        values = "n/a" if t.mean_s is None else f"mean {t.mean_s:.3f} s, max {t.max_s:.3f} s"
+        lines.append(f"{what}: absolute difference over {t.steps} steps: {values}")
+    lines.append(f"flagged steps (no adjudicated label): {result.flagged}")
+    return "\n".join(lines)
+
+
+def cmd_agreement(args: argparse.Namespace) -> int:
+    recordings = _expand(args.recordings)
+    db = _existing_db(args, args.recordings)
+    names = {content_fingerprint(resolve_mcap_path(p)): p.name for p in recordings}
+    with LabelStore(db) as store:
+        result = agreement({fp: store.annotations(fp) for fp in names}, args.reviewer)
+    print(format_agreement(result, names))
+    return 0
+
+
 def _seconds_arg(text: str) -> float:
     """An argparse type: a finite number of seconds."""
     try:
@@ -199,8 +233,24 @@ def _seconds_arg(text: str) -> float:
     return value
 
 
+def _annotator_arg(text: str) -> str:
+    """An argparse type: an annotator's name."""
+    try:
+        return annotator_name(text)
+    except LabelError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_annotator_option(parser: argparse.ArgumentParser, default: str | None = DEFAULT_ANNOTATOR,
+                         help: str | None = None) -> None:
+    """``--annotator NAME``: whose labels a command reads or writes."""
+    parser.add_argument("--annotator", type=_annotator_arg, default=default, metavar="NAME",
+                        help=help or f"whose labels (default: {DEFAULT_ANNOTATOR!r})")
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``labels`` command (export, import, import-ground-truth, show) to a parser's subcommands."""
+    """Add the ``labels`` command (export, import, import-ground-truth, show, steps, agreement) to a parser's
+    subcommands."""
     labels = subparsers.add_parser("labels", help="export, import and show ground-truth labels")
     sub = labels.add_subparsers(dest="labels_command", required=True)
     db_help = f"label database (default: {DB_NAME} in the recordings' folder)"
@@ -211,11 +261,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     export.add_argument("--out", type=Path, required=True, help="JSON file to write (guider-viz-labels/1)")
     export.add_argument("--events", action="store_true",
                         help="write the Foxglove Event form instead (guider-viz-label-events/1; import reads both)")
+    add_annotator_option(export)
     export.set_defaults(func=cmd_export)
 
     imp = sub.add_parser("import", help="merge a JSON labels file into the label database")
     imp.add_argument("file", type=Path, help="a guider-viz-labels/1 or guider-viz-label-events/1 JSON file")
     imp.add_argument("--db", type=Path, required=True, help="label database")
+    add_annotator_option(imp, None, "the annotator of every label of the file (default: each entry's own, else "
+                         f"{DEFAULT_ANNOTATOR!r})")
     imp.set_defaults(func=cmd_import)
 
     truth = sub.add_parser("import-ground-truth", help="label simulated recordings from their ground_truth.json")
@@ -226,6 +279,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     show = sub.add_parser("show", help="a table of a recording's steps, labels and missing labels")
     show.add_argument("recording", type=Path, help="a rosbag2 folder or .mcap file")
     show.add_argument("--db", type=Path, help=db_help)
+    add_annotator_option(show)
     show.set_defaults(func=cmd_show)
 
     add = sub.add_parser("add-step", help="add a step at a trigger time (numbered by time; later steps move up)")
@@ -233,12 +287,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add.add_argument("--at", type=_seconds_arg, required=True, metavar="SECONDS", help="trigger, seconds since the start")
     add.add_argument("--name", help="the step's name")
     add.add_argument("--db", type=Path, help=db_help)
+    add_annotator_option(add)
     add.set_defaults(func=cmd_add_step)
 
     delete = sub.add_parser("delete-step", help="delete a step and its labels (later steps move down)")
     delete.add_argument("recording", type=Path, help="a rosbag2 folder or .mcap file")
     delete.add_argument("step", type=int, help="step number, from 1")
     delete.add_argument("--db", type=Path, help=db_help)
+    add_annotator_option(delete)
     delete.set_defaults(func=cmd_delete_step)
 
     change = sub.add_parser("set", help="set or clear a step's labels (move its trigger or first grasp)")
@@ -250,4 +306,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     change.add_argument("--clear", action="append", choices=("name", "trigger", "first_grasp", "target"),
                         help="clear a label (repeat for several)")
     change.add_argument("--db", type=Path, help=db_help)
+    add_annotator_option(change)
     change.set_defaults(func=cmd_set)
+
+    agree = sub.add_parser("agreement", help="how far the annotators of recordings agree, step by step")
+    agree.add_argument("recordings", nargs="+", type=Path, metavar="RECORDING", help="recordings or folders of them")
+    agree.add_argument("--db", type=Path, help=db_help)
+    agree.add_argument("--reviewer", type=_annotator_arg, metavar="NAME",
+                       help="the annotator whose label decides a step they labelled")
+    agree.set_defaults(func=cmd_agreement)

@@ -17,8 +17,10 @@ The JSON format (``"format": "guider-viz-labels/1"``)::
                       "candidate_id": null,                # perception candidate it was picked on, or null
                       "object_name": "tea_bag_2"}}]}]}     # or null; the whole target may be null
 
-Times are integers (JavaScript readers need BigInt or a string-preserving
-parser for values above 2**53). Importing merges: a label that is null in the
+A recording's entry may name its ``"annotator"`` (left out: the default
+annotator); the same recording may appear once per annotator. Times are
+integers (JavaScript readers need BigInt or a string-preserving parser for
+values above 2**53). Importing merges: a label that is null in the
 file leaves the stored label alone, steps and recordings not in the file are
 kept, and a recording the store already knows keeps its stored path. Unknown
 keys are refused, so a misspelt field cannot pass silently.
@@ -35,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from guider_viz.annotations.events import events_document, is_events_document, parse_label_events
-from guider_viz.annotations.store import LabelStore, RecordingLabels, StepLabels, Target
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR, LabelStore, RecordingLabels, StepLabels, Target
 from guider_viz.annotations.json_checks import json_list, json_object
 from guider_viz.errors import LabelError
 from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
@@ -43,7 +45,7 @@ from guider_viz.annotations.ground_truth import GroundTruth
 
 FORMAT = "guider-viz-labels/1"
 GROUND_TRUTH_ACTOR = "import:ground-truth"
-_RECORDING_KEYS = {"fingerprint", "path", "scenario", "trial", "steps"}
+_RECORDING_KEYS = {"fingerprint", "path", "scenario", "trial", "steps", "annotator"}
 _STEP_KEYS = {"index", "name", "trigger_ns", "first_grasp_ns", "target"}
 _TARGET_KEYS = {"point_base", "candidate_id", "object_name"}
 
@@ -54,10 +56,11 @@ def _target_json(target: Target | None) -> dict[str, Any] | None:
     return {"point_base": list(target.point_base), "candidate_id": target.candidate_id, "object_name": target.object_name}
 
 
-def export_data(store: LabelStore, fingerprints: Iterable[str] | None = None) -> dict[str, Any]:
-    """The labels of all recordings (or of ``fingerprints``) as a ``guider-viz-labels/1`` document."""
+def export_data(store: LabelStore, fingerprints: Iterable[str] | None = None,
+                annotator: str = DEFAULT_ANNOTATOR) -> dict[str, Any]:
+    """``annotator``'s labels of all recordings (or of ``fingerprints``) as a ``guider-viz-labels/1`` document."""
     wanted = None if fingerprints is None else list(dict.fromkeys(fingerprints))
-    recordings = store.recordings(wanted)
+    recordings = store.recordings(wanted, annotator=annotator)
     if wanted is not None:
         unknown = sorted(set(wanted) - {r.fingerprint for r in recordings})
         if unknown:
@@ -67,6 +70,7 @@ def export_data(store: LabelStore, fingerprints: Iterable[str] | None = None) ->
         "recordings": [
             {
                 "fingerprint": r.fingerprint, "path": r.path, "scenario": r.scenario, "trial": r.trial,
+                **({} if annotator == DEFAULT_ANNOTATOR else {"annotator": annotator}),
                 "steps": [
                     {"index": s.index, "name": s.name, "trigger_ns": s.trigger_ns, "first_grasp_ns": s.first_grasp_ns,
                      "target": _target_json(s.target)}
@@ -79,11 +83,11 @@ def export_data(store: LabelStore, fingerprints: Iterable[str] | None = None) ->
 
 
 def export_json(store: LabelStore, out: str | Path, fingerprints: Iterable[str] | None = None,
-                events: bool = False) -> Path:
+                events: bool = False, annotator: str = DEFAULT_ANNOTATOR) -> Path:
     """Write :func:`export_data` to ``out`` atomically (a temporary file beside it, synced, then renamed);
-    with ``events``, in the Foxglove Event form of :mod:`guider_viz.annotations.events`."""
+    with ``events``, in the Foxglove Event form of :mod:`guider_viz.annotations.events` (which names no annotator)."""
     out = Path(out)
-    document = export_data(store, fingerprints)
+    document = export_data(store, fingerprints, annotator)
     if events:
         document = events_document(parse_labels(document))
     text = json.dumps(document, indent=1) + "\n"
@@ -123,15 +127,17 @@ def parse_labels(document: Any) -> list[RecordingLabels]:
         where = f"recordings[{i}]"
         r = json_object(raw, where, _RECORDING_KEYS, {"fingerprint", "path"})
         steps = tuple(_step(s, f"{where}.steps[{j}]") for j, s in enumerate(json_list(r.get("steps", []), f"{where}.steps")))
-        recordings.append(RecordingLabels(r["fingerprint"], r["path"], r.get("scenario"), r.get("trial"), steps))
+        recordings.append(RecordingLabels(r["fingerprint"], r["path"], r.get("scenario"), r.get("trial"), steps,
+                                          annotator=r.get("annotator", DEFAULT_ANNOTATOR)))
     return recordings
 
 
-def import_json(store: LabelStore, path: str | Path, actor: str | None = None) -> int:
+def import_json(store: LabelStore, path: str | Path, actor: str | None = None, annotator: str | None = None) -> int:
     """Merge a labels file (either form) into the store in one transaction; returns the audit rows written (0 on a re-import).
 
-    The actor defaults to ``import:<file name>``. An invalid file changes nothing and raises LabelError naming
-    the file and the problem.
+    The actor defaults to ``import:<file name>``; ``annotator`` (when given) owns every label of the file, else
+    each entry's own annotator does. An invalid file changes nothing and raises LabelError naming the file and
+    the problem.
     """
     path = Path(path)
     try:
@@ -142,7 +148,10 @@ def import_json(store: LabelStore, path: str | Path, actor: str | None = None) -
         raise LabelError(f"{path}: not a JSON file: {exc}") from None
     parse = parse_label_events if is_events_document(document) else parse_labels
     try:
-        return store.merge(parse(document), actor or f"import:{path.name}")
+        recordings = parse(document)
+        if annotator is not None:
+            recordings = [replace(r, annotator=annotator) for r in recordings]
+        return store.merge(recordings, actor or f"import:{path.name}")
     except LabelError as exc:
         raise LabelError(f"{path}: {exc}") from None
 

@@ -17,6 +17,14 @@ write at the same time from several threads and processes, and a crash never
 leaves half a change behind. Every changed field gets an audit row (who, when,
 old and new value as JSON); :meth:`LabelStore.undo` walks a step's changes
 back through those rows.
+
+Each step's labels belong to an annotator (a name; :data:`DEFAULT_ANNOTATOR`
+when none is given, and the owner of every label of a store older than schema
+3). Every annotator has their own list of steps of a recording, validated on
+its own (order, times, targets), their own step count, audit rows and undo;
+the recording itself (path, scenario, trial, span) is shared. Readers and
+writers take ``annotator=`` and default to :data:`DEFAULT_ANNOTATOR`;
+:mod:`guider_viz.annotations.agreement` compares annotators and adjudicates.
 """
 
 from __future__ import annotations
@@ -46,6 +54,9 @@ _STEP_COUNT = "step_count"  # audit field of a recording's number of steps: a st
 #: Targets farther than this from the robot base's origin are refused: the arms reach about 1 m, so a point
 #: beyond is a mistake (millimetres for metres, a typo), not a target.
 WORKSPACE_RADIUS_M = 5.0
+#: The annotator of labels written without a name, and of every label a store held before annotators existed.
+DEFAULT_ANNOTATOR = "default"
+_ANNOTATOR_MAX = 64
 
 # _MIGRATIONS[v] brings a database from schema version v to v + 1; version 2 is one more tuple.
 _MIGRATIONS: tuple[tuple[str, ...], ...] = (
@@ -105,6 +116,47 @@ _MIGRATIONS: tuple[tuple[str, ...], ...] = (
         " CHECK (step_count IS NULL OR (typeof(step_count) = 'integer' AND step_count >= 0))",
         "PRAGMA user_version = 2",
     ),
+    (  # annotators: every label of an older store becomes the default annotator's
+        """CREATE TABLE steps_v3 (
+            fingerprint TEXT NOT NULL REFERENCES recordings (fingerprint),
+            annotator TEXT NOT NULL CHECK (length(annotator) > 0),
+            step_index INTEGER NOT NULL CHECK (typeof(step_index) = 'integer' AND step_index >= 0),
+            name TEXT,
+            trigger_ns INTEGER CHECK (trigger_ns IS NULL OR (typeof(trigger_ns) = 'integer' AND trigger_ns >= 0)),
+            first_grasp_ns INTEGER
+                CHECK (first_grasp_ns IS NULL OR (typeof(first_grasp_ns) = 'integer' AND first_grasp_ns >= 0)),
+            target_x REAL,
+            target_y REAL,
+            target_z REAL,
+            target_candidate_id INTEGER,
+            target_object_name TEXT,
+            PRIMARY KEY (fingerprint, annotator, step_index),
+            CHECK (trigger_ns IS NULL OR first_grasp_ns IS NULL OR first_grasp_ns >= trigger_ns),
+            CHECK ((target_x IS NULL) = (target_y IS NULL) AND (target_y IS NULL) = (target_z IS NULL)),
+            CHECK (target_x IS NOT NULL OR (target_candidate_id IS NULL AND target_object_name IS NULL))
+        )""",
+        "INSERT INTO steps_v3 SELECT fingerprint, 'default', step_index, name, trigger_ns, first_grasp_ns, target_x,"
+        " target_y, target_z, target_candidate_id, target_object_name FROM steps",
+        "DROP TABLE steps",
+        "ALTER TABLE steps_v3 RENAME TO steps",
+        """CREATE TABLE step_counts (
+            fingerprint TEXT NOT NULL REFERENCES recordings (fingerprint),
+            annotator TEXT NOT NULL CHECK (length(annotator) > 0),
+            step_count INTEGER NOT NULL CHECK (typeof(step_count) = 'integer' AND step_count >= 0),
+            PRIMARY KEY (fingerprint, annotator)
+        )""",
+        "INSERT INTO step_counts SELECT fingerprint, 'default', step_count FROM recordings WHERE step_count IS NOT NULL",
+        "ALTER TABLE recordings DROP COLUMN step_count",
+        "ALTER TABLE audit ADD COLUMN annotator TEXT NOT NULL DEFAULT 'default'",
+        "DROP INDEX audit_by_step",
+        "CREATE INDEX audit_by_step ON audit (fingerprint, annotator, step_index, change_id)",
+        "DROP VIEW audit_trail",
+        """CREATE VIEW audit_trail AS
+            SELECT a.id, a.change_id, c.at_ns, c.actor, a.fingerprint, a.step_index, a.field,
+                   a.old_json, a.new_json, a.undoes, a.annotator
+            FROM audit a JOIN changes c ON c.id = a.change_id""",
+        "PRAGMA user_version = 3",
+    ),
 )
 SCHEMA_VERSION = len(_MIGRATIONS)
 
@@ -136,7 +188,7 @@ class StepLabels:
 
 @dataclass(frozen=True)
 class RecordingLabels:
-    """A recording (by content fingerprint, with the last path seen, scenario and trial) and its steps.
+    """A recording (by content fingerprint, with the last path seen, scenario and trial) and one annotator's steps.
 
     ``start_ns``/``end_ns`` are the recording's span (None: unknown, times are then not checked against it);
     ``step_count`` is None while the steps follow the recording's trigger presses, and the number of steps once
@@ -151,6 +203,7 @@ class RecordingLabels:
     start_ns: int | None = None
     end_ns: int | None = None
     step_count: int | None = None
+    annotator: str = DEFAULT_ANNOTATOR
 
 
 @dataclass(frozen=True)
@@ -167,6 +220,7 @@ class AuditEntry:
     old: Any
     new: Any
     undoes: int | None
+    annotator: str = DEFAULT_ANNOTATOR
 
 
 @dataclass(frozen=True)
@@ -187,6 +241,15 @@ def _text(what: str, value: object) -> str:
 
 def _optional_text(what: str, value: object) -> str | None:
     return None if value is None else _text(what, value)
+
+
+def annotator_name(value: object) -> str:
+    """An annotator's name, checked: printable text of 1 to 64 characters without surrounding blanks."""
+    if not isinstance(value, str) or not value.strip() or value != value.strip() or len(value) > _ANNOTATOR_MAX \
+            or not value.isprintable():
+        raise LabelError(f"annotator must be a name of 1 to {_ANNOTATOR_MAX} printable characters without leading or "
+                         f"trailing blanks, got {value!r}")
+    return value
 
 
 def _index(value: object) -> int:
@@ -293,7 +356,8 @@ def _checked_recording(rec: RecordingLabels) -> RecordingLabels:
                 rec.start_ns is not None and _time("recording start", rec.start_ns) > _time("recording end", rec.end_ns)):
             raise LabelError(f"span {rec.start_ns!r} to {rec.end_ns!r} is not a recording's start and end")
         return RecordingLabels(fingerprint, _text("recording path", rec.path), _optional_text("scenario", rec.scenario),
-                               _optional_text("trial", rec.trial), tuple(steps), rec.start_ns, rec.end_ns)
+                               _optional_text("trial", rec.trial), tuple(steps), rec.start_ns, rec.end_ns,
+                               annotator=annotator_name(rec.annotator))
     except LabelError as exc:
         raise LabelError(f"recording {fingerprint}: {exc}") from None
 
@@ -346,9 +410,10 @@ def _step_values(step: StepLabels) -> tuple[Any, ...]:
 class _Change:
     """The audit side of one transaction: allocates the change id on the first changed field."""
 
-    def __init__(self, conn: sqlite3.Connection, actor: str | None) -> None:
+    def __init__(self, conn: sqlite3.Connection, actor: str | None, annotator: str = DEFAULT_ANNOTATOR) -> None:
         self.conn = conn
         self.actor = actor
+        self.annotator = annotator
         self.id: int | None = None
         self.rows = 0
 
@@ -358,9 +423,9 @@ class _Change:
             cur = self.conn.execute("INSERT INTO changes (at_ns, actor) VALUES (?, ?)", (time.time_ns(), self.actor))
             self.id = cur.lastrowid
         self.conn.execute(
-            "INSERT INTO audit (change_id, fingerprint, step_index, field, old_json, new_json, undoes)"
-            " VALUES (?, ?, ?, ?, ?, ?, ?)",
-            (self.id, fingerprint, step_index, field, _dump(old), _dump(new), undoes),
+            "INSERT INTO audit (change_id, fingerprint, step_index, field, old_json, new_json, undoes, annotator)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            (self.id, fingerprint, step_index, field, _dump(old), _dump(new), undoes, self.annotator),
         )
         self.rows += 1
 
@@ -438,8 +503,9 @@ class LabelStore:
             raise LabelError(f"label store {self.path} was opened in another process; open a LabelStore in each process")
 
     @contextmanager
-    def _transaction(self, actor: str | None) -> Iterator[_Change]:
-        """One write transaction (BEGIN IMMEDIATE): committed when the block ends, rolled back when it raises."""
+    def _transaction(self, actor: str | None, annotator: str = DEFAULT_ANNOTATOR) -> Iterator[_Change]:
+        """One write transaction (BEGIN IMMEDIATE) on ``annotator``'s labels: committed when the block ends, rolled
+        back when it raises."""
         self._check_process()
         with self._lock:
             conn = self._connection()
@@ -448,7 +514,7 @@ class LabelStore:
             except sqlite3.Error as exc:
                 raise self._error(exc) from None
             try:
-                yield _Change(conn, actor)
+                yield _Change(conn, actor, annotator)
                 conn.execute("COMMIT")
             except BaseException as exc:
                 if conn.in_transaction:
@@ -477,70 +543,97 @@ class LabelStore:
     # -- reading -----------------------------------------------------------------------------------------------
 
     @staticmethod
-    def _get_step(conn: sqlite3.Connection, fingerprint: str, index: int) -> StepLabels | None:
+    def _get_step(conn: sqlite3.Connection, fingerprint: str, index: int, annotator: str) -> StepLabels | None:
         row = conn.execute(
             "SELECT step_index, name, trigger_ns, first_grasp_ns, target_x, target_y, target_z, target_candidate_id,"
-            " target_object_name FROM steps WHERE fingerprint = ? AND step_index = ?",
-            (fingerprint, index),
+            " target_object_name FROM steps WHERE fingerprint = ? AND annotator = ? AND step_index = ?",
+            (fingerprint, annotator, index),
         ).fetchone()
         return None if row is None else _step_from_row(row)
 
     @staticmethod
-    def _get_steps(conn: sqlite3.Connection, fingerprint: str) -> list[StepLabels]:
+    def _get_steps(conn: sqlite3.Connection, fingerprint: str, annotator: str) -> list[StepLabels]:
         rows = conn.execute(
             "SELECT step_index, name, trigger_ns, first_grasp_ns, target_x, target_y, target_z, target_candidate_id,"
-            " target_object_name FROM steps WHERE fingerprint = ? ORDER BY step_index",
-            (fingerprint,),
+            " target_object_name FROM steps WHERE fingerprint = ? AND annotator = ? ORDER BY step_index",
+            (fingerprint, annotator),
         ).fetchall()
         return [_step_from_row(r) for r in rows]
 
-    def _get_recording(self, conn: sqlite3.Connection, fingerprint: str) -> RecordingLabels | None:
+    @staticmethod
+    def _get_step_count(conn: sqlite3.Connection, fingerprint: str, annotator: str) -> int | None:
+        row = conn.execute("SELECT step_count FROM step_counts WHERE fingerprint = ? AND annotator = ?",
+                           (fingerprint, annotator)).fetchone()
+        return None if row is None else row[0]
+
+    def _get_recording(self, conn: sqlite3.Connection, fingerprint: str, annotator: str) -> RecordingLabels | None:
         row = conn.execute(
-            "SELECT fingerprint, path, scenario, trial, start_ns, end_ns, step_count FROM recordings WHERE fingerprint = ?",
+            "SELECT fingerprint, path, scenario, trial, start_ns, end_ns FROM recordings WHERE fingerprint = ?",
             (fingerprint,),
         ).fetchone()
         if row is None:
             return None
-        fp, path, scenario, trial, start_ns, end_ns, step_count = row
-        return RecordingLabels(fp, path, scenario, trial, tuple(self._get_steps(conn, fingerprint)), start_ns, end_ns,
-                               step_count)
+        fp, path, scenario, trial, start_ns, end_ns = row
+        return RecordingLabels(fp, path, scenario, trial, tuple(self._get_steps(conn, fingerprint, annotator)), start_ns,
+                               end_ns, self._get_step_count(conn, fingerprint, annotator), annotator)
 
-    def recording(self, fingerprint: str) -> RecordingLabels | None:
-        """A recording with all its steps, or None when the store does not know it."""
-        fingerprint = _text("fingerprint", fingerprint)
+    def recording(self, fingerprint: str, *, annotator: str = DEFAULT_ANNOTATOR) -> RecordingLabels | None:
+        """A recording with all of ``annotator``'s steps, or None when the store does not know it."""
+        fingerprint, annotator = _text("fingerprint", fingerprint), annotator_name(annotator)
         with self._read() as conn:
-            return self._get_recording(conn, fingerprint)
+            return self._get_recording(conn, fingerprint, annotator)
 
-    def recordings(self, fingerprints: Iterable[str] | None = None) -> list[RecordingLabels]:
-        """All recordings (or those of ``fingerprints`` the store knows), with steps, from one snapshot."""
+    def recordings(self, fingerprints: Iterable[str] | None = None, *,
+                   annotator: str = DEFAULT_ANNOTATOR) -> list[RecordingLabels]:
+        """All recordings (or those of ``fingerprints`` the store knows), with ``annotator``'s steps, from one snapshot."""
+        annotator = annotator_name(annotator)
         with self._read() as conn:
             if fingerprints is None:
                 fingerprints = [r[0] for r in conn.execute("SELECT fingerprint FROM recordings ORDER BY fingerprint")]
-            found = (self._get_recording(conn, _text("fingerprint", fp)) for fp in fingerprints)
+            found = (self._get_recording(conn, _text("fingerprint", fp), annotator) for fp in fingerprints)
             return [r for r in found if r is not None]
 
-    def steps(self, fingerprint: str) -> list[StepLabels]:
-        """The steps of a recording by index (empty when it has none or is unknown)."""
+    def annotations(self, fingerprint: str) -> dict[str, RecordingLabels]:
+        """Every annotator's labels of a recording (from one snapshot), by annotator name in sorted order.
+
+        An annotator counts once they hold a step or a step count of it; empty when the recording is unknown.
+        """
         fingerprint = _text("fingerprint", fingerprint)
         with self._read() as conn:
-            return self._get_steps(conn, fingerprint)
+            names = [r[0] for r in conn.execute(
+                "SELECT annotator FROM steps WHERE fingerprint = ? UNION SELECT annotator FROM step_counts"
+                " WHERE fingerprint = ? ORDER BY 1", (fingerprint, fingerprint))]
+            found = {name: self._get_recording(conn, fingerprint, name) for name in names}
+        return {name: rec for name, rec in found.items() if rec is not None}
 
-    def step(self, fingerprint: str, index: int) -> StepLabels | None:
-        """One step's labels, or None when the step does not exist."""
-        fingerprint, index = _text("fingerprint", fingerprint), _index(index)
+    def annotators(self) -> list[str]:
+        """Everyone who holds labels in the store, sorted."""
         with self._read() as conn:
-            return self._get_step(conn, fingerprint, index)
+            return [r[0] for r in conn.execute("SELECT annotator FROM steps UNION SELECT annotator FROM step_counts"
+                                               " ORDER BY 1")]
 
-    def history(self, fingerprint: str, index: int) -> list[AuditEntry]:
-        """Every audited change of one step, oldest first (undos included)."""
-        fingerprint, index = _text("fingerprint", fingerprint), _index(index)
+    def steps(self, fingerprint: str, *, annotator: str = DEFAULT_ANNOTATOR) -> list[StepLabels]:
+        """``annotator``'s steps of a recording by index (empty when there are none or it is unknown)."""
+        fingerprint, annotator = _text("fingerprint", fingerprint), annotator_name(annotator)
+        with self._read() as conn:
+            return self._get_steps(conn, fingerprint, annotator)
+
+    def step(self, fingerprint: str, index: int, *, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels | None:
+        """One step's labels by ``annotator``, or None when the step does not exist."""
+        fingerprint, index, annotator = _text("fingerprint", fingerprint), _index(index), annotator_name(annotator)
+        with self._read() as conn:
+            return self._get_step(conn, fingerprint, index, annotator)
+
+    def history(self, fingerprint: str, index: int, *, annotator: str = DEFAULT_ANNOTATOR) -> list[AuditEntry]:
+        """Every audited change of one step of ``annotator``'s, oldest first (undos included)."""
+        fingerprint, index, annotator = _text("fingerprint", fingerprint), _index(index), annotator_name(annotator)
         with self._read() as conn:
             rows = conn.execute(
-                "SELECT id, change_id, at_ns, actor, fingerprint, step_index, field, old_json, new_json, undoes"
-                " FROM audit_trail WHERE fingerprint = ? AND step_index = ? ORDER BY id",
-                (fingerprint, index),
+                "SELECT id, change_id, at_ns, actor, fingerprint, step_index, field, old_json, new_json, undoes, annotator"
+                " FROM audit_trail WHERE fingerprint = ? AND annotator = ? AND step_index = ? ORDER BY id",
+                (fingerprint, annotator, index),
             ).fetchall()
-        return [AuditEntry(*r[:7], _load(r[6], r[7]), _load(r[6], r[8]), r[9]) for r in rows]
+        return [AuditEntry(*r[:7], _load(r[6], r[7]), _load(r[6], r[8]), r[9], r[10]) for r in rows]
 
     def change_token(self) -> int:
         """A number that grows with every change anyone makes (0 for an empty store); reads leave it alone."""
@@ -607,11 +700,12 @@ class LabelStore:
         Returns the step as it is now (None once removed or when it never existed).
         """
         undoes = undoes or {}
-        conn = change.conn
-        old = self._get_step(conn, fingerprint, index)
-        recording = conn.execute("SELECT start_ns, end_ns, step_count FROM recordings WHERE fingerprint = ?",
+        conn, annotator = change.conn, change.annotator
+        old = self._get_step(conn, fingerprint, index, annotator)
+        recording = conn.execute("SELECT start_ns, end_ns FROM recordings WHERE fingerprint = ?",
                                  (fingerprint,)).fetchone()
-        start_ns, end_ns, step_count = recording if recording is not None else (None, None, None)
+        start_ns, end_ns = recording if recording is not None else (None, None)
+        step_count = self._get_step_count(conn, fingerprint, annotator)
         if old is None:
             if all(v is None for v in values.values()):
                 return None
@@ -620,7 +714,8 @@ class LabelStore:
             if step_count is not None and index >= step_count:
                 raise LabelError(f"{step_name(index)} does not exist (the recording has {step_count} steps; "
                                  "add a step at a trigger time to make one)")
-            conn.execute("INSERT INTO steps (fingerprint, step_index) VALUES (?, ?)", (fingerprint, index))
+            conn.execute("INSERT INTO steps (fingerprint, annotator, step_index) VALUES (?, ?, ?)",
+                         (fingerprint, annotator, index))
             change.audit(fingerprint, index, _STEP, None, True, undoes.get(_STEP))
             old = StepLabels(index)
         remove = _STEP in values and values[_STEP] is None
@@ -629,31 +724,35 @@ class LabelStore:
         else:
             new = _checked_step(replace(old, **{_ATTRIBUTES[f]: v for f, v in values.items() if f != _STEP}), start_ns)
             if _times(new) != _times(old):
-                _check_placed(new, self._get_steps(conn, fingerprint), start_ns, end_ns)
+                _check_placed(new, self._get_steps(conn, fingerprint, annotator), start_ns, end_ns)
         if new != old:
             conn.execute(
                 "UPDATE steps SET name = ?, trigger_ns = ?, first_grasp_ns = ?, target_x = ?, target_y = ?,"
-                " target_z = ?, target_candidate_id = ?, target_object_name = ? WHERE fingerprint = ? AND step_index = ?",
-                (*_step_values(new), fingerprint, index),
+                " target_z = ?, target_candidate_id = ?, target_object_name = ?"
+                " WHERE fingerprint = ? AND annotator = ? AND step_index = ?",
+                (*_step_values(new), fingerprint, annotator, index),
             )
             for f in FIELDS:
                 before, after = getattr(old, _ATTRIBUTES[f]), getattr(new, _ATTRIBUTES[f])
                 if before != after:
                     change.audit(fingerprint, index, f, before, after, undoes.get(f))
         if remove:
-            conn.execute("DELETE FROM steps WHERE fingerprint = ? AND step_index = ?", (fingerprint, index))
+            conn.execute("DELETE FROM steps WHERE fingerprint = ? AND annotator = ? AND step_index = ?",
+                         (fingerprint, annotator, index))
             change.audit(fingerprint, index, _STEP, True, None, undoes.get(_STEP))
             return None
         return new
 
-    def _set(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str) -> StepLabels | None:
+    def _set(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str,
+             annotator: str) -> StepLabels | None:
         fingerprint, index, actor = _text("fingerprint", fingerprint), _index(index), _text("actor", actor)
-        with self._transaction(actor) as change:
+        with self._transaction(actor, annotator_name(annotator)) as change:
             return self._put_step(change, fingerprint, index, values)
 
-    def _label(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str) -> StepLabels:
+    def _label(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str,
+               annotator: str) -> StepLabels:
         # a value that is set (not None) always leaves the step in place
-        return cast(StepLabels, self._set(fingerprint, index, values, actor))
+        return cast(StepLabels, self._set(fingerprint, index, values, actor, annotator))
 
     def upsert_recording(self, fingerprint: str, path: str | Path, scenario: str | None = None,
                          trial: str | None = None, *, actor: str = "api", start_ns: int | None = None,
@@ -673,7 +772,7 @@ class LabelStore:
             return change.rows > 0
 
     def adopt(self, labels: RecordingLabels, actor: str) -> bool:
-        """Store ``labels`` as the recording's full list of steps, unless the store holds its steps already.
+        """Store ``labels`` as its annotator's full list of the recording's steps, unless the store holds them already.
 
         Before the first edit of a recording whose steps are shown from elsewhere (its ground truth, its trigger
         presses; see :func:`guider_viz.annotations.io.shown_steps`) they are adopted, so editing one label never
@@ -681,15 +780,17 @@ class LabelStore:
         refused) or call this. The steps must be numbered 0 to n-1; the recording's step count becomes n.
         True when it adopted, False when the store had the steps already (the span is stored either way).
         """
-        with self._transaction(_text("actor", actor)) as change:
-            return self._adopt(change.conn, _checked_shown(labels), actor)
+        shown = _checked_shown(labels)
+        with self._transaction(_text("actor", actor), shown.annotator) as change:
+            return self._adopt(change.conn, shown, actor, shown.annotator)
 
-    def _adopt(self, conn: sqlite3.Connection, rec: RecordingLabels | None, actor: str) -> bool:
-        """:meth:`adopt` inside a transaction, as a change of its own (undo of a later change stops there)."""
+    def _adopt(self, conn: sqlite3.Connection, rec: RecordingLabels | None, actor: str, annotator: str) -> bool:
+        """:meth:`adopt` of ``rec``'s steps as ``annotator``'s inside a transaction, as a change of its own (undo of a
+        later change stops there)."""
         if rec is None:
             return False
-        change = _Change(conn, actor)
-        stored = self._get_recording(conn, rec.fingerprint)
+        change = _Change(conn, actor, annotator)
+        stored = self._get_recording(conn, rec.fingerprint, annotator)
         new = stored is None
         self._put_recording(change, rec.fingerprint, rec.path if new else None, rec.scenario if new else None,
                             rec.trial if new else None, rec.start_ns, rec.end_ns)
@@ -703,36 +804,40 @@ class LabelStore:
 
     @staticmethod
     def _set_step_count(change: _Change, fingerprint: str, old: int | None, new: int) -> None:
-        change.conn.execute("UPDATE recordings SET step_count = ? WHERE fingerprint = ?", (new, fingerprint))
+        change.conn.execute("INSERT OR REPLACE INTO step_counts (fingerprint, annotator, step_count) VALUES (?, ?, ?)",
+                            (fingerprint, change.annotator, new))
         change.audit(fingerprint, None, _STEP_COUNT, old, new)
 
-    @staticmethod
-    def _count(change: _Change, fingerprint: str) -> tuple[int | None, int]:
-        """The recording's stored step count (None: it follows the trigger presses) and the count to go on from."""
-        row = change.conn.execute("SELECT step_count FROM recordings WHERE fingerprint = ?", (fingerprint,)).fetchone()
+    def _count(self, change: _Change, fingerprint: str) -> tuple[int | None, int]:
+        """The annotator's stored step count (None: it follows the trigger presses) and the count to go on from."""
+        row = change.conn.execute("SELECT 1 FROM recordings WHERE fingerprint = ?", (fingerprint,)).fetchone()
         if row is None:
             raise LabelError(f"unknown recording {fingerprint}: register it with upsert_recording first")
-        if row[0] is not None:
-            return row[0], row[0]
-        (top,) = change.conn.execute("SELECT COALESCE(MAX(step_index), -1) FROM steps WHERE fingerprint = ?",
-                                     (fingerprint,)).fetchone()
+        stored = self._get_step_count(change.conn, fingerprint, change.annotator)
+        if stored is not None:
+            return stored, stored
+        (top,) = change.conn.execute(
+            "SELECT COALESCE(MAX(step_index), -1) FROM steps WHERE fingerprint = ? AND annotator = ?",
+            (fingerprint, change.annotator)).fetchone()
         return None, top + 1
 
     @staticmethod
     def _renumber(change: _Change, fingerprint: str, first: int, delta: int) -> None:
         """Move steps ``first``.. (and their audit rows, so a step keeps its history) by ``delta`` (+1 or -1)."""
         order = "DESC" if delta > 0 else "ASC"  # one row at a time, so no two steps ever share an index
+        who = change.annotator
         indexes = [r[0] for r in change.conn.execute(
-            f"SELECT step_index FROM steps WHERE fingerprint = ? AND step_index >= ? ORDER BY step_index {order}",
-            (fingerprint, first))]
+            "SELECT step_index FROM steps WHERE fingerprint = ? AND annotator = ? AND step_index >= ?"
+            f" ORDER BY step_index {order}", (fingerprint, who, first))]
         for i in indexes:
-            change.conn.execute("UPDATE steps SET step_index = ? WHERE fingerprint = ? AND step_index = ?",
-                                (i + delta, fingerprint, i))
-        change.conn.execute("UPDATE audit SET step_index = step_index + ? WHERE fingerprint = ? AND step_index >= ?",
-                            (delta, fingerprint, first))
+            change.conn.execute("UPDATE steps SET step_index = ? WHERE fingerprint = ? AND annotator = ? AND step_index = ?",
+                                (i + delta, fingerprint, who, i))
+        change.conn.execute("UPDATE audit SET step_index = step_index + ? WHERE fingerprint = ? AND annotator = ?"
+                            " AND step_index >= ?", (delta, fingerprint, who, first))
 
     def insert_step(self, fingerprint: str, trigger_ns: int, actor: str, name: str | None = None, *,
-                    shown: RecordingLabels | None = None, shown_by: str | None = None) -> StepLabels:
+                    shown: RecordingLabels | None = None, shown_by: str | None = None,
+                    annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Add a step with its trigger at ``trigger_ns``, numbered by time among the others (later ones move up).
 
         LabelError when the time is outside the recording or inside another step (between its trigger and its
@@ -742,25 +847,27 @@ class LabelStore:
         fingerprint, actor = _text("fingerprint", fingerprint), _text("actor", actor)
         trigger_ns = _time("trigger time", trigger_ns)
         name = _optional_text("step name", name)
-        shown = _checked_shown(shown)
-        with self._transaction(actor) as change:
-            self._adopt(change.conn, shown, shown_by or actor)
+        shown, annotator = _checked_shown(shown), annotator_name(annotator)
+        with self._transaction(actor, annotator) as change:
+            self._adopt(change.conn, shown, shown_by or actor, annotator)
             stored, count = self._count(change, fingerprint)
-            steps = self._get_steps(change.conn, fingerprint)
+            steps = self._get_steps(change.conn, fingerprint, annotator)
             index = max((s.index + 1 for s in steps if any(t < trigger_ns for t, _ in _times(s))), default=0)
             self._renumber(change, fingerprint, index, +1)
             self._set_step_count(change, fingerprint, stored, count + 1)
             values = {_STEP: True, "trigger": trigger_ns, **({"name": name} if name else {})}
             return cast(StepLabels, self._put_step(change, fingerprint, index, values))
 
-    def add_step(self, fingerprint: str, index: int, actor: str, name: str | None = None) -> StepLabels:
+    def add_step(self, fingerprint: str, index: int, actor: str, name: str | None = None, *,
+                 annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Make sure a step exists (optionally naming it) and return it."""
         values: dict[str, Any] = {_STEP: True}
         if name is not None:
             values["name"] = _text("step name", name)
-        return self._label(fingerprint, index, values, actor)
+        return self._label(fingerprint, index, values, actor, annotator)
 
-    def remove_step(self, fingerprint: str, index: int, actor: str, *, shown: RecordingLabels | None = None, shown_by: str | None = None) -> bool:
+    def remove_step(self, fingerprint: str, index: int, actor: str, *, shown: RecordingLabels | None = None,
+                    shown_by: str | None = None, annotator: str = DEFAULT_ANNOTATOR) -> bool:
         """Delete a step and its labels; False when there was none.
 
         Once the store holds the recording's list of steps (its step count is set; ``shown`` adopts it first,
@@ -768,13 +875,13 @@ class LabelStore:
         go back across it). Before that, only this step's labels go (audited, so undo brings them back).
         """
         fingerprint, index, actor = _text("fingerprint", fingerprint), _index(index), _text("actor", actor)
-        shown = _checked_shown(shown)
-        with self._transaction(actor) as change:
-            self._adopt(change.conn, shown, shown_by or actor)
+        shown, annotator = _checked_shown(shown), annotator_name(annotator)
+        with self._transaction(actor, annotator) as change:
+            self._adopt(change.conn, shown, shown_by or actor, annotator)
             stored, _ = self._count(change, fingerprint)
             if stored is not None and index >= stored:
                 return False
-            had_row = self._get_step(change.conn, fingerprint, index) is not None
+            had_row = self._get_step(change.conn, fingerprint, index, annotator) is not None
             if had_row:
                 self._put_step(change, fingerprint, index, {_STEP: None})
             if stored is None:
@@ -784,7 +891,8 @@ class LabelStore:
             return True
 
     def set_step(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str, *,
-                 replace_all: bool = False, shown: RecordingLabels | None = None, shown_by: str | None = None) -> StepLabels:
+                 replace_all: bool = False, shown: RecordingLabels | None = None, shown_by: str | None = None,
+                 annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Set fields of :data:`FIELDS` of one existing step in one transaction (None clears a field).
 
         ``replace_all``: fields not in ``values`` are cleared (a PUT). The step must exist (or lie within the
@@ -800,63 +908,69 @@ class LabelStore:
         if values.get("target") is not None:
             t = values["target"]
             values["target"] = _target(t.point_base, t.candidate_id, t.object_name)
-        shown = _checked_shown(shown)
-        with self._transaction(actor) as change:
-            self._adopt(change.conn, shown, shown_by or actor)
+        shown, annotator = _checked_shown(shown), annotator_name(annotator)
+        with self._transaction(actor, annotator) as change:
+            self._adopt(change.conn, shown, shown_by or actor, annotator)
             stored, count = self._count(change, fingerprint)
-            if self._get_step(change.conn, fingerprint, index) is None and (stored is None or index >= stored):
+            if self._get_step(change.conn, fingerprint, index, annotator) is None and (stored is None or index >= stored):
                 raise LabelError(f"{step_name(index)} does not exist (the recording has {count} steps stored)")
             return cast(StepLabels, self._put_step(change, fingerprint, index, {_STEP: True, **values}))
 
-    def set_step_name(self, fingerprint: str, index: int, name: str, actor: str) -> StepLabels:
+    def set_step_name(self, fingerprint: str, index: int, name: str, actor: str, *,
+                      annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Name a step (e.g. "tea bag"); returns the step."""
-        return self._label(fingerprint, index, {"name": _text("step name", name)}, actor)
+        return self._label(fingerprint, index, {"name": _text("step name", name)}, actor, annotator)
 
-    def set_trigger(self, fingerprint: str, index: int, t_ns: int, actor: str) -> StepLabels:
+    def set_trigger(self, fingerprint: str, index: int, t_ns: int, actor: str, *,
+                    annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Set the trigger time t0 (ns); LabelError if it is after the step's first grasp."""
-        return self._label(fingerprint, index, {"trigger": _time("trigger time", t_ns)}, actor)
+        return self._label(fingerprint, index, {"trigger": _time("trigger time", t_ns)}, actor, annotator)
 
-    def set_first_grasp(self, fingerprint: str, index: int, t_ns: int, actor: str) -> StepLabels:
+    def set_first_grasp(self, fingerprint: str, index: int, t_ns: int, actor: str, *,
+                        annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Set the first grasp attempt time t_g (ns); LabelError if it is before the step's trigger."""
-        return self._label(fingerprint, index, {"first_grasp": _time("first grasp time", t_ns)}, actor)
+        return self._label(fingerprint, index, {"first_grasp": _time("first grasp time", t_ns)}, actor, annotator)
 
     def set_target(self, fingerprint: str, index: int, point_base: Sequence[float], candidate_id: int | None,
-                   object_name: str | None, actor: str) -> StepLabels:
+                   object_name: str | None, actor: str, *, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Set the true target: a base-frame point, the candidate id it was picked on, an object name."""
         target = _target(point_base, candidate_id, object_name)
-        return self._label(fingerprint, index, {"target": target}, actor)
+        return self._label(fingerprint, index, {"target": target}, actor, annotator)
 
-    def clear(self, fingerprint: str, index: int, field: str | None, actor: str) -> StepLabels | None:
+    def clear(self, fingerprint: str, index: int, field: str | None, actor: str, *,
+              annotator: str = DEFAULT_ANNOTATOR) -> StepLabels | None:
         """Clear one field of :data:`FIELDS` (None: all of them); the step stays. Returns it (None if it does not exist)."""
         if field is not None and field not in FIELDS:
             raise LabelError(f"unknown label field {field!r} (one of {', '.join(FIELDS)})")
-        return self._set(fingerprint, index, dict.fromkeys([field] if field else FIELDS), actor)
+        return self._set(fingerprint, index, dict.fromkeys([field] if field else FIELDS), actor, annotator)
 
-    def undo(self, fingerprint: str, index: int, actor: str | None = None) -> bool:
+    def undo(self, fingerprint: str, index: int, actor: str | None = None, *,
+             annotator: str = DEFAULT_ANNOTATOR) -> bool:
         """Revert the latest change to a step that is not undone yet; False when nothing is left to undo.
 
         Repeated undos walk the step back change by change. The undo is audited under ``actor`` (by default the
         actor of the change it reverts), each row naming the row it reverts in ``undoes``.
         """
         fingerprint, index = _text("fingerprint", fingerprint), _index(index)
-        actor = _optional_text("actor", actor)
-        with self._transaction(actor) as change:
+        actor, annotator = _optional_text("actor", actor), annotator_name(annotator)
+        with self._transaction(actor, annotator) as change:
             conn = change.conn
             (boundary,) = conn.execute(  # the latest step added or deleted: undo stops there
-                "SELECT COALESCE(MAX(change_id), 0) FROM audit WHERE fingerprint = ? AND step_index IS NULL AND field = ?",
-                (fingerprint, _STEP_COUNT),
+                "SELECT COALESCE(MAX(change_id), 0) FROM audit WHERE fingerprint = ? AND annotator = ?"
+                " AND step_index IS NULL AND field = ?",
+                (fingerprint, annotator, _STEP_COUNT),
             ).fetchone()
             (change_id,) = conn.execute(
-                "SELECT MAX(a.change_id) FROM audit a WHERE a.fingerprint = ? AND a.step_index = ? AND a.undoes IS NULL"
-                " AND a.change_id > ? AND NOT EXISTS (SELECT 1 FROM audit u WHERE u.undoes = a.id)",
-                (fingerprint, index, boundary),
+                "SELECT MAX(a.change_id) FROM audit a WHERE a.fingerprint = ? AND a.annotator = ? AND a.step_index = ?"
+                " AND a.undoes IS NULL AND a.change_id > ? AND NOT EXISTS (SELECT 1 FROM audit u WHERE u.undoes = a.id)",
+                (fingerprint, annotator, index, boundary),
             ).fetchone()
             if change_id is None:
                 return False
             rows = conn.execute(
                 "SELECT id, actor, field, old_json FROM audit_trail"
-                " WHERE change_id = ? AND fingerprint = ? AND step_index = ? ORDER BY id",
-                (change_id, fingerprint, index),
+                " WHERE change_id = ? AND fingerprint = ? AND annotator = ? AND step_index = ? ORDER BY id",
+                (change_id, fingerprint, annotator, index),
             ).fetchall()
             if change.actor is None:
                 change.actor = rows[0][1]
@@ -867,17 +981,18 @@ class LabelStore:
     def merge(self, recordings: Iterable[RecordingLabels], actor: str, *, update_paths: bool = False) -> int:
         """Merge recordings and their steps in one transaction; returns the number of audit rows written.
 
-        A label that is None in ``recordings`` leaves the stored one alone, steps and recordings not named stay
-        as they are, and a known recording keeps its stored path unless ``update_paths``. Everything is
-        validated first; on any LabelError nothing changes.
+        Each entry's steps are its ``annotator``'s. A label that is None in ``recordings`` leaves the stored one
+        alone, steps and recordings not named stay as they are, and a known recording keeps its stored path unless
+        ``update_paths``. Everything is validated first; on any LabelError nothing changes.
         """
         actor = _text("actor", actor)
         checked = [_checked_recording(rec) for rec in recordings]
-        fingerprints = [r.fingerprint for r in checked]
-        if len(set(fingerprints)) != len(fingerprints):
-            raise LabelError("a recording appears more than once")
+        keys = [(r.fingerprint, r.annotator) for r in checked]
+        if len(set(keys)) != len(keys):
+            raise LabelError("a recording appears more than once for the same annotator")
         with self._transaction(actor) as change:
             for rec in checked:
+                change.annotator = rec.annotator
                 known = change.conn.execute(
                     "SELECT 1 FROM recordings WHERE fingerprint = ?", (rec.fingerprint,)
                 ).fetchone() is not None
