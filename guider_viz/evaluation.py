@@ -26,6 +26,7 @@ from guider_viz.perception.config import PerceptionConfig
 from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import PerceptionMode
 from guider_viz.replay import ReplayConfig, StepReplay, StepWindow, replay_step, step_windows
+from guider_viz.retrigger import replay_step_retriggered
 from guider_viz.session import Session
 from guider_viz.types import BeliefTrace, Candidate
 
@@ -132,16 +133,17 @@ def windows_for(session: Session, labels: RecordingLabels | None) -> tuple[StepW
 def score_step(session: Session, replay: StepReplay, labels: StepLabels | None, scenario: str, trial: str,
            config: EvaluationConfig) -> list[StepEvaluation]:
     target = labels.target if labels else None
-    target_object = resolve_target(replay.candidates, target, config.target_radius_m)
+    target_object = resolve_target(replay.candidates, target, config.target_radius_m)  # on the trigger's candidates
     if target is not None and target_object is None:
         target_object = NO_OBJECT  # labelled, but on no candidate: scored as never correct
     grasp_ns = labels.first_grasp_ns if labels else None
     name = (labels.name if labels and labels.name else f"step {replay.window.index + 1}")
     eef = session.tcp.between(replay.window.trigger_ns, replay.window.end_ns)  # includes the sample before t_s
+    columns = replay.scored_candidates  # with re-runs of F_static: every set's, their objects tracked (retrigger.py)
     out = []
     for estimator, trace in replay.traces.items():
         metrics = step_metrics(
-            trace, replay.candidates, start_ns=replay.start_ns, grasp_ns=grasp_ns, target_object_id=target_object,
+            trace, columns, start_ns=replay.start_ns, grasp_ns=grasp_ns, target_object_id=target_object,
             eef_times_ns=eef.times_ns, eef_positions=eef.positions,
             target_point=None if target is None else np.asarray(target.point_base),
             stage_timings=replay.timings, scenario=scenario, step=name, estimator=estimator,
@@ -149,7 +151,7 @@ def score_step(session: Session, replay: StepReplay, labels: StepLabels | None, 
         out.append(StepEvaluation(
             recording=session.name, scenario=scenario, trial=trial, step_index=replay.window.index, step=name,
             estimator=estimator, mode=replay.mode, metrics=metrics, trace=trace,
-            candidate_object_ids=tuple(c.object_id for c in replay.candidates),
+            candidate_object_ids=tuple(c.object_id for c in columns),
             target_object_id=None if target_object == NO_OBJECT else target_object,
             trigger_ns=replay.window.trigger_ns, start_ns=replay.start_ns, grasp_ns=grasp_ns,
         ))
@@ -186,7 +188,8 @@ def replay_cached(session: Session, window: StepWindow, pipeline: Pipeline, conf
     hit = cache.get(session.recording.fingerprint, key, name)
     if isinstance(hit, StepReplay):
         return hit
-    replay = replay_step(session, window, pipeline, config.mode, config.estimators, config.intent, config.replay)
+    run = replay_step if config.replay.retrigger_every_s is None else replay_step_retriggered
+    replay = run(session, window, pipeline, config.mode, config.estimators, config.intent, config.replay)
     cache.put(session.recording.fingerprint, key, name, replay)
     return replay
 

@@ -13,7 +13,7 @@ import sys
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import cache
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import CameraMount, PerceptionInput, PerceptionMode, PerceptionResult
 from guider_viz.session import Session
 from guider_viz.types import BeliefTrace, Candidate, StageTiming
+
+if TYPE_CHECKING:
+    from guider_viz.retrigger import Reperception
 
 
 class Latency(str, Enum):
@@ -40,10 +43,13 @@ class ReplayConfig:
 
     latency: Latency = Latency.FAITHFUL
     fixed_latency_s: float = 0.5  # used with Latency.FIXED
+    retrigger_every_s: float | None = None  # re-run F_static this often in the evolving phase (guider_viz.retrigger)
 
     def __post_init__(self) -> None:
         if self.fixed_latency_s < 0:
             raise ConfigError("fixed_latency_s must be >= 0")
+        if self.retrigger_every_s is not None and not self.retrigger_every_s > 0:
+            raise ConfigError(f"--retrigger-every must be > 0 seconds, not {self.retrigger_every_s}")
 
 
 @dataclass(frozen=True)
@@ -118,10 +124,16 @@ class StepReplay:
     timings: tuple[StageTiming, ...]
     maps: PerceptionMaps
     traces: Mapping[str, BeliefTrace]
+    retriggers: tuple[Reperception, ...] = ()  # F_static re-run in the evolving phase (guider_viz.retrigger)
 
     @property
     def runtime_s(self) -> float:
         return float(sum(t.seconds for t in self.timings))
+
+    @property
+    def scored_candidates(self) -> tuple[Candidate, ...]:
+        """The candidates of the traces' columns: the trigger's, then those of each re-run."""
+        return self.candidates + tuple(c for r in self.retriggers for c in r.candidates)
 
 
 def frame_at_or_before(session: Session, t_ns: int) -> int:
