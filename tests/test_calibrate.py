@@ -107,3 +107,37 @@ def test_calibrate_command_writes_a_fragment_that_evaluate_takes(fast_steps, tmp
     assert main(["calibrate", str(folder / "trajectories"), "--goals", str(folder / "goals.json"), "--out",
                  str(fragment)]) == 2  # no labels: nothing to fit
     assert "no labelled steps" in capsys.readouterr().err
+
+
+def test_a_footprint_prior_is_opt_in_target_agnostic_and_leaves_the_trajectories_alone(tmp_path):
+    from guider_viz.sim.goalset import footprint_prior
+    from guider_viz.sim.scene import build_scene, load_scenario
+
+    plain = simulate_goal_set("hesitant", tmp_path / "plain", trials=2, steps_per_trial=2, seed=5)
+    with_prior = simulate_goal_set("hesitant", tmp_path / "prior", trials=2, steps_per_trial=2, seed=5, prior="footprint")
+    assert (plain / "labels.json").read_text() == (with_prior / "labels.json").read_text()
+    for csv in (plain / "trajectories").iterdir():
+        assert csv.read_bytes() == (with_prior / "trajectories" / csv.name).read_bytes()
+    assert all(g.prior is None for gs in load_goal_set(plain / "goals.json").by_trajectory.values() for g in gs)
+    goals = load_goal_set(with_prior / "goals.json")
+    steps = goal_set_dataset(with_prior / "trajectories", goals, with_prior / "labels.json")
+    for step in steps:
+        scene = build_scene(load_scenario(step.scenario), 1000 * list(OperatorStyle).index(OperatorStyle.HESITANT) + 5
+                            + int(step.recording.rsplit("_", 1)[1]) - 1)
+        by_id = dict(zip((o.object_id for o in scene.objects), footprint_prior(scene.objects)))
+        expected = np.array([by_id[c.object_id] for c in step.candidates])
+        assert step.prior == pytest.approx(expected / expected.sum(), abs=1e-5)  # from the scene alone, not the target
+        big = max(scene.objects, key=lambda o: o.size[0] * o.size[1])
+        assert by_id[big.object_id] == max(by_id.values())
+    with pytest.raises(ValueError, match="unknown goal-set prior"):
+        simulate_goal_set("fast", tmp_path / "bad", trials=1, prior="oracle")
+
+
+def test_calibrate_searches_the_same_number_of_vectors_for_every_estimator(fast_steps, tmp_path, capsys):
+    folder, _ = fast_steps
+    assert main(["calibrate", str(folder / "trajectories"), "--goals", str(folder / "goals.json"), "--labels",
+                 str(folder / "labels.json"), "--estimator", "guider,vosa", "--samples", "6",
+                 "--out", str(tmp_path / "intent.toml")]) == 0
+    err = capsys.readouterr().err
+    assert "calibrating guider" in err and "calibrating vosa" in err
+    assert err.count("6/6") >= 2  # both progress bars ran to the same budget

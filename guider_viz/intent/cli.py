@@ -165,7 +165,7 @@ def cmd_simulate_goals(args: argparse.Namespace) -> int:
     unknown = [s for s in styles if not isinstance(s, OperatorStyle) and s not in valid]
     if unknown:
         raise ConfigError(f"unknown styles {', '.join(unknown)}; choose from {', '.join(valid)} or all")
-    for folder in simulate_goal_sets(styles, args.out, args.trials, args.steps, args.seed):
+    for folder in simulate_goal_sets(styles, args.out, args.trials, args.steps, args.seed, args.prior):
         print(folder)
     return 0
 
@@ -196,4 +196,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     simulate.add_argument("--trials", type=int, default=6)
     simulate.add_argument("--steps", type=int, default=2, help="steps per trial")
     simulate.add_argument("--seed", type=int, default=0)
+    simulate.add_argument("--prior", choices=("none", "footprint"), default="none",
+                          help="goal priors: none (default) or footprint (each goal's share of the objects' top-view "
+                               "area, perception-like and target-agnostic)")
     simulate.set_defaults(func=cmd_simulate_goals)

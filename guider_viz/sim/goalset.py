@@ -7,8 +7,13 @@ step. The layout is what ``guider-viz evaluate --goals`` and ``guider-viz calibr
 
     OUT/<style>/goals.json  OUT/<style>/labels.json  OUT/<style>/trajectories/<trial>.csv
 
-The goals carry no prior (there is no perception here): the comparison is of the
-motion models alone, as in issue 11's real-data table.
+By default the goals carry no prior (there is no perception here): the comparison is of the
+motion models alone, as in issue 11's real-data table. ``prior="footprint"`` gives each goal
+a perception-like prior instead: its share of the objects' top-view footprint area, what
+F_static's candidate masses are proportional to when the fused map is even over the objects
+(the mass is the map integrated over the surface, ``candidates.area_exponent = 1``). It is
+computed from the scene alone, without knowledge of the target (targets are drawn uniformly),
+so it informs a step no more than F_static's target-agnostic saliency does.
 """
 
 from __future__ import annotations
@@ -30,14 +35,30 @@ SCENARIOS = ("making_tea", "fetching_medicine", "finding_belongings")
 LATENCY_S = 0.5
 
 
-def _objects_goals(objects) -> list[dict]:
-    return [{"id": o.object_id, "name": o.name, "position": [round(float(v), 6) for v in o.grasp_point_base]}
-            for o in objects]
+#: Priors a simulated goal set can carry (see the module docstring).
+PRIORS = ("none", "footprint")
+
+
+def footprint_prior(objects) -> np.ndarray:
+    """Each object's share of the objects' summed top-view footprint (``size`` x times y): target-agnostic."""
+    area = np.array([float(o.size[0]) * float(o.size[1]) for o in objects])
+    return area / area.sum()
+
+
+def _objects_goals(objects, prior: str) -> list[dict]:
+    goals = [{"id": o.object_id, "name": o.name, "position": [round(float(v), 6) for v in o.grasp_point_base]}
+             for o in objects]
+    if prior == "footprint":
+        for goal, p in zip(goals, footprint_prior(objects)):
+            goal["prior"] = round(float(p), 6)
+    return goals
 
 
 def simulate_goal_set(style: OperatorStyle | str, out: Path, trials: int = 6, steps_per_trial: int = 2,
-                      seed: int = 0) -> Path:
-    """Write one style's dataset into ``out/<style>``; returns that folder."""
+                      seed: int = 0, prior: str = "none") -> Path:
+    """Write one style's dataset into ``out/<style>`` (goals with the ``prior`` of :data:`PRIORS`); returns that folder."""
+    if prior not in PRIORS:
+        raise ValueError(f"unknown goal-set prior {prior!r}; valid: {', '.join(PRIORS)}")
     style = OperatorStyle(style)
     params, tracking = style_params(style)
     folder = Path(out) / style.value
@@ -62,7 +83,7 @@ def simulate_goal_set(style: OperatorStyle | str, out: Path, trials: int = 6, st
         times_ns, positions = observe(trace, tracking, rng)
         name = f"{style.value}_{scenario}_{i + 1}"
         write_trajectory_csv(folder / "trajectories" / f"{name}.csv", times_ns, positions)
-        goals[name] = _objects_goals(scene.objects)
+        goals[name] = _objects_goals(scene.objects, prior)
         labels[name] = {"scenario": scenario, "trial": name, "steps": [
             {"name": t.name, "trigger_s": s.trigger_ns / 1e9, "start_s": s.trigger_ns / 1e9 + LATENCY_S,
              "grasp_s": s.grasp_ns / 1e9, "target": t.object_id, "goals": ids}
@@ -73,6 +94,6 @@ def simulate_goal_set(style: OperatorStyle | str, out: Path, trials: int = 6, st
 
 
 def simulate_goal_sets(styles: Sequence[OperatorStyle | str], out: Path, trials: int = 6, steps_per_trial: int = 2,
-                       seed: int = 0) -> list[Path]:
+                       seed: int = 0, prior: str = "none") -> list[Path]:
     """:func:`simulate_goal_set` for every style in ``styles``."""
-    return [simulate_goal_set(s, out, trials, steps_per_trial, seed) for s in styles]
+    return [simulate_goal_set(s, out, trials, steps_per_trial, seed, prior) for s in styles]
