@@ -20,6 +20,7 @@ from guider_viz.annotations.io import ground_truth_labels
 from guider_viz.cache import ResultCache, config_hash
 from guider_viz.config import RecordingConfig
 from guider_viz.engines.base import Engine, LocalEngine
+from guider_viz.engines.worker import worker_session
 from guider_viz.intent import IntentConfig
 from guider_viz.metrics import StepMetrics, step_metrics
 from guider_viz.perception.config import PerceptionConfig
@@ -212,9 +213,13 @@ def step_indices(path: Path, recording: RecordingConfig, db_path: Path | None) -
 
 
 def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | None, cache: ResultCache,
-                       steps: Collection[int] | None = None) -> list[StepEvaluation]:
-    """Every step of one recording (or those with an index in ``steps``), scored for every estimator."""
-    session = Session(path, config.recording)
+                       steps: Collection[int] | None = None, keep_open: bool = False) -> list[StepEvaluation]:
+    """Every step of one recording (or those with an index in ``steps``), scored for every estimator.
+
+    ``keep_open``: leave the recording open in this process for the next task on it (a task per step:
+    see guider_viz/engines/worker.py) instead of opening it and reading its series for each.
+    """
+    session = worker_session(path, config.recording) if keep_open else Session(path, config.recording)
     try:
         labels = labels_from(session, db_path)
         scenario = recording_scenario(session, labels)
@@ -229,7 +234,8 @@ def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | Non
             out.extend(score_step(session, replay, by_index.get(window.index), scenario, trial, config))
         return out
     finally:
-        session.close()
+        if not keep_open:
+            session.close()
 
 
 def evaluate(paths: Sequence[Path], config: EvaluationConfig, db_path: Path | None, cache: ResultCache,
@@ -254,7 +260,7 @@ def evaluate_configs(paths: Sequence[Path], configs: Sequence[EvaluationConfig],
         found = dict(zip(listing, engine.map(step_indices, [(p, configs[r].recording, db_path) for p, r in listing])))
         steps = [found[p, reading[k]] for k, p in jobs]
         owners = [j for j, indices in enumerate(steps) for _ in indices]
-        tasks = [(p, configs[k], db_path, cache, (i,)) for (k, p), indices in zip(jobs, steps) for i in indices]
+        tasks = [(p, configs[k], db_path, cache, (i,), True) for (k, p), indices in zip(jobs, steps) for i in indices]
     else:
         owners = list(range(len(jobs)))
         tasks = [(p, configs[k], db_path, cache) for k, p in jobs]

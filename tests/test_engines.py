@@ -144,3 +144,23 @@ def test_a_sweep_on_ray_ranks_like_the_local_engine(ray_engine, recordings, conf
     local = run_sweep(recordings[:1], config, settings, None, cache, LocalEngine(1))
     remote = run_sweep(recordings[:1], config, settings, None, cache, ray_engine)
     assert remote == local and sweep_csv(remote) == sweep_csv(local)
+
+
+def test_a_worker_keeps_a_recording_open_between_its_steps_until_it_changes(small_recording):
+    from guider_viz.config import RecordingConfig
+    from guider_viz.engines.worker import MAX_OPEN, close_worker_sessions, worker_session
+
+    path, _ = small_recording
+    try:
+        first = worker_session(path, RecordingConfig())
+        assert worker_session(path, RecordingConfig()) is first  # the next step of the same recording
+        assert worker_session(path, RecordingConfig(pair_tolerance_s=0.05)) is not first  # read otherwise
+        data = next(p for p in path.iterdir() if p.suffix == ".mcap")
+        os.utime(data, ns=(data.stat().st_atime_ns, data.stat().st_mtime_ns + 10**9))  # rewritten since
+        again = worker_session(path, RecordingConfig())
+        assert again is not first and again.recording.fingerprint == first.recording.fingerprint
+        from guider_viz.engines import worker
+
+        assert len(worker._open) <= MAX_OPEN
+    finally:
+        close_worker_sessions()

@@ -33,9 +33,9 @@ class RayEngine(Engine):
     workers (default: every core) and stops it on close; with one it joins that cluster ("auto": the
     one this machine belongs to) and only disconnects on close.
 
-    Evaluations give it a task per recording-step (``per_step``, the default: the most parallel), or a
-    task per recording: each task reads its recording's joint states and TF again, which on few cores
-    costs more than the finer split gains (see benchmarks/bench_scale.py).
+    Evaluations give it a task per recording-step (``per_step``, the default: the most parallel; a worker
+    keeps the recordings of its last tasks open, so the steps of one recording read its joint states,
+    TF and Joy once per worker: see guider_viz/engines/worker.py), or a task per recording.
     """
 
     def __init__(self, address: str | None = None, num_cpus: int | None = None,
