@@ -25,6 +25,7 @@ from guider_viz.annotations import FIELDS
 from guider_viz.dashboard.belief_plot import BeliefPlot
 from guider_viz.dashboard.candidates import CandidateLayer
 from guider_viz.dashboard.overlays import Overlay, candidate_colors, overlay_colors
+from guider_viz.dashboard.per_frame import PerFrameView
 from guider_viz.dashboard.scene import nearest_to_ray
 from guider_viz.dashboard.trial import StepView, TrialState
 from guider_viz.dashboard.widgets import chosen, on_user_update
@@ -134,6 +135,7 @@ class StepPanel:
             self.on_cloud = gui.add_checkbox("overlay on point cloud", initial_value=False)
             self.image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="trigger frame")
             self.plot = BeliefPlot(gui, self.folder)
+            self.per_frame = PerFrameView(client, trial, lambda: (self._now(), self._index))
             exports = gui.add_button_group("report", ("export trial", "export folder"))
         self.label_buttons.on_click(lambda event: self._label(event.target.value))
         self.step_buttons.on_click(lambda event: self._step_action(event.target.value))
@@ -189,6 +191,7 @@ class StepPanel:
                 self._view = self.trial.step(index) if index is not None else None
                 self._redraw()
             self._at_time(t)
+        self.per_frame.follow(t, index)
 
     def _evaluation(self) -> StepEvaluation | None:
         if self._view is None:
@@ -449,4 +452,5 @@ class StepPanel:
 
     def close(self) -> None:
         self._closed.set()
+        self.per_frame.close()
 
