@@ -127,7 +127,7 @@ def _evaluation_config(args: argparse.Namespace, paths: list[Path]) -> Evaluatio
     return EvaluationConfig(
         estimators=names, mode=PerceptionMode(args.mode), perception=load_perception_config(config_path),
         intent=load_intent_config(config_path), recording=load_recording_config(config_path),
-        replay=ReplayConfig(Latency(args.latency), args.fixed_latency),
+        replay=ReplayConfig(Latency(args.latency), args.fixed_latency, getattr(args, "retrigger_every", None)),
     )
 
 
@@ -238,6 +238,9 @@ def _add_evaluation_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=int, default=1, help="local engine: recordings evaluated in parallel processes")
     parser.add_argument("--address", help="Ray engine: join the cluster at this address (default: start a local Ray)")
     parser.add_argument("--ray-cpus", type=int, help="Ray engine without --address: CPUs of the local Ray (default: all)")
+    parser.add_argument("--retrigger-every", type=float, metavar="S",
+                        help="re-run F_static every S seconds of the evolving phase, the belief carried over by object "
+                             "(beyond the paper; see guider_viz/retrigger.py)")
     parser.add_argument("--ray-tasks", choices=("step", "recording"),
                         help="Ray engine: a task per recording-step (default) or per recording (reads each recording once)")
 
