@@ -97,6 +97,7 @@ def test_calibrate_command_writes_a_fragment_that_evaluate_takes(fast_steps, tmp
                  "--out", str(fragment), "--comparison", str(tmp_path / "cmp.md")]) == 0
     printed = capsys.readouterr().out
     assert "held-out" in printed and "| guider |" in printed and "default / calibrated (held-out)" in printed
+    assert "guider at each baseline's held-out stability" in printed and "| dragan |" in printed
     text = fragment.read_text()
     assert "[intent.guider]" in text and "[intent.guider.motion]" in text and "[intent.dragan]" in text
     assert load_intent_config(fragment).estimators == IntentConfig().estimators  # a valid [intent] config
@@ -141,3 +142,29 @@ def test_calibrate_searches_the_same_number_of_vectors_for_every_estimator(fast_
     err = capsys.readouterr().err
     assert "calibrating guider" in err and "calibrating vosa" in err
     assert err.count("6/6") >= 2  # both progress bars ran to the same budget
+
+
+def test_guider_is_compared_with_each_baseline_at_that_baselines_stability(tmp_path):
+    from guider_viz.intent.calibrate import (at_stability, cross_validated_choice, equal_stability_markdown,
+                                             equal_stability_rows, figures)
+
+    folder = simulate_goal_set("hesitant", tmp_path, trials=3, steps_per_trial=2, seed=7)
+    steps = [s for s in goal_set_dataset(folder / "trajectories", load_goal_set(folder / "goals.json"),
+                                         folder / "labels.json") if s.labelled]
+    groups = [s.trial for s in steps]
+    guider = calibrate_estimator(steps, groups, "guider", IntentConfig(), objective="tcp", count=12)
+    vosa = calibrate_estimator(steps, groups, "vosa", IntentConfig(), objective="tcp", count=12)
+    # with no bound every vector is feasible: each fold takes the fastest vector on its training trials
+    _, picks = cross_validated_choice(guider.scores, groups, "tcp", 0.0)
+    for j, g in enumerate(groups):
+        train = [k for k, h in enumerate(groups) if h != g]
+        assert picks[j] == int(np.argmin(guider.scores.tcp_s[:, train].mean(axis=1)))
+    assert at_stability(guider, 0.0) == figures(guider.scores, picks)
+    rows = equal_stability_rows(guider, [guider, vosa])
+    assert [r["baseline"] for r in rows] == ["vosa"]  # never compared with itself
+    row = rows[0]
+    assert row["stability_bound"] == vosa.held_out["stability"] and row["baseline_tcp_s"] == vosa.held_out["tcp_s"]
+    assert row == {**row, **{k: at_stability(guider, row["stability_bound"])[v] for k, v in
+                             (("tcp_s", "tcp_s"), ("stability", "stability"))}}
+    assert row["faster"] == (row["tcp_s"] < row["baseline_tcp_s"] and row["stability"] >= row["stability_bound"] - 1e-9)
+    assert "| vosa |" in equal_stability_markdown(guider, rows)

@@ -176,6 +176,7 @@ class Calibration:
     default: dict[str, float]  # figures with the defaults
     train: dict[str, float]  # figures of the vector fitted on every step, on every step (in-sample)
     held_out: dict[str, float]  # figures of each step with its fold's vector (out-of-sample)
+    groups: tuple[str, ...] = ()  # each step's trial (the folds)
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -200,23 +201,67 @@ def calibrate_estimator(steps: Sequence, groups: Sequence[str], estimator: str, 
     if not steps:
         raise ConfigError("calibration needs labelled steps (a first grasp and a target)")
     vectors = follow.vectors if follow else parameter_vectors(estimator, base, count, seed)
-    groups = np.asarray(groups)
     if follow:
         used = sorted({follow.chosen, *follow.picks.tolist(), 0})
         scores = score_steps(steps, estimator, base, vectors, progress, only=used)
         chosen, picks = follow.chosen, follow.picks
     else:
         scores = score_steps(steps, estimator, base, vectors, progress)
-        chosen = int(np.argmax(objective_values(scores, np.arange(len(steps)), objective, min_stability)))
-        picks = np.full(len(steps), chosen)
-        for g in dict.fromkeys(groups.tolist()):
-            train = np.flatnonzero(groups != g)
-            if train.size:
-                picks[groups == g] = int(np.argmax(objective_values(scores, train, objective, min_stability)))
+        chosen, picks = cross_validated_choice(scores, groups, objective, min_stability)
     return Calibration(
         estimator=estimator, objective=objective, vectors=vectors, scores=scores, chosen=chosen, picks=picks,
         default=figures(scores, np.zeros(len(steps), dtype=int)), train=figures(scores, np.full(len(steps), chosen)),
-        held_out=figures(scores, picks))
+        held_out=figures(scores, picks), groups=tuple(groups))
+
+
+def cross_validated_choice(scores: StepScores, groups: Sequence[str], objective: str,
+                           min_stability: float) -> tuple[int, np.ndarray]:
+    """The vector fitted on every step, and per step the vector fitted without the step's trial."""
+    groups = np.asarray(groups)
+    steps = scores.tcp_s.shape[1]
+    chosen = int(np.argmax(objective_values(scores, np.arange(steps), objective, min_stability)))
+    picks = np.full(steps, chosen)
+    for g in dict.fromkeys(groups.tolist()):
+        train = np.flatnonzero(groups != g)
+        if train.size:
+            picks[groups == g] = int(np.argmax(objective_values(scores, train, objective, min_stability)))
+    return chosen, picks
+
+
+def at_stability(calibration: Calibration, min_stability: float) -> dict[str, float]:
+    """Held-out figures of ``calibration``'s estimator refitted (same vectors, same folds) for the lowest mean TCP
+    at mean stability >= ``min_stability`` on each fold's training steps: its TCP at another estimator's stability."""
+    _, picks = cross_validated_choice(calibration.scores, calibration.groups, "tcp", min_stability)
+    return figures(calibration.scores, picks)
+
+
+def equal_stability_rows(reference: Calibration, others: Sequence[Calibration]) -> list[dict[str, object]]:
+    """Per other estimator: its held-out TCP and stability, and ``reference``'s held-out figures when fitted to at
+    least that stability (a comparison at equal stability; the bound holds on the training folds, so the
+    reference's held-out stability is reported too, and may fall short of it)."""
+    rows = []
+    for other in others:
+        bound = other.held_out["stability"]
+        if other.estimator == reference.estimator or not math.isfinite(bound):
+            continue
+        figs = at_stability(reference, bound)
+        rows.append({"baseline": other.estimator, "baseline_tcp_s": other.held_out["tcp_s"], "stability_bound": bound,
+                     "tcp_s": figs["tcp_s"], "stability": figs["stability"],
+                     "faster": figs["tcp_s"] < other.held_out["tcp_s"] and figs["stability"] >= bound - 1e-9})
+    return rows
+
+
+def equal_stability_markdown(reference: Calibration, rows: Sequence[dict[str, object]]) -> str:
+    """:func:`equal_stability_rows` as a markdown table."""
+    name = reference.estimator
+    lines = [f"{name} at each baseline's held-out stability (leave-one-trial-out; TCP counts a never-confident step as "
+             "its human time)", "",
+             f"| baseline | baseline TCP s | baseline stability | {name} TCP s | {name} stability | {name} faster at >= stability |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['baseline']} | {r['baseline_tcp_s']:.2f} | {100 * r['stability_bound']:.1f} % | {r['tcp_s']:.2f} | "
+                     f"{100 * r['stability']:.1f} % | {'yes' if r['faster'] else 'no'} |")
+    return "\n".join(lines) + "\n"
 
 
 def calibrated_intent(base: IntentConfig, calibrations: Sequence[Calibration]) -> IntentConfig:

@@ -103,7 +103,8 @@ def view_goal_set(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from guider_viz.intent.calibrate import calibrate_estimator, summary_rows, toml_fragment
+    from guider_viz.intent.calibrate import (calibrate_estimator, equal_stability_markdown, equal_stability_rows,
+                                             summary_rows, toml_fragment)
     from guider_viz.report.comparison import comparison_rows, markdown
 
     names = estimator_names(args.estimator)
@@ -149,6 +150,10 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         "default": comparison_rows([m for c in calibrations for m in c.scores.metrics[0]]),
         "calibrated (held-out)": comparison_rows([m for c in calibrations for m in c.cross_validated]),
     })
+    guider = next((c for c in calibrations if c.estimator == "guider"), None)
+    baselines = [c for c in calibrations if c.estimator not in ("guider", "guider-uniform")]
+    if guider is not None and baselines:  # equal stability: guider refitted to each baseline's held-out stability
+        table += "\n" + equal_stability_markdown(guider, equal_stability_rows(guider, baselines))
     print(table)
     if args.comparison is not None:
         Path(args.comparison).write_text(table)
