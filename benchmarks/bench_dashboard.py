@@ -104,7 +104,7 @@ def main() -> None:
                     for k in range(args.clicks):
                         tab._timeline.seek(panel.trial.windows()[0].trigger_ns + (40 + k) * S)
                         t0 = time.perf_counter()
-                        panel._label("first grasp here")
+                        panel.label("first grasp here")
                         handled.append(time.perf_counter() - t0)
                     write = []  # the first click stored the trial's steps: step 1 exists now
                     for k in range(args.clicks):

@@ -17,7 +17,9 @@ assets and the WebSocket handshake) must
 
 Refused handshakes get an HTTP error before any WebSocket exists. Admitted
 WebSockets are relayed message by message to the viser server; page requests
-are forwarded to it and each connection answers one request only.
+are forwarded to it and each connection answers one request only. A
+:class:`PageExtension` (the keyboard channel) answers the admitted requests under
+its prefix itself and has its ``head`` inserted into viser's page.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ import asyncio
 import http
 import http.client
 import threading
+from dataclasses import dataclass
 from http.cookies import CookieError, SimpleCookie
+from typing import Mapping, Protocol
 from urllib.parse import parse_qsl, urlencode, urlsplit
 
 import websockets.asyncio.client
@@ -48,6 +52,24 @@ _FORWARDED_HEADERS = ("Content-Type", "Content-Length", "Content-Encoding", "Cac
 _PORT_ATTEMPTS = 100  # like viser: a busy port moves the dashboard to the next free one
 
 
+@dataclass(frozen=True)
+class ExtensionAnswer:
+    """A page extension's answer to one request."""
+
+    status: int
+    content_type: str
+    body: bytes
+
+
+class PageExtension(Protocol):
+    """Requests under ``prefix`` that the guard answers without viser, and markup for viser's ``<head>``."""
+
+    prefix: str
+    head: bytes
+
+    def answer(self, path: str, params: Mapping[str, str], headers: Mapping[str, str]) -> ExtensionAnswer: ...
+
+
 def _host_name(netloc: str) -> str:
     """The host name of ``host[:port]`` (IPv6 brackets removed), lower case; empty if it does not parse."""
     try:
@@ -60,17 +82,19 @@ class DashboardGuard:
     """Listens on ``host:port`` and relays what it admits to the viser server on loopback ``upstream_port``.
 
     ``token`` (when given) must come with every request; ``public_name`` is one more accepted
-    ``Host`` name (the name a reverse proxy forwards under). ``stop()`` closes it.
+    ``Host`` name (the name a reverse proxy forwards under); ``extension`` answers its own paths
+    (after the same checks). ``stop()`` closes it.
     """
 
     def __init__(self, upstream_port: int, host: str, port: int, token: str | None = None,
-                 public_name: str | None = None) -> None:
+                 public_name: str | None = None, extension: PageExtension | None = None) -> None:
         if token is not None and not token.strip():
             raise ConfigError("the dashboard's access token must not be empty")
         self.upstream_port = upstream_port
         self.host = host
         self.token = token
         self.public_name = public_name.lower() if public_name else None
+        self.extension = extension
         self._upstreams: dict[ServerConnection, websockets.asyncio.client.ClientConnection] = {}
         self._loop = asyncio.new_event_loop()
         self._stopped: asyncio.Event | None = None
@@ -171,6 +195,8 @@ class DashboardGuard:
         if request.headers.get("Upgrade", "").lower() != "websocket":
             if self.token is not None and "token=" in urlsplit(request.path).query:
                 return self._redirect_with_cookie(path + (f"?{query}" if query else ""))
+            if self.extension is not None and path.startswith(self.extension.prefix):
+                return await asyncio.to_thread(self._extended, path, query, request.headers)
             return await asyncio.to_thread(self._forward, path, request.headers)
         offered = [p.strip() for h in request.headers.get_all("Sec-WebSocket-Protocol") for p in h.split(",")]
         try:
@@ -232,17 +258,35 @@ class DashboardGuard:
         headers["Set-Cookie"] = f"{COOKIE}={self.token}; HttpOnly; SameSite=Strict; Path=/"
         return self._response(303, f"see {location}", headers)
 
+    def _extended(self, path: str, query: str, headers: Headers) -> Response:
+        """The extension's answer to ``GET path?query``; never cached (a tab's actions are not pages)."""
+        assert self.extension is not None
+        answer = self.extension.answer(path, dict(parse_qsl(query)), headers)
+        out = Headers()
+        out["Content-Type"] = answer.content_type
+        out["Cache-Control"] = "no-store"
+        return self._response(answer.status, http.HTTPStatus(answer.status).phrase, out, answer.body)
+
     def _forward(self, path: str, headers: Headers) -> Response:
-        """The viser server's answer to ``GET path`` (its page and assets)."""
+        """The viser server's answer to ``GET path`` (its page and assets); the extension's head goes into the page."""
+        page = self.extension is not None and (path == "/" or path.endswith(".html"))
         upstream = http.client.HTTPConnection("127.0.0.1", self.upstream_port, timeout=30)
         try:
-            upstream.request("GET", path, headers={"Accept-Encoding": headers.get("Accept-Encoding", "identity")})
+            encoding = "identity" if page else headers.get("Accept-Encoding", "identity")
+            upstream.request("GET", path, headers={"Accept-Encoding": encoding})
             answer = upstream.getresponse()
             body = answer.read()
             forwarded = Headers()
             for name in _FORWARDED_HEADERS:
                 if answer.getheader(name) is not None:
                     forwarded[name] = answer.getheader(name)
+            end = body.rfind(b"</head>")  # the last one: viser's inline scripts come before it
+            if page and "text/html" in answer.getheader("Content-Type", "") and end >= 0:
+                assert self.extension is not None
+                body = body[:end] + self.extension.head + body[end:]
+                for name in ("ETag", "Last-Modified", "Content-Length"):  # no longer viser's bytes
+                    if name in forwarded:
+                        del forwarded[name]
             return self._response(answer.status, answer.reason, forwarded, body)
         except (OSError, http.client.HTTPException) as exc:
             return self._response(502, f"the dashboard's viser server does not answer: {exc}")

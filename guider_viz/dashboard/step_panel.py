@@ -134,15 +134,18 @@ class StepPanel:
             self.overlay = gui.add_dropdown("overlay", tuple(o.value for o in Overlay), initial_value=Overlay.GRASP.value)
             self.on_cloud = gui.add_checkbox("overlay on point cloud", initial_value=False)
             self.image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="trigger frame")
+            self.every_belief = gui.add_checkbox("p_k(t) of every estimator", initial_value=False)
             self.plot = BeliefPlot(gui, self.folder)
             self.per_frame = PerFrameView(client, trial, lambda: (self._now(), self._index))
             exports = gui.add_button_group("report", ("export trial", "export folder"))
-        self.label_buttons.on_click(lambda event: self._label(event.target.value))
+        self.label_buttons.on_click(lambda event: self.label(event.target.value))
         self.step_buttons.on_click(lambda event: self._step_action(event.target.value))
         on_user_update(self.step_choice, self._step_chosen)
         on_user_update(self.target, self._target_chosen)
         on_user_update(self.pick_point, self._arm_point_picking)
         on_user_update(self.estimator, lambda: self.refresh(force=True))
+        on_user_update(self.every_belief, self._show_every_belief)
+        self._other_plots: dict[str, BeliefPlot] = {}  # small multiples: the other estimators' beliefs
         on_user_update(self.overlay, self._draw_overlay)
         on_user_update(self.on_cloud, self._draw_overlay)
         exports.on_click(lambda event: threading.Thread(target=self._export, args=(event.target.value,), daemon=True).start())
@@ -218,7 +221,8 @@ class StepPanel:
         if view is None or view.replay is None:
             self.layer.clear()
             self._drawn = None
-            self.plot.show(None, 0, np.zeros((0, 3)), [])
+            for plot in (self.plot, *self._other_plots.values()):
+                plot.show(None, 0, np.zeros((0, 3)), [])
             self._draw_targets((NONE,), NONE)
             return
         candidates = view.replay.candidates
@@ -232,11 +236,53 @@ class StepPanel:
         if chosen_target is not None and matching is None:
             options += (LABELLED_POINT,)  # a target labelled as a point (e.g. ground truth), on no listed candidate id
         self._draw_targets(options, matching or (LABELLED_POINT if chosen_target is not None else NONE))
-        evaluation = self._evaluation()
-        self.plot.show(evaluation.trace if evaluation else None, view.replay.start_ns, colors,
-                       [f"#{c.candidate_id}" for c in candidates])
+        names = [f"#{c.candidate_id}" for c in candidates]
+        for plot, evaluation in [(self.plot, self._evaluation())] + [
+                (plot, next((e for e in view.evaluations if e.estimator == name), None))
+                for name, plot in self._other_plots.items()]:
+            plot.show(evaluation.trace if evaluation else None, view.replay.start_ns, colors, names,
+                      self._markers(view, evaluation))
         if self._drawn is None or self._drawn[0] is not view.replay:
             self._draw_overlay()
+
+    @staticmethod
+    def _markers(view: StepView, evaluation: StepEvaluation | None) -> dict[str, int | None]:
+        """The events drawn on a belief plot: trigger t0, evolving start t_s, TCP, first grasp t_g."""
+        assert view.replay is not None
+        tcp = evaluation.metrics.tcp_ns if evaluation is not None else None
+        return {"t0": view.window.trigger_ns, "t_s": view.replay.start_ns,
+                "TCP": None if tcp is None else view.replay.start_ns + tcp,
+                "t_g": view.labels.first_grasp_ns if view.labels is not None else None}
+
+    def _show_every_belief(self) -> None:
+        """Small multiples below the plot: one p_k(t) per other estimator (on), or none (off)."""
+        with self._lock:
+            for plot in self._other_plots.values():
+                plot.remove()
+            self._other_plots = {}
+            if self.every_belief.value is True:
+                others = [e for e in self.trial.config.estimators if e != chosen(self.estimator)]
+                with self.folder:
+                    for k, name in enumerate(others, 1):
+                        self._other_plots[name] = BeliefPlot(self.client.gui, self.folder, f"p_k(t) · {name}",
+                                                             order=self.plot.order + k / (len(others) + 1))
+        self.refresh(force=True)
+
+    def time_in_plot(self, title: str, fraction: float) -> int | None:
+        """The time at ``fraction`` across the belief plot titled ``title``, or None (no such plot, no belief)."""
+        plot = next((p for p in (self.plot, *self._other_plots.values()) if p.title == title), None)
+        return None if plot is None else plot.time_at(fraction)
+
+    def choose_target(self, rank: int) -> None:
+        """Label the ``rank``-th (1-based) candidate of the "true target" list as the step's true target."""
+        view = self._view
+        candidates = view.replay.candidates if view is not None and view.replay is not None else ()
+        if not 1 <= rank <= len(candidates):
+            self.message.content = (f"**target {rank} refused:** this step has {len(candidates)} candidates"
+                                    if view is not None and view.replay is not None else
+                                    f"**target {rank} refused:** the step's candidates are not computed yet")
+            return
+        self._pick(candidates[rank - 1])
 
     def _draw_targets(self, options: tuple[str, ...], value: str) -> None:
         """The "true target" dropdown; both assignments are programmatic, so they never edit the label."""
@@ -299,7 +345,8 @@ class StepPanel:
     def _since_start(self, t_ns: int) -> str:
         return f"{(t_ns - self.trial.session.recording.start_ns) / 1e9:.2f} s"
 
-    def _label(self, action: str) -> None:
+    def label(self, action: str) -> None:
+        """Do one of :data:`LABEL_ACTIONS` for the active step at the playhead."""
         index, t = self._index, self._now()
         if action not in LABEL_ACTIONS:
             self.message.content = f"**unknown action {action!r}**"
@@ -453,4 +500,3 @@ class StepPanel:
     def close(self) -> None:
         self._closed.set()
         self.per_frame.close()
-

@@ -45,7 +45,7 @@ class Timeline:
             self.steps = gui.add_button_group("step", ("◀ frame", "frame ▶", "◀ event", "event ▶"))
         on_user_update(self.slider, self._dragged)
         self.play.on_click(lambda _: self.toggle())
-        self.steps.on_click(lambda event: self._step(event.target.value))
+        self.steps.on_click(lambda event: self.step(event.target.value))
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
@@ -92,7 +92,8 @@ class Timeline:
         )
         self._on_time(t)
 
-    def _step(self, which: str) -> None:
+    def step(self, which: str) -> None:
+        """One frame or event back or forward; ``which`` is a label of the step buttons."""
         t = self.t_ns
         if which in ("◀ frame", "frame ▶"):
             times = self._frames

@@ -86,10 +86,10 @@ def summary_of(web: WebState, entry: CatalogEntry, view: LabelsView | None = Non
 
 
 def dashboard_link(web: WebState, entry: CatalogEntry, step: int | None = None) -> str | None:
-    """The 3D dashboard's address showing this recording (and step)."""
+    """The 3D dashboard's address showing this recording (and 0-based ``step``; the link numbers steps from 1)."""
     if web.dashboard_url is None:
         return None
-    query = {"recording": entry.name} | ({} if step is None else {"step": step})
+    query = {"recording": entry.name} | ({} if step is None else {"step": step + 1})
     return f"{web.dashboard_url}/?{urlencode(query)}"
 
 
