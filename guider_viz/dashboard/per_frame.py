@@ -35,6 +35,7 @@ from guider_viz.dashboard.trial import TrialState
 from guider_viz.dashboard.widgets import on_user_update
 from guider_viz.errors import GuiderVizError
 from guider_viz.evaluation import recording_scenario, resolve_target, scenario_pipeline
+from guider_viz.perception.pipeline import Pipeline
 from guider_viz.replay import StepWindow, frame_at_or_before, perceive_at
 from guider_viz.types import Candidate
 
@@ -153,7 +154,7 @@ class PerFrameView:
         self._nodes: list = []
         self._closed = False
         self._plotted_at = 0.0
-        self._pipeline = None
+        self._pipeline: Pipeline | None = None
         self.worker: threading.Thread | None = None
 
     # -- GUI thread ---------------------------------------------------------------------------
@@ -251,7 +252,8 @@ class PerFrameView:
                                                          c.points_base.astype(np.float32), color, point_size=0.003))
             self._nodes.append(scene.add_icosphere(f"/per_frame/candidate_{c.candidate_id}/centre",
                                                    radius=0.006 + 0.02 * float(c.probability),
-                                                   color=tuple(int(v) for v in color), position=tuple(c.anchor_base),
+                                                   color=(int(color[0]), int(color[1]), int(color[2])),
+                                                   position=tuple(c.anchor_base),
                                                    opacity=0.6))
         self._drawn_frame = result.frame_ns
 
@@ -276,8 +278,8 @@ class PerFrameView:
 
     def _work(self) -> None:
         try:
-            if self._pipeline is None:
-                self._pipeline = scenario_pipeline(self.trial.config, recording_scenario(self.trial.session, self.trial.labels()))
+            pipeline = self._pipeline = self._pipeline or scenario_pipeline(
+                self.trial.config, recording_scenario(self.trial.session, self.trial.labels()))
             while True:
                 with self._lock:
                     if self._closed or self.enabled.value is not True:
@@ -290,7 +292,7 @@ class PerFrameView:
                     continue
                 window, frame_ns = job
                 started = time.perf_counter()
-                stamp, result = perceive_at(self.trial.session, frame_ns, self._pipeline, self.trial.config.mode)
+                stamp, result = perceive_at(self.trial.session, frame_ns, pipeline, self.trial.config.mode)
                 self.cache.put(FramePerception(stamp, tuple(_light(c) for c in result.candidates), result.reason,
                                                time.perf_counter() - started))
                 self._redraw(force_plot=False)

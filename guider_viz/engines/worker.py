@@ -26,7 +26,7 @@ _open: OrderedDict[tuple, Session] = OrderedDict()
 def _stamp(path: Path) -> tuple:
     """Size and modification time of ``path`` and, for a folder, of each file in it."""
     st = path.stat()
-    files = ()
+    files: tuple[tuple[str, int, int], ...] = ()
     if path.is_dir():
         files = tuple(sorted((e.name, e.stat().st_size, e.stat().st_mtime_ns) for e in os.scandir(path) if e.is_file()))
     return st.st_size, st.st_mtime_ns, files
