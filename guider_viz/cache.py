@@ -31,15 +31,16 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "guider-viz"
 
 
-def _plain(value: Any) -> Any:
+def plain_value(value: Any) -> Any:
+    """``value`` (frozen dataclasses, enums, mappings, sequences, paths) as plain JSON-ready values."""
     if dataclasses.is_dataclass(value):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {f.name: plain_value(getattr(value, f.name)) for f in dataclasses.fields(value)}
     if isinstance(value, enum.Enum):
         return value.value
     if isinstance(value, dict) or hasattr(value, "items"):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): plain_value(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [plain_value(v) for v in value]
     if isinstance(value, Path):
         return str(value)
     return value
@@ -47,7 +48,7 @@ def _plain(value: Any) -> Any:
 
 def config_hash(*parts: Any) -> str:
     """A stable hash of configuration records (frozen dataclasses, enums, plain values) and the code version."""
-    text = json.dumps([CACHE_FORMAT, __version__, [_plain(p) for p in parts]], sort_keys=True, default=str)
+    text = json.dumps([CACHE_FORMAT, __version__, [plain_value(p) for p in parts]], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 

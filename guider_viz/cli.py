@@ -28,6 +28,7 @@ from guider_viz.annotations.ground_truth import load_ground_truth
 
 if TYPE_CHECKING:
     from guider_viz.evaluation import EvaluationConfig
+    from guider_viz.workspace import Settings, Workspace
 
 DEFAULT_SAMPLE_DIR = Path("sample_data") / "generated"
 
@@ -111,44 +112,54 @@ def _recording_paths(paths: list[Path]) -> list[Path]:
     return out
 
 
-def _evaluation_config(args: argparse.Namespace, paths: list[Path]) -> EvaluationConfig:
-    """The EvaluationConfig of the evaluation options (see _add_evaluation_options) and the config file."""
-    from guider_viz.evaluation import EvaluationConfig
-    from guider_viz.intent import ESTIMATOR_NAMES, load_intent_config
-    from guider_viz.perception.config import load_perception_config
+def _settings(args: argparse.Namespace, paths: list[Path]) -> Settings:
+    """The Settings of the replay options (see _add_replay_options) and the config file (one read)."""
+    from guider_viz.intent import ESTIMATOR_NAMES
     from guider_viz.perception.products import PerceptionMode
     from guider_viz.replay import Latency, ReplayConfig
+    from guider_viz.workspace import Settings
 
-    names = ESTIMATOR_NAMES if args.estimator == "all" else tuple(n.strip() for n in args.estimator.split(",") if n.strip())
-    unknown = [n for n in names if n not in ESTIMATOR_NAMES]
-    if unknown:
-        raise ConfigError(f"unknown estimators {', '.join(unknown)}; choose from {', '.join(ESTIMATOR_NAMES)} or all")
-    config_path = args.config or find_config(paths)
-    return EvaluationConfig(
-        estimators=names, mode=PerceptionMode(args.mode), perception=load_perception_config(config_path),
-        intent=load_intent_config(config_path), recording=load_recording_config(config_path),
-        replay=ReplayConfig(Latency(args.latency), args.fixed_latency, getattr(args, "retrigger_every", None)),
-    )
+    names: tuple[str, ...] | None = None  # None: the config's [intent] estimators
+    if args.estimator is not None:
+        names = ESTIMATOR_NAMES if args.estimator == "all" else tuple(n.strip() for n in args.estimator.split(",") if n.strip())
+        unknown = [n for n in names if n not in ESTIMATOR_NAMES]
+        if unknown:
+            raise ConfigError(f"unknown estimators {', '.join(unknown)}; choose from {', '.join(ESTIMATOR_NAMES)} or all")
+    return Settings.load(args.config or find_config(paths), names, PerceptionMode(args.mode),
+                         ReplayConfig(Latency(args.latency), args.fixed_latency, getattr(args, "retrigger_every", None)))
+
+
+def _evaluation_config(args: argparse.Namespace, paths: list[Path]) -> EvaluationConfig:
+    """The EvaluationConfig of the evaluation options (see _add_evaluation_options) and the config file."""
+    return _settings(args, paths).evaluation
+
+
+def _workspace(args: argparse.Namespace, paths: list[Path]) -> Workspace:
+    """The Workspace of ``paths`` with the replay options: settings, label store (--db) and cache (--no-cache)."""
+    from guider_viz.cache import ResultCache
+    from guider_viz.workspace import Workspace
+
+    db = args.db if args.db is not None else default_db_path(paths)
+    return Workspace(tuple(paths), _settings(args, paths), db, ResultCache(default_cache_dir(), enabled=not args.no_cache))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.goals is not None:  # goal sets: candidates from a goal file, trajectories from CSV (guider_viz.intent.cli)
         from guider_viz.intent.cli import evaluate_goal_set
 
-        return evaluate_goal_set(args)
-    from guider_viz.cache import ResultCache
+        return evaluate_goal_set(args if args.estimator is not None else argparse.Namespace(**{**vars(args), "estimator": "guider"}))
     from guider_viz.engines import make_engine
     from guider_viz.evaluation import evaluate
     from guider_viz.report import write_report
 
     paths = _recording_paths(args.paths)
-    config = _evaluation_config(args, paths)
-    db = args.db if args.db is not None else default_db_path(paths)
-    cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
+    workspace = _workspace(args, paths)
+    config = workspace.config
     with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine, \
             tqdm(total=len(paths), desc=f"evaluating ({engine.describe()})", unit="recording") as bar:
-        evaluations = evaluate(paths, config, db, cache, engine=engine, progress=lambda p: (bar.set_postfix_str(p.name), bar.update()))
-    report = write_report(evaluations, args.out)
+        evaluations = evaluate(paths, config, workspace.db_path, workspace.cache, engine=engine,
+                               progress=lambda p: (bar.set_postfix_str(p.name), bar.update()))
+    report = write_report(evaluations, args.out, workspace.settings)
     if not evaluations:
         print(f"guider-viz: warning: no steps in {', '.join(p.name for p in paths)} (no trigger presses, or no "
               "readable Joy topic): the report says so", file=sys.stderr)
@@ -157,7 +168,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from guider_viz.cache import ResultCache
     from guider_viz.export.cli import export_recording
 
     path = args.path
@@ -165,25 +175,21 @@ def cmd_export(args: argparse.Namespace) -> int:
         raise RecordingError(path, "no such file or folder")
     if not is_recording(path):
         raise GuiderVizError(f"{path}: export takes one recording, not a folder of them")
-    config = _evaluation_config(args, [path])
-    db = args.db if args.db is not None else default_db_path([path])
-    cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
-    print(f"{path} -> {export_recording(path, args.out, args.format, config, db, cache)}")
+    workspace = _workspace(args, [path])
+    print(f"{path} -> {export_recording(path, args.out, args.format, workspace.config, workspace.db_path, workspace.cache)}")
     return 0
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from guider_viz.cache import ResultCache
     from guider_viz.engines import make_engine
     from guider_viz.sweep import check_ranking, is_setting, overridden, parse_axis, points, run_sweep, write_sweep
 
     paths = _recording_paths([Path(w) for w in args.items if not is_setting(w)])
-    base = _evaluation_config(args, paths)
+    workspace = _workspace(args, paths)
+    base, db, cache = workspace.config, workspace.db_path, workspace.cache
     settings = points([parse_axis(w, base) for w in args.items if is_setting(w)], args.search, args.samples, args.seed)
     estimator = args.best_for or base.estimators[0]
     check_ranking(args.objective, estimator, base)
-    db = args.db if args.db is not None else default_db_path(paths)
-    cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
     notes = overridden(base, list(settings[0]))
     with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine, \
             tqdm(total=len(settings) * len(paths), desc=f"sweeping {len(settings)} points ({engine.describe()})", unit="recording") as bar:
@@ -203,12 +209,14 @@ def cmd_view(args: argparse.Namespace) -> int:
         return view_goal_set(args)
     import time
 
-    from guider_viz.dashboard.app import Dashboard, check_loopback, dashboard_options
+    from guider_viz.dashboard.app import Dashboard, check_loopback, workspace_options
+    from guider_viz.intent import ESTIMATOR_NAMES
+    from guider_viz.workspace import Workspace
 
     check_loopback(args.host)  # before anything is loaded
     paths = _recording_paths([args.path])
-    options = dashboard_options(paths, args.host, args.port, args.config, args.db, None if args.no_cache else default_cache_dir())
-    dashboard = Dashboard(paths, options)
+    workspace = Workspace.open(paths, args.config, args.db, use_cache=not args.no_cache, estimators=ESTIMATOR_NAMES)
+    dashboard = Dashboard(paths, workspace_options(workspace, args.host, args.port))
     print(f"guider-viz dashboard on {dashboard.url} ({len(paths)} recordings, labels in {dashboard.store.path}); Ctrl+C stops it")
     try:
         while True:
@@ -219,7 +227,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def _add_replay_options(parser: argparse.ArgumentParser) -> None:
     """Options of every command that replays steps: what to run, with which settings."""
-    parser.add_argument("--estimator", default="guider", help="comma-separated estimator names, or all (default: guider)")
+    parser.add_argument("--estimator", help="comma-separated estimator names, or all "
+                                            "(default: the config's [intent] estimators, else guider)")
     parser.add_argument("--mode", choices=("grasp", "object"), default="grasp", help="Grasping Mode (default) or Object Mode")
     parser.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
     parser.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections "

@@ -79,17 +79,24 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: invalid TOML: {exc}") from None
 
 
+def parse_recording_config(data: dict[str, Any], where: str = "config") -> RecordingConfig:
+    """A RecordingConfig from a parsed TOML document (its ``[topics]`` and ``[recording]`` tables)."""
+    recording = data.get("recording", {})
+    if not isinstance(recording, dict):
+        raise ConfigError(f"{where}: [recording] must be a table")
+    values = dict(recording)
+    topics = data.get("topics", {})
+    if not isinstance(topics, dict) or not all(isinstance(v, str) for v in topics.values()):
+        raise ConfigError(f"{where}: [topics] must map roles to topic names")
+    values["topics"] = dict(topics)
+    return _build(RecordingConfig, values, where)
+
+
 def load_recording_config(path: str | Path | None) -> RecordingConfig:
     """Read the ``[topics]`` and ``[recording]`` sections of a TOML file (defaults when None)."""
     if path is None:
         return RecordingConfig()
-    data = read_toml(path)
-    values = dict(data.get("recording", {}))
-    topics = data.get("topics", {})
-    if not isinstance(topics, dict) or not all(isinstance(v, str) for v in topics.values()):
-        raise ConfigError(f"{path}: [topics] must map roles to topic names")
-    values["topics"] = dict(topics)
-    return _build(RecordingConfig, values, str(path))
+    return parse_recording_config(read_toml(path), str(path))
 
 
 def find_config(recordings: list[Path]) -> Path | None:

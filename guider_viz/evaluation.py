@@ -98,7 +98,7 @@ def resolve_target(candidates: Sequence[Candidate], target: Target | None, radiu
     inside = [k for k, d in box_distance.items() if d <= BOX_MARGIN_M]
     if inside:
         return min(inside, key=lambda k: (box_distance[k], nearest[k]))
-    best = min(nearest, key=nearest.get)
+    best = min(nearest, key=lambda k: nearest[k])
     return best if nearest[best] <= radius_m else None
 
 
@@ -177,6 +177,11 @@ def scenario_pipeline(config: EvaluationConfig, scenario: str) -> Pipeline:
     return Pipeline(perception)
 
 
+def replay_key(config: EvaluationConfig, pipeline: Pipeline) -> str:
+    """The cache key of the steps ``pipeline`` replays under ``config``: every setting that changes a replay."""
+    return config_hash(config.estimators, config.mode, pipeline.config, config.intent, config.replay)
+
+
 def replay_cached(session: Session, window: StepWindow, pipeline: Pipeline, config: EvaluationConfig,
                   cache: ResultCache) -> StepReplay:
     """The replay of one step, from the cache when this recording and configuration ran before.
@@ -184,7 +189,7 @@ def replay_cached(session: Session, window: StepWindow, pipeline: Pipeline, conf
     The key is taken from the pipeline's own (resolved) perception config, so two callers that
     resolve a scenario's overrides differently can never share an entry.
     """
-    key = config_hash(config.estimators, config.mode, pipeline.config, config.intent, config.replay)
+    key = replay_key(config, pipeline)
     name = f"step_{window.trigger_ns}_{window.end_ns}"
     hit = cache.get(session.recording.fingerprint, key, name)
     if isinstance(hit, StepReplay):
@@ -239,14 +244,14 @@ def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | Non
 
 
 def evaluate(paths: Sequence[Path], config: EvaluationConfig, db_path: Path | None, cache: ResultCache,
-             jobs: int = 1, progress: Callable[[Path], None] | None = None, engine: Engine | None = None) -> list[StepEvaluation]:
+             jobs: int = 1, progress: Callable[[Path], object] | None = None, engine: Engine | None = None) -> list[StepEvaluation]:
     """Evaluate recordings on ``engine`` (default: ``jobs`` local processes), results in the order of ``paths``."""
     report = None if progress is None else (lambda _config, path: progress(path))
     return evaluate_configs(paths, [config], db_path, cache, engine or LocalEngine(max(jobs, 1)), report)[0]
 
 
 def evaluate_configs(paths: Sequence[Path], configs: Sequence[EvaluationConfig], db_path: Path | None, cache: ResultCache,
-                     engine: Engine, progress: Callable[[int, Path], None] | None = None) -> list[list[StepEvaluation]]:
+                     engine: Engine, progress: Callable[[int, Path], object] | None = None) -> list[list[StepEvaluation]]:
     """Every recording under every config, as one batch of tasks on ``engine``: one list per config, in
     the order of ``paths``. ``progress(config index, path)`` is called once a recording is done.
 
@@ -260,7 +265,7 @@ def evaluate_configs(paths: Sequence[Path], configs: Sequence[EvaluationConfig],
         found = dict(zip(listing, engine.map(step_indices, [(p, configs[r].recording, db_path) for p, r in listing])))
         steps = [found[p, reading[k]] for k, p in jobs]
         owners = [j for j, indices in enumerate(steps) for _ in indices]
-        tasks = [(p, configs[k], db_path, cache, (i,), True) for (k, p), indices in zip(jobs, steps) for i in indices]
+        tasks: list[tuple] = [(p, configs[k], db_path, cache, (i,), True) for (k, p), indices in zip(jobs, steps) for i in indices]
     else:
         owners = list(range(len(jobs)))
         tasks = [(p, configs[k], db_path, cache) for k, p in jobs]

@@ -200,7 +200,7 @@ def summarise(settings: Mapping[str, Any], evaluations: Sequence[StepEvaluation]
 
 
 def run_sweep(paths: Sequence[Path], base: EvaluationConfig, settings: Sequence[Mapping[str, Any]], db_path: Path | None,
-              cache: ResultCache, engine: Engine, progress: Callable[[int, Path], None] | None = None) -> list[PointResult]:
+              cache: ResultCache, engine: Engine, progress: Callable[[int, Path], object] | None = None) -> list[PointResult]:
     """Evaluate every point over every recording on ``engine`` (one batch), one PointResult per point."""
     configs = [point_config(base, s) for s in settings]
     return [summarise(s, e) for s, e in zip(settings, evaluate_configs(paths, configs, db_path, cache, engine, progress))]

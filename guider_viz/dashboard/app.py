@@ -19,7 +19,6 @@ from guider_viz.annotations import LabelStore
 from guider_viz.annotations.location import default_db_path
 from guider_viz.cache import ResultCache
 from guider_viz.dashboard.guard import DashboardGuard
-from guider_viz.dashboard.keyboard import KeyChannel, TabKeys
 from guider_viz.dashboard.scene import SceneOptions, SceneView
 from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
@@ -27,11 +26,10 @@ from guider_viz.dashboard.trial import TrialState
 from guider_viz.dashboard.widgets import chosen, on_user_update
 from guider_viz.errors import ConfigError, GuiderVizError
 from guider_viz.evaluation import EvaluationConfig
-from guider_viz.config import find_config, load_recording_config
-from guider_viz.intent import ESTIMATOR_NAMES, load_intent_config
-from guider_viz.perception.config import load_perception_config
+from guider_viz.intent import ESTIMATOR_NAMES
 from guider_viz.session import Session
 from guider_viz.web.security import is_loopback
+from guider_viz.workspace import Workspace
 
 log = logging.getLogger(__name__)
 
@@ -59,13 +57,19 @@ class DashboardOptions:
     public_name: str | None = None  # one more accepted Host name, e.g. behind a reverse proxy
 
 
+def workspace_options(workspace: Workspace, host: str, port: int, token: str | None = None) -> DashboardOptions:
+    """Options that show ``workspace``: its settings, label store and replay cache."""
+    cache = workspace.cache
+    return DashboardOptions(host=host, port=port, evaluation=workspace.config, db_path=workspace.db_path,
+                            cache_dir=cache.root if cache.enabled else None, token=token)
+
+
 def dashboard_options(paths: list[Path], host: str, port: int, config_path: Path | None, db_path: Path | None,
                       cache_dir: Path | None) -> DashboardOptions:
     """Options for ``paths``: the config file given, else the guider-viz.toml beside the recordings."""
-    config_path = config_path or find_config(paths)
-    evaluation = EvaluationConfig(estimators=ESTIMATOR_NAMES, perception=load_perception_config(config_path),
-                                  intent=load_intent_config(config_path), recording=load_recording_config(config_path))
-    return DashboardOptions(host=host, port=port, evaluation=evaluation, db_path=db_path, cache_dir=cache_dir)
+    workspace = Workspace.open(paths, config_path, db_path, cache_dir, use_cache=cache_dir is not None,
+                               estimators=ESTIMATOR_NAMES)
+    return workspace_options(workspace, host, port)
 
 
 class TrialPool:
@@ -135,20 +139,13 @@ class TrialPool:
 class TabView:
     """What one browser tab shows: a recording picker, then that recording's scene, timeline and step panel."""
 
-    def __init__(self, client: viser.ClientHandle, pool: TrialPool, options: DashboardOptions,
-                 keys: KeyChannel | None = None) -> None:
-        """``keys``: the channel that brings this tab's keys, plot clicks and deep link (see dashboard.keyboard)."""
+    def __init__(self, client: viser.ClientHandle, pool: TrialPool, options: DashboardOptions) -> None:
         self.client = client
         self.pool = pool
         self.options = options
         self._scene: SceneView | None = None
         self._timeline: Timeline | None = None
         self._panel: StepPanel | None = None
-        self._keys = keys
-        self.tab_id: str | None = None
-        if keys is not None:
-            self.tab_id, marker = keys.register(TabKeys(lambda: self._timeline, lambda: self._panel, self.open_link))
-            client.gui.add_html(marker)
         names = [p.name for p in pool.paths]
         self.picker = client.gui.add_dropdown("recording", names, initial_value=names[0])
         self.status = client.gui.add_markdown("")
@@ -161,25 +158,6 @@ class TabView:
             self.status.content = f"**no such recording:** {self.picker.value!r}"
             return
         self.show(self.pool.paths[[p.name for p in self.pool.paths].index(name)])
-
-    def open_link(self, name: str, step: int | None) -> str:
-        """Show recording ``name`` at the trigger of 1-based ``step`` (a deep link); returns what was done."""
-        names = [p.name for p in self.pool.paths]
-        if name not in names:
-            self.status.content = f"**the link names no recording of this dashboard:** {name!r}"
-            return "no such recording"
-        path = self.pool.paths[names.index(name)]
-        self.picker.value = name  # a programmatic update: no callback runs
-        panel, timeline = self._panel, self._timeline
-        if panel is not None and timeline is not None and panel.trial.session.path == path:
-            windows = panel.trial.windows()
-            if step is not None and step <= len(windows):
-                timeline.seek(windows[step - 1].trigger_ns)
-        else:
-            self.show(path, None if step is None else step - 1)
-        if step is not None and self._panel is not None and step > len(self._panel.trial.windows()):
-            self.status.content += f" · **the link's step {step} does not exist**"
-        return "ok"
 
     def _teardown(self, connected: bool = True) -> None:
         for part in (self._timeline, self._panel):
@@ -250,8 +228,6 @@ class TabView:
     def close(self) -> None:
         """Stop this tab's threads (its browser has gone: nothing is sent to it)."""
         self._teardown(connected=False)
-        if self._keys is not None and self.tab_id is not None:
-            self._keys.unregister(self.tab_id)
 
 
 class Dashboard:
@@ -266,9 +242,8 @@ class Dashboard:
         self.store = LabelStore(db)
         self.pool = TrialPool(paths, self.store, options)
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the guard
-        self.keys = KeyChannel()
         self.guard = DashboardGuard(self.server.get_port(), options.host, options.port, options.token,
-                                    options.public_name, self.keys)
+                                    options.public_name)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
         self._tabs: dict[int, TabView] = {}
         self.server.on_client_connect(self._connect)
@@ -284,7 +259,7 @@ class Dashboard:
         return self.guard.url
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        self._tabs[client.client_id] = TabView(client, self.pool, self.options, self.keys)
+        self._tabs[client.client_id] = TabView(client, self.pool, self.options)
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         tab = self._tabs.pop(client.client_id, None)

@@ -32,11 +32,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from guider_viz.errors import GuiderVizError, RecordingError
-from guider_viz.perception.config import PerceptionConfig, PerceptionMode, load_perception_config
+from guider_viz.perception.config import PerceptionConfig, PerceptionMode
 from guider_viz.types import CameraIntrinsics
 
 if TYPE_CHECKING:
+    from guider_viz.config import RecordingConfig
     from guider_viz.perception.products import PerceptionInput, PerceptionResult
+    from guider_viz.workspace import Settings
 
 #: Overlay names --overlays accepts (guider_viz.perception.overlays.OVERLAYS, listed here to keep start-up light).
 OVERLAY_NAMES = ("robot", "plane", "clusters", "saliency", "masks", "fused", "grasp", "candidates")
@@ -171,8 +173,7 @@ def _joints_at(rec, t_ns: int) -> dict[str, float] | None:
     return {n: float(v) for n, v in zip(series.names, series.positions[i]) if np.isfinite(v)}
 
 
-def _input_from_recording(args: argparse.Namespace) -> tuple[PerceptionInput, dict]:
-    from guider_viz.config import load_recording_config
+def _input_from_recording(args: argparse.Namespace, recording: RecordingConfig) -> tuple[PerceptionInput, dict]:
     from guider_viz.perception.products import CameraMount, PerceptionInput
     from guider_viz.recording import TfLookupError, open_recording
 
@@ -180,7 +181,7 @@ def _input_from_recording(args: argparse.Namespace) -> tuple[PerceptionInput, di
         raise GuiderVizError("with a recording, give exactly one of --at SECONDS or --step N")
     if not args.recording.exists():
         raise RecordingError(args.recording, "no such file or folder")
-    with open_recording(args.recording, load_recording_config(args.config)) as rec:
+    with open_recording(args.recording, recording) as rec:
         if args.step is not None:
             triggers = rec.trigger_times_ns()
             if not 1 <= args.step <= len(triggers):
@@ -212,27 +213,24 @@ def _input_from_recording(args: argparse.Namespace) -> tuple[PerceptionInput, di
         return inp, source
 
 
-def _recording_defaults(args: argparse.Namespace) -> argparse.Namespace:
-    """For a recording: the guider-viz.toml beside it when no --config is given, and its simulated
-    scenario's overrides when no --scenario is given and the config has some."""
-    from guider_viz.config import find_config
+def _recording_defaults(args: argparse.Namespace, settings: Settings) -> argparse.Namespace:
+    """For a recording: its simulated scenario's overrides when no --scenario is given and the settings have some."""
     from guider_viz.annotations.ground_truth import load_ground_truth
 
-    config_path = args.config or find_config([args.recording])
     scenario = args.scenario
     if scenario is None:
         truth = load_ground_truth(args.recording) if args.recording.exists() else None
-        if truth is not None and truth.scenario in load_perception_config(config_path).scenarios:
+        if truth is not None and truth.scenario in settings.perception.scenarios:
             scenario = truth.scenario
-    return _with(args, config=config_path, scenario=scenario)
+    return _with(args, scenario=scenario)
 
 
 def _with(args: argparse.Namespace, **changes) -> argparse.Namespace:
     return argparse.Namespace(**{**vars(args), **changes})
 
 
-def _config(args: argparse.Namespace) -> PerceptionConfig:
-    config = load_perception_config(args.config).for_scenario(args.scenario)
+def _config(args: argparse.Namespace, settings: Settings) -> PerceptionConfig:
+    config = settings.perception.for_scenario(args.scenario)
     for option, name in (("camera_range", "camera_range_m"), ("workspace_radius", "workspace_radius_m")):
         value = getattr(args, option)
         if value is not None:
@@ -326,9 +324,16 @@ def run_perceive(args: argparse.Namespace) -> int:
 
         if not Path(args.recording).exists() and not is_recording(Path(args.recording)):  # before asking for --at
             raise RecordingError(args.recording, "no such file or folder")
-        args = _recording_defaults(args)
-    config = _config(args)
-    inp, source = _input_from_recording(args) if args.recording is not None else _input_from_images(args)
+    from guider_viz.config import find_config
+    from guider_viz.workspace import Settings
+
+    # one read of the config file: --config, else (for a recording) the guider-viz.toml beside it
+    settings = Settings.load(args.config or (find_config([args.recording]) if args.recording is not None else None))
+    if args.recording is not None:
+        args = _recording_defaults(args, settings)
+    config = _config(args, settings)
+    inp, source = (_input_from_recording(args, settings.recording) if args.recording is not None
+                   else _input_from_images(args))
     clock.append(("read the input", time.perf_counter(), time.process_time()))
     from guider_viz.perception.pipeline import Pipeline  # open3d and scikit-learn: only when perceiving
 

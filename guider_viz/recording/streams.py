@@ -183,6 +183,20 @@ class ImageStream(MessageStream):
                 self._cache_bytes -= _frame_bytes(self._cache.popitem(last=False)[1])
         return frame
 
+    def color_frame(self, i: int) -> ColorImage:
+        """Frame ``i`` of a colour stream; RecordingError on a depth stream."""
+        frame = self.frame(i)
+        if not isinstance(frame, ColorImage):
+            raise RecordingError(self.index.path, f"{self.topic} holds depth frames, not colour")
+        return frame
+
+    def depth_frame(self, i: int) -> DepthImage:
+        """Frame ``i`` of a depth stream; RecordingError on a colour stream."""
+        frame = self.frame(i)
+        if not isinstance(frame, DepthImage):
+            raise RecordingError(self.index.path, f"{self.topic} holds colour frames, not depth")
+        return frame
+
     def _decode(self, msg: Any, t_ns: int) -> ColorImage | DepthImage:
         compressed = self.type_name == messages.COMPRESSED_IMAGE
         if self.kind == "color":

@@ -1,23 +1,29 @@
 """Write a whole evaluation report into one folder.
 
     steps.csv      one row per step and estimator
-    summary.json   aggregates per scenario, per estimator and overall, stage runtimes, the paper's figures
+    summary.json   the settings that produced it (with the guider-viz version), aggregates per scenario, per
+                   estimator and overall, stage runtimes, the paper's figures
     summary.md     the same as Markdown tables
     tables.tex     booktabs tables shaped like the paper's Tables I and II
     comparison.md  per estimator: accuracy at 25/50/75/90 % of the approach, mean TCP and stability
     figures/       belief over time per step (a panel per estimator), distance figure, runtime per stage (PNG + SVG)
-    report.html    the tables and figures on one page
+    report.html    the tables and figures on one page, and the settings
 """
 
 from __future__ import annotations
 
 import html
+import json
 import re
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
+from guider_viz import __version__
 from guider_viz.evaluation import StepEvaluation
 from guider_viz.report import comparison, figures, tables
+
+if TYPE_CHECKING:
+    from guider_viz.workspace import Settings
 
 
 def _slug(text: str) -> str:
@@ -38,12 +44,28 @@ def _html_table(rows: list[dict[str, str]]) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def write_report(evaluations: Sequence[StepEvaluation], out: Path) -> Path:
-    """Write every report file into ``out``; returns the path of report.html."""
+def _settings_rows(document: dict[str, Any], prefix: str = "") -> list[dict[str, str]]:
+    """The settings document as (dotted name, value) rows, nested tables flattened."""
+    rows = []
+    for key, value in document.items():
+        if isinstance(value, dict) and value:
+            rows.extend(_settings_rows(value, f"{prefix}{key}."))
+        else:
+            rows.append({"setting": f"{prefix}{key}", "value": json.dumps(value)})
+    return rows
+
+
+def write_report(evaluations: Sequence[StepEvaluation], out: Path, settings: Settings | None = None) -> Path:
+    """Write every report file into ``out``; returns the path of report.html.
+
+    ``settings`` (what produced ``evaluations``) go into summary.json and report.html; without them the
+    report records the guider-viz version only.
+    """
     out.mkdir(parents=True, exist_ok=True)
     figure_dir = out / "figures"
+    document = settings.document() if settings is not None else {"guider_viz_version": __version__}
     _write(out / "steps.csv", tables.steps_csv(evaluations))
-    _write(out / "summary.json", tables.summary_json(evaluations))
+    _write(out / "summary.json", json.dumps({"settings": document, **tables.summary(evaluations)}, indent=1))
     _write(out / "summary.md", tables.markdown(evaluations))
     _write(out / "tables.tex", tables.latex(evaluations))
     accuracy = comparison.comparison_rows([e.metrics for e in evaluations])
@@ -76,6 +98,8 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path) -> Path:
         "<h2>Belief over time, per step (one panel per estimator)</h2>",
         "".join(f'<figure><img src="{src}" alt="belief"><figcaption>{html.escape(e.recording)} · '
                 f'{html.escape(e.step)}</figcaption></figure>' for e, src in belief_images),
+        "<h2>Settings</h2><p>What produced this report (also in summary.json).</p>",
+        f'<div id="settings">{_html_table(_settings_rows(document))}</div>',
     ]
     page = (
         "<!doctype html><html><head><meta charset='utf-8'><title>guider-viz report</title><style>"

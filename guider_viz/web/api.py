@@ -22,6 +22,7 @@ overlap, targets inside the workspace.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING, Annotated, Any
 
 from fastapi import APIRouter, FastAPI, Path, Query, Request
@@ -29,7 +30,6 @@ from fastapi.openapi.utils import get_openapi
 from starlette.responses import Response
 
 from guider_viz.annotations import Target
-from guider_viz.evaluation import EvaluationConfig
 from guider_viz.perception.products import PerceptionMode
 from guider_viz.report import figures
 from guider_viz.web.errors import Invalid, NotFound
@@ -192,7 +192,7 @@ def start_evaluation(request: Request, body: EvaluationIn):
         entries = [known[r] for r in dict.fromkeys(body.recordings)]
     if not entries:
         raise Invalid("there are no recordings to evaluate")
-    config = EvaluationConfig(estimators=tuple(dict.fromkeys(body.estimators)), mode=PerceptionMode(body.mode))
+    config = replace(web.settings.evaluation, estimators=tuple(dict.fromkeys(body.estimators)), mode=PerceptionMode(body.mode))
     return job_out(web.jobs.submit(entries, config))
 
 

@@ -26,7 +26,9 @@ from starlette.responses import Response
 
 from guider_viz import __version__
 from guider_viz.annotations import LabelStore
+from guider_viz.annotations.location import default_db_path
 from guider_viz.cache import ResultCache
+from guider_viz.config import find_config
 from guider_viz.errors import GuiderVizError, LabelError, RecordingError
 from guider_viz.web import api, pages
 from guider_viz.web.catalog import Catalog
@@ -36,6 +38,7 @@ from guider_viz.web.labels import LabelWriter
 from guider_viz.web.reports import Reports
 from guider_viz.web.security import Guard
 from guider_viz.web.templating import STATIC_DIR
+from guider_viz.workspace import Settings, Workspace
 
 log = logging.getLogger(__name__)
 _HTTP_METHODS = frozenset({"get", "put", "post", "delete", "patch", "head", "options", "trace"})
@@ -52,14 +55,16 @@ class WebState:
     reports: Reports
     dashboard_url: str | None  # the 3D dashboard, for "open in 3D" links; None when it is not running
     report_dir: tempfile.TemporaryDirectory
+    settings: Settings  # the workspace's: how recordings are read, and what an evaluation job runs with
 
     @classmethod
-    def open(cls, folder: Path, db_path: Path, cache: ResultCache, dashboard_url: str | None) -> "WebState":
-        store = LabelStore(db_path)
+    def open(cls, folder: Path, workspace: Workspace, dashboard_url: str | None) -> "WebState":
+        store = workspace.open_store()
         report_dir = tempfile.TemporaryDirectory(prefix="guider-viz-reports-")
         reports = Reports(Path(report_dir.name))
-        return cls(Catalog(folder), store, LabelWriter(store), JobManager(store, cache, prepare=reports.prepare), reports,
-                   dashboard_url, report_dir)
+        return cls(Catalog(folder, workspace.settings.recording), store, LabelWriter(store),
+                   JobManager(store, workspace.cache, prepare=reports.prepare), reports, dashboard_url, report_dir,
+                   workspace.settings)
 
     def close(self) -> None:
         """Stop the evaluations (after the recording being evaluated), close recordings and store, drop reports."""
@@ -119,27 +124,32 @@ def _install_error_handlers(app: FastAPI) -> None:
         return error_response(request, 500, "internal error", "the server log has the details")
 
 
-def create_app(folder: str | Path, db_path: str | Path, token: str | None = None, cache: ResultCache | None = None,
-               dashboard_url: str | None = None, tls: bool = False) -> FastAPI:
+def create_app(folder: str | Path, db_path: str | Path | None = None, token: str | None = None,
+               cache: ResultCache | None = None, dashboard_url: str | None = None, tls: bool = False,
+               workspace: Workspace | None = None) -> FastAPI:
     """The web app over the recordings in ``folder`` and the label database ``db_path``.
 
     Its state (open recordings, the label store, evaluation jobs) lives from startup to shutdown of the
     app's lifespan, as uvicorn or ``with TestClient(app)`` run it. Without ``token`` it answers loopback clients only; with one, every request must carry it (see
     :mod:`guider_viz.web.security`). ``cache`` holds replayed steps (default: the CLI's cache folder);
     ``dashboard_url`` is where "open in 3D" links point; ``tls`` (the server speaks HTTPS) marks the token cookie
-    ``Secure``.
+    ``Secure``. ``workspace`` gives the settings, label store and cache (default: those of ``folder``, with
+    ``db_path`` and ``cache`` when given; ``serve`` hands the dashboard's own).
     """
-    if cache is None:
-        from guider_viz.cache import default_cache_dir
+    folder = Path(folder)
+    if workspace is None:
+        if cache is None:
+            from guider_viz.cache import default_cache_dir
 
-        cache = ResultCache(default_cache_dir())
-    folder, db_path = Path(folder), Path(db_path)
-    LabelStore(db_path).close()  # a database that cannot be opened fails here, not at the first request
+            cache = ResultCache(default_cache_dir())
+        workspace = Workspace((folder,), Settings.load(find_config([folder])),
+                              Path(db_path) if db_path is not None else default_db_path([folder]), cache)
+    workspace.open_store().close()  # a database that cannot be opened fails here, not at the first request
     dashboard_url = dashboard_url.rstrip("/") if dashboard_url else None
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        state = app.state.web = WebState.open(folder, db_path, cache, dashboard_url)
+        state = app.state.web = WebState.open(folder, workspace, dashboard_url)
         threading.Thread(target=state.catalog.entries, name="guider-viz-scan", daemon=True).start()
         try:
             yield

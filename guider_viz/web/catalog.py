@@ -19,6 +19,7 @@ import cv2
 
 from guider_viz.annotations import RecordingLabels
 from guider_viz.annotations.io import ground_truth_labels
+from guider_viz.config import RecordingConfig
 from guider_viz.errors import GuiderVizError
 from guider_viz.recording import TopicInfo, find_recordings
 from guider_viz.session import Session
@@ -62,8 +63,8 @@ class CatalogEntry:
     error: str | None
 
 
-def _open(path: Path) -> tuple[Session, RecordingInfo]:
-    session = Session(path)
+def _open(path: Path, recording: RecordingConfig) -> tuple[Session, RecordingInfo]:
+    session = Session(path, recording)
     try:
         rec = session.recording
         truth = session.ground_truth
@@ -81,8 +82,9 @@ def _open(path: Path) -> tuple[Session, RecordingInfo]:
 class Catalog:
     """The recordings under ``folder``, rescanned on :meth:`entries`; ``close`` closes the open ones."""
 
-    def __init__(self, folder: Path) -> None:
+    def __init__(self, folder: Path, recording: RecordingConfig = RecordingConfig()) -> None:
         self.folder = Path(folder).resolve()
+        self.recording = recording  # how recordings are read ([topics], [recording] of the workspace's settings)
         self._entries: dict[str, CatalogEntry] = {}
         self._sessions: dict[str, Session] = {}
         self._locks: dict[str, threading.Lock] = {}
@@ -106,7 +108,7 @@ class Catalog:
 
     def _add(self, rid: str, path: Path) -> CatalogEntry:
         try:
-            session, info = _open(path)
+            session, info = _open(path, self.recording)
         except GuiderVizError as exc:  # named relative to the folder: clients need not learn where it is
             return CatalogEntry(rid, path.name, path, None, str(exc).replace(f"{self.folder}/", ""))
         except Exception:  # a bug in a reader must not take the listing down; it is logged in full
@@ -139,7 +141,7 @@ class Catalog:
                 if cached is not None:
                     self._thumbnails.move_to_end(key)
                     return cached
-            rgb = stream.frame(index).rgb
+            rgb = stream.color_frame(index).rgb
         height = max(1, round(rgb.shape[0] * THUMBNAIL_WIDTH / rgb.shape[1]))
         small = cv2.resize(rgb, (THUMBNAIL_WIDTH, height), interpolation=cv2.INTER_AREA)
         ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(small, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 85])

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import socket
-from dataclasses import replace
 from pathlib import Path
 from urllib.parse import quote, urlsplit
 
@@ -28,16 +27,20 @@ def _url(host: str, port: int, token: str | None = None, scheme: str = "http") -
 
 
 def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int = 8080, token: str | None = None,
-          db: Path | None = None, ssl_certfile: Path | None = None, ssl_keyfile: Path | None = None) -> int:
-    """Start the 3D dashboard (in the background) and the web app (until interrupted); returns the exit code."""
+          db: Path | None = None, ssl_certfile: Path | None = None, ssl_keyfile: Path | None = None,
+          config: Path | None = None) -> int:
+    """Start the 3D dashboard (in the background) and the web app (until interrupted) over one workspace
+    (settings from ``config``, else the guider-viz.toml in ``folder``); returns the exit code."""
     import uvicorn
 
     from guider_viz.annotations.location import default_db_path
-    from guider_viz.cache import default_cache_dir
-    from guider_viz.dashboard.app import Dashboard, dashboard_options
+    from guider_viz.config import find_config
+    from guider_viz.dashboard.app import Dashboard, workspace_options
+    from guider_viz.intent import ESTIMATOR_NAMES
     from guider_viz.recording import find_recordings
     from guider_viz.web.app import create_app
     from guider_viz.web.security import access_token, is_loopback
+    from guider_viz.workspace import Workspace
 
     if (ssl_certfile is None) != (ssl_keyfile is None):
         raise GuiderVizError("TLS needs both --ssl-certfile and --ssl-keyfile")
@@ -51,11 +54,12 @@ def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int 
     except ValueError as exc:
         raise GuiderVizError(str(exc)) from None
     db = db or default_db_path([folder])
+    workspace = Workspace.open(paths, config or find_config([folder, *paths]), db, estimators=ESTIMATOR_NAMES)
     dashboard_host = host if is_loopback(host) else LOOPBACK
-    dashboard = Dashboard(paths, replace(dashboard_options(paths, dashboard_host, viser_port, None, db, default_cache_dir()),
-                                         token=token))
+    dashboard = Dashboard(paths, workspace_options(workspace, dashboard_host, viser_port, token))
     try:
-        app = create_app(folder, db, token=token, dashboard_url=dashboard.url, tls=ssl_certfile is not None)
+        app = create_app(folder, token=token, dashboard_url=dashboard.url, tls=ssl_certfile is not None,
+                         workspace=workspace)
         print(f"{len(paths)} recordings in {folder}; labels in {db}")
         print(f"web app:      {_url(host, port, token, 'https' if ssl_certfile else 'http')}")
         dashboard_port = urlsplit(dashboard.url).port
@@ -75,7 +79,7 @@ def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int 
 
 def cmd_serve(args: argparse.Namespace) -> int:
     return serve(args.folder, args.host, args.port, args.viser_port, args.token, args.db, args.ssl_certfile,
-                 args.ssl_keyfile)
+                 args.ssl_keyfile, args.config)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -87,6 +91,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--viser-port", type=int, default=8080, help="port of the 3D dashboard (default 8080)")
     p.add_argument("--token", help="access token (default: none on loopback, else a random one, printed)")
     p.add_argument("--db", type=Path, help="label database (default: labels.sqlite in DIR)")
+    p.add_argument("--config", type=Path, help="TOML with [topics], [recording], [perception], [intent] sections "
+                                               "(default: guider-viz.toml in DIR)")
     p.add_argument("--ssl-certfile", type=Path, help="serve the web app over HTTPS with this certificate (PEM)")
     p.add_argument("--ssl-keyfile", type=Path, help="the certificate's private key (PEM)")
     p.set_defaults(func=cmd_serve)
