@@ -208,13 +208,15 @@ def labels_from(session: Session, db_path: Path | None) -> RecordingLabels | Non
         return recording_labels(session, store)
 
 
-def step_indices(path: Path, recording: RecordingConfig, db_path: Path | None) -> tuple[int, ...]:
-    """The indices of the steps :func:`evaluate_recording` scores in one recording read with ``recording``."""
-    session = Session(path, recording)
+def step_indices(path: Path, recording: RecordingConfig, db_path: Path | None, keep_open: bool = False) -> tuple[int, ...]:
+    """The indices of the steps :func:`evaluate_recording` scores in one recording read with ``recording``
+    (``keep_open``: as there)."""
+    session = worker_session(path, recording) if keep_open else Session(path, recording)
     try:
         return tuple(w.index for w in windows_for(session, labels_from(session, db_path)))
     finally:
-        session.close()
+        if not keep_open:
+            session.close()
 
 
 def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | None, cache: ResultCache,
@@ -262,7 +264,7 @@ def evaluate_configs(paths: Sequence[Path], configs: Sequence[EvaluationConfig],
     if engine.splits_steps:
         reading = [next(i for i, c in enumerate(configs) if c.recording == config.recording) for config in configs]
         listing = list(dict.fromkeys((p, reading[k]) for k, p in jobs))  # configs that read recordings alike share one
-        found = dict(zip(listing, engine.map(step_indices, [(p, configs[r].recording, db_path) for p, r in listing])))
+        found = dict(zip(listing, engine.map(step_indices, [(p, configs[r].recording, db_path, True) for p, r in listing])))
         steps = [found[p, reading[k]] for k, p in jobs]
         owners = [j for j, indices in enumerate(steps) for _ in indices]
         tasks: list[tuple] = [(p, configs[k], db_path, cache, (i,), True) for (k, p), indices in zip(jobs, steps) for i in indices]

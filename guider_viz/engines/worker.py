@@ -1,10 +1,10 @@
 """Recordings kept open in a worker process between the tasks of one recording.
 
 A task per recording-step (the Ray engine) would otherwise open its recording again and read its
-joint states, TF and Joy again for each step: most of a task's time on short steps. A worker keeps
-the last :data:`MAX_OPEN` sessions it used (the least recently used one is closed), and a session is
-reused only while the recording's files are unchanged (size and modification time) and it is read
-with the same recording config.
+joint states, TF and Joy again for each step (and the task that lists its steps once more): most of
+a task's time on short steps. A worker keeps the last :data:`MAX_OPEN` sessions it used (the least
+recently used one is closed), and a session is reused only while the recording's files are
+unchanged (size and modification time) and it is read with the same recording config.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from guider_viz.cache import config_hash
 from guider_viz.config import RecordingConfig
 from guider_viz.session import Session
 
-#: Sessions one worker process keeps open.
-MAX_OPEN = 2
+#: Sessions one worker process keeps open (each holds its series and at most its frame cache of decoded frames).
+MAX_OPEN = 4
 
 _open: OrderedDict[tuple, Session] = OrderedDict()
 
