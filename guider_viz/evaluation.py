@@ -1,7 +1,9 @@
 """Evaluating estimators on recordings: replay every step, join its labels, score it.
 
-Labels come from the label store; a recording the store knows nothing about
-falls back to its simulator ground truth (read, not written). Triggers are the
+Labels come from the label store (each step's adjudicated label over its
+annotators, or one annotator's: see ``EvaluationConfig.annotator``); a
+recording the store knows nothing about falls back to its simulator ground
+truth (read, not written). Triggers are the
 labelled ones where set, else the recording's trigger-button presses. Replays
 are cached by recording content and configuration.
 """
@@ -16,6 +18,7 @@ from typing import Callable, Collection, Sequence
 import numpy as np
 
 from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Target
+from guider_viz.annotations.agreement import adjudicated_labels
 from guider_viz.annotations.io import ground_truth_labels
 from guider_viz.cache import ResultCache, config_hash
 from guider_viz.config import RecordingConfig
@@ -50,6 +53,8 @@ class EvaluationConfig:
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     target_radius_m: float = TARGET_RADIUS_M
+    annotator: str | None = None  # score this annotator's labels; None: the adjudicated ones
+    reviewer: str | None = None  # whose label decides a step they labelled, in the adjudication
 
 
 @dataclass(frozen=True)
@@ -102,9 +107,14 @@ def resolve_target(candidates: Sequence[Candidate], target: Target | None, radiu
     return best if nearest[best] <= radius_m else None
 
 
-def recording_labels(session: Session, store: LabelStore | None) -> RecordingLabels | None:
-    """The store's labels of this recording, else its ground truth as labels, else None."""
-    stored = store.recording(session.recording.fingerprint) if store is not None else None
+def recording_labels(session: Session, store: LabelStore | None, annotator: str | None = None,
+                     reviewer: str | None = None) -> RecordingLabels | None:
+    """The store's labels of this recording (``annotator``'s, else adjudicated with ``reviewer``), else its ground
+    truth as labels, else None."""
+    fingerprint = session.recording.fingerprint
+    stored = None if store is None else (
+        store.recording(fingerprint, annotator=annotator) if annotator is not None
+        else adjudicated_labels(store, fingerprint, reviewer))
     if stored is not None and (stored.steps or stored.step_count is not None):
         return stored
     truth = session.ground_truth
@@ -200,20 +210,22 @@ def replay_cached(session: Session, window: StepWindow, pipeline: Pipeline, conf
     return replay
 
 
-def labels_from(session: Session, db_path: Path | None) -> RecordingLabels | None:
+def labels_from(session: Session, db_path: Path | None, annotator: str | None = None,
+                reviewer: str | None = None) -> RecordingLabels | None:
     """:func:`recording_labels` with the label store at ``db_path`` (when it exists) opened for the read."""
     if db_path is None or not Path(db_path).exists():
         return recording_labels(session, None)
     with LabelStore(db_path) as store:
-        return recording_labels(session, store)
+        return recording_labels(session, store, annotator, reviewer)
 
 
-def step_indices(path: Path, recording: RecordingConfig, db_path: Path | None, keep_open: bool = False) -> tuple[int, ...]:
+def step_indices(path: Path, recording: RecordingConfig, db_path: Path | None, annotator: str | None = None,
+                 reviewer: str | None = None, keep_open: bool = False) -> tuple[int, ...]:
     """The indices of the steps :func:`evaluate_recording` scores in one recording read with ``recording``
     (``keep_open``: as there)."""
     session = worker_session(path, recording) if keep_open else Session(path, recording)
     try:
-        return tuple(w.index for w in windows_for(session, labels_from(session, db_path)))
+        return tuple(w.index for w in windows_for(session, labels_from(session, db_path, annotator, reviewer)))
     finally:
         if not keep_open:
             session.close()
@@ -228,7 +240,7 @@ def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | Non
     """
     session = worker_session(path, config.recording) if keep_open else Session(path, config.recording)
     try:
-        labels = labels_from(session, db_path)
+        labels = labels_from(session, db_path, config.annotator, config.reviewer)
         scenario = recording_scenario(session, labels)
         trial = recording_trial(session, labels)
         pipeline = scenario_pipeline(config, scenario)
@@ -262,9 +274,11 @@ def evaluate_configs(paths: Sequence[Path], configs: Sequence[EvaluationConfig],
     """
     jobs = [(k, p) for k in range(len(configs)) for p in paths]
     if engine.splits_steps:
-        reading = [next(i for i, c in enumerate(configs) if c.recording == config.recording) for config in configs]
+        alike = lambda c: (c.recording, c.annotator, c.reviewer)  # noqa: E731 (same recordings, same labels)
+        reading = [next(i for i, c in enumerate(configs) if alike(c) == alike(config)) for config in configs]
         listing = list(dict.fromkeys((p, reading[k]) for k, p in jobs))  # configs that read recordings alike share one
-        found = dict(zip(listing, engine.map(step_indices, [(p, configs[r].recording, db_path, True) for p, r in listing])))
+        found = dict(zip(listing, engine.map(step_indices, [
+            (p, configs[r].recording, db_path, configs[r].annotator, configs[r].reviewer, True) for p, r in listing])))
         steps = [found[p, reading[k]] for k, p in jobs]
         owners = [j for j, indices in enumerate(steps) for _ in indices]
         tasks: list[tuple] = [(p, configs[k], db_path, cache, (i,), True) for (k, p), indices in zip(jobs, steps) for i in indices]

@@ -692,7 +692,7 @@ def test_every_api_route_is_documented_with_models(client):
     schema = client.get("/api/openapi.json").json()
     operations = {(m.upper(), p) for p, ops in schema["paths"].items() for m in ops}
     routes = {(m, r.path) for r in api.router.routes for m in r.methods}
-    assert routes == operations and len(operations) == 15
+    assert routes == operations and len(operations) == 16
     for path, ops in schema["paths"].items():
         for method, op in ops.items():
             assert op["responses"]["422"]["content"]["application/json"]["schema"]["$ref"].endswith("/ErrorOut")

@@ -233,7 +233,7 @@ def _seconds_arg(text: str) -> float:
     return value
 
 
-def _annotator_arg(text: str) -> str:
+def annotator_arg(text: str) -> str:
     """An argparse type: an annotator's name."""
     try:
         return annotator_name(text)
@@ -244,7 +244,7 @@ def _annotator_arg(text: str) -> str:
 def add_annotator_option(parser: argparse.ArgumentParser, default: str | None = DEFAULT_ANNOTATOR,
                          help: str | None = None) -> None:
     """``--annotator NAME``: whose labels a command reads or writes."""
-    parser.add_argument("--annotator", type=_annotator_arg, default=default, metavar="NAME",
+    parser.add_argument("--annotator", type=annotator_arg, default=default, metavar="NAME",
                         help=help or f"whose labels (default: {DEFAULT_ANNOTATOR!r})")
 
 
@@ -312,6 +312,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     agree = sub.add_parser("agreement", help="how far the annotators of recordings agree, step by step")
     agree.add_argument("recordings", nargs="+", type=Path, metavar="RECORDING", help="recordings or folders of them")
     agree.add_argument("--db", type=Path, help=db_help)
-    agree.add_argument("--reviewer", type=_annotator_arg, metavar="NAME",
+    agree.add_argument("--reviewer", type=annotator_arg, metavar="NAME",
                        help="the annotator whose label decides a step they labelled")
     agree.set_defaults(func=cmd_agreement)

@@ -27,6 +27,7 @@ from guider_viz.dashboard.candidates import CandidateLayer
 from guider_viz.dashboard.overlays import Overlay, candidate_colors, overlay_colors
 from guider_viz.dashboard.per_frame import PerFrameView
 from guider_viz.dashboard.scene import nearest_to_ray
+from guider_viz.dashboard.suggested import SuggestedLabels
 from guider_viz.dashboard.trial import StepView, TrialState
 from guider_viz.dashboard.widgets import chosen, on_user_update
 from guider_viz.errors import GuiderVizError
@@ -126,6 +127,8 @@ class StepPanel:
             self.step_choice = gui.add_dropdown("step", (FOLLOW,), initial_value=FOLLOW)
             self.estimator = gui.add_dropdown("estimator", trial.config.estimators, initial_value=trial.config.estimators[0])
             self.label_buttons = gui.add_button_group("label", LABEL_ACTIONS)
+            self.suggested = SuggestedLabels(gui, trial, actor, lambda text: setattr(self.message, "content", text),
+                                             lambda: self.refresh(force=True))
             self.step_buttons = gui.add_button_group("steps", STEP_ACTIONS)
             self.target = gui.add_dropdown("true target", (NONE,), initial_value=NONE)
             self.pick_point = gui.add_checkbox("pick target point in 3D", initial_value=False)
@@ -218,6 +221,7 @@ class StepPanel:
         self.progress.value = 100.0 * (1 - pending / max(len(windows), 1))
         self.metrics.content = self._metrics_text(view)
         self.summary.content = self._trial_summary()
+        self.suggested.show(self._index, view)
         if view is None or view.replay is None:
             self.layer.clear()
             self._drawn = None

@@ -5,7 +5,9 @@ store (every change at once, actor ``dashboard:<tab>``), which validates them;
 viewing writes nothing, and the first edit stores the steps shown (ground truth,
 trigger presses) with it. Replays are computed in a background thread (and
 cached on disk), so moving a trigger never freezes a tab; labels, windows and
-per-step scores are cached until the store or the replay changes.
+per-step scores are cached until the store or the replay changes. Labels are
+one annotator's (``annotator=``, default the default annotator); a tab sees its
+annotator's through an :class:`AnnotatorTrial`.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 
 from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Target
 from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, shown_steps
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR
 from guider_viz.cache import ResultCache
 from guider_viz.evaluation import (EvaluationConfig, StepEvaluation, recording_labels, recording_scenario, replay_cached,
                                    scenario_pipeline, score_step, windows_for)
@@ -57,7 +60,7 @@ class TrialState:
         self._replays: dict[tuple[int, int], StepReplay] = {}
         self._pending: dict[tuple[int, int], Future] = {}
         self._listeners: list[Callable[[], None]] = []
-        self._labels: tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]] | None = None
+        self._labels: dict[str, tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]]] = {}  # by annotator
         self._scores: dict[tuple, tuple[StepEvaluation, ...]] = {}
         self._failures: dict[tuple[int, int], str] = {}
         self._closed = False
@@ -71,34 +74,36 @@ class TrialState:
         with self._lock:
             self._listeners.append(listener)
 
-    def _current(self) -> tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]]:
-        """(store token, labels, their source, step windows), read again only after a change to the store."""
+    def _current(self, annotator: str = DEFAULT_ANNOTATOR) -> tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]]:
+        """(store token, labels, their source, step windows) of ``annotator``, read again only after a change to
+        the store."""
         token = self.store.change_token()
         with self._lock:
-            if self._labels is None or self._labels[0] != token:
-                stored = self.store.recording(self.fingerprint)
+            cached = self._labels.get(annotator)
+            if cached is None or cached[0] != token:
+                stored = self.store.recording(self.fingerprint, annotator=annotator)
                 if stored is not None and (stored.steps or stored.step_count is not None):
                     labels, source = stored, "store"
                 else:  # nothing edited yet: the ground truth, if any, is shown (not copied)
-                    labels = recording_labels(self.session, self.store)
+                    labels = recording_labels(self.session, self.store, annotator)
                     source = "ground_truth" if self.session.ground_truth is not None else "none"
-                self._labels = (token, labels, source, windows_for(self.session, labels))
-            return self._labels
+                cached = self._labels[annotator] = (token, labels, source, windows_for(self.session, labels))
+            return cached
 
-    def labels(self) -> RecordingLabels | None:
+    def labels(self, annotator: str = DEFAULT_ANNOTATOR) -> RecordingLabels | None:
         """Stored labels, or (for a recording never labelled) its simulator ground truth."""
-        return self._current()[1]
+        return self._current(annotator)[1]
 
-    def source(self) -> str:
+    def source(self, annotator: str = DEFAULT_ANNOTATOR) -> str:
         """Where the labels shown come from: "store", "ground_truth" (not edited yet) or "none"."""
-        return self._current()[2]
+        return self._current(annotator)[2]
 
-    def windows(self) -> tuple[StepWindow, ...]:
-        return self._current()[3]
+    def windows(self, annotator: str = DEFAULT_ANNOTATOR) -> tuple[StepWindow, ...]:
+        return self._current(annotator)[3]
 
-    def step_at(self, t_ns: int) -> int | None:
+    def step_at(self, t_ns: int, annotator: str = DEFAULT_ANNOTATOR) -> int | None:
         """Index of the step whose window holds ``t_ns`` (the first step before its trigger)."""
-        windows = self.windows()
+        windows = self.windows(annotator)
         if not windows:
             return None
         for w in windows:
@@ -148,13 +153,13 @@ class TrialState:
                 self._pending[key] = self._worker.submit(self._compute, window)
         return None
 
-    def step(self, index: int) -> StepView | None:
+    def step(self, index: int, annotator: str = DEFAULT_ANNOTATOR) -> StepView | None:
         """Labels, replay (if ready) and metrics of step ``index``."""
-        windows = self.windows()
+        windows = self.windows(annotator)
         if not 0 <= index < len(windows):
             return None
         window = windows[index]
-        labels = self.labels()
+        labels = self.labels(annotator)
         step_labels = next((s for s in labels.steps if s.index == index), None) if labels else None
         replay = self.request(window)
         scores = self._scored(window, replay, step_labels, labels) if replay else ()
@@ -178,39 +183,86 @@ class TrialState:
             return self._scores[key]
 
     # -- labelling (each call is one transaction in the store, which validates it) --------------
-    def _shown(self) -> dict:
-        """The steps shown now, for the store to adopt with the first edit (and the recording's span)."""
-        _, labels, source, _ = self._current()
+    def _shown(self, annotator: str) -> dict:
+        """The steps shown now, for the store to adopt with the first edit (and the recording's span), and whose."""
+        _, labels, source, _ = self._current(annotator)
         rec = self.session.recording
         shown = shown_steps(self.fingerprint, self.session.path, rec.start_ns, rec.end_ns, labels,
                             [int(t) for t in rec.trigger_times_ns()])
-        return {"shown": shown, "shown_by": GROUND_TRUTH_ACTOR if source == "ground_truth" else None}
+        return {"shown": shown, "shown_by": GROUND_TRUTH_ACTOR if source == "ground_truth" else None,
+                "annotator": annotator}
 
-    def set_step(self, index: int, values: dict, actor: str) -> StepLabels:
+    def set_step(self, index: int, values: dict, actor: str, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Set fields (trigger, first_grasp, target, name; None clears) of step ``index``."""
-        return self.store.set_step(self.fingerprint, index, values, actor, **self._shown())
+        return self.store.set_step(self.fingerprint, index, values, actor, **self._shown(annotator))
 
     def set_target(self, index: int, point_base: np.ndarray, candidate_id: int | None, object_name: str | None,
-                   actor: str) -> StepLabels:
+                   actor: str, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         target = Target(tuple(float(v) for v in point_base), candidate_id, object_name)
-        return self.set_step(index, {"target": target}, actor)
+        return self.set_step(index, {"target": target}, actor, annotator)
 
-    def add_step(self, t_ns: int, actor: str) -> StepLabels:
+    def add_step(self, t_ns: int, actor: str, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """A new step triggered at ``t_ns`` (numbered by time; later steps move up one)."""
-        return self.store.insert_step(self.fingerprint, int(t_ns), actor, **self._shown())
+        return self.store.insert_step(self.fingerprint, int(t_ns), actor, **self._shown(annotator))
 
-    def delete_step(self, index: int, actor: str) -> bool:
+    def delete_step(self, index: int, actor: str, annotator: str = DEFAULT_ANNOTATOR) -> bool:
         """Delete step ``index`` and its labels (later steps move down one)."""
-        return self.store.remove_step(self.fingerprint, index, actor, **self._shown())
+        return self.store.remove_step(self.fingerprint, index, actor, **self._shown(annotator))
 
-    def undo(self, index: int, actor: str) -> bool:
-        """Revert the latest change to step ``index``, whoever made it (the undo is audited under ``actor``)."""
-        return self.store.undo(self.fingerprint, index, actor)
+    def undo(self, index: int, actor: str, annotator: str = DEFAULT_ANNOTATOR) -> bool:
+        """Revert the annotator's latest change to step ``index``, whoever made it (audited under ``actor``)."""
+        return self.store.undo(self.fingerprint, index, actor, annotator=annotator)
 
     def close(self) -> None:
         with self._lock:
             self._closed = True
         self._worker.shutdown(wait=False, cancel_futures=True)
+
+
+class AnnotatorTrial:
+    """A :class:`TrialState` as one annotator sees and labels it (what a tab's panel is given).
+
+    The label methods read and write ``annotator``'s labels; everything else (session, store, replays) is the
+    shared trial's.
+    """
+
+    def __init__(self, trial: TrialState, annotator: str) -> None:
+        self.shared = trial
+        self.annotator = annotator
+
+    def __getattr__(self, name: str):
+        return getattr(self.shared, name)
+
+    def labels(self) -> RecordingLabels | None:
+        return self.shared.labels(self.annotator)
+
+    def source(self) -> str:
+        return self.shared.source(self.annotator)
+
+    def windows(self) -> tuple[StepWindow, ...]:
+        return self.shared.windows(self.annotator)
+
+    def step_at(self, t_ns: int) -> int | None:
+        return self.shared.step_at(t_ns, self.annotator)
+
+    def step(self, index: int) -> StepView | None:
+        return self.shared.step(index, self.annotator)
+
+    def set_step(self, index: int, values: dict, actor: str) -> StepLabels:
+        return self.shared.set_step(index, values, actor, self.annotator)
+
+    def set_target(self, index: int, point_base: np.ndarray, candidate_id: int | None, object_name: str | None,
+                   actor: str) -> StepLabels:
+        return self.shared.set_target(index, point_base, candidate_id, object_name, actor, self.annotator)
+
+    def add_step(self, t_ns: int, actor: str) -> StepLabels:
+        return self.shared.add_step(t_ns, actor, self.annotator)
+
+    def delete_step(self, index: int, actor: str) -> bool:
+        return self.shared.delete_step(index, actor, self.annotator)
+
+    def undo(self, index: int, actor: str) -> bool:
+        return self.shared.undo(index, actor, self.annotator)
 
 
 def export_paths(folder: Path, name: str) -> Path:

@@ -13,7 +13,11 @@ step at a trigger time (numbered by time; later steps move up), ``DELETE
 .../steps/{index}`` deletes one (later steps move down). The label store
 validates every write (422 with the reason, times in seconds since the
 recording's start): times inside the recording, steps in time order without
-overlap, targets inside the workspace.
+overlap, targets inside the workspace. Labels are one annotator's: the
+``X-Annotator`` header names them (default: ``default``) on every labels and
+steps route; ``GET .../agreement`` compares the annotators of a recording, and
+an evaluation scores the adjudicated labels unless its body names an
+``annotator`` (a ``reviewer``'s label decides the steps they labelled).
 ``POST /api/evaluations`` starts an evaluation and returns its id; poll
 ``GET /api/evaluations/{id}`` for progress, then download
 ``GET /api/reports/{id}/{csv|json|md|tex|html}``. Errors are
@@ -25,16 +29,20 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import TYPE_CHECKING, Annotated, Any
 
-from fastapi import APIRouter, FastAPI, Path, Query, Request
+from fastapi import APIRouter, FastAPI, Header, Path, Query, Request
 from fastapi.openapi.utils import get_openapi
 from starlette.responses import Response
 
 from guider_viz.annotations import Target
+from guider_viz.annotations.agreement import agreement
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR, annotator_name
 from guider_viz.perception.products import PerceptionMode
+from guider_viz.report import agreement as agreement_report
 from guider_viz.report import figures
 from guider_viz.web.errors import Invalid, NotFound
 from guider_viz.web.labels import labels_view, opened, trigger_ns
 from guider_viz.web.models import (
+    AgreementOut,
     ErrorOut,
     Estimator,
     EvaluationIn,
@@ -66,6 +74,13 @@ RecordingIdPath = Path(description="an opaque recording id from GET /api/recordi
 StepPath = Path(ge=0, le=MAX_STEP_INDEX, description="step index, from 0")
 JobIdPath = Path(description="an evaluation id from POST /api/evaluations", max_length=64)
 SVG = {200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}}, "description": "an SVG figure"}}
+AnnotatorHeader = Header(None, alias="X-Annotator", max_length=64,
+                         description=f"whose labels (default: {DEFAULT_ANNOTATOR!r})")
+
+
+def _annotator(value: str | None) -> str:
+    """The annotator a request names (422 for a bad name), else the default one."""
+    return DEFAULT_ANNOTATOR if value is None else annotator_name(value)
 
 
 def _web(request: Request) -> WebState:
@@ -106,10 +121,11 @@ def get_recording(request: Request, rid: str = RecordingIdPath):
             responses={**_errors(404, 409), 200: {"content": {"image/jpeg": {"schema": {"type": "string"}}},
                                                   "description": "a JPEG of the colour frame"}},
             summary="The colour frame at a step's trigger or first grasp, as a JPEG thumbnail")
-def get_thumbnail(request: Request, event: ThumbnailEvent, rid: str = RecordingIdPath, index: int = StepPath):
+def get_thumbnail(request: Request, event: ThumbnailEvent, rid: str = RecordingIdPath, index: int = StepPath,
+                  annotator: str | None = AnnotatorHeader):
     web = _web(request)
     entry = web.catalog.get(rid)
-    view = labels_view(entry, web.store)
+    view = labels_view(entry, web.store, _annotator(annotator))
     t_ns = trigger_ns(opened(entry), view, index) if event == "trigger" else view.step(index).first_grasp_ns
     if t_ns is None:
         raise NotFound(f"step {index} has no {event.replace('_', ' ')} time")
@@ -135,47 +151,66 @@ def get_belief_figure(request: Request, rid: str = RecordingIdPath, index: int =
 
 @router.get("/recordings/{rid}/steps/{index}/labels", response_model=LabelsOut, responses=_errors(404, 409),
             summary="A step's labels")
-def get_labels(request: Request, rid: str = RecordingIdPath, index: int = StepPath):
+def get_labels(request: Request, rid: str = RecordingIdPath, index: int = StepPath,
+               annotator: str | None = AnnotatorHeader):
     web = _web(request)
     entry = web.catalog.get(rid)
-    return labels_out(entry, labels_view(entry, web.store), index)
+    return labels_out(entry, labels_view(entry, web.store, _annotator(annotator)), index)
 
 
-def _write(request: Request, rid: str, index: int, values: dict[str, Any]) -> LabelsOut:
+@router.get("/recordings/{rid}/agreement", response_model=AgreementOut, responses=_errors(404, 409),
+            summary="How far the annotators of a recording agree, step by step (kappa, time differences)")
+def get_agreement(request: Request, rid: str = RecordingIdPath,
+                  reviewer: str | None = Query(None, max_length=64, description="whose label decides a step")):
     web = _web(request)
     entry = web.catalog.get(rid)
-    web.labels.write(entry, index, values)
-    return labels_out(entry, labels_view(entry, web.store), index)
+    info = opened(entry)
+    result = agreement({info.fingerprint: web.store.annotations(info.fingerprint)},
+                       None if reviewer is None else annotator_name(reviewer))
+    return agreement_report.data(result, {info.fingerprint: entry.name})
+
+
+def _write(request: Request, rid: str, index: int, values: dict[str, Any], annotator: str | None) -> LabelsOut:
+    web = _web(request)
+    entry = web.catalog.get(rid)
+    who = _annotator(annotator)
+    web.labels.write(entry, index, values, who)
+    return labels_out(entry, labels_view(entry, web.store, who), index)
 
 
 @router.put("/recordings/{rid}/steps/{index}/labels", response_model=LabelsOut, responses=_errors(404, 409),
             summary="Replace a step's labels (fields left out are cleared)")
-def put_labels(request: Request, body: LabelsIn, rid: str = RecordingIdPath, index: int = StepPath):
-    return _write(request, rid, index, _step_values(body, set(LabelsIn.model_fields)))
+def put_labels(request: Request, body: LabelsIn, rid: str = RecordingIdPath, index: int = StepPath,
+               annotator: str | None = AnnotatorHeader):
+    return _write(request, rid, index, _step_values(body, set(LabelsIn.model_fields)), annotator)
 
 
 @router.patch("/recordings/{rid}/steps/{index}/labels", response_model=LabelsOut, responses=_errors(404, 409),
               summary="Change some of a step's labels (null clears a field)")
-def patch_labels(request: Request, body: LabelsIn, rid: str = RecordingIdPath, index: int = StepPath):
-    return _write(request, rid, index, _step_values(body, body.model_fields_set))
+def patch_labels(request: Request, body: LabelsIn, rid: str = RecordingIdPath, index: int = StepPath,
+                 annotator: str | None = AnnotatorHeader):
+    return _write(request, rid, index, _step_values(body, body.model_fields_set), annotator)
 
 
 @router.post("/recordings/{rid}/steps", response_model=LabelsOut, status_code=201, responses=_errors(404, 409),
              summary="Add a step at a trigger time (numbered by time among the others)")
-def add_step(request: Request, body: StepIn, rid: str = RecordingIdPath):
+def add_step(request: Request, body: StepIn, rid: str = RecordingIdPath, annotator: str | None = AnnotatorHeader):
     web = _web(request)
     entry = web.catalog.get(rid)
-    step = web.labels.add(entry, int(body.trigger_ns), body.name)
-    return labels_out(entry, labels_view(entry, web.store), step.index)
+    who = _annotator(annotator)
+    step = web.labels.add(entry, int(body.trigger_ns), body.name, who)
+    return labels_out(entry, labels_view(entry, web.store, who), step.index)
 
 
 @router.delete("/recordings/{rid}/steps/{index}", response_model=StepDeletedOut, responses=_errors(404, 409),
                summary="Delete a step and its labels (later steps move down one)")
-def delete_step(request: Request, rid: str = RecordingIdPath, index: int = StepPath):
+def delete_step(request: Request, rid: str = RecordingIdPath, index: int = StepPath,
+                annotator: str | None = AnnotatorHeader):
     web = _web(request)
     entry = web.catalog.get(rid)
-    web.labels.delete(entry, index)
-    return StepDeletedOut(recording_id=entry.id, index=index, step_count=labels_view(entry, web.store).step_count)
+    who = _annotator(annotator)
+    web.labels.delete(entry, index, who)
+    return StepDeletedOut(recording_id=entry.id, index=index, step_count=labels_view(entry, web.store, who).step_count)
 
 
 @router.post("/evaluations", response_model=JobOut, status_code=202, responses=_errors(429),
@@ -193,6 +228,8 @@ def start_evaluation(request: Request, body: EvaluationIn):
     if not entries:
         raise Invalid("there are no recordings to evaluate")
     config = replace(web.settings.evaluation, estimators=tuple(dict.fromkeys(body.estimators)), mode=PerceptionMode(body.mode))
+    config = replace(config, annotator=None if body.annotator is None else annotator_name(body.annotator),
+                     reviewer=None if body.reviewer is None else annotator_name(body.reviewer))
     return job_out(web.jobs.submit(entries, config))
 
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, replace
 from enum import Enum
 
 from guider_viz.annotations import LabelStore
+from guider_viz.annotations.agreement import Agreement, agreement
 from guider_viz.cache import ResultCache
 from guider_viz.errors import GuiderVizError
 from guider_viz.evaluation import EvaluationConfig, StepEvaluation, evaluate_recording
@@ -63,6 +64,7 @@ class Job:
     results: dict[str, tuple[StepEvaluation, ...]] = field(default_factory=dict)
     label_versions: dict[str, int] = field(default_factory=dict)  # store version of each recording when evaluated
     finished_ns: int | None = None
+    agreement: Agreement | None = None  # of the annotators of its recordings, when it finished
 
     @property
     def done(self) -> int:
@@ -137,7 +139,9 @@ class JobManager:
                              label_versions={**job.label_versions, entry.id: version})
                 continue
             self._update(job_id, errors=job.errors + (JobError(entry.id, entry.name, error),))
-        job = self.get(job_id)
+        job = self._update(job_id, agreement=agreement(
+            {e.info.fingerprint: self.store.annotations(e.info.fingerprint) for e in job.entries if e.info is not None},
+            job.config.reviewer))
         if job.results and self.prepare is not None and not self._closing.is_set():
             job = self._update(job_id, current="report")
             try:

@@ -6,7 +6,8 @@ presses giving the steps' count and unlabelled triggers. Viewing writes nothing;
 recording stores the steps shown (:meth:`LabelStore.adopt`), so editing one label never hides the
 others. Writes go through :class:`LabelStore` under the actor ``"api"``; it validates every write
 and makes each one transaction, so concurrent writers (the dashboard, the CLI, other requests)
-never see or leave a mix of two writes.
+never see or leave a mix of two writes. Every view and write is one annotator's (the request's
+``X-Annotator`` header; the default annotator without one).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR
 from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, shown_steps
 from guider_viz.web.catalog import CatalogEntry, RecordingInfo
 from guider_viz.web.errors import Conflict, NotFound
@@ -57,10 +59,10 @@ def opened(entry: CatalogEntry) -> RecordingInfo:
     return entry.info
 
 
-def labels_view(entry: CatalogEntry, store: LabelStore) -> LabelsView:
-    """The labels shown for a recording now."""
+def labels_view(entry: CatalogEntry, store: LabelStore, annotator: str = DEFAULT_ANNOTATOR) -> LabelsView:
+    """The labels shown to ``annotator`` for a recording now."""
     info = opened(entry)
-    stored = store.recording(info.fingerprint)
+    stored = store.recording(info.fingerprint, annotator=annotator)
     labels: RecordingLabels | None
     if stored is not None and (stored.steps or stored.step_count is not None):
         labels, source = stored, "store"
@@ -93,15 +95,19 @@ class LabelWriter:
     def __init__(self, store: LabelStore) -> None:
         self.store = store
 
-    def _shown(self, entry: CatalogEntry, info: RecordingInfo, view: LabelsView) -> dict[str, Any]:
-        """The steps shown (ground truth, trigger presses), which the first edit stores with it (none once stored)."""
+    def _shown(self, entry: CatalogEntry, info: RecordingInfo, view: LabelsView, annotator: str) -> dict[str, Any]:
+        """The steps shown (ground truth, trigger presses), which the first edit stores with it (none once stored),
+        and whose they become."""
         if view.source == "store":
-            return {}
-        labels = info.truth if view.source == "ground_truth" else self.store.recording(info.fingerprint)
+            return {"annotator": annotator}
+        labels = info.truth if view.source == "ground_truth" else self.store.recording(info.fingerprint,
+                                                                                        annotator=annotator)
         shown = shown_steps(info.fingerprint, entry.path, info.start_ns, info.end_ns, labels, info.trigger_times_ns)
-        return {"shown": shown, "shown_by": GROUND_TRUTH_ACTOR if view.source == "ground_truth" else ACTOR}
+        return {"shown": shown, "shown_by": GROUND_TRUTH_ACTOR if view.source == "ground_truth" else ACTOR,
+                "annotator": annotator}
 
-    def write(self, entry: CatalogEntry, index: int, values: Mapping[str, Any]) -> StepLabels:
+    def write(self, entry: CatalogEntry, index: int, values: Mapping[str, Any],
+              annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Set the step attributes in ``values`` (name, trigger_ns, first_grasp_ns, target; None clears), at once.
 
         The step must exist (a step is added with :meth:`add`, never by writing one past the last); the store
@@ -109,20 +115,21 @@ class LabelWriter:
         targets outside the workspace (LabelError, nothing written).
         """
         info = opened(entry)
-        view = labels_view(entry, self.store)
+        view = labels_view(entry, self.store, annotator)
         view.step(index)  # NotFound past the last step
         return self.store.set_step(info.fingerprint, index, {_FIELD[a]: v for a, v in values.items()}, ACTOR,
-                                   **self._shown(entry, info, view))
+                                   **self._shown(entry, info, view, annotator))
 
-    def add(self, entry: CatalogEntry, trigger_ns: int, name: str | None) -> StepLabels:
+    def add(self, entry: CatalogEntry, trigger_ns: int, name: str | None,
+            annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Add a step whose trigger is ``trigger_ns`` (numbered by time: later steps move up one)."""
         info = opened(entry)
         return self.store.insert_step(info.fingerprint, trigger_ns, ACTOR, name,
-                                      **self._shown(entry, info, labels_view(entry, self.store)))
+                                      **self._shown(entry, info, labels_view(entry, self.store, annotator), annotator))
 
-    def delete(self, entry: CatalogEntry, index: int) -> None:
+    def delete(self, entry: CatalogEntry, index: int, annotator: str = DEFAULT_ANNOTATOR) -> None:
         """Delete step ``index`` and its labels (later steps move down one)."""
         info = opened(entry)
-        view = labels_view(entry, self.store)
+        view = labels_view(entry, self.store, annotator)
         view.step(index)
-        self.store.remove_step(info.fingerprint, index, ACTOR, **self._shown(entry, info, view))
+        self.store.remove_step(info.fingerprint, index, ACTOR, **self._shown(entry, info, view, annotator))

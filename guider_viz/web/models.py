@@ -200,6 +200,22 @@ class EvaluationIn(BaseModel):
     estimators: Annotated[list[Estimator], Field(min_length=1, max_length=len(ESTIMATOR_NAMES),
                                                  description=ESTIMATOR_DOC)] = ["guider"]
     mode: Mode = "grasp"
+    annotator: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
+        None, description="score this annotator's labels (default: each step's adjudicated label)")
+    reviewer: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
+        None, description="the annotator whose label decides a step they labelled")
+
+
+class AgreementOut(BaseModel):
+    """How far a recording's annotators agree (see guider_viz.annotations.agreement): totals and one row per step."""
+
+    annotators: list[str]
+    reviewer: str | None
+    flagged: int = Field(description="steps without an adjudicated label (scored as unlabelled)")
+    target: dict[str, Any] = Field(description="steps compared, share with the same object, kappa and its kind")
+    trigger_s: dict[str, Any] = Field(description="steps compared, mean and max absolute difference (s)")
+    first_grasp_s: dict[str, Any] = Field(description="steps compared, mean and max absolute difference (s)")
+    steps: list[dict[str, str]]
 
 
 class ProgressOut(BaseModel):

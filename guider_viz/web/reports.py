@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from guider_viz.report import figures, tables, write_report
+from guider_viz.report.agreement import add_to_report
 from guider_viz.web.jobs import Job
 
 #: How many rendered figures are kept in memory.
@@ -106,6 +107,9 @@ class Reports:
             if not (folder / "report.html").exists():
                 with _pyplot:
                     write_report(job.evaluations, folder)
+                if job.agreement is not None:
+                    add_to_report(folder, job.agreement,
+                                  {e.info.fingerprint: e.name for e in job.entries if e.info is not None})
         page = (folder / "report.html").read_text()
 
         def inline(match: re.Match[str]) -> str:
