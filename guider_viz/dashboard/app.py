@@ -17,14 +17,15 @@ import viser
 
 from guider_viz.annotations import LabelStore
 from guider_viz.annotations.location import default_db_path
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR, annotator_name
 from guider_viz.cache import ResultCache
 from guider_viz.dashboard.guard import DashboardGuard
 from guider_viz.dashboard.scene import SceneOptions, SceneView
 from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
-from guider_viz.dashboard.trial import TrialState
+from guider_viz.dashboard.trial import AnnotatorTrial, TrialState
 from guider_viz.dashboard.widgets import chosen, on_user_update
-from guider_viz.errors import ConfigError, GuiderVizError
+from guider_viz.errors import ConfigError, GuiderVizError, LabelError
 from guider_viz.evaluation import EvaluationConfig
 from guider_viz.intent import ESTIMATOR_NAMES
 from guider_viz.session import Session
@@ -148,8 +149,12 @@ class TabView:
         self._panel: StepPanel | None = None
         names = [p.name for p in pool.paths]
         self.picker = client.gui.add_dropdown("recording", names, initial_value=names[0])
+        self.annotator = DEFAULT_ANNOTATOR  # whose labels this tab shows and writes
+        self.annotator_field = client.gui.add_text("annotator", initial_value=DEFAULT_ANNOTATOR,
+                                                   hint="your name: the labels of this tab are yours")
         self.status = client.gui.add_markdown("")
         on_user_update(self.picker, self._picked)
+        on_user_update(self.annotator_field, self._annotator_chosen)
         self.show(pool.paths[0])
 
     def _picked(self) -> None:
@@ -158,6 +163,17 @@ class TabView:
             self.status.content = f"**no such recording:** {self.picker.value!r}"
             return
         self.show(self.pool.paths[[p.name for p in self.pool.paths].index(name)])
+
+    def _annotator_chosen(self) -> None:
+        """Show and write the labels of the annotator named in the field (the recording shown again)."""
+        try:
+            name = annotator_name(self.annotator_field.value)
+        except LabelError as exc:
+            self.status.content = f"**{exc}**"
+            return
+        if name != self.annotator:
+            self.annotator = name
+            self.show(self._panel.trial.session.path if self._panel is not None else self.pool.paths[0])
 
     def _teardown(self, connected: bool = True) -> None:
         for part in (self._timeline, self._panel):
@@ -176,8 +192,9 @@ class TabView:
         if isinstance(trial, str):
             self.status.content = f"**Cannot open {path.name}:** {trial}"
             return
+        trial = AnnotatorTrial(trial, self.annotator)
         rec = trial.session.recording
-        self.status.content = f"**{trial.session.name}** · {rec.duration_s:.1f} s"
+        self.status.content = f"**{trial.session.name}** · {rec.duration_s:.1f} s · labels of {self.annotator}"
         try:
             self._scene = SceneView(self.client, trial.session, self.options.scene)
             frame_times_ns = rec.color.times_ns if rec.profile.topic("color") else trial.session.tcp.times_ns
