@@ -153,22 +153,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from guider_viz.engines import make_engine
     from guider_viz.evaluation import evaluate
     from guider_viz.report import write_report
-
     from guider_viz.report.agreement import add_to_report, recording_names, recordings_agreement
+
     paths = _recording_paths(args.paths)
     workspace = _workspace(args, paths)
     config = workspace.config
-    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine, \
     if args.annotator is not None or args.reviewer is not None:  # whose labels are scored (default: adjudicated)
         config = dataclasses.replace(config, annotator=args.annotator, reviewer=args.reviewer)
+    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine, \
             tqdm(total=len(paths), desc=f"evaluating ({engine.describe()})", unit="recording") as bar:
         evaluations = evaluate(paths, config, workspace.db_path, workspace.cache, engine=engine,
                                progress=lambda p: (bar.set_postfix_str(p.name), bar.update()))
     report = write_report(evaluations, args.out, workspace.settings)
-    if not evaluations:
     agreement = recordings_agreement(workspace.db_path, paths, args.reviewer)
     if agreement is not None:
         add_to_report(args.out, agreement, recording_names(paths))
+    if not evaluations:
         print(f"guider-viz: warning: no steps in {', '.join(p.name for p in paths)} (no trigger presses, or no "
               "readable Joy topic): the report says so", file=sys.stderr)
     print(f"{len(evaluations)} step evaluations ({len(config.estimators)} estimators) -> {report}")
@@ -281,10 +281,10 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("paths", type=Path, nargs="+", help="recordings or folders of recordings")
     evaluate.add_argument("--out", type=Path, required=True, help="report folder")
     _add_evaluation_options(evaluate)
-    add_goal_set_options(evaluate)
     add_annotator_option(evaluate, None, "score this annotator's labels (default: each step's adjudicated label)")
     evaluate.add_argument("--reviewer", type=annotator_arg, metavar="NAME",
                           help="the annotator whose label decides a step they labelled (default: none)")
+    add_goal_set_options(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)
 
     view = sub.add_parser("view", help="the 3D dashboard: replay, overlays, belief, labelling (viser, in the browser)")
