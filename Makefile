@@ -27,10 +27,12 @@ sample: system-deps $(VENV)/.installed
 demo: sample
 	$(BIN)/guider-viz serve $(SAMPLES)
 
+# The type check (one core, about a minute cold) runs beside the suite, which often waits on browsers and servers;
+# the target fails when either does.
 test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
 	$(BIN)/ruff check guider_viz tests benchmarks setup.py
-	$(BIN)/python -m pytest -p no:cacheprovider
+	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider; tests=$$?; wait $$mypy && exit $$tests
 
 bench: system-deps $(VENV)/.installed
 	for script in benchmarks/bench_*.py; do $(BIN)/python $$script || exit 1; done

@@ -54,9 +54,8 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     else:
         s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
         q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    q = np.array(q)
-    q /= np.linalg.norm(q)
-    return q if q[3] >= 0 else -q
+    quaternion = np.array(q) / np.linalg.norm(q)
+    return quaternion if quaternion[3] >= 0 else -quaternion
 
 
 def rotation_about_axis(axis: np.ndarray, angle: float) -> np.ndarray:

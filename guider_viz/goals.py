@@ -93,7 +93,7 @@ def _goal(entry: Any, where: str, scale: float) -> Goal:
         norm = math.sqrt(sum(a * a for a in approach))
         if norm < 1e-9:
             raise ConfigError(f"{where}.approach must not be zero")
-        approach = tuple(a / norm for a in approach)
+        approach = (approach[0] / norm, approach[1] / norm, approach[2] / norm)
     prior = entry.get("prior")
     if prior is not None and (isinstance(prior, bool) or not isinstance(prior, (int, float))
                               or not math.isfinite(prior) or prior < 0):

@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 import numpy as np
 
@@ -240,10 +241,10 @@ def step_metrics(trace: BeliefTrace, candidates: Sequence[Candidate], *, start_n
     target_within = None if target_object_id is None else bool(np.any(object_ids == target_object_id))
     stages = tuple(stage_timings)
     runtime = float(sum(s.seconds for s in stages)) if stages else None
-    empty = dict(human_time_ns=None, tcp_ns=None, rtcp_ns=None, stability=None, distance_at_start_m=None,
+    empty: dict[str, Any] = dict(human_time_ns=None, tcp_ns=None, rtcp_ns=None, stability=None, distance_at_start_m=None,
                  distance_at_tcp_m=None, probabilities_at_start=None, probabilities_at_tcp=None,
                  target_probability_at_start=None, target_probability_at_tcp=None)
-    ident = dict(scenario=scenario, step=step, estimator=estimator, target_within=target_within,
+    ident: dict[str, Any] = dict(scenario=scenario, step=step, estimator=estimator, target_within=target_within,
                  runtime_s=runtime, stage_runtimes=stages)
     if start_ns is None or grasp_ns is None or target_object_id is None:
         return StepMetrics(status=StepStatus.UNLABELLED, missing=missing, **ident, **empty)

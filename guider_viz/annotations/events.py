@@ -167,7 +167,7 @@ def _apply(step: StepLabels, event: LabelEvent, where: str) -> StepLabels:
         if getattr(step, attribute) is not None:
             raise LabelError(f"{where}: step {step.index} has a second {event.name} event")
         value = _target(event, where) if event.name == TARGET else event.start_ns
-    fields = {"index": step.index, "name": step.name if name is None else name, "trigger_ns": step.trigger_ns,
+    fields: dict[str, Any] = {"index": step.index, "name": step.name if name is None else name, "trigger_ns": step.trigger_ns,
               "first_grasp_ns": step.first_grasp_ns, "target": step.target}
     if attribute is not None:
         fields[attribute] = value

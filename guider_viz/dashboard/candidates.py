@@ -42,9 +42,10 @@ class CandidateLayer:
             if len(points):
                 self._nodes.append(scene.add_point_cloud(f"/step/candidate_{c.candidate_id}/points", points, colors[k],
                                                          point_size=0.004, point_shape="circle"))
-            handle = scene.add_icosphere(f"/step/candidate_{c.candidate_id}/handle", radius=0.012, color=tuple(int(v) for v in colors[k]),
+            r, g, b = (int(v) for v in colors[k])
+            handle = scene.add_icosphere(f"/step/candidate_{c.candidate_id}/handle", radius=0.012, color=(r, g, b),
                                          position=tuple(c.anchor_base), opacity=0.8)
-            handle.on_click(lambda _event, c=c: self._on_pick(c))
+            handle.on_click(self._picker(c))
             label = scene.add_label(f"/step/candidate_{c.candidate_id}/label", f"#{c.candidate_id}",
                                     position=tuple(c.anchor_base + np.array([0.0, 0.0, 0.04])))
             self._nodes += [handle, label]
@@ -54,9 +55,14 @@ class CandidateLayer:
         self._target = scene.add_icosphere("/step/target", radius=0.025, color=(40, 220, 40), opacity=0.3, visible=False)
         self._nodes += [self._prediction, self._target]
 
+    def _picker(self, candidate: Candidate) -> Callable[[object], None]:
+        """The click callback of ``candidate``'s handle."""
+        return lambda _event: self._on_pick(candidate)
+
     def update(self, probabilities: np.ndarray | None, target_point: np.ndarray | None) -> None:
         """Label texts and handle sizes from ``probabilities``; the prediction and target markers."""
-        if not self._candidates:
+        prediction, target = self._prediction, self._target
+        if not self._candidates or prediction is None or target is None:
             return
         for k, (c, label, handle) in enumerate(zip(self._candidates, self._labels, self._handles)):
             p = None if probabilities is None else float(probabilities[k])
@@ -64,10 +70,10 @@ class CandidateLayer:
             handle.radius = 0.012 if p is None else 0.007 + 0.02 * p
         if probabilities is not None and len(probabilities):
             best = self._candidates[int(np.argmax(probabilities))]
-            self._prediction.position = tuple(best.anchor_base)
-            self._prediction.visible = True
+            prediction.position = tuple(best.anchor_base)
+            prediction.visible = True
         if target_point is not None:
-            self._target.position = tuple(target_point)
-            self._target.visible = True
+            target.position = tuple(target_point)
+            target.visible = True
         else:
-            self._target.visible = False
+            target.visible = False

@@ -168,7 +168,7 @@ def step_messages(trial: ExportedTrial, step: ExportedStep) -> Iterator[tuple[st
             for t, array in _belief_marker_arrays(step, estimator, frame):
                 yield belief_markers_topic(estimator), ros.MARKER_ARRAY, t, array
     stream = session.recording.color
-    color = stream.frame(stream.nearest(replay.frame_ns))
+    color = stream.color_frame(stream.nearest(replay.frame_ns))
     for overlay in Overlay:
         if overlay is Overlay.NONE or replay.maps.saliency.shape != color.rgb.shape[:2]:
             continue

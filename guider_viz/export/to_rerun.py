@@ -114,7 +114,7 @@ def _log_step(rr: ModuleType, rec, trial: ExportedTrial, step: ExportedStep) -> 
                                                   vectors=[0.08 * c.approach_base], colors=colors[k],
                                                   labels=[f"c{c.candidate_id}"]))
     stream = trial.session.recording.color
-    color = stream.frame(stream.nearest(replay.frame_ns))
+    color = stream.color_frame(stream.nearest(replay.frame_ns))
     if replay.maps.saliency.shape == color.rgb.shape[:2]:
         for overlay in Overlay:
             if overlay is not Overlay.NONE:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -126,7 +127,8 @@ def score_steps(steps: Sequence, estimator: str, base: IntentConfig, vectors: Se
                               step=step.step, estimator=estimator)
             row.append(mt)
             logp[i, j] = target_log_probability(trace, step.candidates, step.target_object_id, step.start_ns, step.grasp_ns)
-            tcp[i, j] = (mt.tcp_ns if mt.tcp_ns is not None else mt.human_time_ns) / 1e9
+            elapsed_ns = mt.tcp_ns if mt.tcp_ns is not None else mt.human_time_ns
+            tcp[i, j] = np.nan if elapsed_ns is None else elapsed_ns / 1e9
             if mt.stability is not None:
                 stab[i, j] = mt.stability
         metrics[i] = row
@@ -217,14 +219,14 @@ def calibrate_estimator(steps: Sequence, groups: Sequence[str], estimator: str, 
 def cross_validated_choice(scores: StepScores, groups: Sequence[str], objective: str,
                            min_stability: float) -> tuple[int, np.ndarray]:
     """The vector fitted on every step, and per step the vector fitted without the step's trial."""
-    groups = np.asarray(groups)
+    trials = np.asarray(groups)
     steps = scores.tcp_s.shape[1]
     chosen = int(np.argmax(objective_values(scores, np.arange(steps), objective, min_stability)))
     picks = np.full(steps, chosen)
-    for g in dict.fromkeys(groups.tolist()):
-        train = np.flatnonzero(groups != g)
+    for g in dict.fromkeys(trials.tolist()):
+        train = np.flatnonzero(trials != g)
         if train.size:
-            picks[groups == g] = int(np.argmax(objective_values(scores, train, objective, min_stability)))
+            picks[trials == g] = int(np.argmax(objective_values(scores, train, objective, min_stability)))
     return chosen, picks
 
 
@@ -251,7 +253,7 @@ def equal_stability_rows(reference: Calibration, others: Sequence[Calibration]) 
     return rows
 
 
-def equal_stability_markdown(reference: Calibration, rows: Sequence[dict[str, object]]) -> str:
+def equal_stability_markdown(reference: Calibration, rows: Sequence[dict[str, Any]]) -> str:
     """:func:`equal_stability_rows` as a markdown table."""
     name = reference.estimator
     lines = [f"{name} at each baseline's held-out stability (leave-one-trial-out; TCP counts a never-confident step as "

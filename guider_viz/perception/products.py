@@ -108,7 +108,7 @@ class PerceptionInput:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.depth_m.shape  # type: ignore[return-value]
+        return self.depth_m.shape
 
     def resized(self, width: int) -> PerceptionInput:
         """This frame at ``width`` pixels wide (colour by area averaging, depth by nearest sample: no
@@ -409,11 +409,11 @@ class PerceptionResult:
     @property
     def source_scale(self) -> float:
         """Source pixels per working-resolution pixel (1.0 when the frame was not scaled)."""
-        return self.source.shape[1] / self.input.shape[1]
+        return (self.source or self.input).shape[1] / self.input.shape[1]
 
     def at_source(self, image: np.ndarray) -> np.ndarray:
         """A working-resolution HxW(xC) product on the source frame's pixels (nearest neighbour, any dtype)."""
-        (h, w), (ih, iw) = self.source.shape, self.input.shape
+        (h, w), (ih, iw) = (self.source or self.input).shape, self.input.shape
         if (h, w) == (ih, iw):
             return image
         rows = np.minimum(((np.arange(h) + 0.5) * ih / h).astype(np.int64), ih - 1)

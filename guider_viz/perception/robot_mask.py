@@ -29,7 +29,9 @@ def robot_depth(robot: RobotModel, joint_positions: Mapping[str, float], T_base_
     T_camera_base = np.linalg.inv(T_base_camera)
     for vertices, faces in posed_meshes(robot, joint_positions, mesh_kind):
         camera_vertices = vertices @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
-        scene.add_triangles(o3d.core.Tensor(camera_vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+        cpu = o3d.core.Device("CPU:0")
+        scene.add_triangles(o3d.core.Tensor(camera_vertices.astype(np.float32), o3d.core.float32, cpu),
+                            o3d.core.Tensor(faces.astype(np.uint32), o3d.core.uint32, cpu))
     w, h = intrinsics.width, intrinsics.height
     rays = np.zeros((h, w, 6), np.float32)
     rays[..., 3] = ((np.arange(w, dtype=np.float32) - intrinsics.cx) / intrinsics.fx)[None, :]

@@ -160,8 +160,8 @@ def copy_messages(rec: Recording, writer: RecordingWriter, progress: bool = Fals
                 writer.write_serialized(ch.topic, topic.type_name, data, int(log_time), schema=topic.schema)
                 written += 1
             bar.update()
-    for topic, count in sorted(skipped.items()):
-        rec.index.warn(f"{count} messages of {topic} were left out of the import")
+    for name, count in sorted(skipped.items()):
+        rec.index.warn(f"{count} messages of {name} were left out of the import")
     return written, dict(skipped)
 
 

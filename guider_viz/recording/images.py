@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -94,7 +94,7 @@ def compressed_size(data: bytes) -> tuple[str, int, int]:
     raise ImageDecodeError("JPEG image has no frame header before its data")
 
 
-def _pixels(msg: Any, dtype: np.dtype, channels: int, limits: ImageLimits) -> np.ndarray:
+def _pixels(msg: Any, dtype: type[np.generic], channels: int, limits: ImageLimits) -> np.ndarray:
     """The HxWxC pixel array of a raw Image, honouring ``step`` padding and endianness."""
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     limits.check(width, height, "image")
@@ -106,7 +106,7 @@ def _pixels(msg: Any, dtype: np.dtype, channels: int, limits: ImageLimits) -> np
     if data.size < step * height:
         raise ImageDecodeError(f"data has {data.size} bytes, expected {step * height} for {width}x{height}")
     rows = data[: step * height].reshape(height, step)[:, :row_bytes]
-    order = ">" if msg.is_bigendian else "<"
+    order: Literal[">", "<"] = ">" if msg.is_bigendian else "<"
     typed = np.ascontiguousarray(rows).view(np.dtype(dtype).newbyteorder(order))
     return typed.reshape(height, width, channels).astype(np.dtype(dtype).newbyteorder("="), copy=False)
 

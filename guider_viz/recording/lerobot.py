@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -274,24 +274,25 @@ class _Video:
         except (av.error.FFmpegError, IndexError, OSError) as exc:
             raise RecordingError(path, f"cannot open the video: {exc}") from None
         self._av = av
-        self._frames = None
+        self._frames: Iterator[Any] | None = None
         self._last: tuple[float, np.ndarray] | None = None
 
     def close(self) -> None:
         self._container.close()
 
-    def _restart(self, t_s: float) -> None:
+    def _restart(self, t_s: float) -> Iterator[Any]:
+        """Decoding from the keyframe before ``t_s - 1 s``: the frames from there on."""
         target = int(max(t_s - 1.0, 0.0) / float(self._stream.time_base)) if self._stream.time_base else 0
         self._container.seek(target, stream=self._stream, backward=True, any_frame=False)
-        self._frames = self._container.decode(self._stream)
         self._last = None
+        return self._container.decode(self._stream)
 
     def frame(self, t_s: float) -> np.ndarray:
         """The RGB frame shown at ``t_s`` seconds (the first whose time is within half a period of it)."""
         with self._lock:
             try:
                 if self._frames is None or self._last is None or t_s < self._last[0] - 1e-6 or t_s > self._last[0] + 2.0:
-                    self._restart(t_s)
+                    self._frames = self._restart(t_s)
                 if self._last is not None and abs(self._last[0] - t_s) < self.period_s / 2:
                     return self._last[1]
                 for frame in self._frames:
@@ -321,10 +322,11 @@ class LeRobotEpisodeSource(MessageSource):
         self.dataset = LeRobotDataset(root)
         self.columns = LeRobotColumns.for_dataset(root)
         index = _index(Path(path))
-        self.episode = self.dataset.episodes.get(index)
-        if self.episode is None:
+        episode = self.dataset.episodes.get(index)
+        if episode is None:
             raise RecordingError(path, f"the dataset lists no episode {index} ({len(self.dataset.episodes)} episodes)")
-        super().__init__(self.episode.data_file)
+        self.episode = episode
+        super().__init__(episode.data_file)
         self.path = Path(path)
         self.warnings.extend(self.dataset.warnings)
         self.layout_version = self.dataset.version
@@ -421,7 +423,7 @@ class LeRobotEpisodeSource(MessageSource):
         stamps = [messages.ns_to_stamp(int(t)) for t in self.times_ns]
         joint_column = self._pick(table, self.columns.joint_state, _JOINT_STATE_COLUMNS, "joint_state")
         joints = self._vectors(table, joint_column) if joint_column else None
-        names = self._joint_names(joint_column, joints.shape[1]) if joints is not None else None
+        names = self._joint_names(joint_column, joints.shape[1]) if joint_column and joints is not None else None
         if joints is not None and names is not None:
             empty = np.zeros(0)
             self._channel("/lerobot/joint_states", messages.JOINT_STATE, [messages.serialize(types[messages.JOINT_STATE](

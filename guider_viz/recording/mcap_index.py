@@ -346,6 +346,7 @@ class McapIndex(MessageSource):
         where = f"message {position} of {self.channels[channel_id].topic}"
         with self._lock:
             try:
+                data: bytes | bytearray
                 if chunk_number == UNCHUNKED:
                     opcode, body = self._read_record(offset)
                     data, start, length = body, 0, len(body)

@@ -36,7 +36,7 @@ from guider_viz.recording.streams import (
     transforms_of,
 )
 from guider_viz.recording.tf import TfBuffer
-from guider_viz.types import CameraIntrinsics, ColorImage, DepthImage, RGBDFrame
+from guider_viz.types import CameraIntrinsics, RGBDFrame, StampedTransform
 
 __all__ = [
     "Recording",
@@ -297,7 +297,7 @@ class Recording:
     @cached_property
     def tf(self) -> TfBuffer:
         """Dynamic (/tf) and static (/tf_static) transforms; empty when the recording has none."""
-        groups = []
+        groups: list[list[StampedTransform]] = []
         for role in ("tf", "tf_static"):
             channel = self._channel(role)
             if channel is None:
@@ -336,9 +336,8 @@ class Recording:
             raise RecordingError(self.path, f"no depth frame within {self.config.pair_tolerance_s * 1000:.0f} ms of the colour "
                                  f"frame at {t_color} ns (the nearest is {gap_ns / 1e6:.0f} ms away; [recording] "
                                  "pair_tolerance_s sets the limit)")
-        color = self.color.frame(i)
-        depth = self.depth.frame(j)
-        assert isinstance(color, ColorImage) and isinstance(depth, DepthImage)
+        color = self.color.color_frame(i)
+        depth = self.depth.depth_frame(j)
         if color.rgb.shape[:2] != depth.depth_m.shape:
             raise RecordingError(self.path, f"colour {color.rgb.shape[1]}x{color.rgb.shape[0]} and depth {depth.depth_m.shape[1]}x{depth.depth_m.shape[0]} sizes differ (is depth aligned to colour?)")
         intrinsics = self.intrinsics if self._channel("camera_info") else None

@@ -47,7 +47,7 @@ class _Corrupt(ValueError):
     """A record that does not parse; the text says where and why."""
 
 
-def parse_header(data: bytes | memoryview) -> dict[str, bytes]:
+def parse_header(data: bytes | bytearray | memoryview) -> dict[str, bytes]:
     """The ``name=value`` fields of a record header."""
     fields: dict[str, bytes] = {}
     pos = 0
@@ -94,7 +94,7 @@ def _time_ns(value: bytes) -> int:
     return sec * 1_000_000_000 + nsec
 
 
-def _record_in(data: bytes | memoryview, pos: int) -> tuple[dict[str, bytes], int, int, int]:
+def _record_in(data: bytes | bytearray | memoryview, pos: int) -> tuple[dict[str, bytes], int, int, int]:
     """Header, data start, data length and end of the record at ``pos`` of an in-memory buffer."""
     if pos + 4 > len(data):
         raise _Corrupt(f"record at {pos} cut short")
@@ -245,7 +245,7 @@ class Ros1BagIndex(MessageSource):
     def _chunk(self, header: dict[str, bytes], start: int, length: int) -> _Chunk:
         return _Chunk(start, length, header.get("compression", b"").decode("utf-8", errors="replace"), _u32(header, "size"))
 
-    def _add_connection(self, header: dict[str, bytes], data: bytes) -> None:
+    def _add_connection(self, header: dict[str, bytes], data: bytes | bytearray) -> None:
         if _op(header) != _OP_CONNECTION:
             raise _Corrupt("expected a connection record")
         fields = parse_header(data)

@@ -208,9 +208,9 @@ class RecordingWriter:
         self._writer.finish()
         self._stream.close()
         if self._bag_folder is not None:
-            self._write_metadata()
+            self._write_metadata(self._bag_folder)
 
-    def _write_metadata(self) -> None:
+    def _write_metadata(self, folder: Path) -> None:
         start = self._start_ns or 0
         duration = (self._end_ns or 0) - start
         total = sum(s.count for s in self._topics.values())
@@ -249,5 +249,5 @@ class RecordingWriter:
         }
         yaml = YAML()
         yaml.default_flow_style = False
-        with open(self._bag_folder / "metadata.yaml", "w") as f:
+        with open(folder / "metadata.yaml", "w") as f:
             yaml.dump(info, f)

@@ -9,13 +9,14 @@ counted apart) and the mean prediction stability, optionally for two parameter s
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 from guider_viz.metrics import APPROACH_FRACTIONS, StepMetrics, StepStatus
 
 
-def comparison_rows(metrics: Sequence[StepMetrics]) -> list[dict[str, object]]:
+def comparison_rows(metrics: Sequence[StepMetrics]) -> list[dict[str, Any]]:
     """One row per estimator (first-seen order) over the scored steps among ``metrics``."""
     rows = []
     for name in dict.fromkeys(m.estimator for m in metrics):
@@ -23,7 +24,7 @@ def comparison_rows(metrics: Sequence[StepMetrics]) -> list[dict[str, object]]:
         correct = np.array([m.correct_at for m in scored if m.correct_at is not None], dtype=float).reshape(-1, len(APPROACH_FRACTIONS))
         tcp = [m.tcp_ns / 1e9 for m in scored if m.tcp_ns is not None]
         stability = [m.stability for m in scored if m.stability is not None]
-        row: dict[str, object] = {"estimator": name, "steps": len(scored)}
+        row: dict[str, Any] = {"estimator": name, "steps": len(scored)}
         for k, f in enumerate(APPROACH_FRACTIONS):
             row[f"correct_at_{round(f * 100)}"] = float(correct[:, k].mean()) if len(correct) else None
         row["tcp_mean_s"] = float(np.mean(tcp)) if tcp else None
@@ -33,15 +34,15 @@ def comparison_rows(metrics: Sequence[StepMetrics]) -> list[dict[str, object]]:
     return rows
 
 
-def _pct(v: object) -> str:
+def _pct(v: float | None) -> str:
     return "-" if v is None else f"{100 * float(v):.0f} %"
 
 
-def _sec(v: object) -> str:
+def _sec(v: float | None) -> str:
     return "-" if v is None else f"{float(v):.1f}"
 
 
-def formatted_rows(rows: Sequence[dict[str, object]]) -> list[dict[str, str]]:
+def formatted_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, str]]:
     """``comparison_rows`` as display strings (percentages, seconds)."""
     out = []
     for r in rows:
@@ -50,7 +51,7 @@ def formatted_rows(rows: Sequence[dict[str, object]]) -> list[dict[str, str]]:
     return out
 
 
-def markdown(results: Mapping[str, Sequence[dict[str, object]]]) -> str:
+def markdown(results: Mapping[str, Sequence[dict[str, Any]]]) -> str:
     """A markdown table of ``comparison_rows`` per parameter set (e.g. {"default": rows, "calibrated": rows}),
     the sets side by side in each cell as ``default / calibrated``."""
     labels = list(results)

@@ -6,18 +6,19 @@ inputs give the same files.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.typing import RcKeyType  # noqa: E402
 
 from guider_viz.evaluation import StepEvaluation  # noqa: E402
 from guider_viz.report.tables import PAPER_STAGE_SECONDS, stage_medians  # noqa: E402
 
-_STYLE = {"svg.hashsalt": "guider-viz", "font.size": 9, "figure.dpi": 100}  # fixed ids: same inputs, same SVG bytes
+_STYLE: dict[RcKeyType, Any] = {"svg.hashsalt": "guider-viz", "font.size": 9, "figure.dpi": 100}  # fixed ids: same inputs, same SVG bytes
 _METADATA = {"png": {"Software": None}, "svg": {"Date": None, "Creator": None}}
 
 

@@ -8,13 +8,14 @@ from __future__ import annotations
 import csv
 import io
 import json
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from guider_viz.evaluation import StepEvaluation
 from guider_viz.metrics import Aggregate, Summary, aggregate_by_scenario
 from guider_viz.perception.products import STAGE_NAMES
+from guider_viz.types import StageTiming
 
 STEP_COLUMNS = ("scenario", "trial", "step", "estimator", "mode", "target_within", "tcp_s", "rtcp_s", "stability",
                 "human_time_s", "runtime_s", "dist_trigger_m", "dist_tcp_m", "status")
@@ -49,7 +50,7 @@ def _fmt(value: float | None, digits: int = 3) -> str:
     return "" if value is None else f"{value:.{digits}f}"
 
 
-def step_rows(evaluations: Sequence[StepEvaluation]) -> list[dict[str, object]]:
+def step_rows(evaluations: Sequence[StepEvaluation]) -> list[dict[str, str | int]]:
     """One row per step and estimator, with the columns of :data:`STEP_COLUMNS`."""
     rows = []
     for e in evaluations:
@@ -79,7 +80,7 @@ def _summary_dict(summary: Summary, to_seconds: bool) -> dict[str, float | int |
             "median": None if summary.median is None else summary.median * scale, "count": summary.count}
 
 
-def aggregate_dict(a: Aggregate) -> dict[str, object]:
+def aggregate_dict(a: Aggregate) -> dict[str, Any]:
     """An Aggregate in seconds, as summary.json holds it."""
     return {
         "scenario": a.scenario or "overall", "estimator": a.estimator, "steps": a.steps, "scored": a.scored,
@@ -94,7 +95,7 @@ def aggregate_dict(a: Aggregate) -> dict[str, object]:
 
 def stage_medians(evaluations: Sequence[StepEvaluation]) -> dict[str, tuple[float, float]]:
     """Per stage (paper names, paper order): mean and median seconds over the evaluated steps (one per step)."""
-    per_step = {}
+    per_step: dict[tuple[str, int], tuple[StageTiming, ...]] = {}
     for e in evaluations:
         per_step.setdefault((e.recording, e.step_index), e.metrics.stage_runtimes)
     out = {}
@@ -105,7 +106,7 @@ def stage_medians(evaluations: Sequence[StepEvaluation]) -> dict[str, tuple[floa
     return out
 
 
-def summary(evaluations: Sequence[StepEvaluation]) -> dict[str, object]:
+def summary(evaluations: Sequence[StepEvaluation]) -> dict[str, Any]:
     """summary.json: aggregates per scenario and estimator and overall, stage runtimes, the paper's figures."""
     aggregates = aggregate_by_scenario(e.metrics for e in evaluations)
     return {

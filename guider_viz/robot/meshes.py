@@ -41,6 +41,8 @@ def _read(path: Path, scale: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds on unreadable files
         raise RobotModelError(f"{path}: cannot read robot mesh: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh):  # force="mesh" concatenates a scene; anything else is not a mesh
+        raise RobotModelError(f"{path}: cannot read robot mesh: it holds no triangles ({type(mesh).__name__})")
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     if scale is not None:
         vertices = vertices * np.asarray(scale, dtype=np.float64)

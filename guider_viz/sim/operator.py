@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from enum import Enum
+from typing import Any
 
 import numpy as np
 
@@ -294,7 +295,7 @@ def style_params(style: OperatorStyle | str, rate_hz: float = 50.0) -> tuple[Ope
     """The operator and its observation for ``style`` (the servo integrates at ``rate_hz``)."""
     style = OperatorStyle(style)
     base = OperatorParams(rate_hz=rate_hz)
-    continuous = dict(interface="velocity", direct=True, single_axis_probability=0.0)
+    continuous: dict[str, Any] = dict(interface="velocity", direct=True, single_axis_probability=0.0)
     if style is OperatorStyle.JOYSTICK:
         return base, Tracking((rate_hz, rate_hz))
     if style is OperatorStyle.FAST:

@@ -268,7 +268,8 @@ class SceneRenderer:
         for gid, s in enumerate(surfaces):
             vertices, faces = s.mesh
             added = self._raycaster.add_triangles(
-                o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32))
+                o3d.core.Tensor(vertices.astype(np.float32), o3d.core.float32, o3d.core.Device("CPU:0")),
+                o3d.core.Tensor(faces.astype(np.uint32), o3d.core.uint32, o3d.core.Device("CPU:0")),
             )
             assert added == gid, "open3d numbers geometries in insertion order"
         self._corner_normals = np.concatenate([vertex_normals(*s.mesh)[s.mesh[1]] for s in surfaces]).astype(np.float32)

@@ -36,6 +36,7 @@ SCENARIO_DIR = Path(__file__).with_name("scenarios")
 TEXTURES = ("plain", "mottled", "stripes")
 FINISHES = ("matte", "dark", "shiny")
 _SEGMENTS = 48
+_CPU = o3d.core.Device("CPU:0")  # where open3d tensors live (its default)
 _TABLE_THICKNESS = 0.04
 _CLEARANCE = 0.005
 _TABLE_MARGIN = 0.02
@@ -58,7 +59,8 @@ Mesh = tuple[np.ndarray, np.ndarray]
 def _box_mesh(size: np.ndarray) -> Mesh:
     """Box of extents ``size`` centred at the origin, 4 vertices per face, outward winding."""
     h = np.asarray(size, float) / 2
-    verts, faces = [], []
+    verts: list[np.ndarray] = []
+    faces: list[list[int]] = []
     for axis in range(3):
         for sign in (-1.0, 1.0):
             u, v = (axis + 1) % 3, (axis + 2) % 3
@@ -101,7 +103,7 @@ def _cylinder_mesh(radius: float, height: float) -> Mesh:
     """Closed cylinder along z centred at the origin."""
     h = height / 2
     wall = [_circle(radius, -h), _circle(radius, h)]
-    caps = [[[0, 0, -h]], _circle(radius, -h), [[0, 0, h]], _circle(radius, h)]
+    caps = [np.array([[0.0, 0.0, -h]]), _circle(radius, -h), np.array([[0.0, 0.0, h]]), _circle(radius, h)]
     verts = np.vstack(wall + caps)
     n = _SEGMENTS
     faces = np.vstack([_strip(0, n, True), _fan(2 * n, 2 * n + 1, False), _fan(3 * n + 1, 3 * n + 2, True)])
@@ -316,8 +318,8 @@ class SceneObject:
         """The object as a tensor TriangleMesh in the base frame (float32 vertices, int32 faces)."""
         v, f = self.mesh()
         mesh = o3d.t.geometry.TriangleMesh()
-        mesh.vertex.positions = o3d.core.Tensor(v.astype(np.float32))
-        mesh.triangle.indices = o3d.core.Tensor(f.astype(np.int32))
+        mesh.vertex.positions = o3d.core.Tensor(v.astype(np.float32), o3d.core.float32, _CPU)
+        mesh.triangle.indices = o3d.core.Tensor(f.astype(np.int32), o3d.core.int32, _CPU)
         return mesh
 
     @property
@@ -421,12 +423,19 @@ def _positive(values: tuple[float, ...], key: str, where: str) -> None:
         raise _SpecProblem(f"{where}: {key!r} must be positive, got {values}")
 
 
-def _color(table: dict[str, Any], key: str, where: str, default: Any = ...) -> Vec3 | None:
-    """Pop an RGB colour with components in 0..1."""
-    rgb = _vector(table, key, where, 3, default)
-    if rgb is not None and not all(0.0 <= c <= 1.0 for c in rgb):
+def _color(table: dict[str, Any], key: str, where: str, default: Vec3 | Any = ...) -> Vec3:
+    """Pop an RGB colour with components in 0..1 (``default`` when absent; required without one)."""
+    if key not in table and default is not ...:
+        return default
+    rgb = _vector(table, key, where, 3)
+    if not all(0.0 <= c <= 1.0 for c in rgb):
         raise _SpecProblem(f"{where}: {key!r} components must be in 0..1, got {rgb}")
     return rgb
+
+
+def _optional_color(table: dict[str, Any], key: str, where: str) -> Vec3 | None:
+    """Pop an RGB colour with components in 0..1 (None when absent)."""
+    return _color(table, key, where) if key in table else None
 
 
 def _no_extra(table: dict[str, Any], where: str) -> None:
@@ -438,7 +447,7 @@ def _no_extra(table: dict[str, Any], where: str) -> None:
 def _parse_part(raw: dict[str, Any], where: str) -> Part:
     """One ``[[objects.parts]]`` table."""
     shape = _take(raw, "shape", where, str)
-    color = _color(raw, "color", where, None)
+    color = _optional_color(raw, "color", where)
     grip = _take(raw, "grip", where, bool, False)
     if shape == "box":
         size = _vector(raw, "size", where, 3)
@@ -590,7 +599,9 @@ def _place(spec: ScenarioSpec, rng: np.random.Generator) -> list[np.ndarray] | N
 
     An object ``on`` another is posed in its host's frame and may touch the host and the
     host's other guests, but nothing else."""
-    poses, footprints, hosts = [], [], []
+    poses: list[np.ndarray] = []
+    footprints: list[np.ndarray] = []
+    hosts: list[int | None] = []
     index = {o.name: k for k, o in enumerate(spec.objects)}
     for obj in spec.objects:
         host = index.get(obj.on) if obj.on is not None else None
@@ -628,6 +639,7 @@ def build_scene(spec: ScenarioSpec, seed: int) -> Scene:
     for obj, T in zip(spec.objects, poses):
         T.setflags(write=False)
         lo, hi = _parts_bounds(obj.parts)
-        size = tuple(round(float(x), 9) for x in hi - lo)
+        sx, sy, sz = (round(float(x), 9) for x in hi - lo)
+        size = (sx, sy, sz)
         objects.append(SceneObject(obj.object_id, obj.name, obj.parts, T, obj.color, obj.accent, obj.texture, size, obj.finish))
     return Scene(spec.name, seed, spec.table, tuple(objects), spec.side_tables)

@@ -80,6 +80,12 @@ class SimSettings:
             raise ConfigError("joy_rate_hz must be positive")
 
 
+def _vec3(values) -> tuple[float, float, float]:
+    """Three numbers (a position or a size) as floats."""
+    x, y, z = (float(v) for v in values)
+    return x, y, z
+
+
 def spec_hash(spec: TrialSpec, settings: SimSettings) -> str:
     """A hash of everything that determines a trial's recording (to know when to regenerate)."""
     text = json.dumps([asdict(spec), asdict(settings)], sort_keys=True, default=str)
@@ -120,7 +126,7 @@ def _joint_trajectory(robot: RobotModel, trace: OperatorTrace, source: str) -> n
     yaw_ready = float(np.arctan2(closing_ready[1], closing_ready[0]))
     out = np.empty((len(trace.times_ns), 7))
     for k, (p, yaw) in enumerate(zip(trace.positions, trace.yaws)):
-        T = make_transform(rotation_about_axis([0, 0, 1], yaw - yaw_ready) @ R_ready, p)
+        T = make_transform(rotation_about_axis(np.array([0.0, 0.0, 1.0]), yaw - yaw_ready) @ R_ready, p)
         result = solve_ik(robot, T, q, q_rest=np.array(PANDA_READY_POSE))
         if not result.converged and result.position_error_m > 2e-3:
             raise ConfigError(f"{source}: the simulated TCP left the Panda's reach at {trace.times_ns[k] / 1e9:.2f} s ({p.round(3).tolist()})")
@@ -167,8 +173,8 @@ def simulate_trial(spec: TrialSpec, out_path: Path, settings: SimSettings = SimS
         ),
         objects=tuple(
             GroundTruthObject(
-                o.object_id, o.name, tuple(map(tuple, o.T_base_object.tolist())), tuple(map(float, o.size)),
-                tuple(map(float, o.center_base)), tuple(map(float, o.grasp_point_base)),
+                o.object_id, o.name, tuple(map(tuple, o.T_base_object.tolist())), _vec3(o.size),
+                _vec3(o.center_base), _vec3(o.grasp_point_base),
             )
             for o in scene.objects
         ),

@@ -62,7 +62,7 @@ def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int 
                          workspace=workspace)
         print(f"{len(paths)} recordings in {folder}; labels in {db}")
         print(f"web app:      {_url(host, port, token, 'https' if ssl_certfile else 'http')}")
-        dashboard_port = urlsplit(dashboard.url).port
+        dashboard_port = urlsplit(dashboard.url).port or viser_port
         print(f"3D dashboard: {_url(dashboard_host, dashboard_port, token)}")
         if not is_loopback(host):
             print(f"  the 3D dashboard stays on {LOOPBACK}; from another machine: "

@@ -110,7 +110,7 @@ def check_outputs(shape0: list[Any], shape1: list[Any], input_hw: tuple[int, int
                                  f"has detections [1, 4 + classes + {nm}, anchors]; {EXPORT_HINT}")
 
 
-def _input_signature(session: Any, params: FastSAMParams, path: Path) -> tuple[str, tuple[int, int]]:
+def _input_signature(session: Any, params: FastSAMParams, path: Path | None) -> tuple[str, tuple[int, int]]:
     """The input's name and (H, W), after checking the graph has the inputs and outputs of an export."""
     inputs = session.get_inputs()
     shape = inputs[0].shape if len(inputs) == 1 else []
@@ -118,7 +118,8 @@ def _input_signature(session: Any, params: FastSAMParams, path: Path) -> tuple[s
         found = [(i.name, i.shape) for i in inputs]
         raise BackendUnavailable(f"{path}: inputs {found}, but a FastSAM export has one input 'images' "
                                  f"[1, 3, H, W]; {EXPORT_HINT}")
-    hw = tuple(d if isinstance(d, int) else params.input_size for d in shape[2:])
+    h, w = (d if isinstance(d, int) else params.input_size for d in shape[2:])
+    hw = (h, w)
     outputs = {o.name: o.shape for o in session.get_outputs()}
     for name in OUTPUTS:
         if name not in outputs:

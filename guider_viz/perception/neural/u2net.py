@@ -262,7 +262,7 @@ def preprocess(rgb: np.ndarray) -> np.ndarray:
     image = cv2.resize(rgb.astype(np.float32), (INPUT_SIZE, INPUT_SIZE), interpolation=cv2.INTER_LINEAR)
     peak = float(image.max())
     if peak > 0:
-        image /= peak
+        image = image / np.float32(peak)
     image = (image - IMAGENET_MEAN) / IMAGENET_STD
     return np.ascontiguousarray(image.transpose(2, 0, 1)[None], dtype=np.float32)
 
