@@ -103,7 +103,10 @@ def test_trajectory_goals_and_belief_follow_the_playhead(dashboard, browser) -> 
     wait_for(lambda: "Cannot open zz_broken.csv" in tab.status.content and "line" in tab.status.content, what="the error")
     other = next(p.name for p in dashboard.pool.paths if p.name not in ("zz_broken.csv", f"{trial.name}.csv"))
     browser.set(tab.picker, other)
-    wait_for(lambda: tab.trial is not None and f"{tab.trial.name}.csv" == other, what="the other trajectory")
+    wait_for(lambda: tab.trial is not None and f"{tab.trial.name}.csv" == other and tab.step_index == 0
+             and tab.plots["guider"]._key is not None, what="the other trajectory drawn")
+    with tab._lock:  # show() holds it until the whole view is drawn: nothing is sent after the browser leaves
+        assert all(plot._key is not None for plot in tab.plots.values())
 
 
 def test_the_server_is_reached_through_the_guard_on_loopback(dashboard) -> None:
