@@ -24,6 +24,7 @@ from guider_viz.perception.cli import register as register_perceive
 from guider_viz.recording.cli import register as register_import
 from guider_viz.web.cli import register as register_serve
 from guider_viz.intent.cli import add_goal_set_options, register as register_intent
+from guider_viz.dashboard.compare_cli import register as register_compare
 from guider_viz.errors import ConfigError, GuiderVizError, RecordingError
 from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
 from guider_viz.annotations.ground_truth import load_ground_truth
@@ -327,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     register_perceive(sub)
     register_serve(sub)
     register_intent(sub)
+    register_compare(sub)
     return parser
 
 

@@ -38,9 +38,12 @@ class SceneOptions:
 
 
 class SceneView:
-    """Scene nodes of one tab and their update from a time on the recording's clock."""
+    """Scene nodes of one tab and their update from a time on the recording's clock.
 
-    def __init__(self, client: viser.ClientHandle, session: Session, options: SceneOptions) -> None:
+    ``root`` (e.g. ``/a``) puts every node under that scene node, so two recordings can share a scene.
+    """
+
+    def __init__(self, client: viser.ClientHandle, session: Session, options: SceneOptions, root: str = "") -> None:
         self.client = client
         self.session = session
         self.options = options
@@ -51,23 +54,23 @@ class SceneView:
         scene.set_up_direction("+z")
         client.camera.position = (1.25, -0.85, 0.85)
         client.camera.look_at = (0.45, 0.0, 0.1)
-        scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1, position=(0.5, 0.0, 0.0))
-        self.robot_frame = scene.add_frame("/robot", show_axes=False)
+        scene.add_grid(f"{root}/grid", width=2.0, height=2.0, cell_size=0.1, position=(0.5, 0.0, 0.0))
+        self.robot_frame = scene.add_frame(f"{root}/robot", show_axes=False)
         robot = session.robot_with_meshes
         has_joints = session.recording.profile.topic("joint_states") is not None
-        self._urdf = (ViserUrdf(client, robot.urdf, root_node_name="/robot")
+        self._urdf = (ViserUrdf(client, robot.urdf, root_node_name=f"{root}/robot")
                       if has_joints and robot.urdf.scene is not None else None)
         self._actuated = self._urdf.get_actuated_joint_names() if self._urdf else ()
         self._frustum = None
         if session.perception_unavailable is None:
             intr = session.recording.intrinsics
             fov = 2 * np.arctan2(intr.height / 2, intr.fy)
-            self._frustum = scene.add_camera_frustum("/camera", fov=float(fov), aspect=intr.width / intr.height,
+            self._frustum = scene.add_camera_frustum(f"{root}/camera", fov=float(fov), aspect=intr.width / intr.height,
                                                      scale=options.frustum_scale_m, color=(40, 120, 255))
-        self._cloud = scene.add_point_cloud("/cloud", np.zeros((1, 3), np.float32), np.zeros((1, 3), np.uint8),
+        self._cloud = scene.add_point_cloud(f"{root}/cloud", np.zeros((1, 3), np.float32), np.zeros((1, 3), np.uint8),
                                             point_size=options.point_size_m, point_shape="square", point_shading="flat")
-        self._trail = scene.add_spline_catmull_rom("/trail", np.zeros((2, 3)), color=(255, 140, 0), thickness=0.003)
-        self._tcp = scene.add_icosphere("/tcp", radius=0.008, color=(255, 140, 0))
+        self._trail = scene.add_spline_catmull_rom(f"{root}/trail", np.zeros((2, 3)), color=(255, 140, 0), thickness=0.003)
+        self._tcp = scene.add_icosphere(f"{root}/tcp", radius=0.008, color=(255, 140, 0))
 
     def project(self, colors: np.ndarray | None, frame_ns: int | None, t_ns: int) -> None:
         """Show the cloud of the frame at ``frame_ns`` coloured by ``colors`` (HxWx3) whatever the playhead; None: normal."""
