@@ -20,6 +20,7 @@ from guider_viz.annotations.location import default_db_path
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR, annotator_name
 from guider_viz.cache import ResultCache
 from guider_viz.dashboard.guard import DashboardGuard
+from guider_viz.dashboard.keyboard import KeyChannel, TabKeys
 from guider_viz.dashboard.scene import SceneOptions, SceneView
 from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
@@ -140,13 +141,20 @@ class TrialPool:
 class TabView:
     """What one browser tab shows: a recording picker, then that recording's scene, timeline and step panel."""
 
-    def __init__(self, client: viser.ClientHandle, pool: TrialPool, options: DashboardOptions) -> None:
+    def __init__(self, client: viser.ClientHandle, pool: TrialPool, options: DashboardOptions,
+                 keys: KeyChannel | None = None) -> None:
+        """``keys``: the channel that brings this tab's keys, plot clicks and deep link (see dashboard.keyboard)."""
         self.client = client
         self.pool = pool
         self.options = options
         self._scene: SceneView | None = None
         self._timeline: Timeline | None = None
         self._panel: StepPanel | None = None
+        self._keys = keys
+        self.tab_id: str | None = None
+        marker = None
+        if keys is not None:
+            self.tab_id, marker = keys.register(TabKeys(lambda: self._timeline, lambda: self._panel, self.open_link))
         names = [p.name for p in pool.paths]
         self.picker = client.gui.add_dropdown("recording", names, initial_value=names[0])
         self.annotator = DEFAULT_ANNOTATOR  # whose labels this tab shows and writes
@@ -156,6 +164,8 @@ class TabView:
         on_user_update(self.picker, self._picked)
         on_user_update(self.annotator_field, self._annotator_chosen)
         self.show(pool.paths[0])
+        if marker is not None:  # only now: the page's script sends a deep link once it sees the tab's id
+            client.gui.add_html(marker)
 
     def _picked(self) -> None:
         name = chosen(self.picker)
@@ -163,6 +173,25 @@ class TabView:
             self.status.content = f"**no such recording:** {self.picker.value!r}"
             return
         self.show(self.pool.paths[[p.name for p in self.pool.paths].index(name)])
+
+    def open_link(self, name: str, step: int | None) -> str:
+        """Show recording ``name`` at the trigger of 1-based ``step`` (a deep link); returns what was done."""
+        names = [p.name for p in self.pool.paths]
+        if name not in names:
+            self.status.content = f"**the link names no recording of this dashboard:** {name!r}"
+            return "no such recording"
+        path = self.pool.paths[names.index(name)]
+        self.picker.value = name  # a programmatic update: no callback runs
+        panel, timeline = self._panel, self._timeline
+        if panel is not None and timeline is not None and panel.trial.session.path == path:
+            windows = panel.trial.windows()
+            if step is not None and step <= len(windows):
+                timeline.seek(windows[step - 1].trigger_ns)
+        else:
+            self.show(path, None if step is None else step - 1)
+        if step is not None and self._panel is not None and step > len(self._panel.trial.windows()):
+            self.status.content += f" · **the link's step {step} does not exist**"
+        return "ok"
 
     def _annotator_chosen(self) -> None:
         """Show and write the labels of the annotator named in the field (the recording shown again)."""
@@ -245,6 +274,8 @@ class TabView:
     def close(self) -> None:
         """Stop this tab's threads (its browser has gone: nothing is sent to it)."""
         self._teardown(connected=False)
+        if self._keys is not None and self.tab_id is not None:
+            self._keys.unregister(self.tab_id)
 
 
 class Dashboard:
@@ -259,8 +290,9 @@ class Dashboard:
         self.store = LabelStore(db)
         self.pool = TrialPool(paths, self.store, options)
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the guard
+        self.keys = KeyChannel()
         self.guard = DashboardGuard(self.server.get_port(), options.host, options.port, options.token,
-                                    options.public_name)
+                                    options.public_name, self.keys)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
         self._tabs: dict[int, TabView] = {}
         self.server.on_client_connect(self._connect)
@@ -276,7 +308,7 @@ class Dashboard:
         return self.guard.url
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        self._tabs[client.client_id] = TabView(client, self.pool, self.options)
+        self._tabs[client.client_id] = TabView(client, self.pool, self.options, self.keys)
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         tab = self._tabs.pop(client.client_id, None)

@@ -190,10 +190,10 @@ class TabKeys:
         elif key == "z":
             panel.label("undo")
         elif key == "a":
-            accept = getattr(panel, "accept_suggestion", None)
-            if accept is None:
-                return "no suggestions in this dashboard"
-            accept()
+            suggested = getattr(panel, "suggested", None)  # the step panel's suggested labels (none in compare)
+            if suggested is None:
+                return "no suggestions here"
+            suggested.accept()
         else:
             panel.choose_target(int(key))
         return "ok"
