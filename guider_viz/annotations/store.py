@@ -279,7 +279,7 @@ def _at(t_ns: int, start_ns: int | None) -> str:
 
 def _target(point_base: object, candidate_id: object, object_name: object) -> Target:
     try:
-        coords = tuple(point_base)  # type: ignore[call-overload]
+        coords = tuple(cast(Iterable[Any], point_base))
     except TypeError:
         coords = ()
     if len(coords) != 3 or not all(isinstance(c, Real) and not isinstance(c, bool) and math.isfinite(c) for c in coords):
@@ -373,8 +373,9 @@ def _checked_shown(labels: RecordingLabels | None) -> RecordingLabels | None:
 
 
 def _step_label(index: object) -> str:
-    valid = isinstance(index, Integral) and not isinstance(index, bool) and index >= 0
-    return step_name(int(index)) if valid else f"step index {index!r}"
+    if isinstance(index, Integral) and not isinstance(index, bool) and int(index) >= 0:
+        return step_name(int(index))
+    return f"step index {index!r}"
 
 
 # -- values in the audit trail -------------------------------------------------------------------------------------
@@ -633,7 +634,8 @@ class LabelStore:
                 " FROM audit_trail WHERE fingerprint = ? AND annotator = ? AND step_index = ? ORDER BY id",
                 (fingerprint, annotator, index),
             ).fetchall()
-        return [AuditEntry(*r[:7], _load(r[6], r[7]), _load(r[6], r[8]), r[9], r[10]) for r in rows]
+        return [AuditEntry(r[0], r[1], r[2], r[3], r[4], r[5], r[6], _load(r[6], r[7]), _load(r[6], r[8]), r[9], r[10])
+                for r in rows]
 
     def change_token(self) -> int:
         """A number that grows with every change anyone makes (0 for an empty store); reads leave it alone."""
@@ -780,9 +782,9 @@ class LabelStore:
         refused) or call this. The steps must be numbered 0 to n-1; the recording's step count becomes n.
         True when it adopted, False when the store had the steps already (the span is stored either way).
         """
-        shown = _checked_shown(labels)
-        with self._transaction(_text("actor", actor), shown.annotator) as change:
-            return self._adopt(change.conn, shown, actor, shown.annotator)
+        shown, annotator = _checked_shown(labels), annotator_name(labels.annotator)
+        with self._transaction(_text("actor", actor), annotator) as change:
+            return self._adopt(change.conn, shown, actor, annotator)
 
     def _adopt(self, conn: sqlite3.Connection, rec: RecordingLabels | None, actor: str, annotator: str) -> bool:
         """:meth:`adopt` of ``rec``'s steps as ``annotator``'s inside a transaction, as a change of its own (undo of a

@@ -58,11 +58,14 @@ class SuggestedLabels:
             self.button.disabled = True
             return
         labels = view.labels
-        current = {"trigger": view.window.trigger_ns if labels is None or labels.trigger_ns is None else labels.trigger_ns,
+        current: dict[str, int | None] = {"trigger": view.window.trigger_ns if labels is None or labels.trigger_ns is None else labels.trigger_ns,
                    "first_grasp": labels.first_grasp_ns if labels is not None else None}
         suggestions = self._suggestions(view)
-        offer = {s.field: s.t_ns for s in suggestions
-                 if current[s.field] is None or abs(current[s.field] - s.t_ns) > _SAME_NS}
+        offer = {}
+        for s in suggestions:
+            label = current[s.field]
+            if label is None or abs(label - s.t_ns) > _SAME_NS:
+                offer[s.field] = s.t_ns
         parts = [f"{s.field.replace('_', ' ')} {self._since_start(s.t_ns)} ({s.source})"
                  + ("" if s.field in offer else " = label") for s in suggestions]
         self.text.content = "suggested: " + (" · ".join(parts) if parts else "-")

@@ -81,6 +81,7 @@ class TrialState:
         with self._lock:
             cached = self._labels.get(annotator)
             if cached is None or cached[0] != token:
+                labels: RecordingLabels | None
                 stored = self.store.recording(self.fingerprint, annotator=annotator)
                 if stored is not None and (stored.steps or stored.step_count is not None):
                     labels, source = stored, "store"
