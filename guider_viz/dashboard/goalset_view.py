@@ -109,7 +109,8 @@ class GoalSetTab:
             try:
                 self._build(trial)
                 first = trial.steps[0].trigger_ns if trial.steps else trial.start_ns
-                self.timeline.seek(first)
+                if self.timeline is not None:
+                    self.timeline.seek(first)
             except Exception:  # a bug must not take the tab (or the server) down; it is logged in full
                 log.exception("showing %s failed", path)
                 self.status.content = f"**Cannot show {path.name}:** internal error (see the server log)"
@@ -156,6 +157,8 @@ class GoalSetTab:
     def _show_step(self, index: int | None) -> None:
         self.step_index = index
         trial = self.trial
+        if trial is None:  # torn down meanwhile
+            return
         if index is None:
             self.layer.clear()
             self.step_title.content = "**no steps** (the labels name none for this trajectory)"
@@ -199,7 +202,7 @@ class GoalSetTab:
         return belief_at(self.trial.evaluations[self.step_index][name].trace, t_ns)
 
     def _restyle_at(self, t_ns: int) -> None:
-        if self.step_index is None:
+        if self.step_index is None or self.trial is None:
             return
         step = self.trial.steps[self.step_index]
         self.layer.update(self.probabilities_at(t_ns), step.target_point)

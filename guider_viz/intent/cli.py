@@ -103,8 +103,8 @@ def view_goal_set(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from guider_viz.intent.calibrate import (calibrate_estimator, equal_stability_markdown, equal_stability_rows,
-                                             summary_rows, toml_fragment)
+    from guider_viz.intent.calibrate import (Calibration, calibrate_estimator, equal_stability_markdown,
+                                             equal_stability_rows, summary_rows, toml_fragment)
     from guider_viz.report.comparison import comparison_rows, markdown
 
     names = estimator_names(args.estimator)
@@ -130,7 +130,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     groups = [f"{s.scenario}/{s.trial}" for s in labelled]
     if len(set(groups)) < 2:
         print("guider-viz: warning: one trial only: the held-out figures equal the defaults", file=sys.stderr)
-    calibrations = []
+    calibrations: list[Calibration] = []
     for name in names:
         follow = next((c for c in calibrations if c.estimator == "guider"), None) if name == "guider-uniform" else None
         count = args.samples  # one budget for every estimator: a fair comparison

@@ -73,7 +73,7 @@ router = APIRouter(prefix="/api", tags=["api"], responses=_errors(400, 401, 403,
 RecordingIdPath = Path(description="an opaque recording id from GET /api/recordings", max_length=64)
 StepPath = Path(ge=0, le=MAX_STEP_INDEX, description="step index, from 0")
 JobIdPath = Path(description="an evaluation id from POST /api/evaluations", max_length=64)
-SVG = {200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}}, "description": "an SVG figure"}}
+SVG: dict[int | str, dict[str, Any]] = {200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}}, "description": "an SVG figure"}}
 AnnotatorHeader = Header(None, alias="X-Annotator", max_length=64,
                          description=f"whose labels (default: {DEFAULT_ANNOTATOR!r})")
 
@@ -142,7 +142,7 @@ def get_belief_figure(request: Request, rid: str = RecordingIdPath, index: int =
     job = web.jobs.latest_for(entry.id)
     found = [e for e in (job.results[entry.id] if job else ())
              if e.step_index == index and (not estimator or e.estimator in estimator)]
-    if not found:
+    if not found or job is None:
         wanted = f" of {', '.join(estimator)}" if estimator else ""
         raise NotFound(f"step {index} of {entry.name} has no evaluation{wanted}; start one with POST /api/evaluations")
     key = figure_key("belief", job.id, entry.id, index, tuple(e.estimator for e in found))

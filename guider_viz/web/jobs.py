@@ -19,6 +19,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from enum import Enum
+from typing import Any
 
 from guider_viz.annotations import LabelStore
 from guider_viz.annotations.agreement import Agreement, agreement
@@ -112,7 +113,7 @@ class JobManager:
         for job in finished[:max(0, len(finished) - self.keep)]:
             del self._jobs[job.id]
 
-    def _update(self, job_id: str, **changes: object) -> Job:
+    def _update(self, job_id: str, **changes: Any) -> Job:
         with self._lock:
             job = self._jobs[job_id] = replace(self._jobs[job_id], **changes)
             return job

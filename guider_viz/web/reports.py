@@ -14,6 +14,7 @@ belief figure of a subset of the estimators, figures of many old jobs).
 from __future__ import annotations
 
 import base64
+import functools
 import hashlib
 import re
 import threading
@@ -84,12 +85,12 @@ class Reports:
         evaluations = job.evaluations
         self.figure(figure_key("runtime", job.id), lambda: figures.runtime_figure(evaluations))
         for estimator in job.config.estimators:
-            self.figure(figure_key("distance", job.id, estimator), lambda estimator=estimator: figures.distance_figure(evaluations, estimator))
+            self.figure(figure_key("distance", job.id, estimator), functools.partial(figures.distance_figure, evaluations, estimator))
         for entry_id, results in job.results.items():
             for index in dict.fromkeys(e.step_index for e in results):
                 step = [e for e in results if e.step_index == index]
                 self.figure(figure_key("belief", job.id, entry_id, index, tuple(e.estimator for e in step)),
-                            lambda step=step: figures.belief_figure(step))
+                            functools.partial(figures.belief_figure, step))
         self._html(job)
 
     def document(self, job: Job, fmt: str) -> ReportFile:

@@ -7,7 +7,7 @@ seconds; steps carry the links to their thumbnails, belief figures and the 3D da
 from __future__ import annotations
 
 from datetime import datetime, timezone
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, get_args
 from urllib.parse import urlencode
 
 from guider_viz.evaluation import StepEvaluation
@@ -27,13 +27,14 @@ from guider_viz.web.models import (
     ReportFormat,
     StepOut,
     TargetModel,
+    ThumbnailEvent,
     TopicOut,
 )
 
 if TYPE_CHECKING:
     from guider_viz.web.app import WebState
 
-REPORT_FORMATS: tuple[str, ...] = ReportFormat.__args__  # type: ignore[attr-defined]
+REPORT_FORMATS: tuple[ReportFormat, ...] = get_args(ReportFormat)
 
 
 def _ns(t_ns: int | None) -> str | None:
@@ -109,7 +110,7 @@ def detail_of(web: WebState, entry: CatalogEntry) -> RecordingDetail:
     steps = []
     for i in range(view.step_count):
         labels = labels_out(entry, view, i)
-        thumbnails = {}
+        thumbnails: dict[ThumbnailEvent, str] = {}
         if trigger_ns(info, view, i) is not None:
             thumbnails["trigger"] = f"{base}/{i}/thumbnails/trigger"
         if labels.first_grasp_ns is not None:
