@@ -48,6 +48,31 @@ def progress(what: str) -> None:
     print(f"  … {what}", file=sys.stderr, flush=True)
 
 
+# In the page: when a watched text first appears in the DOM, the next animation frame (the one that paints it) is
+# stamped, against the capture-phase stamp of the last click event, both on the page's clock.
+WATCH = """() => {
+  window.__clickAt = null; window.__want = null; window.__seen = {};
+  document.addEventListener('click', () => { window.__clickAt = performance.now(); }, true);
+  new MutationObserver(() => {
+    const want = window.__want;
+    if (want && !(want in window.__seen) && document.body.textContent.includes(want)) {
+      window.__seen[want] = null;
+      requestAnimationFrame(() => { window.__seen[want] = performance.now(); });
+    }
+  }).observe(document.body, {subtree: true, childList: true, characterData: true});
+}"""
+
+
+def watch(page, text: str) -> None:
+    page.evaluate("(text) => { window.__want = text; delete window.__seen[text]; }", text)
+
+
+def seen(page, text: str) -> float:
+    """Seconds from the last click event until the frame that paints ``text`` (waits for that frame)."""
+    page.wait_for_function("(text) => window.__seen[text] != null", arg=text, timeout=600_000)
+    return page.evaluate("(text) => window.__seen[text] - window.__clickAt", text) / 1e3
+
+
 def row(what: str, values: list[float], target_s: float | None, baseline_s: float | None = None) -> str:
     median = statistics.median(values)
     ratio = "" if baseline_s is None else f" · {median / baseline_s:.0f}x the store write"
@@ -74,6 +99,9 @@ def main() -> None:
         try:
             with browser() as b:
                 page = b.new_page(viewport={"width": 1280, "height": 800})
+                received: list[tuple[float, int]] = []  # (arrival, bytes) of each WebSocket message the page receives
+                page.on("websocket", lambda ws: ws.on("framereceived", lambda payload: received.append(
+                    (time.perf_counter(), len(payload)))))
                 start = time.perf_counter()
                 page.goto(dashboard.url)
                 progress("first tab")
@@ -86,20 +114,27 @@ def main() -> None:
                 rec = tab._scene.session.recording
                 table.append(row("first tab: page open to step panel", [first_tab], 5.0))
                 table.append(row("first tab: page open to its metrics", [first_metrics], None))
+                first_bytes = sum(n for _, n in received)
 
                 with LabelStore(db) as other:  # another writer: the web app or the CLI
                     fingerprint = panel.trial.fingerprint
                     progress("label buttons")
-                    clicks = []
+                    clicks, in_page, sent = [], [], []
+                    page.evaluate(WATCH)
                     for k in range(args.clicks):
                         t = panel.trial.windows()[0].trigger_ns + (20 + k) * S
                         tab._timeline.seek(t)
                         wait(lambda: panel._index == 0)
+                        time.sleep(0.5)  # the seek's scene update reaches the page first
                         text = f"first grasp saved at {(t - rec.start_ns) / S:.2f} s"
+                        watch(page, text)
+                        n0 = len(received)
                         t0 = time.perf_counter()
                         page.get_by_role("button", name="first grasp here").click()
                         page.get_by_text(text).wait_for(timeout=600_000)
                         clicks.append(time.perf_counter() - t0)
+                        in_page.append(seen(page, text))
+                        sent.append(received[n0:])
                     handled = []  # the same action on the server: store write, confirmation queued, panel redrawn
                     for k in range(args.clicks):
                         tab._timeline.seek(panel.trial.windows()[0].trigger_ns + (40 + k) * S)
@@ -113,7 +148,10 @@ def main() -> None:
                         write.append(time.perf_counter() - t0)
                     baseline = statistics.median(write)
                     table.append(row("one label write to SQLite (baseline)", write, None))
-                    table.append(row("label button to its confirmation in the page", clicks, 0.2, baseline))
+                    table.append(row("label button: its click event until the page paints the confirmation", in_page, 0.2,
+                                     baseline))
+                    table.append(row("label button: Playwright's click() (actionability waits) until the text shows", clicks,
+                                     None, baseline))
                     table.append(row("label action on the server (write, confirmation sent, redraw)", handled, 0.2, baseline))
 
                     progress("labels written elsewhere")
@@ -132,6 +170,8 @@ def main() -> None:
                     t = panel.trial.windows()[0].trigger_ns - 10**8
                     tab._timeline.seek(t)
                     wait(lambda: panel._index == 0 and panel._view is not None and panel._view.replay is not None)
+                    time.sleep(0.5)
+                    watch(page, "recomputing perception and belief")
                     t0 = time.perf_counter()
                     page.get_by_role("button", name="trigger here").click()
                     try:
@@ -140,13 +180,13 @@ def main() -> None:
                         progress(f"moved trigger {k + 1}: the page showed no recomputing state within 120 s; "
                                  f"the panel's status line says {panel.message.content!r}")
                         break
-                    recompute.append(time.perf_counter() - t0)
+                    recompute.append(seen(page, "recomputing perception and belief"))
                     wait(lambda: panel._view is not None and panel._view.replay is not None
                          and "recomputing" not in panel.metrics.content)
                     recomputed.append(time.perf_counter() - t0)
                     progress(f"moved trigger {k + 1}: recomputed in {recomputed[-1]:.1f} s")
                 if recompute:
-                    table.append(row("trigger moved until the page shows it recomputing", recompute, 0.2))
+                    table.append(row("trigger moved: click event until the page paints it recomputing", recompute, 0.2))
                     table.append(row("trigger moved until the new metrics (perception + belief)", recomputed, None))
 
                 progress("switching recordings")
@@ -168,6 +208,9 @@ def main() -> None:
                     latencies.append(time.perf_counter() - t0)
                 table.append(row("scrub to a new 640x480 frame (server side)", latencies, 0.1))
                 print("\n".join(table))
+                per_click = [sum(n for _, n in f) for f in sent]
+                print(f"WebSocket: {first_bytes / 1e6:.2f} MB until the first tab's metrics; per label click "
+                      f"{statistics.median([len(f) for f in sent]):.0f} messages, {statistics.median(per_click) / 1e3:.1f} kB (median)")
 
                 updates: list[tuple[float, int]] = []
                 original = tab._scene.update

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,7 +26,7 @@ from guider_viz.dashboard.scene import SceneOptions, SceneView
 from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
 from guider_viz.dashboard.trial import AnnotatorTrial, TrialState
-from guider_viz.dashboard.widgets import chosen, on_user_update
+from guider_viz.dashboard.widgets import chosen, on_user_update, send_now
 from guider_viz.errors import ConfigError, GuiderVizError, LabelError
 from guider_viz.evaluation import EvaluationConfig
 from guider_viz.intent import ESTIMATOR_NAMES
@@ -34,6 +35,7 @@ from guider_viz.web.security import is_loopback
 from guider_viz.workspace import Workspace
 
 log = logging.getLogger(__name__)
+_WARM_POLL_S = 0.2
 
 
 def check_loopback(host: str) -> None:
@@ -120,14 +122,23 @@ class TrialPool:
             return trial
 
     def warm(self) -> None:
-        """Open every recording, and start computing the first one's steps (run it in a background thread)."""
+        """Open every recording and compute their steps, the first one's first, then one recording at a time
+        (run it in a background thread), so switching to any recording finds its steps ready."""
+        trials = []
         for k, path in enumerate(self.paths):
             trial = self.get(path)
             if self._closed:
                 return
-            if k == 0 and not isinstance(trial, str):
-                for window in trial.windows():
-                    trial.request(window)
+            if not isinstance(trial, str):
+                trials.append(trial)
+                if k == 0:
+                    for window in trial.windows():
+                        trial.request(window)
+        for trial in trials:
+            for window in trial.windows():
+                trial.request(window)
+            while trial.pending() and not self._closed:  # one recording's replays at a time: the CPU stays for the tabs
+                time.sleep(_WARM_POLL_S)
 
     def close(self) -> None:
         with self._lock:
@@ -225,13 +236,14 @@ class TabView:
         rec = trial.session.recording
         self.status.content = f"**{trial.session.name}** · {rec.duration_s:.1f} s · labels of {self.annotator}"
         try:
-            self._scene = SceneView(self.client, trial.session, self.options.scene)
             frame_times_ns = rec.color.times_ns if rec.profile.topic("color") else trial.session.tcp.times_ns
             self._timeline = Timeline(self.client, rec.start_ns, rec.end_ns, frame_times_ns,
                                       lambda: self.events(trial), self._moved)
             self._panel = StepPanel(self.client, trial, f"dashboard:{self.client.client_id}", lambda: self._timeline.t_ns,
                                     self._timeline.seek, self._project, lambda: (self.pool.paths, self._folder_report()),
                                     lambda: self._scene.points if self._scene else np.zeros((0, 3)))
+            send_now(self.client)  # the panel first: the browser shows it without waiting for a 3D frame
+            self._scene = SceneView(self.client, trial.session, self.options.scene)
             windows = trial.windows()
             self._timeline.seek(windows[step].trigger_ns if step is not None and 0 <= step < len(windows) else rec.start_ns)
         except GuiderVizError as exc:

@@ -52,6 +52,9 @@ class SceneView:
         self.points = np.zeros((0, 3), np.float32)  # the cloud on show, base frame (for picking points)
         scene = client.scene
         scene.set_up_direction("+z")
+        # viser's default sun casts cascaded shadows: three more passes over the robot and the clouds every frame,
+        # which software WebGL (a headless or GPU-less browser) pays with seconds per frame.
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
         client.camera.position = (1.25, -0.85, 0.85)
         client.camera.look_at = (0.45, 0.0, 0.1)
         scene.add_grid(f"{root}/grid", width=2.0, height=2.0, cell_size=0.1, position=(0.5, 0.0, 0.0))

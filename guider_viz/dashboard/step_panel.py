@@ -29,7 +29,7 @@ from guider_viz.dashboard.per_frame import PerFrameView
 from guider_viz.dashboard.scene import nearest_to_ray
 from guider_viz.dashboard.suggested import SuggestedLabels
 from guider_viz.dashboard.trial import StepView, TrialState
-from guider_viz.dashboard.widgets import chosen, on_user_update
+from guider_viz.dashboard.widgets import chosen, on_user_update, send_now
 from guider_viz.errors import GuiderVizError
 from guider_viz.evaluation import StepEvaluation, evaluate, resolve_target
 from guider_viz.metrics import aggregate
@@ -374,7 +374,7 @@ class StepPanel:
                 self.message.content = f"{step}: labels cleared"
         except GuiderVizError as exc:
             self.message.content = f"**{action} refused:** {exc}"
-        self.refresh(force=True)
+        self._edited()
 
     def _step_action(self, action: str) -> None:
         t = self._now()
@@ -392,7 +392,7 @@ class StepPanel:
                 self.message.content = f"**{action}:** no step to act on"
         except GuiderVizError as exc:
             self.message.content = f"**{action} refused:** {exc}"
-        self.refresh(force=True)
+        self._edited()
 
     def _step_chosen(self) -> None:
         pinned = self._pinned()
@@ -424,7 +424,7 @@ class StepPanel:
             self.message.content = f"step {self._index + 1}: true target #{candidate.candidate_id}" + (f" ({name})" if name else "")
         except GuiderVizError as exc:
             self.message.content = f"**target refused:** {exc}"
-        self.refresh(force=True)
+        self._edited()
 
     def _arm_point_picking(self) -> None:
         scene = self.client.scene
@@ -454,7 +454,7 @@ class StepPanel:
                 self.message.content = f"**target refused:** {exc}"
             self.pick_point.value = False
             scene.remove_click_callback()
-            self.refresh(force=True)
+            self._edited()
 
     def _target_chosen(self) -> None:
         view = self._view
@@ -474,11 +474,20 @@ class StepPanel:
                     self.message.content = f"step {self._index + 1}: true target cleared"
                 except GuiderVizError as exc:
                     self.message.content = f"**target refused:** {exc}"
-                self.refresh(force=True)
+                self._edited()
             return
         candidate_id = int(value.split()[0][1:])
         if current is None or candidate_id != current.candidate_id:
             self._pick(next(c for c in view.replay.candidates if c.candidate_id == candidate_id))
+
+    def _edited(self) -> None:
+        """After an edit: its confirmation (the status line) goes to the browser first, then the panel redraws.
+
+        The store change this tab made counts as seen, so the poll does not redraw the panel a second time.
+        """
+        send_now(self.client)
+        self._token = self.trial.store.change_token()
+        self.refresh(force=True)
 
     # -- background -----------------------------------------------------------------------
     def _poll(self) -> None:

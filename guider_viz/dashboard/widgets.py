@@ -9,6 +9,7 @@ those, so redrawing a widget can never be taken for a user's edit.
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, Callable
 
 import viser
@@ -22,6 +23,21 @@ def on_user_update(handle: Any, callback: Callable[[], None]) -> None:
             callback()
 
     handle.on_update(run)
+
+
+_HANDOFF_S = 0.01  # time for viser's sender thread to take what is queued as a window of its own
+
+
+def send_now(client: viser.ClientHandle) -> None:
+    """Send what is queued for ``client`` now, as a batch of its own, before whatever is queued next.
+
+    viser's browser client applies a batch of GUI-only messages as soon as it
+    arrives, but a batch that touches the 3D scene waits for the next rendered
+    frame (hundreds of milliseconds with software WebGL), and so does everything
+    queued behind it. A confirmation sent this way never waits behind a redraw.
+    """
+    client.flush()
+    time.sleep(_HANDOFF_S)
 
 
 def chosen(handle: Any) -> str | None:
