@@ -7,8 +7,9 @@ estimator carried its belief over to the new candidates.
 Timing. The first re-run takes the frame at t_s + S; its candidates arrive one latency later (the
 measured runtime, or the fixed latency, as at the trigger) and replace the current ones from that
 moment (the *switch*). F_static runs one frame at a time, so the next re-run takes the frame at
-max(previous frame time + S, previous switch). A re-run whose frame is the one the last perception
-ran on is skipped (it would find the same candidates); none switches at or after the step's end.
+max(the previous re-run's time + S, its switch). When there is no newer frame than the one the last
+perception ran on, it waits for the next frame (the same frame would give the same candidates); no
+re-run switches at or after the step's end.
 
 Identity (tracks). Candidates stand for objects; an object seen by one perception and the next is
 the same *track*. A new object continues the track whose last-seen 3D points overlap it most: the
@@ -47,7 +48,8 @@ from guider_viz.intent import IntentConfig, belief_trace, make_estimator
 from guider_viz.intent.base import Estimator, GatedEstimator
 from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import PerceptionMode, PerceptionResult
-from guider_viz.replay import Latency, PerceptionMaps, ReplayConfig, StepReplay, StepWindow, perceive_at
+from guider_viz.replay import (Latency, PerceptionMaps, ReplayConfig, StepReplay, StepWindow, frame_at_or_before,
+                               perceive_at)
 from guider_viz.session import Session
 from guider_viz.types import BeliefTrace, Candidate, StageTiming
 
@@ -186,21 +188,27 @@ def reperceive(session: Session, window: StepWindow, start_ns: int, first: Seque
     """The step's re-runs of F_static (see the module's "Timing"), each with whether its candidates continue a track."""
     if config.retrigger_every_s is None:
         return [], []
-    every_ns = int(round(config.retrigger_every_s * 1e9))
+    every_ns = max(int(round(config.retrigger_every_s * 1e9)), 1)
     tracker = _Tracker(first)
     out: list[Reperception] = []
     continued: list[tuple[bool, ...]] = []
+    times = session.recording.color.times_ns
     last_frame, at_ns, switch_ns = first_frame_ns, start_ns + every_ns, start_ns
     while at_ns < window.end_ns:
+        i = frame_at_or_before(session, at_ns)
+        if int(times[i]) == last_frame:  # no newer frame yet: wait for the next one
+            if i + 1 >= len(times):
+                break
+            at_ns = max(at_ns + every_ns, int(times[i + 1]))
+            continue
         frame_ns, result = perceive_at(session, at_ns, pipeline, mode)
         switch = max(at_ns + int(round(_latency_s(result, config) * 1e9)), switch_ns + 1)
         if switch >= window.end_ns:
             break
-        if frame_ns != last_frame:
-            candidates, links = tracker.identify(result.candidates)
-            out.append(Reperception(frame_ns, switch, candidates, result.reason, result.timings))
-            continued.append(links)
-            last_frame, switch_ns = frame_ns, switch
+        candidates, links = tracker.identify(result.candidates)
+        out.append(Reperception(frame_ns, switch, candidates, result.reason, result.timings))
+        continued.append(links)
+        last_frame, switch_ns = frame_ns, switch
         at_ns = max(at_ns + every_ns, switch_ns)
     return out, continued
 
