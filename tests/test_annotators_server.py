@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import socket
 import threading
 
@@ -13,6 +14,7 @@ import httpx
 import pytest
 import uvicorn
 
+from guider_viz import cli
 from guider_viz.annotations import LabelStore
 from guider_viz.cache import ResultCache
 from guider_viz.web.app import create_app
@@ -44,7 +46,7 @@ def served(tmp_path_factory, sample_dir):
     wait_for(lambda: server.started, 20, "uvicorn to start")
     with httpx.Client(base_url=f"http://127.0.0.1:{server.config.port}", timeout=120,
                       headers={"Authorization": f"Bearer {TOKEN}"}) as client:
-        yield client, db
+        yield client, db, folder, root / "cache"
     server.should_exit = True
     thread.join(timeout=30)
 
@@ -67,7 +69,7 @@ def _statuses(client: httpx.Client, job: dict) -> list[str]:
 
 
 def test_two_annotators_label_differently_and_the_report_shows_agreement_and_adjudicated_metrics(served):
-    client, db = served
+    client, db, _, _ = served
     rid = {r["name"]: r["id"] for r in client.get("/api/recordings").json()}[TEA]
     steps = f"/api/recordings/{rid}/steps"
     truth = [client.get(f"{steps}/{i}/labels").json() for i in (0, 1)]  # the ground truth, shown to everyone
@@ -116,8 +118,27 @@ def test_two_annotators_label_differently_and_the_report_shows_agreement_and_adj
 
 
 def test_an_annotator_is_one_header_and_evaluations_refuse_a_bad_name(served):
-    client, _ = served
+    client, _, _, _ = served
     rid = {r["name"]: r["id"] for r in client.get("/api/recordings").json()}[TEA]
     refused = client.post("/api/evaluations", json={"recordings": [rid], "annotator": "a\tb"})
     assert refused.status_code == 422 and "annotator must be" in refused.json()["error"]
     assert client.get(f"/api/recordings/{rid}/steps/0/labels", headers={"X-Annotator": "x" * 65}).status_code == 422
+
+
+def test_evaluate_on_the_command_line_scores_one_annotator_and_reports_the_agreement(served, tmp_path, monkeypatch):
+    """After the first test's labels: ``evaluate --annotator bob`` scores bob's labels; the report shows agreement."""
+    _, db, folder, cache = served
+    monkeypatch.setenv("GUIDER_VIZ_CACHE", str(cache))  # the server's replays
+    out = tmp_path / "report"
+    assert cli.main(["evaluate", str(folder), "--db", str(db), "--out", str(out), "--estimator", "guider",
+                     "--annotator", "bob"]) == 0
+    rows = list(csv.DictReader(io.StringIO((out / "steps.csv").read_text())))
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    agreement = json.loads((out / "agreement.json").read_text())
+    assert agreement["annotators"] == ["ann", "bob"] and agreement["target"]["kappa"] == pytest.approx(1 / 3)
+    assert "Cohen kappa 0.333" in (out / "agreement.md").read_text()
+    assert 'id="agreement"' in (out / "report.html").read_text()
+    adjudicated = tmp_path / "adjudicated"
+    assert cli.main(["evaluate", str(folder), "--db", str(db), "--out", str(adjudicated), "--estimator", "guider"]) == 0
+    statuses = [r["status"] for r in csv.DictReader(io.StringIO((adjudicated / "steps.csv").read_text()))]
+    assert statuses[0] == "ok" and statuses[1].startswith("unlabelled")
