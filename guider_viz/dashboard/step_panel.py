@@ -34,6 +34,7 @@ from guider_viz.errors import GuiderVizError
 from guider_viz.evaluation import StepEvaluation, evaluate, resolve_target
 from guider_viz.metrics import aggregate
 from guider_viz.report import write_report
+from guider_viz.report.agreement import add_to_report, recording_names, recordings_agreement
 from guider_viz.types import Candidate
 
 log = logging.getLogger(__name__)
@@ -506,6 +507,9 @@ class StepPanel:
                 paths, out = self._export_folder()
             evaluations = evaluate(paths, self.trial.config, self.trial.store.path, self.trial.cache)
             report = write_report(evaluations, out)
+            agreement = recordings_agreement(self.trial.store.path, paths)  # the annotators', beside the metrics
+            if agreement is not None:
+                add_to_report(out, agreement, recording_names(paths))
             self.message.content = f"report written: `{report}`"
         except GuiderVizError as exc:
             self.message.content = f"**{which} failed:** {exc}"
