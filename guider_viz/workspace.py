@@ -137,8 +137,10 @@ class Workspace:
 
     def labels(self, session: Session, store: LabelStore | None = None) -> RecordingLabels | None:
         """The labels that count for ``session``: the store's (``store``, else the workspace's store when it
-        exists) once it has steps for the recording, else its ground truth, else None. Writes nothing."""
-        return recording_labels(session, store) if store is not None else labels_from(session, self.db_path)
+        exists; the config's annotator, else each step's adjudicated label) once it has steps for the recording,
+        else its ground truth, else None. Writes nothing."""
+        who = self.config.annotator, self.config.reviewer
+        return recording_labels(session, store, *who) if store is not None else labels_from(session, self.db_path, *who)
 
     def shown(self, session: Session, store: LabelStore) -> dict[str, Any]:
         """What the first edit of a recording stores with it (the keyword arguments of a store write): the steps

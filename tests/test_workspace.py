@@ -122,6 +122,7 @@ def test_report_carries_its_settings_and_version(tmp_path: Path):
     assert recorded["intent"]["guider"]["beta"] == 2.0
     assert recorded["recording"]["topics"] == {"joy": "/teleop/joy"}
     assert recorded["perception"]["scenarios"]["making_tea"]["geometry"]["clearance_m"] == 0.02
+    assert summary["format"] == "guider-viz-summary/1"  # the aggregates follow as before
     page = (tmp_path / "report" / "report.html").read_text()
     assert "intent.guider.beta</td><td>2.0" in page and f"guider_viz_version</td><td>&quot;{__version__}" in page
 

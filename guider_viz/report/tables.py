@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from typing import Any, Sequence
 
 import numpy as np
@@ -120,10 +119,6 @@ def summary(evaluations: Sequence[StepEvaluation]) -> dict[str, Any]:
         "paper": {"guider": PAPER_GUIDER, "stage_runtime_s": {k: {"mean": v[0], "median": v[1]} for k, v in PAPER_STAGE_SECONDS.items()},
                   "total_runtime_s": {"mean": PAPER_TOTAL_SECONDS[0], "median": PAPER_TOTAL_SECONDS[1]}},
     }
-
-
-def summary_json(evaluations: Sequence[StepEvaluation]) -> str:
-    return json.dumps(summary(evaluations), indent=1, sort_keys=False)
 
 
 def _cell(summary: dict, digits: int = 2, percent: bool = False) -> str:

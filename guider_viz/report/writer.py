@@ -55,6 +55,16 @@ def _settings_rows(document: dict[str, Any], prefix: str = "") -> list[dict[str,
     return rows
 
 
+def settings_document(settings: Settings | None) -> dict[str, Any]:
+    """What a report records of the settings that produced it (the guider-viz version only, without them)."""
+    return settings.document() if settings is not None else {"guider_viz_version": __version__}
+
+
+def summary_json(evaluations: Sequence[StepEvaluation], settings: Settings | None) -> str:
+    """summary.json: the settings, then the aggregates of :func:`guider_viz.report.tables.summary`."""
+    return json.dumps({"settings": settings_document(settings), **tables.summary(evaluations)}, indent=1)
+
+
 def write_report(evaluations: Sequence[StepEvaluation], out: Path, settings: Settings | None = None) -> Path:
     """Write every report file into ``out``; returns the path of report.html.
 
@@ -63,9 +73,9 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path, settings: Set
     """
     out.mkdir(parents=True, exist_ok=True)
     figure_dir = out / "figures"
-    document = settings.document() if settings is not None else {"guider_viz_version": __version__}
+    document = settings_document(settings)
     _write(out / "steps.csv", tables.steps_csv(evaluations))
-    _write(out / "summary.json", json.dumps({"settings": document, **tables.summary(evaluations)}, indent=1))
+    _write(out / "summary.json", summary_json(evaluations, settings))
     _write(out / "summary.md", tables.markdown(evaluations))
     _write(out / "tables.tex", tables.latex(evaluations))
     accuracy = comparison.comparison_rows([e.metrics for e in evaluations])

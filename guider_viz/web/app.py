@@ -61,7 +61,7 @@ class WebState:
     def open(cls, folder: Path, workspace: Workspace, dashboard_url: str | None) -> "WebState":
         store = workspace.open_store()
         report_dir = tempfile.TemporaryDirectory(prefix="guider-viz-reports-")
-        reports = Reports(Path(report_dir.name))
+        reports = Reports(Path(report_dir.name), workspace.settings.source)
         return cls(Catalog(folder, workspace.settings.recording), store, LabelWriter(store),
                    JobManager(store, workspace.cache, prepare=reports.prepare), reports, dashboard_url, report_dir,
                    workspace.settings)

@@ -24,8 +24,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from guider_viz.report import figures, tables, write_report
+from guider_viz.report.writer import summary_json
 from guider_viz.report.agreement import add_to_report
 from guider_viz.web.jobs import Job
+from guider_viz.workspace import Settings
 
 #: How many rendered figures are kept in memory.
 FIGURE_CACHE = 256
@@ -44,7 +46,6 @@ class ReportFile:
 
 _TABLES: dict[str, tuple[str, str, Callable[..., str]]] = {
     "csv": ("steps.csv", "text/csv; charset=utf-8", tables.steps_csv),
-    "json": ("summary.json", "application/json", tables.summary_json),
     "md": ("summary.md", "text/markdown; charset=utf-8", tables.markdown),
     "tex": ("tables.tex", "application/x-tex; charset=utf-8", tables.latex),
 }
@@ -59,8 +60,10 @@ def figure_key(kind: str, job_id: str, *what: object) -> tuple[object, ...]:
 class Reports:
     """Report documents of jobs (HTML reports written under ``root``) and cached figures."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, config_file: Path | None = None) -> None:
+        """``config_file``: the settings file the jobs' configs were read from, which their reports name."""
         self.root = Path(root)
+        self.config_file = config_file
         self._figures: OrderedDict[Hashable, bytes] = OrderedDict()
         self._lock = threading.Lock()
         self._writing: dict[str, threading.Lock] = {}
@@ -97,6 +100,9 @@ class Reports:
         """Report ``fmt`` (csv, json, md, tex, html) of a finished job."""
         if fmt == "html":
             return ReportFile(self._html(job), "text/html; charset=utf-8", f"guider-viz-{job.id}-report.html")
+        if fmt == "json":
+            text = summary_json(job.evaluations, Settings(self.config_file, job.config))
+            return ReportFile(text.encode(), "application/json", f"guider-viz-{job.id}-summary.json")
         name, media_type, make = _TABLES[fmt]
         return ReportFile(make(job.evaluations).encode(), media_type, f"guider-viz-{job.id}-{name}")
 
@@ -107,7 +113,7 @@ class Reports:
         with lock:
             if not (folder / "report.html").exists():
                 with _pyplot:
-                    write_report(job.evaluations, folder)
+                    write_report(job.evaluations, folder, Settings(self.config_file, job.config))
                 if job.agreement is not None:
                     add_to_report(folder, job.agreement,
                                   {e.info.fingerprint: e.name for e in job.entries if e.info is not None})
