@@ -99,6 +99,8 @@ def test_two_annotators_label_differently_and_the_report_shows_agreement_and_adj
     assert agreement["target"]["kappa"] == pytest.approx(1 / 3)
     assert agreement["first_grasp_s"]["max"] == pytest.approx(0.3) and agreement["trigger_s"]["max"] == 0.0
     assert [s["status"] for s in agreement["steps"]] == ["agreed", "flagged"]
+    assert agreement["steps"][0]["labels"]["bob"]["first_grasp_ns"] == later  # every annotator's labels, per step
+    assert agreement["steps"][1]["labels"]["bob"]["target"]["object_name"] == "cup"
 
     adjudicated = _evaluate(client, rid)
     assert adjudicated["state"] == "done", adjudicated

@@ -94,14 +94,26 @@ def markdown(result: Agreement, names: Mapping[str, str]) -> str:
             f"## Steps\n\n{_markdown_table(step_rows(result, names))}")
 
 
+def _labels_json(step: StepAgreement) -> dict[str, Any]:
+    """Each annotator's labels of a step (times as decimal-string ns, as the REST API sends them)."""
+    ns = lambda t: None if t is None else str(t)  # noqa: E731
+    return {who: {"name": s.name, "trigger_ns": ns(s.trigger_ns), "first_grasp_ns": ns(s.first_grasp_ns),
+                  "target": None if s.target is None else {"point_base": list(s.target.point_base),
+                                                           "candidate_id": s.target.candidate_id,
+                                                           "object_name": s.target.object_name}}
+            for who, s in step.labels.items()}
+
+
 def data(result: Agreement, names: Mapping[str, str]) -> dict[str, Any]:
+    """The agreement as JSON: totals, and per step the table's row with every annotator's labels."""
     return {"annotators": list(result.annotators), "reviewer": result.reviewer, "flagged": result.flagged,
             "target": {"steps": result.target_steps, "same_object": result.target_agreement,
                        "kappa": result.kappa, "kappa_kind": result.kappa_kind},
             "trigger_s": {"steps": result.trigger.steps, "mean": result.trigger.mean_s, "max": result.trigger.max_s},
             "first_grasp_s": {"steps": result.first_grasp.steps, "mean": result.first_grasp.mean_s,
                               "max": result.first_grasp.max_s},
-            "steps": step_rows(result, names)}
+            "steps": [{**row, "labels": _labels_json(step)}
+                      for row, (_, step) in zip(step_rows(result, names), result.steps)]}
 
 
 def _html_table(rows: list[dict[str, str]]) -> str:

@@ -215,7 +215,7 @@ class AgreementOut(BaseModel):
     target: dict[str, Any] = Field(description="steps compared, share with the same object, kappa and its kind")
     trigger_s: dict[str, Any] = Field(description="steps compared, mean and max absolute difference (s)")
     first_grasp_s: dict[str, Any] = Field(description="steps compared, mean and max absolute difference (s)")
-    steps: list[dict[str, str]]
+    steps: list[dict[str, Any]] = Field(description="per step: the table's row and every annotator's labels")
 
 
 class ProgressOut(BaseModel):
