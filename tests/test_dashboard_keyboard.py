@@ -87,6 +87,8 @@ def test_requests_a_tab_cannot_act_on_are_answered_with_the_reason():
     assert keys({"key": "q"}).startswith("no shortcut") and "q" not in KEYS
     assert keys({"plot": "p_k(t) of this step", "x": "0.5"}) == "no recording shown"
     assert keys({"open": "1"}) == "the link names no recording" and keys({}) == "nothing asked"
+    assert keys({"key": "right", "count": "0"}) == keys({"key": "right", "count": "x"}) == "count must be 1 to 1000"
+    assert keys({"key": "right", "count": "3"}) == "no recording shown"
     assert keys({"open": "1", "recording": "a", "step": "2"}) == "ok"
     keys({"open": "1", "recording": "a", "step": "-1"})
     assert opened == [("a", 2), ("a", None)]

@@ -56,6 +56,9 @@ BINDINGS = (
     Binding(("?",), "?", "show / hide this help"),
 )
 KEYS = frozenset(k for b in BINDINGS for k in b.keys if k != "?")
+#: Keys that move the playhead: presses queued while the previous request runs travel as one, with a count.
+MOVES = ("left", "right", "shift+left", "shift+right", "[", "]")
+MAX_COUNT = 1000
 
 
 def _text(status: int, message: str) -> ExtensionAnswer:
@@ -72,6 +75,7 @@ class KeyChannel:
         self._lock = threading.Lock()
         help_rows = [{"keys": b.shown, "help": b.help} for b in BINDINGS]
         self._script = SCRIPT_TEMPLATE.replace("__KEYS__", json.dumps(sorted(KEYS))).replace(
+            "__MOVES__", json.dumps(MOVES)).replace(
             "__HELP__", json.dumps(help_rows)).replace("__ACTION__", json.dumps(ACTION_PATH)).replace(
             "__HEADER__", json.dumps(HEADER)).replace("__ATTRIBUTE__", json.dumps(TAB_ATTRIBUTE)).encode()
         self.head = f'<script src="{SCRIPT_PATH}" defer></script>'.encode()
@@ -113,6 +117,13 @@ def plot_fraction(value: str | None) -> float | None:
     return f if 0.0 <= f <= 1.0 else None
 
 
+def press_count(value: str | None) -> int | None:
+    """How many presses a request stands for (1 when absent), or None when not an integer in 1..MAX_COUNT."""
+    if value is None:
+        return 1
+    return int(value) if value.isdigit() and 1 <= int(value) <= MAX_COUNT else None
+
+
 def step_number(value: str | None) -> int | None:
     """A 1-based step number from a deep link, or None when absent or not a positive integer."""
     return int(value) if value is not None and value.isdigit() and int(value) >= 1 else None
@@ -126,7 +137,7 @@ class KeyTimeline(Protocol):
 
     def toggle(self) -> None: ...
 
-    def step(self, which: str) -> None: ...
+    def step(self, which: str, count: int = 1) -> None: ...
 
     def seek(self, t_ns: int) -> None: ...
 
@@ -142,7 +153,7 @@ class KeyPanel(Protocol):
 
 
 class TabKeys:
-    """Runs a tab's requests: a key (``key=``), a click in a belief plot (``plot=TITLE&x=F``), a deep link (``open=1``).
+    """Runs a tab's requests: a key (``key=``, ``count=`` presses of a move), a click in a belief plot (``plot=TITLE&x=F``), a deep link (``open=1``).
 
     The parts are looked up at each request (the tab replaces them when it shows another recording):
     ``timeline()`` and ``panel()`` return the current ones or None; ``open_(name, step)`` shows recording
@@ -159,7 +170,8 @@ class TabKeys:
     def __call__(self, params: Mapping[str, str]) -> str:
         with self._lock:
             if "key" in params:
-                return self.key(params["key"])
+                count = press_count(params.get("count"))
+                return self.key(params["key"], count) if count is not None else f"count must be 1 to {MAX_COUNT}"
             if "plot" in params:
                 return self.plot(params["plot"], plot_fraction(params.get("x")))
             if params.get("open") == "1":
@@ -169,8 +181,8 @@ class TabKeys:
                 return self._open(name, step_number(params.get("step")))
             return "nothing asked"
 
-    def key(self, key: str) -> str:
-        """Do what ``key`` (a name of :data:`KEYS`) stands for."""
+    def key(self, key: str, count: int = 1) -> str:
+        """Do what ``key`` (a name of :data:`KEYS`) stands for; a move ``count`` times (with one seek)."""
         timeline, panel = self._timeline(), self._panel()
         if key not in KEYS:
             return f"no shortcut for {key!r}"
@@ -180,9 +192,9 @@ class TabKeys:
         if key == "space":
             timeline.toggle()
         elif key in moves:
-            timeline.step(moves[key])
+            timeline.step(moves[key], count)
         elif key in ("shift+left", "shift+right"):
-            timeline.seek(timeline.t_ns + (1 if key == "shift+right" else -1) * 1_000_000_000)
+            timeline.seek(timeline.t_ns + (1 if key == "shift+right" else -1) * count * 1_000_000_000)
         elif key == "t":
             panel.label("trigger here")
         elif key == "g":

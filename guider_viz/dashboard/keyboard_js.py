@@ -1,6 +1,6 @@
 """The script the guard adds to the dashboard's page (see :mod:`guider_viz.dashboard.keyboard`).
 
-``__KEYS__``, ``__HELP__``, ``__ACTION__``, ``__HEADER__`` and ``__ATTRIBUTE__`` are
+``__KEYS__``, ``__MOVES__``, ``__HELP__``, ``__ACTION__``, ``__HEADER__`` and ``__ATTRIBUTE__`` are
 replaced by JSON values when the channel is made.
 """
 
@@ -8,28 +8,40 @@ SCRIPT_TEMPLATE = r"""
 (() => {
   "use strict";
   const KEYS = new Set(__KEYS__);
+  const MOVES = new Set(__MOVES__);
   const HELP = __HELP__;
   const ACTION = __ACTION__;
   const HEADER = __HEADER__;
   const ATTRIBUTE = __ATTRIBUTE__;
   const PLOT_TITLE = "p_k(t)";
   let queue = Promise.resolve();
+  let newest = null;  // the newest request, until it is sent
 
   function tabId() {
     const marker = document.querySelector("[" + ATTRIBUTE + "]");
     return marker ? marker.getAttribute(ATTRIBUTE) : null;
   }
 
-  // Requests go one at a time, in order; each resolves with the server's answer.
+  // Requests go one at a time, in order; each resolves with the server's answer. Presses of a move key
+  // that arrive while the request before them waits join it as a count (one seek, however fast the keys).
   function send(params) {
     const tab = tabId();
     if (tab === null) return Promise.resolve(null);
-    const query = new URLSearchParams(Object.assign({tab: tab}, params));
-    const next = queue.then(() => fetch(ACTION + "?" + query.toString(), {
-      headers: {[HEADER]: "1"}, credentials: "same-origin", cache: "no-store"})
-      .then((r) => r.text()).catch((e) => String(e)));
-    queue = next;
-    return next;
+    if (MOVES.has(params.key) && newest !== null && !newest.sent && newest.params.key === params.key) {
+      newest.params.count = String(Number(newest.params.count || "1") + 1);
+      return newest.done;
+    }
+    const entry = {params: Object.assign({tab: tab}, params), sent: false};
+    entry.done = queue.then(() => {
+      entry.sent = true;
+      const query = new URLSearchParams(entry.params);
+      return fetch(ACTION + "?" + query.toString(), {
+        headers: {[HEADER]: "1"}, credentials: "same-origin", cache: "no-store"})
+        .then((r) => r.text()).catch((e) => String(e));
+    });
+    queue = entry.done;
+    newest = entry;
+    return entry.done;
   }
 
   function typing(el) {

@@ -92,8 +92,8 @@ class Timeline:
         )
         self._on_time(t)
 
-    def step(self, which: str) -> None:
-        """One frame or event back or forward; ``which`` is a label of the step buttons."""
+    def step(self, which: str, count: int = 1) -> None:
+        """``count`` frames or events back or forward (one seek); ``which`` is a label of the step buttons."""
         t = self.t_ns
         if which in ("◀ frame", "frame ▶"):
             times = self._frames
@@ -101,12 +101,14 @@ class Timeline:
             times = np.array(sorted(e for e, _ in self._events()), dtype=np.int64)
         if len(times) == 0:
             return
-        if "◀" in which:
-            earlier = times[times < t - 1_000_000]
-            self.seek(int(earlier[-1]) if len(earlier) else self.start_ns)
-        else:
-            later = times[times > t + 1_000_000]
-            self.seek(int(later[0]) if len(later) else self.end_ns)
+        for _ in range(count):
+            if "◀" in which:
+                earlier = times[times < t - 1_000_000]
+                t = int(earlier[-1]) if len(earlier) else self.start_ns
+            else:
+                later = times[times > t + 1_000_000]
+                t = int(later[0]) if len(later) else self.end_ns
+        self.seek(t)
 
     def _run(self) -> None:
         while not self._closed.is_set():
