@@ -138,7 +138,8 @@ def bench_1280x720(repeats: int) -> None:
     total = statistics.median(totals)
     print(f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, ours/paper {total / PAPER_TOTAL[1]:.3f}; "
           f"target {TARGET_1280x720_S} s: {'met' if total <= TARGET_1280x720_S else 'NOT met'}")
-    print(f"{'CPU seconds per frame (median)':<36} {statistics.median(cpu):>14.4f}   (all threads; on a busy machine wall >> CPU; "
+    print(f"{'CPU seconds per frame (median)':<36} {statistics.median(cpu):>14.4f}   (all threads; wall / CPU "
+          f"{total / statistics.median(cpu):.2f}: on a busy machine the wall time is mostly waiting for a core; "
           f"load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(f"\nper-object recall ({len(LAB_CAMERAS)} views x 2 seeds per scene; robot pixels in a candidate at most {worst_robot:.1%})")
     columns = [mode.value for mode in PerceptionMode] + ["grasp, objects the hand fits"]

@@ -17,7 +17,7 @@ from guider_viz.sim.lab import LAB_CAMERAS, found_objects, graspable, lab_scenar
 from guider_viz.sim.render import ROBOT_ID
 
 VIEWS = (0, 1)
-MIN_RECALL = {PerceptionMode.GRASP: 0.6, PerceptionMode.OBJECT: 0.85}  # today's floor per mode (the goal is 0.9: issue 10)
+MIN_RECALL = {PerceptionMode.GRASP: 0.75, PerceptionMode.OBJECT: 0.9}  # today's floor per mode (the goal is 0.9: issue 10)
 
 
 def lab_input(frame) -> PerceptionInput:

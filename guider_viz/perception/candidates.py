@@ -9,6 +9,9 @@ The anchor c_k is the grasp centre: in Grasping Mode the 3D point at the centre 
 rectangle nearest the region's mass centroid, in Object Mode the median of the object's points.
 The approach axis is the support plane's downward normal (a top grasp); the grasp width is the
 part width between the jaws (Object Mode without a feasible grasp: the object's short side).
+With a camera pose, a region none of whose points is within the arm's reach
+(``geometry.workspace_radius_m`` of the base origin) is no candidate: stage 1 keeps points a
+margin beyond the reach so that objects at its edge are seen whole.
 """
 
 from __future__ import annotations
@@ -18,9 +21,10 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from guider_viz.perception.config import CandidateConfig, PerceptionMode
+from guider_viz.perception.config import CandidateConfig, GeometryConfig, PerceptionMode
 from guider_viz.perception.products import (
     Box,
+    CameraMount,
     CandidateSet,
     GraspRectangle,
     PerceptionInput,
@@ -48,10 +52,22 @@ class _Region:
         return out
 
 
-def _regions(state: PipelineState, config: CandidateConfig) -> list[_Region]:
-    """The candidate regions with their probability mass, in object order."""
+def _within_reach(state: PipelineState, geometry: GeometryConfig) -> np.ndarray:
+    """HxW bool: kept pixels whose point is within the reach of the base origin (all kept ones for an unposed camera)."""
+    cloud = need(state.cloud, "the point cloud")
+    if state.input.camera_mount is CameraMount.UNPOSED:
+        return cloud.kept
+    T = state.input.T_base_camera
+    offset = cloud.points_camera + (T[:3, :3].T @ T[:3, 3]).astype(np.float32)  # the base origin is at -R^T t
+    with np.errstate(invalid="ignore"):
+        return np.einsum("hwc,hwc->hw", offset, offset) <= np.float32(geometry.workspace_radius_m ** 2)
+
+
+def _regions(state: PipelineState, config: CandidateConfig, geometry: GeometryConfig) -> list[_Region]:
+    """The candidate regions within reach with their probability mass, in object order."""
     objects, refined = need(state.objects, "the object masks"), need(state.refined, "the refined map")
     cloud = need(state.cloud, "the point cloud")
+    reach = _within_reach(state, geometry)
     out: list[_Region] = []
     for object_id in objects.object_ids:
         box = objects.object_box(object_id)
@@ -65,7 +81,7 @@ def _regions(state: PipelineState, config: CandidateConfig) -> list[_Region]:
         regions = []
         for piece in pieces:
             surface = float(area[piece].sum())
-            if surface >= config.min_region_m2:
+            if surface >= config.min_region_m2 and reach[box][piece].any():
                 mean = float((probability[piece] * area[piece]).sum()) / surface
                 regions.append(_Region(object_id, box, piece, mean * surface ** config.area_exponent))
         regions.sort(key=lambda r: -r.mass)
@@ -124,12 +140,12 @@ def _zero_reason(state: PipelineState) -> str:
     return "no candidate region large enough"
 
 
-def extract_candidates(state: PipelineState, config: CandidateConfig) -> CandidateSet:
+def extract_candidates(state: PipelineState, config: CandidateConfig, geometry: GeometryConfig = GeometryConfig()) -> CandidateSet:
     """Stage 11: the candidate set of the frame."""
     cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
     refined, advanced = need(state.refined, "the refined map"), need(state.advanced, "the grasp rectangles")
     checks = {c.object_id: c for c in need(state.gripper, "the gripper checks")}
-    regions = _regions(state, config)
+    regions = _regions(state, config, geometry)
     total = sum(r.mass for r in regions)
     regions = [r for r in regions if total > 0 and r.mass / total >= config.min_probability]
     total = sum(r.mass for r in regions)
@@ -175,8 +191,9 @@ class RescalingStage:
 
     name = "probability rescaling"
 
-    def __init__(self, config: CandidateConfig) -> None:
+    def __init__(self, config: CandidateConfig, geometry: GeometryConfig = GeometryConfig()) -> None:
         self.config = config
+        self.geometry = geometry
 
     def run(self, state: PipelineState) -> PipelineState:
-        return replace(state, candidates=extract_candidates(state, self.config))
+        return replace(state, candidates=extract_candidates(state, self.config, self.geometry))

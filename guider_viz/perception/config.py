@@ -59,10 +59,13 @@ class GeometryConfig:
     the base origin (the Panda reaches 0.855 m from its base axis; the default adds room for
     the hand). The paper's camera-distance limit ``camera_range_m`` applies on top of it only
     where it is the right notion: a wrist camera, or a frame without a camera pose (then the
-    "base" is the camera and the sphere is not used).
+    "base" is the camera and the sphere is not used). Points are kept a little beyond the reach
+    (``workspace_margin_m``) so that an object at its edge is seen whole; a candidate is kept
+    when some of its points are within the reach.
     """
 
-    workspace_radius_m: float = 1.0  # keep points within this of the robot base origin (base frame)
+    workspace_radius_m: float = 1.0  # candidates need points within this of the robot base origin (base frame)
+    workspace_margin_m: float = 0.1  # points are kept this far beyond the reach (objects at its edge stay whole)
     camera_range_m: float = 1.0  # and, for a wrist or unposed camera, with ||X|| <= this (camera frame)
     plane_distance_m: float = 0.005  # RANSAC inlier distance (raised to the depth noise floor, see noise_sigmas)
     plane_iterations: int = 1000  # RANSAC iterations per plane, at most (it stops early once confident)
@@ -87,6 +90,7 @@ class GeometryConfig:
 
     def __post_init__(self) -> None:
         _check(self.workspace_radius_m > 0, f"geometry.workspace_radius_m must be > 0, not {self.workspace_radius_m}")
+        _check(self.workspace_margin_m >= 0, f"geometry.workspace_margin_m must be >= 0, not {self.workspace_margin_m}")
         _check(self.camera_range_m > 0, f"geometry.camera_range_m must be > 0, not {self.camera_range_m}")
         _check(0 <= self.support_tilt_deg < 90, "geometry.support_tilt_deg must be in [0, 90)")
         _check(self.support_min_area_m2 >= 0, "geometry.support_min_area_m2 must be >= 0")
@@ -203,11 +207,15 @@ class GripperConfig:
     opening_margin_m: float = 0.006  # the open fingers must clear the part by this in all (both sides together)
     min_part_width_m: float = 0.004  # thinner parts cannot be pinched reliably (noise, slivers)
     hole_fill_m: float = 0.003  # holes in a part narrower than this are closed before the grasp tests
+    depth_smoothing_m: float = 0.01  # a part's depth is averaged over this window (inside the part) before widths
+    #                                  and heights are measured (sensor noise along the rays)
     surface_jump_m: float = 0.01  # a depth jump above surface_jump_m + surface_jump_per_m * z splits a part into
     surface_jump_per_m: float = 0.03  # separate surfaces (a handle over the body behind it)
     friction_cone_deg: float = 30.0  # the part's outline at both jaws must face the closing direction within this
     min_pinch_depth_m: float = 0.008  # the jaws must reach this far below the part's edge (or half its height)
     jaw_tolerance_m: float = 0.004  # beside the part, surfaces up to this above its edge are its own (depth noise)
+    contact_band_m: float = 0.005  # the part's surface within this of a jaw's contact, horizontally, is the face it
+    #                                closes on (its top is the edge height the pinch depth counts from)
     grasp_resolution_m: float = 0.002  # the rectangle search works at this many metres per pixel (or finer)
     min_contact_share: float = 0.5  # share of the finger pad's width along which the pinch must hold
     angles: int = 8  # orientations of the closing direction searched over [0, 180) degrees
@@ -222,6 +230,7 @@ class GripperConfig:
                "gripper.opening_margin_m must leave room for min_part_width_m inside max_opening_m")
         _check(self.min_pinch_depth_m >= 0 and self.jaw_tolerance_m >= 0, "gripper.min_pinch_depth_m and jaw_tolerance_m must be >= 0")
         _check(self.grasp_resolution_m > 0, "gripper.grasp_resolution_m must be > 0")
+        _check(self.depth_smoothing_m >= 0 and self.contact_band_m >= 0, "gripper.depth_smoothing_m and contact_band_m must be >= 0")
         _check(self.surface_jump_m > 0 and self.surface_jump_per_m >= 0, "gripper.surface_jump_m must be > 0 and surface_jump_per_m >= 0")
         _check(0 < self.friction_cone_deg < 90, "gripper.friction_cone_deg must be in (0, 90)")
         _check(0 < self.min_contact_share <= 1, "gripper.min_contact_share must be in (0, 1]")

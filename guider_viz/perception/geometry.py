@@ -5,8 +5,8 @@ Stage 1 keeps the pixels with depth inside the workspace (GeometryConfig: the ar
 around the robot base, and the camera-distance limit for wrist or unposed cameras) that do
 not show the robot (perception.robot_mask).
 
-The support plane is searched the way a tabletop is found: RANSAC (open3d ``segment_plane``)
-extracts up to ``plane_candidates`` planes one after another from an even subsample; the
+The support plane is searched the way a tabletop is found: RANSAC (three-point planes scored in
+numpy, one thread) extracts up to ``plane_candidates`` planes one after another from an even subsample; the
 largest is the dominant plane, and a plane parallel to it, nearer to the camera and holding
 a good share of its inliers replaces it (a desk seen above a larger floor). The plane is then
 refitted by least squares to the sampled points within the RANSAC distance, which is never
@@ -15,7 +15,7 @@ M = delta >= tau on the camera's side of the plane (what lies under the support 
 it), with tau raised to the same noise floor per pixel, and only over the support's footprint:
 within a margin of the convex hull of its largest connected patch of inliers (a chair back
 beside a desk rises above the desk's plane but does not stand on the desk). RANSAC is seeded
-(open3d's global generator) so a frame always gives the same plane.
+(``GeometryConfig.seed``) so a frame always gives the same plane.
 """
 
 from __future__ import annotations
@@ -28,8 +28,6 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
-import open3d as o3d
-from sklearn.cluster import HDBSCAN
 
 from guider_viz.perception.config import ClusterConfig, GeometryConfig, RobotFilterConfig
 from guider_viz.perception.products import CameraMount, Clusters, PipelineState, PlaneFit, PointCloud, SupportPlane, need
@@ -41,6 +39,8 @@ if TYPE_CHECKING:
 _MAX_VOXEL_ROUNDS = 4
 _HULL_POINTS = 5000  # plane inliers used for the support's convex hull
 _RANSAC_POINTS = 1500  # RANSAC hypotheses are scored on an even subsample of at most this many points
+_RANSAC_BLOCK = 50  # hypotheses scored together
+_RANSAC_CONFIDENCE = 0.99999999  # RANSAC stops once it has drawn an all-inlier triple of its best plane this surely
 _FOOTPRINT_CELL_M = 0.01  # raster cell of the support footprint
 
 
@@ -70,7 +70,8 @@ def workspace_limits(config: GeometryConfig, T_base_camera: np.ndarray, mount: C
 def reconstruct(depth_m: np.ndarray, intrinsics: CameraIntrinsics, config: GeometryConfig,
                 T_base_camera: np.ndarray | None = None, mount: CameraMount = CameraMount.UNPOSED,
                 robot: np.ndarray | None = None) -> PointCloud:
-    """X(u, v) = ((u - cx) D / fx, (v - cy) D / fy, D) for D > 0, kept inside the workspace and off ``robot``."""
+    """X(u, v) = ((u - cx) D / fx, (v - cy) D / fy, D) for D > 0, kept inside the workspace (the reach
+    grown by its margin) and off ``robot``."""
     rays = _rays(intrinsics)
     points = np.empty(depth_m.shape + (3,), np.float32)
     np.multiply(rays[..., 0], depth_m, out=points[..., 0])
@@ -82,7 +83,7 @@ def reconstruct(depth_m: np.ndarray, intrinsics: CameraIntrinsics, config: Geome
         kept &= np.einsum("hwc,hwc->hw", points, points) <= np.float32(camera_range * camera_range)
     if origin is not None:
         offset = points - origin.astype(np.float32)
-        kept &= np.einsum("hwc,hwc->hw", offset, offset) <= np.float32(config.workspace_radius_m ** 2)
+        kept &= np.einsum("hwc,hwc->hw", offset, offset) <= np.float32((config.workspace_radius_m + config.workspace_margin_m) ** 2)
     robot = np.zeros(depth_m.shape, bool) if robot is None else robot
     kept &= ~robot
     points[~kept] = np.nan
@@ -103,7 +104,7 @@ class ReconstructionStage:
         inp = state.input
         mask = None
         if self.robot_filter.enabled and inp.joint_positions is not None and inp.camera_mount is not CameraMount.UNPOSED:
-            model = self.robot()
+            model = state.robot if state.robot is not None else self.robot()
             if model is not None:
                 from guider_viz.perception.robot_mask import robot_pixels
 
@@ -119,6 +120,33 @@ def _oriented(model: np.ndarray) -> tuple[np.ndarray, float]:
     return (n, d) if d >= 0 else (-n, -d)
 
 
+def _segment_plane(points: np.ndarray, distance_m: float, iterations: int, seed: int) -> np.ndarray:
+    """RANSAC: of up to ``iterations`` planes through three random points (seeded: the same points give
+    the same plane), the one (a, b, c, d) with the most points within ``distance_m``. Hypotheses are
+    scored on all ``points`` in blocks, on one thread, and the search stops once a triple of inliers of
+    the best plane has been drawn with probability ``_RANSAC_CONFIDENCE`` (as open3d's does)."""
+    rng = np.random.default_rng(seed)
+    points = points.astype(np.float32)
+    picks = points[rng.integers(0, len(points), size=(iterations, 3))]
+    normals = np.cross(picks[:, 1] - picks[:, 0], picks[:, 2] - picks[:, 0])
+    length = np.sqrt(np.einsum("ij,ij->i", normals, normals))
+    proper = length > 1e-12  # three distinct, non-collinear points
+    if not proper.any():
+        return np.array([0.0, 0.0, 1.0, 0.0])
+    normals = (normals[proper] / length[proper, None]).astype(np.float32)
+    offsets = -np.einsum("ij,ij->i", normals, picks[proper, 0])
+    counts = np.zeros(len(normals), np.int64)
+    x, y, z = (points[:, i:i + 1] for i in range(3))
+    for start in range(0, len(normals), _RANSAC_BLOCK):
+        n, d = normals[start:start + _RANSAC_BLOCK], offsets[start:start + _RANSAC_BLOCK]
+        counts[start:start + _RANSAC_BLOCK] = np.count_nonzero(np.abs(x * n[:, 0] + y * n[:, 1] + z * n[:, 2] + d) <= distance_m, axis=0)
+        share = min(float(counts.max()) / len(points), 1.0 - 1e-9)
+        if share > 0 and start + _RANSAC_BLOCK >= math.log(1.0 - _RANSAC_CONFIDENCE) / math.log(1.0 - share ** 3):
+            break
+    best = int(np.argmax(counts))
+    return np.append(normals[best], offsets[best])
+
+
 def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float) -> list[tuple[np.ndarray, float, int]]:
     """Planes (normal, offset, inliers in the sample) found one after another, largest first (RANSAC
     scores its hypotheses on at most _RANSAC_POINTS of the remaining points; a plane takes all of them
@@ -129,10 +157,8 @@ def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float
     for k in range(config.plane_candidates):
         if len(remaining) < min_inliers:
             break
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining[:: max(1, len(remaining) // _RANSAC_POINTS)]))
-        o3d.utility.random.seed(config.seed + k)
-        model, _ = cloud.segment_plane(distance_m, 3, config.plane_iterations)
-        n, d = _oriented(np.asarray(model))
+        n, d = _oriented(_segment_plane(remaining[:: max(1, len(remaining) // _RANSAC_POINTS)], distance_m,
+                                        config.plane_iterations, config.seed + k))
         near = np.abs(remaining @ n + d) <= distance_m
         if np.count_nonzero(near) < min_inliers:
             break
@@ -151,9 +177,8 @@ def _horizontal_planes(sample: np.ndarray, config: GeometryConfig, distance_m: f
     for k in range(config.plane_candidates):
         if len(remaining) < min_inliers:
             break
-        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining[:: max(1, len(remaining) // _RANSAC_POINTS)]))
-        o3d.utility.random.seed(config.seed + k)
-        n, d = _oriented(np.asarray(cloud.segment_plane(distance_m, 3, config.plane_iterations)[0]))
+        n, d = _oriented(_segment_plane(remaining[:: max(1, len(remaining) // _RANSAC_POINTS)], distance_m,
+                                        config.plane_iterations, config.seed + k))
         if float(n @ up) >= config.support_tilt_cos:
             first = (n, d)
             break
@@ -360,9 +385,17 @@ def _touching(grid: np.ndarray, voxel_labels: np.ndarray) -> tuple[tuple[int, in
     return tuple(sorted(pairs))
 
 
+@lru_cache(maxsize=1)
+def _hdbscan_class() -> type:
+    """scikit-learn's HDBSCAN, imported on first use: scikit-learn and SciPy take about a second to import."""
+    from sklearn.cluster import HDBSCAN
+
+    return HDBSCAN
+
+
 def _hdbscan(centres: np.ndarray, config: ClusterConfig, single: bool) -> np.ndarray:
     """HDBSCAN labels of the voxel centres, from 1 (0 = noise)."""
-    hdbscan = HDBSCAN(min_cluster_size=config.min_cluster_size, min_samples=config.min_samples,
+    hdbscan = _hdbscan_class()(min_cluster_size=config.min_cluster_size, min_samples=config.min_samples,
                       allow_single_cluster=single, copy=False)
     return (hdbscan.fit_predict(centres) + 1).astype(np.int32)
 
@@ -396,6 +429,7 @@ class ClusteringStage:
 
     def __init__(self, config: ClusterConfig) -> None:
         self.config = config
+        _hdbscan_class()  # imported with the pipeline, not in the first frame's timing
 
     def run(self, state: PipelineState) -> PipelineState:
         cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")

@@ -4,7 +4,7 @@ Scale: every structuring element and rectangle is sized from the pixel footprint
 part it looks at, pixels per metre = fx / z at the part's median depth.
 
 * Gripper bounding box check: the object's points projected on the support plane, their
-  minimum-area rectangle; the object is enclosable when its short side fits between the open
+  minimum-area rectangle (robust: a few per cent of outline noise left outside); the object is enclosable when its short side fits between the open
   fingers with the margin.
 * Morphological graspability: a part of an enclosable object is pinchable everywhere; otherwise
   the pinchable pixels are those a disc as wide as the usable opening cannot reach (mask minus its
@@ -46,10 +46,55 @@ from guider_viz.perception.products import (
 )
 
 _RECT_POINTS = 1500  # points used for an object's minimum-area rectangle
+_RECT_TRIM = 0.02  # share of the points left outside each side of that rectangle (outline noise)
+_RECT_STEP_DEG = 3.0  # orientations tried for it
 _FAR_BAND_PX = 3  # width of the band dropped on the far side of an occlusion outline (sensor pixels)
 
 
-def check_gripper(cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, config: GripperConfig) -> tuple[GripperCheck, ...]:
+def _robust_extents(flat: np.ndarray) -> tuple[float, float]:
+    """Sides of the smallest rectangle holding all but ``_RECT_TRIM`` of the points at each of its sides
+    (orientations every ``_RECT_STEP_DEG``): flying pixels and depth noise at the outline, spread along
+    the camera's rays, do not widen an object."""
+    angles = np.radians(np.arange(0.0, 90.0, _RECT_STEP_DEG))
+    axes = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (A, 2); the second side is perpendicular
+    centred = flat - flat.mean(axis=0)
+    lo, hi = _RECT_TRIM, 1.0 - _RECT_TRIM
+    u = np.quantile(centred @ axes.T, [lo, hi], axis=0)
+    v = np.quantile(centred @ np.stack([-axes[:, 1], axes[:, 0]], axis=1).T, [lo, hi], axis=0)
+    sides = np.stack([u[1] - u[0], v[1] - v[0]], axis=1)  # (A, 2)
+    best = int(np.argmin(sides[:, 0] * sides[:, 1]))
+    return float(sides[best, 0]), float(sides[best, 1])
+
+
+def _smoothed(cloud: PointCloud, plane: PlaneFit, mask: np.ndarray, box: Box, ppm: float,
+              config: GripperConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The points and heights over the support inside ``box``, with the depth of ``mask``'s pixels averaged
+    over ``depth_smoothing_m`` among ``mask``'s pixels (each point stays on its pixel's ray; others unchanged).
+
+    Sensor noise (several mm at 1-1.5 m, along the rays) would otherwise widen every outline
+    and every span between the jaws by about as much as the hand's margin.
+    """
+    points, delta = cloud.points_camera[box], plane.distance_m[box]
+    size = int(round(config.depth_smoothing_m * ppm)) | 1
+    z = cloud.depth_m[box]
+    take = mask & (z > 0)
+    if size < 3 or not take.any():
+        return points, delta
+    valid = take.astype(np.float32)
+    mean = cv2.blur(z * valid, (size, size)) / np.maximum(cv2.blur(valid, (size, size)), np.float32(1e-6))
+    points, delta = points.copy(), delta.copy()
+    smooth = points[take] * (mean[take] / z[take])[:, None]
+    points[take] = smooth
+    heights = np.full(len(smooth), np.nan, np.float32)
+    labels = plane.support_labels[box][take]
+    for k, support in enumerate(plane.supports, start=1):
+        on = labels == k
+        heights[on] = support.distance(smooth[on])
+    delta[take] = heights
+    return points, delta
+
+
+def check_gripper(cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, fx: float, config: GripperConfig) -> tuple[GripperCheck, ...]:
     """Stage 7: extents of each object on the plane and whether the open hand encloses it."""
     if plane.plane is None:
         return ()
@@ -57,12 +102,12 @@ def check_gripper(cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, conf
     for object_id in objects.object_ids:
         box = objects.object_box(object_id)
         mask = (objects.labels[box] == object_id) & cloud.kept[box]
-        points = cloud.points_camera[box][mask]
+        depth = cloud.depth_m[box][mask]
+        points = _smoothed(cloud, plane, mask, box, fx / float(np.median(depth)), config)[0][mask] if len(depth) else depth
         if len(points) < 3:
             checks.append(GripperCheck(object_id, 0.0, 0.0, 0.0, False))
             continue
-        flat = plane.plane.in_plane(points[:: max(1, len(points) // _RECT_POINTS)]).astype(np.float32)
-        (_, _), (a, b), _ = cv2.minAreaRect(flat)
+        a, b = _robust_extents(plane.plane.in_plane(points[:: max(1, len(points) // _RECT_POINTS)]))
         height = float(np.percentile(plane.distance_m[box][mask], 95))
         width = float(min(a, b))
         checks.append(GripperCheck(object_id, float(max(a, b)), width, height, width <= config.max_opening_m - config.opening_margin_m))
@@ -79,7 +124,8 @@ class GripperBoxStage:
 
     def run(self, state: PipelineState) -> PipelineState:
         cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
-        return replace(state, gripper=check_gripper(cloud, plane, need(state.objects, "the object masks"), self.config))
+        objects = need(state.objects, "the object masks")
+        return replace(state, gripper=check_gripper(cloud, plane, objects, state.input.intrinsics.fx, self.config))
 
 
 def _disc(diameter_px: float) -> np.ndarray:
@@ -204,9 +250,25 @@ def _run_maxima(mask: np.ndarray, start: np.ndarray, values: np.ndarray) -> np.n
     return out
 
 
-def _edge(delta: np.ndarray, rows: np.ndarray, ends: np.ndarray, step: int) -> np.ndarray:
-    """The part's height at each run end: the higher of the end pixel and the one inward of it."""
-    return np.fmax(delta[rows, ends], delta[rows, np.clip(ends - step, 0, delta.shape[1] - 1)])
+def _edge(delta: np.ndarray, points: np.ndarray, normal: np.ndarray, rows: np.ndarray, ends: np.ndarray,
+          others: np.ndarray, step: int, scale: _Scale, config: GripperConfig) -> np.ndarray:
+    """The part's height at each run end (``ends``; the run's other end ``others``, outward ``step``): the
+    highest of the end pixel, the one inward of it and the run's surface within ``contact_band_m`` of the
+    end's point horizontally — a side face seen at a slant (a box's near side from an oblique camera)
+    spans many pixels of the run, and all of it is the one face the jaw closes on."""
+    w = delta.shape[1]
+    inward = np.arange(max(2, int(math.ceil(config.finger_depth_m * scale.ppm))))
+    cols = ends[:, None] - step * inward[None, :]
+    in_run = (cols - others[:, None]) * step >= 0
+    cols = np.clip(cols, 0, w - 1)
+    offset = points[rows[:, None], cols] - points[rows, ends][:, None, :]
+    offset -= np.einsum("klc,c->kl", offset, normal)[..., None] * normal
+    with np.errstate(invalid="ignore"):
+        near = np.einsum("klc,klc->kl", offset, offset) <= np.float32(config.contact_band_m ** 2)
+    near[:, :2] = True
+    values = np.where(in_run & near, delta[rows[:, None], cols], np.float32(np.nan))
+    values[:, 0] = delta[rows, ends]
+    return np.fmax.reduce(values, axis=1)
 
 
 def _tip(edge: np.ndarray, config: GripperConfig) -> np.ndarray:
@@ -266,7 +328,9 @@ def _grasps_along_rows(part: np.ndarray, pinchable: np.ndarray, delta: np.ndarra
         x, y = gx[rows, at], gy[rows, at]
         return np.abs(x) >= cone * np.sqrt(x * x + y * y) + 1e-6
 
-    edge_first, edge_last = _edge(delta, rows, first, -1), _edge(delta, rows, last, 1)
+    _, at, back = np.unique(rows * w + first, return_index=True, return_inverse=True)  # one edge per run
+    edge_first = _edge(delta, points, n, rows[at], first[at], last[at], -1, scale, config)[back]
+    edge_last = _edge(delta, points, n, rows[at], last[at], first[at], 1, scale, config)[back]
     top = _run_maxima(part, start, delta)[rows, cols]
     ok = (width <= usable) & (width >= config.min_part_width_m) & facing(first) & facing(last)
     ok &= top <= np.fmin(_tip(edge_first, config), _tip(edge_last, config)) + np.float32(config.finger_depth_m)
@@ -345,8 +409,9 @@ def advanced_graspability(cloud: PointCloud, plane: PlaneFit, objects: ObjectMas
         pinchable = (cv2.dilate(part.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0) & morph.mask[box]
         if not pinchable.any():
             continue
-        rect, rectangles = _part_grasps(object_id, _surface(part, cloud.depth_m[box], ppm, config), pinchable,
-                                        plane.distance_m[box], cloud.points_camera[box], (box[0].start, box[1].start),
+        surface = _surface(part, cloud.depth_m[box], ppm, config)
+        points, delta = _smoothed(cloud, plane, surface, box, ppm, config)
+        rect, rectangles = _part_grasps(object_id, surface, pinchable, delta, points, (box[0].start, box[1].start),
                                         plane.plane.normal, ppm, config)
         rect_mask[box] |= rect
         by_object.setdefault(object_id, []).extend(rectangles)

@@ -14,7 +14,6 @@ from dataclasses import replace
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Protocol
 
-import cv2
 import numpy as np
 
 from guider_viz.perception.backends import make_saliency_backend, make_segmentation_backend
@@ -53,7 +52,7 @@ def build_stages(config: PerceptionConfig, robot: Callable[[], RobotModel | None
         MorphologicalStage(config.gripper),
         AdvancedGraspabilityStage(config.gripper),
         RefinedCombinationStage(config.fusion, config.gripper),
-        RescalingStage(config.candidates),
+        RescalingStage(config.candidates, config.geometry),
     )
 
 
@@ -70,18 +69,26 @@ class Pipeline:
         self.stages = build_stages(self.config, self.robot)
 
     def robot(self) -> RobotModel:
-        """The robot model of the self-filter (the bundled Panda unless one was given)."""
+        """The robot model of the self-filter (the bundled Panda unless one was given), with its ray caster
+        (open3d) imported: both load only for the first frame that needs them, before its timing starts."""
         if self._robot is None:
             from guider_viz.robot.model import RobotModel
 
             self._robot = RobotModel.panda(load_meshes=False)
+        import guider_viz.perception.robot_mask  # noqa: F401  (open3d)
+
         return self._robot
 
-    def run(self, inp: PerceptionInput, mode: PerceptionMode = PerceptionMode.GRASP) -> PerceptionResult:
-        """Run every stage on one frame; the result holds every product and a StageTiming per stage."""
+    def run(self, inp: PerceptionInput, mode: PerceptionMode = PerceptionMode.GRASP,
+            robot: RobotModel | None = None) -> PerceptionResult:
+        """Run every stage on one frame; the result holds every product and a StageTiming per stage.
+
+        ``robot``: the model whose joint positions the frame carries (a recording's own robot) for
+        the self-filter; None: the pipeline's (see :meth:`robot`).
+        """
         width = self.config.resolution.working_width_px
         working = inp.resized(width) if 0 < width < inp.shape[1] else inp
-        state = PipelineState(working, mode)
+        state = PipelineState(working, mode, robot=robot)
         timings = []
         for stage in self.stages:
             start = time.perf_counter()
@@ -105,13 +112,23 @@ def _full_resolution(candidates: tuple[Candidate, ...], inp: PerceptionInput, ge
     R, t = inp.T_base_camera[:3, :3], inp.T_base_camera[:3, 3]
     origin, camera_range, _ = workspace_limits(geometry, inp.T_base_camera, inp.camera_mount)
     out = []
+    small_h, small_w = candidates[0].mask.shape if candidates else (h, w)
+    sx, sy = w / small_w, h / small_h
     for c in candidates:
-        mask = cv2.resize(c.mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-        v, u = np.nonzero(mask & (inp.depth_m > 0))
+        rows, cols = np.flatnonzero(c.mask.any(axis=1)), np.flatnonzero(c.mask.any(axis=0))
+        # the mask's box at full resolution, filled as cv2.INTER_NEAREST would (source pixel floor(x / scale))
+        v0, v1 = max(0, int(rows[0] * sy) - 1), min(h, int(np.ceil((rows[-1] + 1) * sy)) + 1)
+        u0, u1 = max(0, int(cols[0] * sx) - 1), min(w, int(np.ceil((cols[-1] + 1) * sx)) + 1)
+        mask = np.zeros((h, w), bool)
+        src_v = np.minimum((np.arange(v0, v1) / sy).astype(np.int64), small_h - 1)
+        src_u = np.minimum((np.arange(u0, u1) / sx).astype(np.int64), small_w - 1)
+        mask[v0:v1, u0:u1] = c.mask[np.ix_(src_v, src_u)]
+        v, u = np.nonzero(mask[v0:v1, u0:u1] & (inp.depth_m[v0:v1, u0:u1] > 0))
+        v, u = v + v0, u + u0
         z = inp.depth_m[v, u].astype(np.float64)
         points = np.column_stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z])
         if origin is not None:
-            points = points[np.einsum("ij,ij->i", points - origin, points - origin) <= geometry.workspace_radius_m ** 2]
+            points = points[np.einsum("ij,ij->i", points - origin, points - origin) <= (geometry.workspace_radius_m + geometry.workspace_margin_m) ** 2]
         if camera_range is not None:
             points = points[np.einsum("ij,ij->i", points, points) <= camera_range ** 2]
         points_base = np.einsum("ij,kj->ik", points, R) + t if len(points) else c.points_base

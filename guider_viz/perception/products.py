@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from enum import Enum
 from types import MappingProxyType
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import cv2
 import numpy as np
@@ -20,6 +20,9 @@ from guider_viz.errors import GuiderVizError
 from guider_viz.perception.backends import ImageEvidence, InstanceMasks
 from guider_viz.perception.config import PerceptionMode
 from guider_viz.types import CameraIntrinsics, Candidate, StageTiming
+
+if TYPE_CHECKING:
+    from guider_viz.robot.model import RobotModel
 
 _Product = TypeVar("_Product")
 
@@ -356,6 +359,7 @@ class PipelineState:
     advanced: AdvancedGraspability | None = None
     refined: RefinedMap | None = None
     candidates: CandidateSet | None = None
+    robot: RobotModel | None = None  # the self-filter's robot for this frame (None: the pipeline's own)
 
 
 def need(value: _Product | None, name: str) -> _Product:
@@ -395,7 +399,7 @@ class PerceptionResult:
 
     @classmethod
     def from_state(cls, state: PipelineState, timings: tuple[StageTiming, ...]) -> PerceptionResult:
-        values = {f.name: getattr(state, f.name) for f in fields(PipelineState)}
+        values = {f.name: getattr(state, f.name) for f in fields(PipelineState) if f.name != "robot"}
         values["candidate_set"] = values.pop("candidates")
         missing = [name for name, value in values.items() if value is None]
         if missing:

@@ -159,8 +159,9 @@ def _pieces(cleared: np.ndarray, labels: np.ndarray, hist: np.ndarray, clusters:
 def _objects_of(parts: list[tuple[np.ndarray, list[int], float, Box]], merge: bool, chroma: np.ndarray,
                 max_chroma: float) -> list[int]:
     """Object id of each part: when ``merge``, parts sharing a cluster form one object, directly or
-    through others, unless their colours differ by more than ``max_chroma`` (two touching objects
-    are one 3D cluster; a different hue says they are two); parts on no cluster are objects alone.
+    through others, unless the colours of two of its parts would differ by more than ``max_chroma``
+    (two touching objects are one 3D cluster; a different hue says they are two, even where parts of
+    in-between hue at their outline touch both); parts on no cluster are objects alone.
     Objects are numbered by their smallest cluster, then the lone parts in order."""
     parent = list(range(len(parts)))
 
@@ -170,11 +171,16 @@ def _objects_of(parts: list[tuple[np.ndarray, list[int], float, Box]], merge: bo
             i = parent[i]
         return i
 
-    if merge:
-        for i, (_, gi, _, _) in enumerate(parts):
-            for j in range(i + 1, len(parts)):
-                if set(gi) & set(parts[j][1]) and float(np.abs(chroma[i] - chroma[j]).sum()) <= max_chroma:
-                    parent[root(j)] = root(i)
+    if merge:  # most similar pairs first; two groups join only if no pair of their parts differs in hue
+        differ = np.abs(chroma[:, None, :] - chroma[None, :, :]).sum(axis=-1) > max_chroma
+        pairs = sorted((float(np.abs(chroma[i] - chroma[j]).sum()), i, j) for i in range(len(parts))
+                       for j in range(i + 1, len(parts)) if set(parts[i][1]) & set(parts[j][1]))
+        members = {i: [i] for i in range(len(parts))}
+        for _, i, j in pairs:
+            a, b = root(i), root(j)
+            if a != b and not differ[np.ix_(members[a], members[b])].any():
+                parent[b] = a
+                members[a] += members.pop(b)
     firsts: dict[int, int] = {}
     for i, (_, group, _, _) in enumerate(parts):
         if merge and group:
