@@ -149,8 +149,8 @@ def _say_filter_off(path: str, why: str) -> None:
 
 
 def joints_at(session: Session, t_ns: int, pipeline: Pipeline) -> dict[str, float] | None:
-    """The joint state at ``t_ns`` for the pipeline's robot self-filter; None (said once per
-    recording) when the recording has no joint states or they lack an arm joint of that robot."""
+    """The joint state at ``t_ns`` for the robot self-filter (the recording's robot); None (said once
+    per recording) when the recording has no joint states or they lack an arm joint of that robot."""
     if not pipeline.config.robot_filter.enabled:
         return None
     rec = session.recording
@@ -159,7 +159,7 @@ def joints_at(session: Session, t_ns: int, pipeline: Pipeline) -> dict[str, floa
     except RecordingError as exc:
         _say_filter_off(str(rec.path), exc.problem)
         return None
-    missing = [n for n in pipeline.robot().arm_joint_names if n not in state]
+    missing = [n for n in session.robot.arm_joint_names if n not in state]
     if missing:
         _say_filter_off(str(rec.path), f"its joint states lack {', '.join(missing)} of the self-filter's robot")
         return None
@@ -192,9 +192,10 @@ def perception_input_at(session: Session, t_ns: int, pipeline: Pipeline) -> Perc
 
 
 def perceive_at(session: Session, t_ns: int, pipeline: Pipeline, mode: PerceptionMode) -> tuple[int, PerceptionResult]:
-    """F_static on the frame the system had at ``t_ns`` (its stamp, the result), robot filtered out."""
+    """F_static on the frame the system had at ``t_ns`` (its stamp, the result), the recording's robot
+    (``--urdf``, its robot_description or the bundled Panda: ``session.robot``) filtered out."""
     inp = perception_input_at(session, t_ns, pipeline)
-    return inp.stamp_ns, pipeline.run(inp, mode)
+    return inp.stamp_ns, pipeline.run(inp, mode, robot=session.robot)
 
 
 def replay_step(session: Session, window: StepWindow, pipeline: Pipeline, mode: PerceptionMode,

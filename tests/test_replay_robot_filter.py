@@ -1,9 +1,11 @@
 """The robot self-filter in trial replays: the recording's joint state at the perceived frame goes
 into F_static, the wrist camera's fingers disappear, and the `robot` mask is in the cached maps
-and among the dashboard's overlays. A recording without joint states replays with the filter off."""
+and among the dashboard's overlays. A recording without joint states replays with the filter off;
+one replayed with another URDF is filtered with that robot."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +19,7 @@ from guider_viz.perception.products import CameraMount, PerceptionMode
 from guider_viz.recording import RecordingWriter
 from guider_viz.replay import Latency, ReplayConfig, perceive_at, perception_input_at, replay_step, step_windows
 from guider_viz.robot import DEFAULT_T_HAND_CAMERA, RobotModel
+from guider_viz.robot.model import panda_urdf_path
 from guider_viz.robot.meshes import posed_meshes
 from guider_viz.session import Session
 from guider_viz.sim.lab import arm_joints
@@ -113,3 +116,22 @@ def test_without_joint_states_the_filter_is_off_and_said_once(wrist_scene, capsy
     err = capsys.readouterr().err
     assert err.count("robot self-filter is off") == 1
     assert str(wrist_scene["without_joints"]) in err
+
+
+def test_the_filter_masks_the_robot_the_recording_is_replayed_with(wrist_scene, tmp_path):
+    """``--urdf`` (Session's urdf_path) picks the self-filter's robot too: a Panda whose collision meshes
+    are a third larger masks more of the frame than the bundled one."""
+    urdf = panda_urdf_path()
+    meshes = str(urdf.parent / "meshes")
+    text = urdf.read_text().replace("package://meshes", meshes)
+    big = re.sub(r'(<collision>.*?<mesh filename="[^"]+")', r'\1 scale="1.35 1.35 1.35"', text, flags=re.S)
+    assert big.count('scale="1.35') >= 8
+    (tmp_path / "big_panda.urdf").write_text(big)
+    pipeline = Pipeline()
+    t = T0 + PERIOD_NS
+    _, bundled = perceive_at(Session(wrist_scene["with_joints"]), t, pipeline, PerceptionMode.GRASP)
+    _, bigger = perceive_at(Session(wrist_scene["with_joints"], urdf_path=tmp_path / "big_panda.urdf"), t, pipeline,
+                            PerceptionMode.GRASP)
+    assert bundled.cloud.robot.sum() > 200
+    assert bigger.cloud.robot.sum() > 1.2 * bundled.cloud.robot.sum()
+    assert (bigger.cloud.robot | ~bundled.cloud.robot).mean() > 0.99  # it covers what the bundled one masks
