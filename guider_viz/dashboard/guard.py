@@ -30,7 +30,7 @@ import http.client
 import threading
 from dataclasses import dataclass
 from http.cookies import CookieError, SimpleCookie
-from typing import Mapping, Protocol
+from typing import Mapping, Protocol, Sequence
 from urllib.parse import parse_qsl, urlencode, urlsplit
 
 import websockets.asyncio.client
@@ -39,6 +39,7 @@ import websockets.exceptions
 from websockets.asyncio.server import ServerConnection
 from websockets.datastructures import Headers
 from websockets.http11 import Request, Response
+from websockets.typing import Subprotocol
 
 from guider_viz.errors import ConfigError
 from guider_viz.web.security import COOKIE, is_loopback, same_secret
@@ -198,16 +199,16 @@ class DashboardGuard:
             if self.extension is not None and path.startswith(self.extension.prefix):
                 return await asyncio.to_thread(self._extended, path, query, request.headers)
             return await asyncio.to_thread(self._forward, path, request.headers)
-        offered = [p.strip() for h in request.headers.get_all("Sec-WebSocket-Protocol") for p in h.split(",")]
+        offered = [Subprotocol(p.strip()) for h in request.headers.get_all("Sec-WebSocket-Protocol") for p in h.split(",")]
         try:
             self._upstreams[connection] = await websockets.asyncio.client.connect(
-                f"ws://127.0.0.1:{self.upstream_port}{path}", subprotocols=offered or None,  # type: ignore[arg-type]
+                f"ws://127.0.0.1:{self.upstream_port}{path}", subprotocols=offered or None,
                 max_size=None, compression=None, open_timeout=30)
         except (OSError, TimeoutError, websockets.exceptions.WebSocketException) as exc:
             return self._response(502, f"the dashboard's viser server does not answer: {exc}")
         return None
 
-    def _subprotocol(self, connection: ServerConnection, offered: object) -> str | None:
+    def _subprotocol(self, connection: ServerConnection, offered: Sequence[Subprotocol]) -> Subprotocol | None:
         upstream = self._upstreams.get(connection)
         return upstream.subprotocol if upstream is not None else None
 
@@ -278,8 +279,9 @@ class DashboardGuard:
             body = answer.read()
             forwarded = Headers()
             for name in _FORWARDED_HEADERS:
-                if answer.getheader(name) is not None:
-                    forwarded[name] = answer.getheader(name)
+                value = answer.getheader(name)
+                if value is not None:
+                    forwarded[name] = value
             end = body.rfind(b"</head>")  # the last one: viser's inline scripts come before it
             if page and "text/html" in answer.getheader("Content-Type", "") and end >= 0:
                 assert self.extension is not None

@@ -199,7 +199,8 @@ class TrialState:
 
     def set_target(self, index: int, point_base: np.ndarray, candidate_id: int | None, object_name: str | None,
                    actor: str, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
-        target = Target(tuple(float(v) for v in point_base), candidate_id, object_name)
+        x, y, z = (float(v) for v in point_base)
+        target = Target((x, y, z), candidate_id, object_name)
         return self.set_step(index, {"target": target}, actor, annotator)
 
     def add_step(self, t_ns: int, actor: str, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:

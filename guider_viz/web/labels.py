@@ -20,6 +20,7 @@ from guider_viz.annotations.store import DEFAULT_ANNOTATOR
 from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, shown_steps
 from guider_viz.web.catalog import CatalogEntry, RecordingInfo
 from guider_viz.web.errors import Conflict, NotFound
+from guider_viz.web.models import LabelSource
 
 ACTOR = "api"
 #: Step attribute -> the store's field name (for ``clear``).
@@ -30,7 +31,7 @@ _FIELD = {"name": "name", "trigger_ns": "trigger", "first_grasp_ns": "first_gras
 class LabelsView:
     """A recording's labels: where they come from, scenario and trial, and its steps by index."""
 
-    source: str  # "store", "ground_truth" or "none"
+    source: LabelSource  # "store", "ground_truth" or "none"
     scenario: str | None
     trial: str | None
     steps: dict[int, StepLabels]
@@ -64,6 +65,7 @@ def labels_view(entry: CatalogEntry, store: LabelStore, annotator: str = DEFAULT
     info = opened(entry)
     stored = store.recording(info.fingerprint, annotator=annotator)
     labels: RecordingLabels | None
+    source: LabelSource
     if stored is not None and (stored.steps or stored.step_count is not None):
         labels, source = stored, "store"
     elif info.truth is not None:
