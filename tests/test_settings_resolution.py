@@ -12,6 +12,7 @@ from guider_viz.dashboard.app import dashboard_options
 from guider_viz.dashboard.trial import TrialState
 from guider_viz.evaluation import evaluate_recording
 from guider_viz.session import Session
+from guider_viz.workspace import Workspace
 
 TEA = "making_tea_trial1"
 #: Not the default clearance, so a replay that skipped the scenario's override would show it.
@@ -41,6 +42,9 @@ def test_dashboard_and_evaluate_use_the_scenario_overrides_and_one_cache_entry(s
         store.close()
         session.close()
     expected_key = config_hash(config.estimators, config.mode, resolved, config.intent, config.replay)
+    workspace = Workspace.open([recording], config_file, tmp_path / "labels.sqlite", tmp_path / "cache",
+                               estimators=config.estimators)
+    assert workspace.pipeline_for("making_tea").cache_key == expected_key  # what the workspace hands every entry point
     fingerprint_dir = next((tmp_path / "cache").iterdir())
     assert [p.name for p in fingerprint_dir.iterdir()] == [expected_key]
     entry = next((fingerprint_dir / expected_key).iterdir())
