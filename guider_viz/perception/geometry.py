@@ -109,14 +109,14 @@ class ReconstructionStage:
                 from guider_viz.perception.robot_mask import robot_pixels
 
                 mask = robot_pixels(model, inp.joint_positions, inp.T_base_camera, inp.intrinsics, inp.depth_m, self.robot_filter)
-        return replace(state, cloud=reconstruct(inp.depth_m, inp.intrinsics, self.config, inp.T_base_camera, inp.camera_mount, mask))
+        return replace(state, cloud=reconstruct(inp.depth_m, inp.intrinsics, self.config, inp.T_base_camera, inp.mount, mask))
 
 
 def _oriented(model: np.ndarray) -> tuple[np.ndarray, float]:
     """Unit normal and offset of a plane (a, b, c, d), flipped so the camera origin is on its positive side."""
     n = np.asarray(model[:3], dtype=float)
     scale = np.linalg.norm(n)
-    n, d = n / scale, float(model[3]) / scale
+    n, d = n / scale, float(model[3] / scale)
     return (n, d) if d >= 0 else (-n, -d)
 
 
@@ -375,7 +375,7 @@ def _touching(grid: np.ndarray, voxel_labels: np.ndarray) -> tuple[tuple[int, in
     """Pairs of clusters (a < b) with voxels that are 26-neighbours on the grid."""
     span = grid.max(axis=0) + 2
     packed = _pack(grid, span)  # sorted: np.unique returned the keys in order
-    pairs = set()
+    pairs: set[tuple[int, int]] = set()
     for offset in np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)])[14:]:
         query = _pack(grid + offset, span)
         index = np.minimum(np.searchsorted(packed, query), len(packed) - 1)

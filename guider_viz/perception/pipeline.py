@@ -110,7 +110,7 @@ def _full_resolution(candidates: tuple[Candidate, ...], inp: PerceptionInput, ge
     h, w = inp.shape
     k = inp.intrinsics
     R, t = inp.T_base_camera[:3, :3], inp.T_base_camera[:3, 3]
-    origin, camera_range, _ = workspace_limits(geometry, inp.T_base_camera, inp.camera_mount)
+    origin, camera_range, _ = workspace_limits(geometry, inp.T_base_camera, inp.mount)
     out = []
     small_h, small_w = candidates[0].mask.shape if candidates else (h, w)
     sx, sy = w / small_w, h / small_h

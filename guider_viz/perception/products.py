@@ -110,6 +110,13 @@ class PerceptionInput:
         object.__setattr__(self, "stamp_ns", int(self.stamp_ns))
 
     @property
+    def mount(self) -> CameraMount:
+        """How the camera is mounted: ``camera_mount`` as given, else as decided from the pose (never None)."""
+        if self.camera_mount is None:
+            raise AssertionError("camera_mount is set when the input is made")
+        return self.camera_mount
+
+    @property
     def shape(self) -> tuple[int, int]:
         return self.depth_m.shape
 
