@@ -22,6 +22,7 @@ from guider_viz.annotations.store import DEFAULT_ANNOTATOR, annotator_name
 from guider_viz.cache import ResultCache
 from guider_viz.dashboard.guard import DashboardGuard
 from guider_viz.dashboard.keyboard import KeyChannel, TabKeys
+from guider_viz.dashboard.robot_meshes import prepare as prepare_robot
 from guider_viz.dashboard.scene import SceneOptions, SceneView
 from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
@@ -122,8 +123,8 @@ class TrialPool:
             return trial
 
     def warm(self) -> None:
-        """Open every recording and compute their steps, the first one's first, then one recording at a time
-        (run it in a background thread), so switching to any recording finds its steps ready."""
+        """Open every recording (and export its robot's meshes) and compute their steps, the first one's first, then
+        one recording at a time (run it in a background thread), so switching to any recording finds them ready."""
         trials = []
         for k, path in enumerate(self.paths):
             trial = self.get(path)
@@ -134,11 +135,22 @@ class TrialPool:
                 if k == 0:
                     for window in trial.windows():
                         trial.request(window)
+                self._prepare_robot(trial.session)
         for trial in trials:
             for window in trial.windows():
                 trial.request(window)
             while trial.pending() and not self._closed:  # one recording's replays at a time: the CPU stays for the tabs
                 time.sleep(_WARM_POLL_S)
+
+    @staticmethod
+    def _prepare_robot(session: Session) -> None:
+        """The robot's meshes as the 3D view sends them (a robot that cannot be loaded is reported by the tab)."""
+        if session.recording.profile.topic("joint_states") is None:
+            return
+        try:
+            prepare_robot(session.robot_with_meshes.urdf)
+        except GuiderVizError:
+            pass
 
     def close(self) -> None:
         with self._lock:

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import viser
-from viser.extras import ViserUrdf
 
 from guider_viz.dashboard.pointcloud import rgbd_to_points
+from guider_viz.dashboard.robot_meshes import CachedUrdf
 from guider_viz.geometry import matrix_to_quaternion
 from guider_viz.kinematics_trace import camera_pose
 from guider_viz.session import Session
@@ -61,7 +61,7 @@ class SceneView:
         self.robot_frame = scene.add_frame(f"{root}/robot", show_axes=False)
         robot = session.robot_with_meshes
         has_joints = session.recording.profile.topic("joint_states") is not None
-        self._urdf = (ViserUrdf(client, robot.urdf, root_node_name=f"{root}/robot")
+        self._urdf = (CachedUrdf(client, robot.urdf, root_node_name=f"{root}/robot")
                       if has_joints and robot.urdf.scene is not None else None)
         self._actuated = self._urdf.get_actuated_joint_names() if self._urdf else ()
         self._frustum = None

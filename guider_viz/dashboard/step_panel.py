@@ -223,6 +223,7 @@ class StepPanel:
         self.metrics.content = self._metrics_text(view)
         self.summary.content = self._trial_summary()
         self.suggested.show(self._index, view)
+        send_now(self.client)  # these texts reach the page now; the 3D layer's updates below wait for a frame there
         if view is None or view.replay is None:
             self.layer.clear()
             self._drawn = None
