@@ -219,3 +219,18 @@ def test_steps_are_chosen_moved_added_and_deleted_from_the_dashboard(dashboard, 
     wait_for(lambda: store.recording(trial.fingerprint).step_count == 2 and len(trial.windows()) == 2, what="the deletion")
     wait_for(lambda: "step 3 deleted" in panel.message.content, what="the deletion's confirmation")
     assert [s.name for s in store.steps(trial.fingerprint)] == [s.name for s in truth]
+
+
+def test_the_sliders_event_marks_follow_the_labels(dashboard, browser):
+    panel = computed(browser.tab)
+    timeline, trial = browser.tab._timeline, panel.trial
+    marks = lambda: [m.value for m in timeline.slider._impl.props._marks or ()]  # noqa: E731 - what the page was sent
+    old = round((trial.labels().steps[0].first_grasp_ns - timeline.start_ns) / 1e9, 2)
+    t = trial.windows()[0].trigger_ns + 30 * 10**9
+    new = round((t - timeline.start_ns) / 1e9, 2)
+    assert old in marks() and new not in marks()
+    timeline.seek(t)
+    wait_for(lambda: panel._index == 0 and timeline.t_ns == t, what="the playhead in step 1")
+    browser.set(panel.label_buttons, "first grasp here")
+    wait_for(lambda: new in marks(), what="the new first grasp marked on the slider")
+    assert old not in marks()

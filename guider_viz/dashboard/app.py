@@ -254,6 +254,7 @@ class TabView:
             self._panel = StepPanel(self.client, trial, f"dashboard:{self.client.client_id}", lambda: self._timeline.t_ns,
                                     self._timeline.seek, self._project, lambda: (self.pool.paths, self._folder_report()),
                                     lambda: self._scene.points if self._scene else np.zeros((0, 3)))
+            self._panel.redrawn.append(self._timeline.refresh_marks)  # the slider's event marks follow the labels
             send_now(self.client)  # the panel first: the browser shows it without waiting for a 3D frame
             self._scene = SceneView(self.client, trial.session, self.options.scene)
             windows = trial.windows()

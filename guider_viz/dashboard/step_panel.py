@@ -118,6 +118,7 @@ class StepPanel:
         self._token = trial.store.change_token()
         self._lock = threading.RLock()
         self._closed = threading.Event()
+        self.redrawn: list[Callable[[], None]] = []  # called after each full redraw (labels or a replay changed)
         self.layer = CandidateLayer(client, self._pick)
         gui = client.gui
         self.folder = gui.add_folder("Step")
@@ -197,6 +198,8 @@ class StepPanel:
                 self._index = index
                 self._view = self.trial.step(index) if index is not None else None
                 self._redraw()
+                for listener in self.redrawn:
+                    listener()
             self._at_time(t)
         self.per_frame.follow(t, index)
 

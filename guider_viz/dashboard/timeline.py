@@ -12,6 +12,7 @@ from typing import Callable
 
 import numpy as np
 import viser
+from viser._gui_api import _build_slider_marks
 
 from guider_viz.dashboard.widgets import chosen, finite_in, on_user_update
 
@@ -37,9 +38,9 @@ class Timeline:
         self.folder = gui.add_folder("Timeline")
         with self.folder:
             self.readout = gui.add_markdown("")
-            marks = tuple(round((t - start_ns) / 1e9, 2) for t, _ in sorted(events()) if start_ns <= t <= end_ns)
+            self._marks = self._event_marks()
             self.slider = gui.add_slider("time (s)", min=0.0, max=self._duration_s, step=0.01, initial_value=0.0,
-                                         marks=marks or None)
+                                         marks=self._marks or None)
             self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1x")
             self.steps = gui.add_button_group("step", ("◀ frame", "frame ▶", "◀ event", "event ▶"))
@@ -48,6 +49,18 @@ class Timeline:
         self.steps.on_click(lambda event: self.step(event.target.value))
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
+
+    def _event_marks(self) -> tuple[float, ...]:
+        return tuple(round((t - self.start_ns) / 1e9, 2) for t, _ in sorted(self._events())
+                     if self.start_ns <= t <= self.end_ns)
+
+    def refresh_marks(self) -> None:
+        """Put the slider's marks on the events as they are now (after a label or a replay changed them)."""
+        marks = self._event_marks()
+        if marks != self._marks:
+            self._marks = marks
+            # viser's slider has no public setter for its marks; its props path sends this one update
+            self.slider._marks = _build_slider_marks(marks or None)
 
     @property
     def t_ns(self) -> int:
