@@ -21,23 +21,38 @@ from guider_viz.robot.meshes import posed_meshes
 from guider_viz.robot.model import RobotModel
 from guider_viz.types import CameraIntrinsics
 
+_NEAR_M = 1e-3  # a mesh vertex this close to the camera plane, or behind it: rays are cast over the whole image
+
 
 def robot_depth(robot: RobotModel, joint_positions: Mapping[str, float], T_base_camera: np.ndarray,
                 intrinsics: CameraIntrinsics, mesh_kind: str = "collision") -> np.ndarray:
     """HxW float32 depth (camera z) of the robot's meshes as the camera sees them; inf where none."""
     scene = o3d.t.geometry.RaycastingScene()
     T_camera_base = np.linalg.inv(T_base_camera)
+    w, h = intrinsics.width, intrinsics.height
+    u0, v0, u1, v1 = w, h, 0, 0  # the pixels the meshes can cover: the box of their projected vertices
     for vertices, faces in posed_meshes(robot, joint_positions, mesh_kind):
         camera_vertices = vertices @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
         cpu = o3d.core.Device("CPU:0")
         scene.add_triangles(o3d.core.Tensor(camera_vertices.astype(np.float32), o3d.core.float32, cpu),
                             o3d.core.Tensor(faces.astype(np.uint32), o3d.core.uint32, cpu))
-    w, h = intrinsics.width, intrinsics.height
-    rays = np.zeros((h, w, 6), np.float32)
-    rays[..., 3] = ((np.arange(w, dtype=np.float32) - intrinsics.cx) / intrinsics.fx)[None, :]
-    rays[..., 4] = ((np.arange(h, dtype=np.float32) - intrinsics.cy) / intrinsics.fy)[:, None]
+        z = camera_vertices[:, 2]
+        if (z <= _NEAR_M).any():  # a triangle crossing the image plane can cover any pixel
+            u0, v0, u1, v1 = 0, 0, w, h
+        elif (u1, v1) != (w, h) or (u0, v0) != (0, 0):
+            u = camera_vertices[:, 0] / z * intrinsics.fx + intrinsics.cx
+            v = camera_vertices[:, 1] / z * intrinsics.fy + intrinsics.cy
+            u0, v0 = min(u0, max(0, int(np.floor(u.min())))), min(v0, max(0, int(np.floor(v.min()))))
+            u1, v1 = max(u1, min(w, int(np.ceil(u.max())) + 1)), max(v1, min(h, int(np.ceil(v.max())) + 1))
+    depth = np.full((h, w), np.inf, np.float32)
+    if u1 <= u0 or v1 <= v0:
+        return depth
+    rays = np.zeros((v1 - v0, u1 - u0, 6), np.float32)
+    rays[..., 3] = ((np.arange(u0, u1, dtype=np.float32) - intrinsics.cx) / intrinsics.fx)[None, :]
+    rays[..., 4] = ((np.arange(v0, v1, dtype=np.float32) - intrinsics.cy) / intrinsics.fy)[:, None]
     rays[..., 5] = 1.0  # direction (x, y, 1): the hit distance is the depth z
-    return scene.cast_rays(o3d.core.Tensor.from_numpy(rays))["t_hit"].numpy()
+    depth[v0:v1, u0:u1] = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))["t_hit"].numpy()
+    return depth
 
 
 def robot_pixels(robot: RobotModel, joint_positions: Mapping[str, float], T_base_camera: np.ndarray,
