@@ -38,7 +38,7 @@ from guider_viz.report.agreement import add_to_report, recording_names, recordin
 from guider_viz.types import Candidate
 
 log = logging.getLogger(__name__)
-_POLL_S = 0.5
+_POLL_S = 0.25  # how often a tab reads the store's change counter (one small SELECT): other writers' labels show within it
 NONE = "(none)"
 LABELLED_POINT = "(labelled point)"
 FOLLOW = "under the playhead"
