@@ -1,15 +1,16 @@
 """Seconds to label the sample's steps with the keyboard only: a key script replayed in Chromium, timed until SQLite has it.
 
 The label store starts with each step's trigger only (the first grasps and targets the ground truth holds
-are cleared, so every one of them must come from a key). Each recording is opened by the trial browser's deep link (``?recording=NAME&step=1``, a page load, timed);
-then, per step, the keys a labeller types: ``t`` (trigger at the playhead, which the link or ``]`` put on the
-step's trigger), the digit of the true target's rank in the candidate list, shift+→ for whole seconds and → for
-frames up to the first grasp, ``g``, then ``]`` until the next step's trigger. The script is computed from the
-ground truth the dashboard shows (the labeller's judgement); keys of one run (the seconds, the frames) are typed
-without waiting, and the script waits for the dashboard's answer after each run (playhead there) and each
-label (in SQLite). No human think time is counted. Replays (perception, belief) are computed before the clock
-starts, as the dashboard does in the background while a labeller opens the first page (``--cold``: not).
-Needs the sample data and Debian's chromium.
+are cleared, so every one of them must come from a key). Each recording is opened by the trial browser's
+deep link (``?recording=NAME&step=1``, a page load, timed); then, per step, the keys a labeller types:
+``t`` (trigger at the playhead, which the link or ``]`` put on the step's trigger), the digit of the true
+target's rank in the candidate list, ``]`` over the events before the first grasp (evolving start, TCP),
+shift+→ for whole seconds and → for frames up to it, ``g``, then ``]`` until the next step's trigger. The
+script is computed from the ground truth the dashboard shows (the labeller's judgement); keys of one run
+are typed without waiting, and the script waits for the dashboard's answer after each run (playhead there)
+and each label (in SQLite). No human think time is counted. Replays (perception, belief) are computed
+before the clock starts, as the dashboard does in the background while a labeller opens the first page
+(``--cold``: not). Needs the sample data and Debian's chromium.
 
     python benchmarks/bench_keyboard.py [--recordings N] [--cache DIR] [--cold]
 """
@@ -30,7 +31,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from browser import browser, free_port  # noqa: E402
 
 from guider_viz.annotations import LabelStore  # noqa: E402
-from guider_viz.dashboard.app import Dashboard, DashboardOptions  # noqa: E402
+from guider_viz.dashboard.app import Dashboard, DashboardOptions, TabView  # noqa: E402
 from guider_viz.evaluation import resolve_target  # noqa: E402
 from guider_viz.sim.sample import generate_sample_data  # noqa: E402
 
@@ -75,6 +76,8 @@ class KeyScript:
         self.timeline, self.panel = tab._timeline, tab._panel
         self.trial = self.panel.trial
         self.keys = 0
+        self.phases: list[tuple[str, float]] = []  # (what, seconds) of the last step
+        self._last = time.perf_counter()
 
     def press(self, key: str, times: int = 1) -> None:
         for _ in range(times):
@@ -85,39 +88,59 @@ class KeyScript:
         labels = self.reader.recording(self.trial.fingerprint)
         return next((s for s in labels.steps if s.index == index), None) if labels else None
 
+    def phase(self, what: str) -> None:
+        now = time.perf_counter()
+        self.phases.append((what, now - self._last))
+        self._last = now
+
     def at(self, t_ns: int) -> None:
         wait(lambda: self.timeline.t_ns == t_ns, what=f"the playhead at {t_ns}")
 
     def label_step(self, window, truth) -> int | None:
         """Label one step from its trigger on; the rank typed for its target (None: none typed)."""
         i, frames = window.index, self.timeline._frames
+        self.phases, self._last = [], time.perf_counter()
         while self.timeline.t_ns < window.trigger_ns:  # `]` until the step's trigger
             before = self.timeline.t_ns
             self.press("]")
             wait(lambda before=before: self.timeline.t_ns != before, what="] to move the playhead")
+        self.phase("] to the trigger")
         self.press("t")
         wait(lambda: (s := self.stored(i)) is not None and s.trigger_ns == window.trigger_ns, what="t in SQLite")
+        self.phase("t")
         panel = self.panel
         view = wait(lambda: panel._index == i and panel._view is not None
                     and (panel._view.replay is not None or panel._view.failure) and panel._view, what="the step's replay")
+        self.phase("replay shown")
         rank = rank_of(view, truth.target if truth else None, self.trial.config.target_radius_m)
         if rank is not None:
             wanted = view.replay.candidates[rank - 1].candidate_id
             self.press(str(rank))
             wait(lambda: (s := self.stored(i)) is not None and s.target is not None and s.target.candidate_id == wanted,
                  what="the target in SQLite")
+            self.phase("target digit")
         if truth is not None and truth.first_grasp_ns is not None:
+            # `]` over the events on the way (evolving start, TCP), then whole seconds, then frames
+            t = self.timeline.t_ns
+            on_the_way = sorted({e for e, _ in TabView.events(self.trial) if t + MS < e <= truth.first_grasp_ns})
+            if on_the_way:
+                self.press("]", len(on_the_way))
+                self.at(on_the_way[-1])
+                self.phase(f"] x{len(on_the_way)}")
             seconds = max(int((truth.first_grasp_ns - self.timeline.t_ns) // S), 0)
             expected = self.timeline.t_ns + seconds * S
             self.press("Shift+ArrowRight", seconds)
             self.at(expected)
+            self.phase(f"shift+right x{seconds}")
             on = frames[(frames > expected + MS) & (frames <= truth.first_grasp_ns)]
             if len(on):
                 self.press("ArrowRight", len(on))
                 expected = int(on[-1])
                 self.at(expected)
+                self.phase(f"right x{len(on)}")
             self.press("g")
             wait(lambda: (s := self.stored(i)) is not None and s.first_grasp_ns == expected, what="g in SQLite")
+            self.phase("g")
         return rank
 
 
@@ -190,7 +213,8 @@ def main() -> None:
                         correct["target"] += bool(gt and gt.target and s.target and rank is not None)
                         correct["first grasp"] += bool(gt and gt.first_grasp_ns is not None and s.first_grasp_ns is not None
                                                        and abs(s.first_grasp_ns - gt.first_grasp_ns) <= frame_ns)
-                        progress(f"{path.name} step {window.index + 1}: {per_step[-1]:.1f} s")
+                        progress(f"{path.name} step {window.index + 1}: {per_step[-1]:.1f} s ("
+                                 + ", ".join(f"{w} {s:.1f} s" for w, s in script.phases) + ")")
                     keys += script.keys
                 total = time.perf_counter() - start
             steps = len(per_step)
