@@ -194,6 +194,8 @@ def test_keys_typed_into_a_text_field_do_nothing_and_the_help_lists_the_keys(das
         page.keyboard.press("Escape")
         help_box.wait_for(state="hidden", timeout=30_000)
         assert tab._timeline.t_ns == t and stored_step(dashboard, trial.fingerprint, 1) == before
+        page.keyboard.press("a")  # the step panel's "accept suggestion": its answer in the status line
+        wait_for(lambda: "suggestion" in tab._panel.message.content, what="the suggestion's answer")
 
 
 def test_a_click_and_a_drag_in_the_belief_plot_move_the_playhead(dashboard):
