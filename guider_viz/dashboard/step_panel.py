@@ -368,6 +368,8 @@ class StepPanel:
             if action == "trigger here":
                 self.trial.set_step(index, {"trigger": t}, self.actor)
                 self.message.content = f"{step}: trigger saved at {self._since_start(t)}"
+                if index in self._metrics_of:  # greyed with the confirmation, before the redraw finds the step pending
+                    self.metrics.content = stale_markdown(self._metrics_of[index])
             elif action == "first grasp here":
                 self.trial.set_step(index, {"first_grasp": t}, self.actor)
                 self.message.content = f"{step}: first grasp saved at {self._since_start(t)}"
