@@ -15,14 +15,17 @@ import xml.etree.ElementTree as ElementTree
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pybullet_data
-import yourdfpy
 
 from guider_viz.errors import RobotModelError
 from guider_viz.geometry import make_transform
 from guider_viz.robot.kinematics import KinematicChain
+
+if TYPE_CHECKING:
+    import yourdfpy
 
 # The grasp centre (between the fingertip pads) of the Franka hand lies 0.1034 m along
 # the hand's +z axis from the hand frame `panda_hand`; T_hand_tcp = translate(0, 0, 0.1034)
@@ -247,6 +250,8 @@ class RobotModel:
         if tag != "robot":
             raise RobotModelError(f"{source}: not a URDF: root element is <{tag}>, not <robot>")
         # Without a mesh root, mesh references are kept as written (nothing is loaded from them).
+        import yourdfpy  # with trimesh about 0.7 s: only when a URDF is parsed
+
         handler = yourdfpy.filename_handler_null if mesh_root is None else make_filename_handler(mesh_root)
         try:
             robot = yourdfpy.URDF.load(io.BytesIO(data), build_scene_graph=False, load_meshes=False).robot
