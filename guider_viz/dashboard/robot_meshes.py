@@ -16,11 +16,14 @@ from __future__ import annotations
 import io
 import threading
 import weakref
+from typing import TYPE_CHECKING
 
 import numpy as np
 import trimesh
-import yourdfpy
 from viser.extras import ViserUrdf
+
+if TYPE_CHECKING:  # yourdfpy is imported only where a URDF is parsed
+    import yourdfpy
 
 KEPT_FACES = 0.2  # share of each visual mesh's triangles shown (small meshes keep up to MIN_FACES)
 MIN_FACES = 100
