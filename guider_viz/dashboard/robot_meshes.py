@@ -35,12 +35,14 @@ _lock = threading.Lock()  # one export per robot at a time: a tab waits for the 
 
 def _vertex_colors(mesh: trimesh.Trimesh) -> np.ndarray:
     """RGB (0-255) per vertex: the texture sampled at the vertex, else the material's colour, else light grey."""
+    visual = mesh.visual
     try:
-        return np.asarray(mesh.visual.to_color().vertex_colors)[:, :3]
+        if isinstance(visual, trimesh.visual.TextureVisuals):
+            return np.asarray(visual.to_color().vertex_colors)[:, :3]
     except Exception:  # no texture coordinates or image: trimesh raises anything from AttributeError to TypeError
-        material = getattr(mesh.visual, "material", None)
-        color = getattr(material, "main_color", None)
-        return np.tile(np.asarray(color if color is not None else (200, 200, 200))[:3], (len(mesh.vertices), 1))
+        pass
+    color = getattr(getattr(visual, "material", None), "main_color", None)
+    return np.tile(np.asarray(color if color is not None else (200, 200, 200))[:3], (len(mesh.vertices), 1))
 
 
 def _glb(mesh: trimesh.Trimesh, T_parent_child: np.ndarray, scale: float) -> bytes:
