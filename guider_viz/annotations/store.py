@@ -40,12 +40,13 @@ from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from numbers import Integral, Real
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 from guider_viz.errors import LabelError
 
 #: The label fields of a step, as ``clear`` and the audit trail name them.
-FIELDS = ("name", "trigger", "first_grasp", "target")
+LabelField = Literal["name", "trigger", "first_grasp", "target"]
+FIELDS: tuple[LabelField, ...] = ("name", "trigger", "first_grasp", "target")
 _ATTRIBUTES = {"name": "name", "trigger": "trigger_ns", "first_grasp": "first_grasp_ns", "target": "target"}
 #: Fields of a recording itself (audit rows with no step).
 RECORDING_FIELDS = ("path", "scenario", "trial")
@@ -181,7 +182,7 @@ class StepLabels:
     target: Target | None = None
 
     @property
-    def missing(self) -> tuple[str, ...]:
+    def missing(self) -> tuple[LabelField, ...]:
         """The fields (of :data:`FIELDS`) that have no label."""
         return tuple(f for f in FIELDS if getattr(self, _ATTRIBUTES[f]) is None)
 
@@ -799,7 +800,8 @@ class LabelStore:
         if stored is not None and (stored.steps or stored.step_count is not None):
             return False
         for s in rec.steps:
-            values = {f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS if getattr(s, _ATTRIBUTES[f]) is not None}
+            values: dict[str, Any] = {f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS
+                                      if getattr(s, _ATTRIBUTES[f]) is not None}
             self._put_step(change, rec.fingerprint, s.index, {_STEP: True, **values})
         self._set_step_count(change, rec.fingerprint, None, len(rec.steps))
         return True
@@ -1001,7 +1003,8 @@ class LabelStore:
                 path = rec.path if update_paths or not known else None
                 self._put_recording(change, rec.fingerprint, path, rec.scenario, rec.trial, rec.start_ns, rec.end_ns)
                 for s in rec.steps:
-                    values = {f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS if getattr(s, _ATTRIBUTES[f]) is not None}
+                    values: dict[str, Any] = {f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS
+                                              if getattr(s, _ATTRIBUTES[f]) is not None}
                     try:
                         self._put_step(change, rec.fingerprint, s.index, {_STEP: True, **values})
                     except LabelError as exc:

@@ -27,7 +27,7 @@ from guider_viz.dashboard.scene import SceneOptions, SceneView
 from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
 from guider_viz.dashboard.trial import AnnotatorTrial, TrialState
-from guider_viz.dashboard.widgets import chosen, on_user_update, send_now
+from guider_viz.dashboard.widgets import chosen, on_user_update, send_now, set_value
 from guider_viz.errors import ConfigError, GuiderVizError, LabelError
 from guider_viz.evaluation import EvaluationConfig
 from guider_viz.intent import ESTIMATOR_NAMES
@@ -204,7 +204,7 @@ class TabView:
             self.status.content = f"**the link names no recording of this dashboard:** {name!r}"
             return "no such recording"
         path = self.pool.paths[names.index(name)]
-        self.picker.value = name  # a programmatic update: no callback runs
+        set_value(self.picker, name)  # a programmatic update: no callback runs
         panel, timeline = self._panel, self._timeline
         if panel is not None and timeline is not None and panel.trial.session.path == path:
             windows = panel.trial.windows()
@@ -240,19 +240,19 @@ class TabView:
     def show(self, path: Path, step: int | None = None) -> None:
         """Replace the view with recording ``path`` (or its error), at the trigger of ``step`` if given."""
         self._teardown()
-        trial = self.pool.get(path)
-        if isinstance(trial, str):
-            self.status.content = f"**Cannot open {path.name}:** {trial}"
+        opened = self.pool.get(path)
+        if isinstance(opened, str):
+            self.status.content = f"**Cannot open {path.name}:** {opened}"
             return
-        trial = AnnotatorTrial(trial, self.annotator)
+        trial = AnnotatorTrial(opened, self.annotator)
         rec = trial.session.recording
         self.status.content = f"**{trial.session.name}** · {rec.duration_s:.1f} s · labels of {self.annotator}"
         try:
             frame_times_ns = rec.color.times_ns if rec.profile.topic("color") else trial.session.tcp.times_ns
-            self._timeline = Timeline(self.client, rec.start_ns, rec.end_ns, frame_times_ns,
-                                      lambda: self.events(trial), self._moved)
-            self._panel = StepPanel(self.client, trial, f"dashboard:{self.client.client_id}", lambda: self._timeline.t_ns,
-                                    self._timeline.seek, self._project, lambda: (self.pool.paths, self._folder_report()),
+            timeline = self._timeline = Timeline(self.client, rec.start_ns, rec.end_ns, frame_times_ns,
+                                                 lambda: self.events(trial), self._moved)
+            self._panel = StepPanel(self.client, trial, f"dashboard:{self.client.client_id}", lambda: timeline.t_ns,
+                                    timeline.seek, self._project, lambda: (self.pool.paths, self._folder_report()),
                                     lambda: self._scene.points if self._scene else np.zeros((0, 3)))
             self._panel.redrawn.append(self._timeline.refresh_marks)  # the slider's event marks follow the labels
             send_now(self.client)  # the panel first: the browser shows it without waiting for a 3D frame
@@ -279,7 +279,7 @@ class TabView:
             self._scene.project(colors, frame_ns, self._timeline.t_ns)
 
     @staticmethod
-    def events(trial: TrialState) -> list[tuple[int, str]]:
+    def events(trial: TrialState | AnnotatorTrial) -> list[tuple[int, str]]:
         """Times the event buttons jump between: triggers, evolving starts, TCPs and first grasps."""
         events = []
         for window in trial.windows():

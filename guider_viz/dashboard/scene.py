@@ -88,7 +88,8 @@ class SceneView:
         state = rec.joint_states.at(t_ns).as_dict() if self._urdf is not None else {}
         frame_index = rec.color.nearest(self._projection[1] if self._projection else t_ns) if self._frustum else None
         cloud = None
-        if self._frustum is not None and frame_index != self._frame_index:
+        frustum = self._frustum
+        if frustum is not None and frame_index != self._frame_index:
             frame = rec.rgbd_at(int(rec.color.times_ns[frame_index]))
             T_base_camera = camera_pose(rec, session.robot, frame.stamp_ns)
             rgb = self._projection[0] if self._projection else frame.color.rgb
@@ -99,15 +100,15 @@ class SceneView:
         with self.client.atomic():
             if self._urdf is not None:
                 self._urdf.update_cfg(np.array([state.get(name, 0.0) for name in self._actuated]))
-            if cloud is not None:
+            if cloud is not None and frustum is not None:
                 points, colors, image, T_base_camera = cloud
                 if len(points):
                     self._cloud.points = points
                     self._cloud.colors = colors
                 self.points = points
-                self._frustum.image = image[::4, ::4]
-                self._frustum.position = T_base_camera[:3, 3]
-                self._frustum.wxyz = wxyz(T_base_camera)
+                frustum.image = image[::4, ::4]
+                frustum.position = T_base_camera[:3, 3]
+                frustum.wxyz = wxyz(T_base_camera)
                 self._frame_index = frame_index
             if len(trail.positions) >= 2:
                 self._trail.points = trail.positions[:: max(len(trail.positions) // 200, 1)].astype(np.float32)

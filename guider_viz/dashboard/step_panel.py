@@ -28,8 +28,8 @@ from guider_viz.dashboard.overlays import Overlay, candidate_colors, overlay_col
 from guider_viz.dashboard.per_frame import PerFrameView
 from guider_viz.dashboard.scene import nearest_to_ray
 from guider_viz.dashboard.suggested import SuggestedLabels
-from guider_viz.dashboard.trial import StepView, TrialState
-from guider_viz.dashboard.widgets import chosen, on_user_update, send_now
+from guider_viz.dashboard.trial import AnnotatorTrial, StepView, TrialState
+from guider_viz.dashboard.widgets import chosen, on_user_update, send_now, set_value
 from guider_viz.errors import GuiderVizError
 from guider_viz.evaluation import StepEvaluation, evaluate, resolve_target
 from guider_viz.metrics import aggregate
@@ -75,7 +75,7 @@ def stale_markdown(old: str) -> str:
     return "**recomputing perception and belief…** (below: before the change)\n\n" + quoted
 
 
-def step_list_markdown(trial: TrialState, current: int | None) -> str:
+def step_list_markdown(trial: TrialState | AnnotatorTrial, current: int | None) -> str:
     """A table of the trial's steps: labelled times (seconds since the start), target, and where labels come from."""
     labels = trial.labels()
     by_index = {s.index: s for s in labels.steps} if labels else {}
@@ -99,7 +99,7 @@ def step_list_markdown(trial: TrialState, current: int | None) -> str:
 class StepPanel:
     """GUI and 3D layer of the step chosen (by default: under the playhead), for one tab."""
 
-    def __init__(self, client: viser.ClientHandle, trial: TrialState, actor: str, now: Callable[[], int],
+    def __init__(self, client: viser.ClientHandle, trial: TrialState | AnnotatorTrial, actor: str, now: Callable[[], int],
                  seek: Callable[[int], None], project: Callable[[np.ndarray | None, int | None], None],
                  export_folder: Callable[[], tuple[list[Path], Path]], cloud_points: Callable[[], np.ndarray]) -> None:
         self.client = client
@@ -141,7 +141,8 @@ class StepPanel:
             self.image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="trigger frame")
             self.every_belief = gui.add_checkbox("p_k(t) of every estimator", initial_value=False)
             self.plot = BeliefPlot(gui, self.folder)
-            self.per_frame = PerFrameView(client, trial, lambda: (self._now(), self._index))
+            shared = trial.shared if isinstance(trial, AnnotatorTrial) else trial  # one per-frame cache per recording
+            self.per_frame = PerFrameView(client, shared, lambda: (self._now(), self._index))
             exports = gui.add_button_group("report", ("export trial", "export folder"))
         self.label_buttons.on_click(lambda event: self.label(event.target.value))
         self.step_buttons.on_click(lambda event: self._step_action(event.target.value))
@@ -222,7 +223,7 @@ class StepPanel:
             self.step_choice.options = options  # a programmatic update: no callback runs
         pending = self.trial.pending()
         self.progress.animated = pending > 0
-        self.progress.value = 100.0 * (1 - pending / max(len(windows), 1))
+        set_value(self.progress, 100.0 * (1 - pending / max(len(windows), 1)))
         self.metrics.content = self._metrics_text(view)
         self.summary.content = self._trial_summary()
         self.suggested.show(self._index, view)
@@ -297,7 +298,7 @@ class StepPanel:
         """The "true target" dropdown; both assignments are programmatic, so they never edit the label."""
         if self.target.options != options:
             self.target.options = options
-        self.target.value = value
+        set_value(self.target, value)
 
     def _metrics_text(self, view: StepView | None) -> str:
         if view is None:
@@ -339,6 +340,8 @@ class StepPanel:
         """Aggregates over the trial's computed steps for the chosen estimator (scores are cached per step)."""
         metrics = []
         wanted = chosen(self.estimator)
+        if wanted is None:
+            return ""
         for window in self.trial.windows():
             view = self.trial.step(window.index)
             metrics += [e.metrics for e in (view.evaluations if view else ()) if e.estimator == wanted]
@@ -388,12 +391,12 @@ class StepPanel:
         try:
             if action == "add step here":
                 step = self.trial.add_step(t, self.actor)
-                self.step_choice.value = FOLLOW
+                set_value(self.step_choice, FOLLOW)
                 self.message.content = f"step {step.index + 1} added, triggered at {self._since_start(t)}"
             elif action == "delete step" and self._index is not None:
                 index = self._index
                 self.trial.delete_step(index, self.actor)
-                self.step_choice.value = FOLLOW
+                set_value(self.step_choice, FOLLOW)
                 self.message.content = f"step {index + 1} deleted (the audit trail keeps its labels)"
             else:
                 self.message.content = f"**{action}:** no step to act on"
@@ -416,8 +419,10 @@ class StepPanel:
     def _object_name(self, candidate: Candidate) -> str | None:
         """The labelled target's object name, kept when the candidate chosen is that same object."""
         view = self._view
-        old = view.labels.target if view and view.labels else None
-        if old is None or old.object_name is None or view.replay is None:
+        if view is None or view.labels is None or view.replay is None:
+            return None
+        old = view.labels.target
+        if old is None or old.object_name is None:
             return None
         same = resolve_target(view.replay.candidates, old, self.trial.config.target_radius_m) == candidate.object_id
         return old.object_name if same else None
@@ -459,7 +464,7 @@ class StepPanel:
                 self.message.content = f"step {self._index + 1}: true target at point {np.round(point, 3).tolist()}"
             except GuiderVizError as exc:
                 self.message.content = f"**target refused:** {exc}"
-            self.pick_point.value = False
+            set_value(self.pick_point, False)
             scene.remove_click_callback()
             self._edited()
 

@@ -14,7 +14,7 @@ import numpy as np
 import viser
 from viser._gui_api import _build_slider_marks
 
-from guider_viz.dashboard.widgets import chosen, finite_in, on_user_update
+from guider_viz.dashboard.widgets import chosen, finite_in, on_user_update, set_value
 
 SPEEDS = ("0.25x", "0.5x", "1x", "2x", "4x", "8x")
 _TICK_S = 1 / 30  # playback refresh period
@@ -70,14 +70,14 @@ class Timeline:
         """Move the playhead (clamped to the recording)."""
         t_ns = min(max(int(t_ns), self.start_ns), self.end_ns)
         self._value_s = (t_ns - self.start_ns) / 1e9
-        self.slider.value = self._value_s  # a programmatic update: its callback does nothing
+        set_value(self.slider, self._value_s)  # a programmatic update: its callback does nothing
         self._moved()
 
     def _dragged(self) -> None:
         value = finite_in(self.slider.value, 0.0, self._duration_s)
         if value is None:  # a client can send any number: refuse it and put the slider back
             self.readout.content = f"**ignored a time of {self.slider.value!r} s:** outside 0 to {self._duration_s:.2f} s"
-            self.slider.value = self._value_s
+            set_value(self.slider, self._value_s)
             return
         self._value_s = value
         self._moved()

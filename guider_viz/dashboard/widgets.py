@@ -40,6 +40,15 @@ def send_now(client: viser.ClientHandle) -> None:
     time.sleep(_HANDOFF_S)
 
 
+def set_value(handle: Any, value: object) -> None:
+    """Set a widget's value from the program (its :func:`on_user_update` callback does not run).
+
+    ``handle`` is typed ``Any``: viser declares a method between the ``value`` getter and its
+    setter, which type checkers read as a read-only property.
+    """
+    handle.value = value
+
+
 def chosen(handle: Any) -> str | None:
     """A dropdown's value when it is one of its options (a client can send anything), else None."""
     value = handle.value

@@ -13,6 +13,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
+from guider_viz.annotations.store import LabelField
 from guider_viz.intent import ESTIMATOR_NAMES
 
 #: Largest integer SQLite stores.
@@ -25,7 +26,6 @@ JOB_ID_PATTERN = r"^[0-9a-f]{16}$"
 
 Estimator = Literal[ESTIMATOR_NAMES]  # type: ignore[valid-type]
 Mode = Literal["grasp", "object"]
-LabelField = Literal["name", "trigger", "first_grasp", "target"]
 LabelSource = Literal["store", "ground_truth", "none"]
 JobStateName = Literal["queued", "running", "done", "failed"]
 ReportFormat = Literal["csv", "json", "md", "tex", "html"]
