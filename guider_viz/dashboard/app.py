@@ -20,10 +20,10 @@ from guider_viz.annotations import LabelStore
 from guider_viz.annotations.location import default_db_path
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR, annotator_name
 from guider_viz.cache import ResultCache
-from guider_viz.dashboard.guard import DashboardGuard
 from guider_viz.dashboard.keyboard import KeyChannel, TabKeys
 from guider_viz.dashboard.robot_meshes import prepare as prepare_robot
 from guider_viz.dashboard.scene import SceneOptions, SceneView
+from guider_viz.dashboard.served import GuardedApp
 from guider_viz.dashboard.step_panel import StepPanel
 from guider_viz.dashboard.timeline import Timeline
 from guider_viz.dashboard.trial import AnnotatorTrial, TrialState
@@ -303,7 +303,7 @@ class TabView:
             self._keys.unregister(self.tab_id)
 
 
-class Dashboard:
+class Dashboard(GuardedApp[TabView]):
     """A running viser server over ``paths``; ``stop()`` shuts it down."""
 
     def __init__(self, paths: list[Path], options: DashboardOptions = DashboardOptions()) -> None:
@@ -314,36 +314,13 @@ class Dashboard:
         db = options.db_path or default_db_path(paths)
         self.store = LabelStore(db)
         self.pool = TrialPool(paths, self.store, options)
-        self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the guard
         self.keys = KeyChannel()
-        self.guard = DashboardGuard(self.server.get_port(), options.host, options.port, options.token,
-                                    options.public_name, self.keys)
-        self.server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
-        self._tabs: dict[int, TabView] = {}
-        self.server.on_client_connect(self._connect)
-        self.server.on_client_disconnect(self._disconnect)
+        super().__init__(options.host, options.port, options.token, options.public_name, self.keys)
         threading.Thread(target=self.pool.warm, name="open-recordings", daemon=True).start()
 
-    def tabs(self) -> list[TabView]:
-        """The open tabs, oldest first."""
-        return [self._tabs[k] for k in sorted(self._tabs)]
+    def open_tab(self, client: viser.ClientHandle) -> TabView:
+        return TabView(client, self.pool, self.options, self.keys)
 
-    @property
-    def url(self) -> str:
-        return self.guard.url
-
-    def _connect(self, client: viser.ClientHandle) -> None:
-        self._tabs[client.client_id] = TabView(client, self.pool, self.options, self.keys)
-
-    def _disconnect(self, client: viser.ClientHandle) -> None:
-        tab = self._tabs.pop(client.client_id, None)
-        if tab is not None:
-            tab.close()
-
-    def stop(self) -> None:
-        for tab in list(self._tabs.values()):
-            tab.close()
-        self.guard.stop()
-        self.server.stop()
+    def release(self) -> None:
         self.pool.close()
         self.store.close()

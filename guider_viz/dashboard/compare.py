@@ -25,10 +25,10 @@ from guider_viz.annotations import LabelStore
 from guider_viz.annotations.location import default_db_path
 from guider_viz.dashboard.app import DashboardOptions, TrialPool, check_loopback
 from guider_viz.dashboard.belief_plot import BeliefPlot
-from guider_viz.dashboard.guard import DashboardGuard
 from guider_viz.dashboard.keyboard import KeyChannel, TabKeys
 from guider_viz.dashboard.overlays import candidate_colors
 from guider_viz.dashboard.scene import SceneView
+from guider_viz.dashboard.served import GuardedApp
 from guider_viz.dashboard.step_panel import metrics_markdown
 from guider_viz.dashboard.timeline import Timeline
 from guider_viz.dashboard.trial import StepView, TrialState
@@ -241,7 +241,7 @@ class CompareTab:
         self._keys.unregister(self.tab_id)
 
 
-class Compare:
+class Compare(GuardedApp[CompareTab]):
     """A running comparison of ``sides`` (served on ``options.host:port``); ``stop()`` shuts it down."""
 
     def __init__(self, sides: tuple[Side, Side], options: DashboardOptions = DashboardOptions()) -> None:
@@ -267,34 +267,12 @@ class Compare:
         self.sides, self.trials = sides, (trials[0], trials[1])
         self.options = options
         self.keys = KeyChannel()
-        self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the guard
-        self.guard = DashboardGuard(self.server.get_port(), options.host, options.port, options.token,
-                                    options.public_name, self.keys)
-        self.server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
-        self._tabs: dict[int, CompareTab] = {}
-        self.server.on_client_connect(self._connect)
-        self.server.on_client_disconnect(self._disconnect)
+        super().__init__(options.host, options.port, options.token, options.public_name, self.keys)
 
-    @property
-    def url(self) -> str:
-        return self.guard.url
+    def open_tab(self, client: viser.ClientHandle) -> CompareTab:
+        return CompareTab(client, self.sides, self.trials, self.options, self.keys)
 
-    def tabs(self) -> list[CompareTab]:
-        return [self._tabs[k] for k in sorted(self._tabs)]
-
-    def _connect(self, client: viser.ClientHandle) -> None:
-        self._tabs[client.client_id] = CompareTab(client, self.sides, self.trials, self.options, self.keys)
-
-    def _disconnect(self, client: viser.ClientHandle) -> None:
-        tab = self._tabs.pop(client.client_id, None)
-        if tab is not None:
-            tab.close()
-
-    def stop(self) -> None:
-        for tab in list(self._tabs.values()):
-            tab.close()
-        self.guard.stop()
-        self.server.stop()
+    def release(self) -> None:
         self.pool.close()
         self.store.close()
 

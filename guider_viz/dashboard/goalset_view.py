@@ -28,8 +28,8 @@ from guider_viz.dashboard.app import check_loopback
 from guider_viz.dashboard.belief_plot import BeliefPlot
 from guider_viz.dashboard.candidates import CandidateLayer
 from guider_viz.dashboard.goalset_trials import GoalSetPool, GoalSetTrial
-from guider_viz.dashboard.guard import DashboardGuard
 from guider_viz.dashboard.overlays import candidate_colors
+from guider_viz.dashboard.served import GuardedApp
 from guider_viz.dashboard.timeline import Timeline
 from guider_viz.dashboard.widgets import chosen, on_user_update
 from guider_viz.metrics import APPROACH_FRACTIONS, StepStatus
@@ -234,38 +234,14 @@ class GoalSetTab:
             self._teardown(connected=False)
 
 
-class GoalSetDashboard:
+class GoalSetDashboard(GuardedApp[GoalSetTab]):
     """A running viser server over the trajectories of ``pool``; ``stop()`` shuts it down."""
 
     def __init__(self, pool: GoalSetPool, options: GoalSetViewOptions = GoalSetViewOptions()) -> None:
         check_loopback(options.host)
         self.pool = pool
         self.options = options
-        self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the guard
-        self.guard = DashboardGuard(self.server.get_port(), options.host, options.port)
-        self.server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
-        self._tabs: dict[int, GoalSetTab] = {}
-        self.server.on_client_connect(self._connect)
-        self.server.on_client_disconnect(self._disconnect)
+        super().__init__(options.host, options.port)
 
-    @property
-    def url(self) -> str:
-        return self.guard.url
-
-    def tabs(self) -> list[GoalSetTab]:
-        """The open tabs, oldest first."""
-        return [self._tabs[k] for k in sorted(self._tabs)]
-
-    def _connect(self, client: viser.ClientHandle) -> None:
-        self._tabs[client.client_id] = GoalSetTab(client, self.pool, self.options)
-
-    def _disconnect(self, client: viser.ClientHandle) -> None:
-        tab = self._tabs.pop(client.client_id, None)
-        if tab is not None:
-            tab.close()
-
-    def stop(self) -> None:
-        for tab in list(self._tabs.values()):
-            tab.close()
-        self.guard.stop()
-        self.server.stop()
+    def open_tab(self, client: viser.ClientHandle) -> GoalSetTab:
+        return GoalSetTab(client, self.pool, self.options)

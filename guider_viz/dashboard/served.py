@@ -1,0 +1,64 @@
+"""A viser app served the one safe way: viser on an internal loopback port, the guard on the public one.
+
+The dashboard, the goal-set view and the side-by-side comparison are each a :class:`GuardedApp`: one
+object per connected browser tab (made by :meth:`GuardedApp.open_tab`, closed when its browser leaves),
+and ``stop()`` closing tabs, guard, server and then whatever the app holds (:meth:`GuardedApp.release`).
+"""
+
+from __future__ import annotations
+
+from typing import Generic, Protocol, TypeVar
+
+import viser
+
+from guider_viz.dashboard.guard import DashboardGuard, PageExtension
+
+
+class Tab(Protocol):
+    def close(self) -> None: ...
+
+
+TabT = TypeVar("TabT", bound=Tab)
+
+
+class GuardedApp(Generic[TabT]):
+    """A viser server reached only through a :class:`DashboardGuard` on ``host:port``, one tab per browser."""
+
+    def __init__(self, host: str, port: int, token: str | None = None, public_name: str | None = None,
+                 extension: PageExtension | None = None) -> None:
+        self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the guard
+        self.guard = DashboardGuard(self.server.get_port(), host, port, token, public_name, extension)
+        self.server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)
+        self._tabs: dict[int, TabT] = {}
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+
+    @property
+    def url(self) -> str:
+        return self.guard.url
+
+    def tabs(self) -> list[TabT]:
+        """The open tabs, oldest first."""
+        return [self._tabs[k] for k in sorted(self._tabs)]
+
+    def open_tab(self, client: viser.ClientHandle) -> TabT:
+        """The view a newly connected browser gets."""
+        raise NotImplementedError
+
+    def release(self) -> None:
+        """Close what the app holds besides its server (label store, recordings); called last by ``stop()``."""
+
+    def stop(self) -> None:
+        for tab in list(self._tabs.values()):
+            tab.close()
+        self.guard.stop()
+        self.server.stop()
+        self.release()
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        self._tabs[client.client_id] = self.open_tab(client)
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        tab = self._tabs.pop(client.client_id, None)
+        if tab is not None:
+            tab.close()
