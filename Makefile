@@ -32,6 +32,7 @@ demo: sample
 test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
 	$(BIN)/ruff check guider_viz tests benchmarks setup.py
+	$(BIN)/ruff format --check guider_viz tests benchmarks setup.py
 	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider; tests=$$?; wait $$mypy && exit $$tests
 
 bench: system-deps $(VENV)/.installed

@@ -76,7 +76,11 @@ def seen(page, text: str) -> float:
 def row(what: str, values: list[float], target_s: float | None, baseline_s: float | None = None) -> str:
     median = statistics.median(values)
     ratio = "" if baseline_s is None else f" · {median / baseline_s:.0f}x the store write"
-    goal = "" if target_s is None else f" (target <= {target_s * 1e3:.0f} ms: {'met' if median <= target_s else 'NOT met'})"
+    goal = (
+        ""
+        if target_s is None
+        else f" (target <= {target_s * 1e3:.0f} ms: {'met' if median <= target_s else 'NOT met'})"
+    )
     return f"| {what} | {median * 1e3:.0f} ms | {max(values) * 1e3:.0f} ms | {len(values)} |{goal}{ratio}"
 
 
@@ -89,8 +93,10 @@ def main() -> None:
     args = parser.parse_args()
     samples = ROOT / "sample_data" / "generated"
     generate_sample_data(ROOT / "sample_data" / "trials.toml", samples)
-    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
-          f"({'busy' if os.getloadavg()[0] > 0.5 * (os.cpu_count() or 1) else 'idle'} machine)")
+    print(
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
+        f"({'busy' if os.getloadavg()[0] > 0.5 * (os.cpu_count() or 1) else 'idle'} machine)"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "labels.sqlite"
         paths = [samples / "making_tea_trial1", samples / "fetching_medicine_trial1"]
@@ -100,8 +106,12 @@ def main() -> None:
             with browser() as b:
                 page = b.new_page(viewport={"width": 1280, "height": 800})
                 received: list[tuple[float, int]] = []  # (arrival, bytes) of each WebSocket message the page receives
-                page.on("websocket", lambda ws: ws.on("framereceived", lambda payload: received.append(
-                    (time.perf_counter(), len(payload)))))
+                page.on(
+                    "websocket",
+                    lambda ws: ws.on(
+                        "framereceived", lambda payload: received.append((time.perf_counter(), len(payload)))
+                    ),
+                )
                 start = time.perf_counter()
                 page.goto(dashboard.url)
                 progress("first tab")
@@ -148,11 +158,25 @@ def main() -> None:
                         write.append(time.perf_counter() - t0)
                     baseline = statistics.median(write)
                     table.append(row("one label write to SQLite (baseline)", write, None))
-                    table.append(row("label button: its click event until the page paints the confirmation", in_page, 0.2,
-                                     baseline))
-                    table.append(row("label button: Playwright's click() (actionability waits) until the text shows", clicks,
-                                     None, baseline))
-                    table.append(row("label action on the server (write, confirmation sent, redraw)", handled, 0.2, baseline))
+                    table.append(
+                        row(
+                            "label button: its click event until the page paints the confirmation",
+                            in_page,
+                            0.2,
+                            baseline,
+                        )
+                    )
+                    table.append(
+                        row(
+                            "label button: Playwright's click() (actionability waits) until the text shows",
+                            clicks,
+                            None,
+                            baseline,
+                        )
+                    )
+                    table.append(
+                        row("label action on the server (write, confirmation sent, redraw)", handled, 0.2, baseline)
+                    )
 
                     progress("labels written elsewhere")
                     external = []
@@ -177,12 +201,19 @@ def main() -> None:
                     try:
                         page.get_by_text("recomputing perception and belief").first.wait_for(timeout=120_000)
                     except PlaywrightTimeout:
-                        progress(f"moved trigger {k + 1}: the page showed no recomputing state within 120 s; "
-                                 f"the panel's status line says {panel.message.content!r}")
+                        progress(
+                            f"moved trigger {k + 1}: the page showed no recomputing state within 120 s; "
+                            f"the panel's status line says {panel.message.content!r}"
+                        )
                         break
                     recompute.append(seen(page, "recomputing perception and belief"))
-                    wait(lambda: panel._view is not None and panel._view.replay is not None
-                         and "recomputing" not in panel.metrics.content)
+                    wait(
+                        lambda: (
+                            panel._view is not None
+                            and panel._view.replay is not None
+                            and "recomputing" not in panel.metrics.content
+                        )
+                    )
                     recomputed.append(time.perf_counter() - t0)
                     progress(f"moved trigger {k + 1}: recomputed in {recomputed[-1]:.1f} s")
                 if recompute:
@@ -194,8 +225,13 @@ def main() -> None:
                 for path in paths[1:] + paths[:1]:
                     t0 = time.perf_counter()
                     tab.show(path)  # what choosing a recording in the picker runs
-                    wait(lambda: tab._panel is not None and tab._panel._view is not None
-                         and tab._panel._view.replay is not None)
+                    wait(
+                        lambda: (
+                            tab._panel is not None
+                            and tab._panel._view is not None
+                            and tab._panel._view.replay is not None
+                        )
+                    )
                     switches.append(time.perf_counter() - t0)
                 table.append(row("switch recording until its scene and step are drawn", switches, 2.0))
                 panel = tab._panel
@@ -209,8 +245,10 @@ def main() -> None:
                 table.append(row("scrub to a new 640x480 frame (server side)", latencies, 0.1))
                 print("\n".join(table))
                 per_click = [sum(n for _, n in f) for f in sent]
-                print(f"WebSocket: {first_bytes / 1e6:.2f} MB until the first tab's metrics; per label click "
-                      f"{statistics.median([len(f) for f in sent]):.0f} messages, {statistics.median(per_click) / 1e3:.1f} kB (median)")
+                print(
+                    f"WebSocket: {first_bytes / 1e6:.2f} MB until the first tab's metrics; per label click "
+                    f"{statistics.median([len(f) for f in sent]):.0f} messages, {statistics.median(per_click) / 1e3:.1f} kB (median)"
+                )
 
                 updates: list[tuple[float, int]] = []
                 original = tab._scene.update
@@ -230,8 +268,10 @@ def main() -> None:
                 wall = updates[-1][0] - updates[0][0] if len(updates) > 1 else float("nan")
                 frames_shown = len({f for _, f in updates})
                 recorded = int(np.sum((rec.color.times_ns >= t0_ns) & (rec.color.times_ns < tab._timeline.t_ns)))
-                print(f"playback at 1x: {len(updates) / wall:.1f} scene updates/s; {played_s:.2f} s of recording in "
-                      f"{wall:.2f} s wall (ratio {played_s / wall:.3f}); camera frames shown {frames_shown}/{recorded} recorded")
+                print(
+                    f"playback at 1x: {len(updates) / wall:.1f} scene updates/s; {played_s:.2f} s of recording in "
+                    f"{wall:.2f} s wall (ratio {played_s / wall:.3f}); camera frames shown {frames_shown}/{recorded} recorded"
+                )
         finally:
             dashboard.stop()
 

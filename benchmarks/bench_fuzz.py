@@ -57,7 +57,12 @@ def write_sample_mcap(path: Path, n: int = 4) -> None:
         for i in range(n):
             t = T0 + i * 100_000_000
             w.write_color("/camera/camera/color/image_raw", t, "cam", rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
-            w.write_depth("/camera/camera/aligned_depth_to_color/image_raw", t, "cam", 0.3 + rng.random((48, 64)).astype(np.float32))
+            w.write_depth(
+                "/camera/camera/aligned_depth_to_color/image_raw",
+                t,
+                "cam",
+                0.3 + rng.random((48, 64)).astype(np.float32),
+            )
             w.write_camera_info("/camera/camera/color/camera_info", t, "cam", INTRINSICS)
             w.write_joint_state("/joint_states", t, ["j1", "j2"], [0.1 * i, -0.2 * i])
             w.write_joy("/joy", t, [0.0], [int(i == 2)])
@@ -73,7 +78,9 @@ def write_sample_bag(path: Path, compression: str, n: int = 4) -> None:
     rng = np.random.default_rng(0)
 
     def header(t: int, frame: str):
-        return types["std_msgs/msg/Header"](seq=0, stamp=types["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9), frame_id=frame)
+        return types["std_msgs/msg/Header"](
+            seq=0, stamp=types["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9), frame_id=frame
+        )
 
     bag = Bag1Writer(path)
     bag.chunk_threshold = 8_000
@@ -94,19 +101,45 @@ def write_sample_bag(path: Path, compression: str, n: int = 4) -> None:
             depth = rng.integers(300, 900, 48 * 64, dtype=np.uint16).view(np.uint8)
             msgs = {
                 "/camera/color/image_raw": types["sensor_msgs/msg/Image"](
-                    header=header(t, "cam"), height=48, width=64, encoding="rgb8", is_bigendian=0, step=192, data=rgb),
+                    header=header(t, "cam"), height=48, width=64, encoding="rgb8", is_bigendian=0, step=192, data=rgb
+                ),
                 "/camera/aligned_depth_to_color/image_raw": types["sensor_msgs/msg/Image"](
-                    header=header(t, "cam"), height=48, width=64, encoding="16UC1", is_bigendian=0, step=128, data=depth),
+                    header=header(t, "cam"), height=48, width=64, encoding="16UC1", is_bigendian=0, step=128, data=depth
+                ),
                 "/camera/color/camera_info": types["sensor_msgs/msg/CameraInfo"](
-                    header=header(t, "cam"), height=48, width=64, distortion_model="plumb_bob", D=np.zeros(5),
-                    K=INTRINSICS.K.reshape(-1), R=np.eye(3).reshape(-1), P=np.zeros(12), binning_x=0, binning_y=0,
-                    roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)),
+                    header=header(t, "cam"),
+                    height=48,
+                    width=64,
+                    distortion_model="plumb_bob",
+                    D=np.zeros(5),
+                    K=INTRINSICS.K.reshape(-1),
+                    R=np.eye(3).reshape(-1),
+                    P=np.zeros(12),
+                    binning_x=0,
+                    binning_y=0,
+                    roi=types["sensor_msgs/msg/RegionOfInterest"](
+                        x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+                    ),
+                ),
                 "/joint_states": types["sensor_msgs/msg/JointState"](
-                    header=header(t, ""), name=["j1", "j2"], position=np.array([0.1 * i, 0.2]), velocity=np.zeros(0), effort=np.zeros(0)),
-                "/tf": types["tf2_msgs/msg/TFMessage"](transforms=[types["geometry_msgs/msg/TransformStamped"](
-                    header=header(t, "base"), child_frame_id="hand", transform=types["geometry_msgs/msg/Transform"](
-                        translation=types["geometry_msgs/msg/Vector3"](x=0.1 * i, y=0.0, z=0.5),
-                        rotation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))]),
+                    header=header(t, ""),
+                    name=["j1", "j2"],
+                    position=np.array([0.1 * i, 0.2]),
+                    velocity=np.zeros(0),
+                    effort=np.zeros(0),
+                ),
+                "/tf": types["tf2_msgs/msg/TFMessage"](
+                    transforms=[
+                        types["geometry_msgs/msg/TransformStamped"](
+                            header=header(t, "base"),
+                            child_frame_id="hand",
+                            transform=types["geometry_msgs/msg/Transform"](
+                                translation=types["geometry_msgs/msg/Vector3"](x=0.1 * i, y=0.0, z=0.5),
+                                rotation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                            ),
+                        )
+                    ]
+                ),
             }
             for topic, msg in msgs.items():
                 bag.write(conns[topic], t, store.serialize_ros1(msg, topics[topic]))
@@ -119,8 +152,16 @@ def _commands(path: Path, folder: Path) -> dict[str, list[str]]:
         "info": [*GUIDER_VIZ, "info", str(path)],
         "import": [*GUIDER_VIZ, "import", str(path), str(out / "imported.mcap"), "--force", "--no-progress"],
         "perceive": [*GUIDER_VIZ, "perceive", str(path), "--step", "1", "--out", str(out / "perceive")],
-        "evaluate": [*GUIDER_VIZ, "evaluate", str(path), "--out", str(out / "report"), "--db", str(out / "labels.sqlite"),
-                     "--no-cache"],
+        "evaluate": [
+            *GUIDER_VIZ,
+            "evaluate",
+            str(path),
+            "--out",
+            str(out / "report"),
+            "--db",
+            str(out / "labels.sqlite"),
+            "--no-cache",
+        ],
     }
 
 
@@ -128,8 +169,12 @@ def _measure(command: list[str], log: Path, timeout_s: float) -> tuple[float, in
     """Wall seconds, peak resident bytes, exit code and output of ``command`` in its own process."""
     start = time.perf_counter()
     with open(log, "w") as out:
-        child = subprocess.Popen(command, stdout=out, stderr=subprocess.STDOUT,
-                                 env=dict(os.environ, GUIDER_VIZ_CACHE=str(log.with_suffix(".cache"))))
+        child = subprocess.Popen(
+            command,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=dict(os.environ, GUIDER_VIZ_CACHE=str(log.with_suffix(".cache"))),
+        )
     while True:
         pid, status, usage = os.wait4(child.pid, os.WNOHANG)
         if pid:
@@ -154,25 +199,37 @@ def run_bombs(folder: Path) -> list[str]:
     failures = []
     worst_s, worst_extra, worst_bytes = (0.0, ""), (0.0, ""), (0, "")
     base_s: dict[str, float] = {}
-    print(f"\n{'recording':<30} {'bytes':>8} {'command':<9} {'seconds':>8} {'ratio':>6} {'peak MB':>8}  exit  last line")
+    print(
+        f"\n{'recording':<30} {'bytes':>8} {'command':<9} {'seconds':>8} {'ratio':>6} {'peak MB':>8}  exit  last line"
+    )
     for name in ["baseline_valid.mcap", *BOMBS]:
         path = folder / name
         for command_name, command in _commands(path, folder).items():
             seconds, peak, code, out = _measure(command, folder / f"{name}.{command_name}.log", 6 * TIME_LIMIT_S)
             base_s.setdefault(command_name, seconds)
             last = next((line for line in reversed(out.strip().splitlines()) if line.strip()), "")
-            print(f"{name:<30} {path.stat().st_size:>8} {command_name:<9} {seconds:>8.2f} {seconds / base_s[command_name]:>6.2f} "
-                  f"{peak / 1e6:>8.0f}  {code:>4}  {last[:80]}")
+            print(
+                f"{name:<30} {path.stat().st_size:>8} {command_name:<9} {seconds:>8.2f} {seconds / base_s[command_name]:>6.2f} "
+                f"{peak / 1e6:>8.0f}  {code:>4}  {last[:80]}"
+            )
             if name != "baseline_valid.mcap":
                 what = f"{command_name} {name}"
                 worst_s, worst_bytes = max(worst_s, (seconds, what)), max(worst_bytes, (peak, what))
                 worst_extra = max(worst_extra, (seconds - base_s[command_name], what))
-            if ("Traceback" in out or code not in (0, 2) or peak > PEAK_LIMIT_BYTES
-                    or seconds - base_s[command_name] > TIME_LIMIT_S):
-                failures.append(f"{command_name} {name}: exit {code}, {seconds:.1f} s, {peak / 1e6:.0f} MB\n{out[-2000:]}")
-    print(f"worst case on a bomb: {worst_s[0]:.2f} s ({worst_s[1]}), {worst_extra[0]:.2f} s beyond the baseline "
-          f"({worst_extra[1]}); peak memory {worst_bytes[0] / 1e6:.0f} MB ({worst_bytes[1]}); "
-          f"targets {PEAK_LIMIT_BYTES / 1e6:.0f} MB and {TIME_LIMIT_S:.0f} s")
+            if (
+                "Traceback" in out
+                or code not in (0, 2)
+                or peak > PEAK_LIMIT_BYTES
+                or seconds - base_s[command_name] > TIME_LIMIT_S
+            ):
+                failures.append(
+                    f"{command_name} {name}: exit {code}, {seconds:.1f} s, {peak / 1e6:.0f} MB\n{out[-2000:]}"
+                )
+    print(
+        f"worst case on a bomb: {worst_s[0]:.2f} s ({worst_s[1]}), {worst_extra[0]:.2f} s beyond the baseline "
+        f"({worst_extra[1]}); peak memory {worst_bytes[0] / 1e6:.0f} MB ({worst_bytes[1]}); "
+        f"targets {PEAK_LIMIT_BYTES / 1e6:.0f} MB and {TIME_LIMIT_S:.0f} s"
+    )
     return failures
 
 

@@ -29,9 +29,20 @@ PERIOD_NS = 20_000_000
 def candidates(n: int, rng: np.random.Generator) -> list[Candidate]:
     """``n`` candidates on a 40 x 40 cm table patch, with a Dirichlet prior."""
     prior = rng.dirichlet(np.ones(n))
-    return [Candidate(k, CandidateKind.GRASP_REGION, k // 2, np.zeros((1, 1), bool), np.zeros((1, 3)),
-                      np.array([0.3 + 0.4 * rng.random(), -0.2 + 0.4 * rng.random(), 0.03]),
-                      np.array([0.0, 0.0, -1.0]), 0.04, float(prior[k])) for k in range(n)]
+    return [
+        Candidate(
+            k,
+            CandidateKind.GRASP_REGION,
+            k // 2,
+            np.zeros((1, 1), bool),
+            np.zeros((1, 3)),
+            np.array([0.3 + 0.4 * rng.random(), -0.2 + 0.4 * rng.random(), 0.03]),
+            np.array([0.0, 0.0, -1.0]),
+            0.04,
+            float(prior[k]),
+        )
+        for k in range(n)
+    ]
 
 
 def every_sample_a_step(rng: np.random.Generator) -> list[tuple[int, np.ndarray]]:
@@ -91,10 +102,14 @@ def main() -> None:
     rng = np.random.default_rng(0)
     steps, stream = every_sample_a_step(rng), realistic_stream(rng)
     c20 = candidates(20, rng)
-    print(f"scored steps: {scored_fraction(steps, c20):.0%} of the worst-case calls, "
-          f"{scored_fraction(stream, c20):.0%} of the stream's")
-    print(f"µs per update call (median of {REPEAT} rounds of {SAMPLES} calls); "
-          f"x = speed-up over the paper's {PAPER_STEP_US:.0f} µs/step")
+    print(
+        f"scored steps: {scored_fraction(steps, c20):.0%} of the worst-case calls, "
+        f"{scored_fraction(stream, c20):.0%} of the stream's"
+    )
+    print(
+        f"µs per update call (median of {REPEAT} rounds of {SAMPLES} calls); "
+        f"x = speed-up over the paper's {PAPER_STEP_US:.0f} µs/step"
+    )
     print(f"{'estimator':16s} {'N':>4s} {'scored step':>12s} {'x':>6s} {'50 Hz stream':>13s} {'x':>6s}")
     for name in ESTIMATOR_NAMES:
         for n in (5, 20, 100):
@@ -102,7 +117,9 @@ def main() -> None:
             prior = np.array([c.probability for c in cands])
             worst = per_call_us(name, cands, prior, steps)
             typical = per_call_us(name, cands, prior, stream)
-            print(f"{name:16s} {n:4d} {worst:12.2f} {PAPER_STEP_US / worst:6.1f} {typical:13.2f} {PAPER_STEP_US / typical:6.1f}")
+            print(
+                f"{name:16s} {n:4d} {worst:12.2f} {PAPER_STEP_US / worst:6.1f} {typical:13.2f} {PAPER_STEP_US / typical:6.1f}"
+            )
     guider = per_call_us("guider", c20, np.full(20, 1 / 20), steps)
     verdict = "meets" if guider <= 10.0 else "MISSES"
     print(f"guider, 20 candidates, scored step: {guider:.2f} µs ({verdict} the 10 µs target)")

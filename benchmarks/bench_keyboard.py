@@ -109,15 +109,24 @@ class KeyScript:
         wait(lambda: (s := self.stored(i)) is not None and s.trigger_ns == window.trigger_ns, what="t in SQLite")
         self.phase("t")
         panel = self.panel
-        view = wait(lambda: panel._index == i and panel._view is not None
-                    and (panel._view.replay is not None or panel._view.failure) and panel._view, what="the step's replay")
+        view = wait(
+            lambda: (
+                panel._index == i
+                and panel._view is not None
+                and (panel._view.replay is not None or panel._view.failure)
+                and panel._view
+            ),
+            what="the step's replay",
+        )
         self.phase("replay shown")
         rank = rank_of(view, truth.target if truth else None, self.trial.config.target_radius_m)
         if rank is not None:
             wanted = view.replay.candidates[rank - 1].candidate_id
             self.press(str(rank))
-            wait(lambda: (s := self.stored(i)) is not None and s.target is not None and s.target.candidate_id == wanted,
-                 what="the target in SQLite")
+            wait(
+                lambda: (s := self.stored(i)) is not None and s.target is not None and s.target.candidate_id == wanted,
+                what="the target in SQLite",
+            )
             self.phase("target digit")
         if truth is not None and truth.first_grasp_ns is not None:
             # `]` over the events on the way (evolving start, TCP), then whole seconds, then frames
@@ -147,7 +156,9 @@ class KeyScript:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--recordings", type=int, default=0, help="label the first N recordings only (0: all)")
-    parser.add_argument("--cache", type=Path, default=None, help="replay cache to keep between runs (default: a temporary one)")
+    parser.add_argument(
+        "--cache", type=Path, default=None, help="replay cache to keep between runs (default: a temporary one)"
+    )
     parser.add_argument("--cold", action="store_true", help="start the clock before the replays are computed")
     args = parser.parse_args()
     samples = ROOT / "sample_data" / "generated"
@@ -172,16 +183,25 @@ def main() -> None:
                 for k, (path, trial) in enumerate(trials.items(), 1):
                     progress(f"computing the replays of {path.name} ({k}/{len(trials)})")
                     wait(lambda trial=trial: computed(trial), timeout_s=3600)
-            failed = [f"{p.name} step {w.index + 1}: {t.failure(w)}" for p, t in trials.items() for w in t.windows()
-                      if t.failure(w) is not None]
+            failed = [
+                f"{p.name} step {w.index + 1}: {t.failure(w)}"
+                for p, t in trials.items()
+                for w in t.windows()
+                if t.failure(w) is not None
+            ]
             if failed:
                 progress("replays that failed (their targets cannot be typed): " + "; ".join(failed))
-            truth = {path: {s.index: s for s in (trial.labels().steps if trial.labels() else ())} for path, trial in trials.items()}
+            truth = {
+                path: {s.index: s for s in (trial.labels().steps if trial.labels() else ())}
+                for path, trial in trials.items()
+            }
             for trial in trials.values():  # the store starts with the steps' triggers only: nothing else to find there
                 for window in trial.windows():
                     trial.set_step(window.index, {"first_grasp": None, "target": None}, "bench")
-            print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
-                  f"({'busy' if os.getloadavg()[0] > 0.5 * (os.cpu_count() or 1) else 'idle'} machine)")
+            print(
+                f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
+                f"({'busy' if os.getloadavg()[0] > 0.5 * (os.cpu_count() or 1) else 'idle'} machine)"
+            )
             keys, page_loads, per_step, correct = 0, [], [], {"trigger": 0, "target": 0, "first grasp": 0}
             skipped_targets = 0
             with browser() as b:
@@ -192,11 +212,18 @@ def main() -> None:
                     t0 = time.perf_counter()
                     known = {id(t) for t in dashboard.tabs()}
                     page.goto(f"{dashboard.url}/?recording={path.name}&step=1")
-                    tab = wait(lambda known=known: next((t for t in dashboard.tabs() if id(t) not in known), None),
-                               what=f"a tab for {path.name}")
-                    wait(lambda tab=tab, path=path, windows=windows: tab._panel is not None
-                         and tab._panel.trial.session.path == path and tab._timeline.t_ns == windows[0].trigger_ns,
-                         what=f"{path.name} step 1 opened by its link")
+                    tab = wait(
+                        lambda known=known: next((t for t in dashboard.tabs() if id(t) not in known), None),
+                        what=f"a tab for {path.name}",
+                    )
+                    wait(
+                        lambda tab=tab, path=path, windows=windows: (
+                            tab._panel is not None
+                            and tab._panel.trial.session.path == path
+                            and tab._timeline.t_ns == windows[0].trigger_ns
+                        ),
+                        what=f"{path.name} step 1 opened by its link",
+                    )
                     page_loads.append(time.perf_counter() - t0)
                     progress(f"{path.name} opened by its deep link in {page_loads[-1]:.1f} s")
                     script = KeyScript(page, tab, reader)
@@ -211,23 +238,32 @@ def main() -> None:
                         s = script.stored(window.index)
                         correct["trigger"] += bool(gt and s.trigger_ns == gt.trigger_ns)
                         correct["target"] += bool(gt and gt.target and s.target and rank is not None)
-                        correct["first grasp"] += bool(gt and gt.first_grasp_ns is not None and s.first_grasp_ns is not None
-                                                       and abs(s.first_grasp_ns - gt.first_grasp_ns) <= frame_ns)
-                        progress(f"{path.name} step {window.index + 1}: {per_step[-1]:.1f} s ("
-                                 + ", ".join(f"{w} {s:.1f} s" for w, s in script.phases) + ")")
+                        correct["first grasp"] += bool(
+                            gt
+                            and gt.first_grasp_ns is not None
+                            and s.first_grasp_ns is not None
+                            and abs(s.first_grasp_ns - gt.first_grasp_ns) <= frame_ns
+                        )
+                        progress(
+                            f"{path.name} step {window.index + 1}: {per_step[-1]:.1f} s ("
+                            + ", ".join(f"{w} {s:.1f} s" for w, s in script.phases)
+                            + ")"
+                        )
                     keys += script.keys
                 total = time.perf_counter() - start
             steps = len(per_step)
-            print(f"| measure | value |\n|---|---|\n"
-                  f"| steps labelled with the keyboard only | {steps} ({len(trials)} recordings) |\n"
-                  f"| keys pressed | {keys} |\n"
-                  f"| total, deep links and keys (s) | {total:.1f} |\n"
-                  f"| of which page loads by deep link (s) | {sum(page_loads):.1f} (median {statistics.median(page_loads):.1f} per page) |\n"
-                  f"| keys only, per step (s) | median {statistics.median(per_step):.2f}, max {max(per_step):.2f}, "
-                  f"sum {sum(per_step):.1f} |\n"
-                  f"| labels as the ground truth | trigger {correct['trigger']}/{steps}, target {correct['target']}/{steps}"
-                  f" ({skipped_targets} not among the first 9 candidates), first grasp within a frame "
-                  f"{correct['first grasp']}/{steps} |")
+            print(
+                f"| measure | value |\n|---|---|\n"
+                f"| steps labelled with the keyboard only | {steps} ({len(trials)} recordings) |\n"
+                f"| keys pressed | {keys} |\n"
+                f"| total, deep links and keys (s) | {total:.1f} |\n"
+                f"| of which page loads by deep link (s) | {sum(page_loads):.1f} (median {statistics.median(page_loads):.1f} per page) |\n"
+                f"| keys only, per step (s) | median {statistics.median(per_step):.2f}, max {max(per_step):.2f}, "
+                f"sum {sum(per_step):.1f} |\n"
+                f"| labels as the ground truth | trigger {correct['trigger']}/{steps}, target {correct['target']}/{steps}"
+                f" ({skipped_targets} not among the first 9 candidates), first grasp within a frame "
+                f"{correct['first grasp']}/{steps} |"
+            )
         finally:
             reader.close()
             dashboard.stop()

@@ -87,11 +87,20 @@ class YOLOv8Seg(nn.Module):
         depth, width, max_ch = SIZES[size]
         c = {k: int(math.ceil(min(k, max_ch) * width / 8) * 8) for k in (64, 128, 256, 512, 1024)}
         n = {k: max(round(k * depth), 1) for k in (3, 6)}
-        self.backbone = nn.ModuleList([
-            Conv(3, c[64], 3, 2), Conv(c[64], c[128], 3, 2), C2f(c[128], c[128], n[3], True),
-            Conv(c[128], c[256], 3, 2), C2f(c[256], c[256], n[6], True),
-            Conv(c[256], c[512], 3, 2), C2f(c[512], c[512], n[6], True),
-            Conv(c[512], c[1024], 3, 2), C2f(c[1024], c[1024], n[3], True), SPPF(c[1024], c[1024])])
+        self.backbone = nn.ModuleList(
+            [
+                Conv(3, c[64], 3, 2),
+                Conv(c[64], c[128], 3, 2),
+                C2f(c[128], c[128], n[3], True),
+                Conv(c[128], c[256], 3, 2),
+                C2f(c[256], c[256], n[6], True),
+                Conv(c[256], c[512], 3, 2),
+                C2f(c[512], c[512], n[6], True),
+                Conv(c[512], c[1024], 3, 2),
+                C2f(c[1024], c[1024], n[3], True),
+                SPPF(c[1024], c[1024]),
+            ]
+        )
         self.up4 = C2f(c[1024] + c[512], c[512], n[3], False)
         self.up3 = C2f(c[512] + c[256], c[256], n[3], False)
         self.down3, self.down4 = Conv(c[256], c[256], 3, 2), Conv(c[512], c[512], 3, 2)
@@ -103,8 +112,9 @@ class YOLOv8Seg(nn.Module):
         self.cls = nn.ModuleList(head(ch, c3, nc) for ch in levels)
         self.coef = nn.ModuleList(head(ch, c4, nm) for ch in levels)
         npr = c[256]
-        self.proto = nn.Sequential(Conv(levels[0], npr, 3), nn.ConvTranspose2d(npr, npr, 2, 2),
-                                   Conv(npr, npr, 3), Conv(npr, nm))
+        self.proto = nn.Sequential(
+            Conv(levels[0], npr, 3), nn.ConvTranspose2d(npr, npr, 2, 2), Conv(npr, npr, 3), Conv(npr, nm)
+        )
         self.register_buffer("bins", torch.arange(reg_max, dtype=torch.float32))
         self.reg_max = reg_max
 
@@ -142,8 +152,15 @@ def export_fastsam_proxy(path: Path, size: str, imgsz: int) -> int:
     model = YOLOv8Seg(size).eval()
     with warnings.catch_warnings():  # the TorchScript exporter (the one ultralytics uses) warns it is legacy
         warnings.simplefilter("ignore")
-        torch.onnx.export(model, (torch.zeros(1, 3, imgsz, imgsz),), str(path), dynamo=False,
-                          opset_version=17, input_names=["images"], output_names=["output0", "output1"])
+        torch.onnx.export(
+            model,
+            (torch.zeros(1, 3, imgsz, imgsz),),
+            str(path),
+            dynamo=False,
+            opset_version=17,
+            input_names=["images"],
+            output_names=["output0", "output1"],
+        )
     return sum(p.numel() for p in model.parameters())
 
 
@@ -162,8 +179,15 @@ def median_s(fn, frames: list[ImageEvidence], warmup: int) -> float:
 def make_frames(n: int) -> list[ImageEvidence]:
     """Random 640x480 RGB-D frames."""
     rng = np.random.default_rng(0)
-    return [ImageEvidence(rng.integers(0, 256, (480, 640, 3), dtype=np.uint8), np.zeros((480, 640), np.float32),
-                          np.zeros((480, 640), np.float32), np.zeros((480, 640), bool)) for _ in range(n)]
+    return [
+        ImageEvidence(
+            rng.integers(0, 256, (480, 640, 3), dtype=np.uint8),
+            np.zeros((480, 640), np.float32),
+            np.zeros((480, 640), np.float32),
+            np.zeros((480, 640), bool),
+        )
+        for _ in range(n)
+    ]
 
 
 def time_u2net(backend_class, variant: str, folder: Path, device: str, frames, warmup: int) -> float:
@@ -174,8 +198,9 @@ def time_u2net(backend_class, variant: str, folder: Path, device: str, frames, w
     return median_s(backend.saliency, frames, warmup)
 
 
-def time_fastsam(folder: Path, size: str, imgsz: int, device: str, frames,
-                 warmup: int) -> tuple[float, float, int, int]:
+def time_fastsam(
+    folder: Path, size: str, imgsz: int, device: str, frames, warmup: int
+) -> tuple[float, float, int, int]:
     """Median seconds of the network alone and of the whole backend, parameter count, masks per frame."""
     path = folder / f"fastsam-{size}-proxy.onnx"
     params = export_fastsam_proxy(path, size, imgsz)
@@ -204,8 +229,10 @@ def main() -> None:
     parser.add_argument("--imgsz", type=int, default=640, help="FastSAM input side")
     args = parser.parse_args()
     frames = make_frames(args.frames)
-    print(f"640x480 frames, median of {args.frames}, device {args.device}, torch {torch.__version__}, "
-          f"{torch.get_num_threads()} CPU threads")
+    print(
+        f"640x480 frames, median of {args.frames}, device {args.device}, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} CPU threads"
+    )
     print(f"  {'stage':<44} {'ours s':>8}   paper mean / median s   ours/paper")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -216,8 +243,9 @@ def main() -> None:
         except BackendUnavailable as exc:
             print(f"  U²-Net unavailable: {exc}")
         try:
-            network, whole, params, masks = time_fastsam(folder, args.fastsam_size, args.imgsz, args.device, frames,
-                                                         args.warmup)
+            network, whole, params, masks = time_fastsam(
+                folder, args.fastsam_size, args.imgsz, args.device, frames, args.warmup
+            )
         except BackendUnavailable as exc:
             print(f"  FastSAM unavailable: {exc}")
             return

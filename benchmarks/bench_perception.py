@@ -77,24 +77,32 @@ def main() -> None:
     wall = time.perf_counter() - wall
 
     h, w = steps[0].inp.shape
-    print(f"F_static, default backends, Grasping Mode: {len(steps)} sample trigger frames ({w}x{h}), "
-          f"{args.repeats} runs each ({wall:.1f} s in all)")
+    print(
+        f"F_static, default backends, Grasping Mode: {len(steps)} sample trigger frames ({w}x{h}), "
+        f"{args.repeats} runs each ({wall:.1f} s in all)"
+    )
     print(f"{'stage':<36} {'ours median s':>14} {'paper mean/median s':>20} {'ours/paper':>11}")
     for name in STAGE_NAMES:
         ours = statistics.median(per_stage[name])
         mean, median = PAPER[name]
         print(f"{name:<36} {ours:>14.4f} {mean:>10.6g} / {median:<8.6g} {ours / median:>10.3f}")
     total = statistics.median(totals)
-    print(f"{'total (median of per-frame totals)':<36} {total:>14.4f} {PAPER_TOTAL[0]:>10.3f} / {PAPER_TOTAL[1]:<8.3f} "
-          f"{total / PAPER_TOTAL[1]:>10.3f}")
-    print(f"mean total {statistics.mean(totals):.4f} s; target {TARGET_TOTAL_S} s median: "
-          f"{'met' if total <= TARGET_TOTAL_S else 'NOT met'} ({total / TARGET_TOTAL_S:.0%} of it)")
+    print(
+        f"{'total (median of per-frame totals)':<36} {total:>14.4f} {PAPER_TOTAL[0]:>10.3f} / {PAPER_TOTAL[1]:<8.3f} "
+        f"{total / PAPER_TOTAL[1]:>10.3f}"
+    )
+    print(
+        f"mean total {statistics.mean(totals):.4f} s; target {TARGET_TOTAL_S} s median: "
+        f"{'met' if total <= TARGET_TOTAL_S else 'NOT met'} ({total / TARGET_TOTAL_S:.0%} of it)"
+    )
     print()
     for mode in PerceptionMode:
         found = [r for r in ranks[mode] if r is not None]
-        print(f"{mode.value:>6} mode: target within candidates {len(found)}/{len(steps)}; "
-              f"target rank distribution {dict(sorted(Counter(found).items()))}; "
-              f"candidates per step median {statistics.median(counts[mode]):g} (max {max(counts[mode])})")
+        print(
+            f"{mode.value:>6} mode: target within candidates {len(found)}/{len(steps)}; "
+            f"target rank distribution {dict(sorted(Counter(found).items()))}; "
+            f"candidates per step median {statistics.median(counts[mode]):g} (max {max(counts[mode])})"
+        )
     bench_1280x720(args.repeats)
 
 
@@ -107,8 +115,17 @@ def bench_1280x720(repeats: int) -> None:
 
     keys = [(name, seed, view) for name in lab_scenarios() for seed in (0, 1) for view in range(len(LAB_CAMERAS))]
     frames = [render_lab_frame(name, seed, view) for name, seed, view in tqdm(keys, desc="rendering lab frames")]
-    inputs = [PerceptionInput(f.rgb, f.depth_m, f.intrinsics, f.T_base_camera, camera_mount=CameraMount.STATIC,
-                              joint_positions=f.joint_positions) for f in frames]
+    inputs = [
+        PerceptionInput(
+            f.rgb,
+            f.depth_m,
+            f.intrinsics,
+            f.T_base_camera,
+            camera_mount=CameraMount.STATIC,
+            joint_positions=f.joint_positions,
+        )
+        for f in frames
+    ]
     pipeline = Pipeline()
     pipeline.run(inputs[0])  # warm-up
     per_stage: dict[str, list[float]] = {name: [] for name in STAGE_NAMES}
@@ -129,19 +146,29 @@ def bench_1280x720(repeats: int) -> None:
             found.setdefault((key[0], mode), []).extend(hits.values())
             if mode is PerceptionMode.GRASP:
                 fits = {o.name for o in frame.scene.objects if graspable(o)}
-                found.setdefault((key[0], "grasp, objects the hand fits"), []).extend(v for k, v in hits.items() if k in fits)
+                found.setdefault((key[0], "grasp, objects the hand fits"), []).extend(
+                    v for k, v in hits.items() if k in fits
+                )
             worst_robot = max([worst_robot] + [robot_share(frame, c) for c in result.candidates])
     w, h = result.input.shape[1], result.input.shape[0]
-    print(f"\nF_static at 1280x720 (working resolution {w}x{h}, robot self-filter on): {len(inputs)} lab frames, {repeats} runs each")
+    print(
+        f"\nF_static at 1280x720 (working resolution {w}x{h}, robot self-filter on): {len(inputs)} lab frames, {repeats} runs each"
+    )
     for name in STAGE_NAMES:
         print(f"{name:<36} {statistics.median(per_stage[name]):>14.4f}")
     total = statistics.median(totals)
-    print(f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, ours/paper {total / PAPER_TOTAL[1]:.3f}; "
-          f"target {TARGET_1280x720_S} s: {'met' if total <= TARGET_1280x720_S else 'NOT met'}")
-    print(f"{'CPU seconds per frame (median)':<36} {statistics.median(cpu):>14.4f}   (all threads; wall / CPU "
-          f"{total / statistics.median(cpu):.2f}: on a busy machine the wall time is mostly waiting for a core; "
-          f"load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
-    print(f"\nper-object recall ({len(LAB_CAMERAS)} views x 2 seeds per scene; robot pixels in a candidate at most {worst_robot:.1%})")
+    print(
+        f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, ours/paper {total / PAPER_TOTAL[1]:.3f}; "
+        f"target {TARGET_1280x720_S} s: {'met' if total <= TARGET_1280x720_S else 'NOT met'}"
+    )
+    print(
+        f"{'CPU seconds per frame (median)':<36} {statistics.median(cpu):>14.4f}   (all threads; wall / CPU "
+        f"{total / statistics.median(cpu):.2f}: on a busy machine the wall time is mostly waiting for a core; "
+        f"load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)"
+    )
+    print(
+        f"\nper-object recall ({len(LAB_CAMERAS)} views x 2 seeds per scene; robot pixels in a candidate at most {worst_robot:.1%})"
+    )
     columns = [mode.value for mode in PerceptionMode] + ["grasp, objects the hand fits"]
     for scene in [*lab_scenarios(), "all"]:
         cells = []

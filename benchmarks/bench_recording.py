@@ -35,10 +35,17 @@ def write_benchmark_recording(path: Path, seconds: float, rate_hz: float) -> Non
             t = 1_000_000_000_000 + i * period
             noise = rng.integers(0, 6, size=(480, 640, 1), dtype=np.uint8)
             w.write_color("/camera/camera/color/image_raw", t, "cam", base_rgb + noise)
-            w.write_depth("/camera/camera/aligned_depth_to_color/image_raw", t, "cam", base_depth + noise[:, :, 0].astype(np.uint16))
+            w.write_depth(
+                "/camera/camera/aligned_depth_to_color/image_raw",
+                t,
+                "cam",
+                base_depth + noise[:, :, 0].astype(np.uint16),
+            )
             w.write_camera_info("/camera/camera/color/camera_info", t, "cam", INTRINSICS)
             for k in range(3):
-                w.write_joint_state("/joint_states", t + k * period // 3, [f"j{j}" for j in range(7)], np.full(7, 0.01 * i))
+                w.write_joint_state(
+                    "/joint_states", t + k * period // 3, [f"j{j}" for j in range(7)], np.full(7, 0.01 * i)
+                )
 
 
 def raw_iteration_s(mcap_path: Path) -> tuple[float, int]:
@@ -61,7 +68,9 @@ def main() -> None:
         t = time.perf_counter()
         write_benchmark_recording(path, args.seconds, args.rate)
         size_mb = sum(f.stat().st_size for f in path.iterdir()) / 1e6
-        print(f"wrote {args.seconds:.0f} s at {args.rate:.0f} Hz, 640x480 rgb8 + 16UC1: {size_mb:.0f} MB in {time.perf_counter() - t:.1f} s")
+        print(
+            f"wrote {args.seconds:.0f} s at {args.rate:.0f} Hz, 640x480 rgb8 + 16UC1: {size_mb:.0f} MB in {time.perf_counter() - t:.1f} s"
+        )
         mcap_path = path / f"{path.name}_0.mcap"
 
         floor, opened, indexed, random_frame, sequential_frame = [], [], [], [], []
@@ -94,13 +103,21 @@ def main() -> None:
         floor_s = statistics.median(floor)
         floor_per_pair = floor_s / (n_frames / 2)  # the whole file's iteration time per colour+depth pair
         print(f"floor: raw mcap iteration of {n_messages} messages: {floor_s:.3f} s median")
-        print(f"open (summary + topic list):        {statistics.median(opened) * 1e3:8.1f} ms   ratio to floor {statistics.median(opened) / floor_s:.3f}")
-        print(f"time index of {n_frames} frames (stamps):  {statistics.median(indexed) * 1e3:8.1f} ms   ratio to floor {statistics.median(indexed) / floor_s:.3f}")
+        print(
+            f"open (summary + topic list):        {statistics.median(opened) * 1e3:8.1f} ms   ratio to floor {statistics.median(opened) / floor_s:.3f}"
+        )
+        print(
+            f"time index of {n_frames} frames (stamps):  {statistics.median(indexed) * 1e3:8.1f} ms   ratio to floor {statistics.median(indexed) / floor_s:.3f}"
+        )
         print(f"RGB-D pair, random access:          {statistics.median(random_frame) * 1e3:8.2f} ms")
-        print(f"RGB-D pair, sequential playback:    {statistics.median(sequential_frame) * 1e3:8.2f} ms"
-              f"   ({1 / statistics.median(sequential_frame):.0f} pairs/s; recorded rate {args.rate:.0f}/s)")
-        print(f"floor per colour+depth pair (raw iteration share): {floor_per_pair * 1e3:.2f} ms"
-              f"   ratio random/floor {statistics.median(random_frame) / floor_per_pair:.2f}")
+        print(
+            f"RGB-D pair, sequential playback:    {statistics.median(sequential_frame) * 1e3:8.2f} ms"
+            f"   ({1 / statistics.median(sequential_frame):.0f} pairs/s; recorded rate {args.rate:.0f}/s)"
+        )
+        print(
+            f"floor per colour+depth pair (raw iteration share): {floor_per_pair * 1e3:.2f} ms"
+            f"   ratio random/floor {statistics.median(random_frame) / floor_per_pair:.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -53,7 +53,9 @@ RAY_OBJECT_STORE_BYTES = 100 * 1024 * 1024
 def bench_trials(cache: Path) -> list[Path]:
     """The sample's trials, short-rate and at a quarter of the pixels, simulated once into ``cache``."""
     specs = load_trials(ROOT / "sample_data" / "trials.toml")[1]
-    settings = SimSettings(**LOW_RATE, intrinsics=CameraIntrinsics(WIDTH, HEIGHT, 385.0 / 2, 385.0 / 2, WIDTH / 2, HEIGHT / 2))
+    settings = SimSettings(
+        **LOW_RATE, intrinsics=CameraIntrinsics(WIDTH, HEIGHT, 385.0 / 2, 385.0 / 2, WIDTH / 2, HEIGHT / 2)
+    )
     paths = [cache / spec.recording_name for spec in specs]
     todo = []
     for spec, path in zip(specs, paths):
@@ -63,7 +65,9 @@ def bench_trials(cache: Path) -> list[Path]:
     if todo:
         with ProcessPoolExecutor(max_workers=2) as pool:
             futures = [pool.submit(simulate_trial, spec, path, settings) for spec, path in todo]
-            for future in tqdm(as_completed(futures), total=len(futures), desc="simulating benchmark trials", unit="trial"):
+            for future in tqdm(
+                as_completed(futures), total=len(futures), desc="simulating benchmark trials", unit="trial"
+            ):
                 future.result()
     return paths
 
@@ -85,23 +89,38 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[20, 100, 500], help="steps per run (multiples of 20)")
     parser.add_argument("--repeat", type=int, default=1, help="runs per engine and size (the median is shown)")
-    parser.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "guider-viz-bench-scale",
-                        help="where the benchmark trials are simulated once")
+    parser.add_argument(
+        "--cache",
+        type=Path,
+        default=Path(tempfile.gettempdir()) / "guider-viz-bench-scale",
+        help="where the benchmark trials are simulated once",
+    )
     args = parser.parse_args()
     paths = bench_trials(args.cache)
-    config = EvaluationConfig(estimators=("guider",), replay=ReplayConfig(Latency.FIXED, 0.5),
-                              perception=load_perception_config(ROOT / "sample_data" / "guider-viz.toml"))
+    config = EvaluationConfig(
+        estimators=("guider",),
+        replay=ReplayConfig(Latency.FIXED, 0.5),
+        perception=load_perception_config(ROOT / "sample_data" / "guider-viz.toml"),
+    )
     steps = sum(len(step_indices(p, config.recording, None)) for p in paths)
     evaluate(paths[:1], config, None, ResultCache(args.cache, enabled=False))  # warm-up: imports and first reads
     cpus = os.cpu_count() or 1
-    print(f"{len(paths)} recordings, {steps} steps at {WIDTH}x{HEIGHT}, {LOW_RATE['camera_rate_hz']} Hz camera; "
-          f"{cpus} cores, load average before: {os.getloadavg()[0]:.1f}")
+    print(
+        f"{len(paths)} recordings, {steps} steps at {WIDTH}x{HEIGHT}, {LOW_RATE['camera_rate_hz']} Hz camera; "
+        f"{cpus} cores, load average before: {os.getloadavg()[0]:.1f}"
+    )
     t = time.perf_counter()
     ray_engine = RayEngine(num_cpus=2, object_store_bytes=RAY_OBJECT_STORE_BYTES)
-    evaluate(paths[:2], config, None, ResultCache(args.cache, enabled=False), engine=ray_engine)  # its workers import guider-viz
+    evaluate(
+        paths[:2], config, None, ResultCache(args.cache, enabled=False), engine=ray_engine
+    )  # its workers import guider-viz
     print(f"local Ray with 2 workers started and warmed up in {time.perf_counter() - t:.1f} s (not counted below)")
-    engines = {"local, 1 process": LocalEngine(1), "local, 2 processes": LocalEngine(2), "Ray, 2 workers": ray_engine,
-               "Ray, per recording": RayEngine(per_step=False)}  # the same Ray, a task per recording
+    engines = {
+        "local, 1 process": LocalEngine(1),
+        "local, 2 processes": LocalEngine(2),
+        "Ray, 2 workers": ray_engine,
+        "Ray, per recording": RayEngine(per_step=False),
+    }  # the same Ray, a task per recording
     print(f"\n{'N steps':>8} {'engine':<20} {'wall s':>8} {'steps/s':>8} {'ratio':>6}  same results")
     try:
         for n in args.sizes:
@@ -114,13 +133,21 @@ def main() -> None:
                 if baseline is None:
                     baseline_s, baseline = wall, without_runtime(result)
                 same = without_runtime(result) == baseline
-                print(f"{n:>8} {name:<20} {wall:>8.1f} {n / wall:>8.2f} {baseline_s / wall:>6.2f}  {'yes' if same else 'NO'}", flush=True)
+                print(
+                    f"{n:>8} {name:<20} {wall:>8.1f} {n / wall:>8.2f} {baseline_s / wall:>6.2f}  {'yes' if same else 'NO'}",
+                    flush=True,
+                )
     finally:
         ray_engine.close()
     load = os.getloadavg()[0]
-    print(f"\nload average after: {load:.1f} on {cpus} cores: "
-          + ("the machine was busy (other jobs), so the ratios understate what the engines give on idle cores"
-             if load > 0.5 * cpus else "the machine was about idle"))
+    print(
+        f"\nload average after: {load:.1f} on {cpus} cores: "
+        + (
+            "the machine was busy (other jobs), so the ratios understate what the engines give on idle cores"
+            if load > 0.5 * cpus
+            else "the machine was about idle"
+        )
+    )
 
 
 if __name__ == "__main__":

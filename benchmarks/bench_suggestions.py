@@ -22,8 +22,7 @@ from guider_viz.annotations.ground_truth import load_ground_truth
 from guider_viz.recording import find_recordings
 from guider_viz.replay import step_windows
 from guider_viz.session import Session
-from guider_viz.suggestions import (comes_to_rest, fingers_closing, gripper_press, suggest_first_grasp,
-                                    suggest_trigger)
+from guider_viz.suggestions import comes_to_rest, fingers_closing, gripper_press, suggest_first_grasp, suggest_trigger
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,8 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("folder", nargs="?", type=Path, default=Path("sample_data") / "generated")
     parser.add_argument("--within", type=float, default=0.5, help="tolerance (s)")
     args = parser.parse_args(argv)
-    errors: dict[str, list[float | None]] = {k: [] for k in ("trigger", "first grasp", "  fingers", "  gripper button",
-                                                             "  at rest")}
+    errors: dict[str, list[float | None]] = {
+        k: [] for k in ("trigger", "first grasp", "  fingers", "  gripper button", "  at rest")
+    }
     recordings = 0
     for path in find_recordings(args.folder):
         truth = load_ground_truth(path)
@@ -51,11 +51,13 @@ def main(argv: list[str] | None = None) -> int:
                 w = min(windows, key=lambda w: abs(w.trigger_ns - step.trigger_ns))
                 trigger = suggest_trigger(rec, w.trigger_ns, rec.start_ns, rec.end_ns)
                 grasp = suggest_first_grasp(rec, session.tcp, w.trigger_ns, w.end_ns)
-                found = {"trigger": None if trigger is None else trigger.t_ns,
-                         "first grasp": None if grasp is None else grasp.t_ns,
-                         "  fingers": fingers_closing(rec, w.trigger_ns, w.end_ns),
-                         "  gripper button": gripper_press(rec, w.trigger_ns, w.end_ns),
-                         "  at rest": comes_to_rest(session.tcp, w.trigger_ns, w.end_ns)}
+                found = {
+                    "trigger": None if trigger is None else trigger.t_ns,
+                    "first grasp": None if grasp is None else grasp.t_ns,
+                    "  fingers": fingers_closing(rec, w.trigger_ns, w.end_ns),
+                    "  gripper button": gripper_press(rec, w.trigger_ns, w.end_ns),
+                    "  at rest": comes_to_rest(session.tcp, w.trigger_ns, w.end_ns),
+                }
                 for key, t_ns in found.items():
                     want = step.trigger_ns if key == "trigger" else step.grasp_ns
                     errors[key].append(None if t_ns is None or want is None else abs(t_ns - want) / 1e9)
@@ -72,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         within = int(np.sum(known <= args.within))
         median = f"{np.median(known):.3f}" if len(known) else "-"
         worst = f"{np.max(known):.3f}" if len(known) else "-"
-        print(f"{key:<18} {len(values):>5} {len(known):>5} {within:>6} {within / len(values):>6.0%} {median:>9} {worst:>8}")
+        print(
+            f"{key:<18} {len(values):>5} {len(known):>5} {within:>6} {within / len(values):>6.0%} {median:>9} {worst:>8}"
+        )
     return 0
 
 

@@ -54,7 +54,9 @@ def _format_info(rec: Recording) -> str:
         f"  {'topic':<{width}} {'type':<{type_width}} {'count':>7} {'rate Hz':>8}  role",
     ]
     for t in topics:
-        lines.append(f"  {t.topic:<{width}} {t.type_name:<{type_width}} {t.count:>7} {t.rate_hz:>8.2f}  {roles.get(t.topic, '-')}")
+        lines.append(
+            f"  {t.topic:<{width}} {t.type_name:<{type_width}} {t.count:>7} {t.rate_hz:>8.2f}  {roles.get(t.topic, '-')}"
+        )
     lines += ["", "  roles:"]
     for a in rec.profile.assignments:
         lines.append(f"    {a.role:<18} {a.topic or '(none)':<{width}} {a.reason}")
@@ -124,12 +126,22 @@ def _settings(args: argparse.Namespace, paths: list[Path]) -> Settings:
 
     names: tuple[str, ...] | None = None  # None: the config's [intent] estimators
     if args.estimator is not None:
-        names = ESTIMATOR_NAMES if args.estimator == "all" else tuple(n.strip() for n in args.estimator.split(",") if n.strip())
+        names = (
+            ESTIMATOR_NAMES
+            if args.estimator == "all"
+            else tuple(n.strip() for n in args.estimator.split(",") if n.strip())
+        )
         unknown = [n for n in names if n not in ESTIMATOR_NAMES]
         if unknown:
-            raise ConfigError(f"unknown estimators {', '.join(unknown)}; choose from {', '.join(ESTIMATOR_NAMES)} or all")
-    return Settings.load(args.config or find_config(paths), names, PerceptionMode(args.mode),
-                         ReplayConfig(Latency(args.latency), args.fixed_latency, getattr(args, "retrigger_every", None)))
+            raise ConfigError(
+                f"unknown estimators {', '.join(unknown)}; choose from {', '.join(ESTIMATOR_NAMES)} or all"
+            )
+    return Settings.load(
+        args.config or find_config(paths),
+        names,
+        PerceptionMode(args.mode),
+        ReplayConfig(Latency(args.latency), args.fixed_latency, getattr(args, "retrigger_every", None)),
+    )
 
 
 def _evaluation_config(args: argparse.Namespace, paths: list[Path]) -> EvaluationConfig:
@@ -143,14 +155,18 @@ def _workspace(args: argparse.Namespace, paths: list[Path]) -> Workspace:
     from guider_viz.workspace import Workspace
 
     db = args.db if args.db is not None else default_db_path(paths)
-    return Workspace(tuple(paths), _settings(args, paths), db, ResultCache(default_cache_dir(), enabled=not args.no_cache))
+    return Workspace(
+        tuple(paths), _settings(args, paths), db, ResultCache(default_cache_dir(), enabled=not args.no_cache)
+    )
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.goals is not None:  # goal sets: candidates from a goal file, trajectories from CSV (guider_viz.intent.cli)
         from guider_viz.intent.cli import evaluate_goal_set
 
-        return evaluate_goal_set(args if args.estimator is not None else argparse.Namespace(**{**vars(args), "estimator": "guider"}))
+        return evaluate_goal_set(
+            args if args.estimator is not None else argparse.Namespace(**{**vars(args), "estimator": "guider"})
+        )
     from guider_viz.engines import make_engine
     from guider_viz.evaluation import evaluate
     from guider_viz.report import write_report
@@ -161,17 +177,28 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     config = workspace.config
     if args.annotator is not None or args.reviewer is not None:  # whose labels are scored (default: adjudicated)
         config = dataclasses.replace(config, annotator=args.annotator, reviewer=args.reviewer)
-    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine, \
-            tqdm(total=len(paths), desc=f"evaluating ({engine.describe()})", unit="recording") as bar:
-        evaluations = evaluate(paths, config, workspace.db_path, workspace.cache, engine=engine,
-                               progress=lambda p: (bar.set_postfix_str(p.name), bar.update()))
+    with (
+        make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine,
+        tqdm(total=len(paths), desc=f"evaluating ({engine.describe()})", unit="recording") as bar,
+    ):
+        evaluations = evaluate(
+            paths,
+            config,
+            workspace.db_path,
+            workspace.cache,
+            engine=engine,
+            progress=lambda p: (bar.set_postfix_str(p.name), bar.update()),
+        )
     report = write_report(evaluations, args.out, workspace.settings)
     agreement = recordings_agreement(workspace.db_path, paths, args.reviewer)
     if agreement is not None:
         add_to_report(args.out, agreement, recording_names(paths))
     if not evaluations:
-        print(f"guider-viz: warning: no steps in {', '.join(p.name for p in paths)} (no trigger presses, or no "
-              "readable Joy topic): the report says so", file=sys.stderr)
+        print(
+            f"guider-viz: warning: no steps in {', '.join(p.name for p in paths)} (no trigger presses, or no "
+            "readable Joy topic): the report says so",
+            file=sys.stderr,
+        )
     print(f"{len(evaluations)} step evaluations ({len(config.estimators)} estimators) -> {report}")
     return 0
 
@@ -185,7 +212,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     if not is_recording(path):
         raise GuiderVizError(f"{path}: export takes one recording, not a folder of them")
     workspace = _workspace(args, [path])
-    print(f"{path} -> {export_recording(path, args.out, args.format, workspace.config, workspace.db_path, workspace.cache)}")
+    print(
+        f"{path} -> {export_recording(path, args.out, args.format, workspace.config, workspace.db_path, workspace.cache)}"
+    )
     return 0
 
 
@@ -200,14 +229,25 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     estimator = args.best_for or base.estimators[0]
     check_ranking(args.objective, estimator, base)
     notes = overridden(base, list(settings[0]))
-    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine, \
-            tqdm(total=len(settings) * len(paths), desc=f"sweeping {len(settings)} points ({engine.describe()})", unit="recording") as bar:
-        results = run_sweep(paths, base, settings, db, cache, engine, lambda _point, p: (bar.set_postfix_str(p.name), bar.update()))
+    with (
+        make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine,
+        tqdm(
+            total=len(settings) * len(paths),
+            desc=f"sweeping {len(settings)} points ({engine.describe()})",
+            unit="recording",
+        ) as bar,
+    ):
+        results = run_sweep(
+            paths, base, settings, db, cache, engine, lambda _point, p: (bar.set_postfix_str(p.name), bar.update())
+        )
     best = write_sweep(results, args.out, args.objective, estimator, notes)
     for note in notes:
         print(f"note: {note}")
-    print(f"{len(settings)} points x {len(paths)} recordings -> {args.out / 'sweep.md'}; best for {estimator} by {args.objective}: "
-          + ", ".join(f"{k}={v}" for k, v in best.settings.items()) + f" ({args.out / 'best.toml'})")
+    print(
+        f"{len(settings)} points x {len(paths)} recordings -> {args.out / 'sweep.md'}; best for {estimator} by {args.objective}: "
+        + ", ".join(f"{k}={v}" for k, v in best.settings.items())
+        + f" ({args.out / 'best.toml'})"
+    )
     return 0
 
 
@@ -226,7 +266,9 @@ def cmd_view(args: argparse.Namespace) -> int:
     paths = _recording_paths([args.path])
     workspace = Workspace.open(paths, args.config, args.db, use_cache=not args.no_cache, estimators=ESTIMATOR_NAMES)
     dashboard = Dashboard(paths, workspace_options(workspace, args.host, args.port))
-    print(f"guider-viz dashboard on {dashboard.url} ({len(paths)} recordings, labels in {dashboard.store.path}); Ctrl+C stops it")
+    print(
+        f"guider-viz dashboard on {dashboard.url} ({len(paths)} recordings, labels in {dashboard.store.path}); Ctrl+C stops it"
+    )
     try:
         while True:
             time.sleep(3600)
@@ -236,14 +278,25 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def _add_replay_options(parser: argparse.ArgumentParser) -> None:
     """Options of every command that replays steps: what to run, with which settings."""
-    parser.add_argument("--estimator", help="comma-separated estimator names, or all "
-                                            "(default: the config's [intent] estimators, else guider)")
-    parser.add_argument("--mode", choices=("grasp", "object"), default="grasp", help="Grasping Mode (default) or Object Mode")
+    parser.add_argument(
+        "--estimator",
+        help="comma-separated estimator names, or all (default: the config's [intent] estimators, else guider)",
+    )
+    parser.add_argument(
+        "--mode", choices=("grasp", "object"), default="grasp", help="Grasping Mode (default) or Object Mode"
+    )
     parser.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
-    parser.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections "
-                                                    "(default: guider-viz.toml beside the recordings)")
-    parser.add_argument("--latency", choices=("faithful", "fixed"), default="faithful",
-                        help="evolving start t_s = trigger + measured F_static runtime (faithful) or + --fixed-latency")
+    parser.add_argument(
+        "--config",
+        type=Path,
+        help="TOML with [perception], [intent], [recording] sections (default: guider-viz.toml beside the recordings)",
+    )
+    parser.add_argument(
+        "--latency",
+        choices=("faithful", "fixed"),
+        default="faithful",
+        help="evolving start t_s = trigger + measured F_static runtime (faithful) or + --fixed-latency",
+    )
     parser.add_argument("--fixed-latency", type=float, default=0.5, help="seconds, with --latency fixed")
     parser.add_argument("--no-cache", action="store_true", help="recompute every step instead of using cached replays")
 
@@ -251,16 +304,29 @@ def _add_replay_options(parser: argparse.ArgumentParser) -> None:
 def _add_evaluation_options(parser: argparse.ArgumentParser) -> None:
     """Options of every command that evaluates: the replay options, and on which engine."""
     _add_replay_options(parser)
-    parser.add_argument("--engine", choices=("local", "ray"), default="local",
-                        help="local processes (default) or Ray: one task per recording-step (pip install 'guider-viz[ray]')")
+    parser.add_argument(
+        "--engine",
+        choices=("local", "ray"),
+        default="local",
+        help="local processes (default) or Ray: one task per recording-step (pip install 'guider-viz[ray]')",
+    )
     parser.add_argument("--jobs", type=int, default=1, help="local engine: recordings evaluated in parallel processes")
     parser.add_argument("--address", help="Ray engine: join the cluster at this address (default: start a local Ray)")
-    parser.add_argument("--ray-cpus", type=int, help="Ray engine without --address: CPUs of the local Ray (default: all)")
-    parser.add_argument("--retrigger-every", type=float, metavar="S",
-                        help="re-run F_static every S seconds of the evolving phase, the belief carried over by object "
-                             "(beyond the paper; see guider_viz/retrigger.py)")
-    parser.add_argument("--ray-tasks", choices=("step", "recording"),
-                        help="Ray engine: a task per recording-step (default) or per recording (reads each recording once)")
+    parser.add_argument(
+        "--ray-cpus", type=int, help="Ray engine without --address: CPUs of the local Ray (default: all)"
+    )
+    parser.add_argument(
+        "--retrigger-every",
+        type=float,
+        metavar="S",
+        help="re-run F_static every S seconds of the evolving phase, the belief carried over by object "
+        "(beyond the paper; see guider_viz/retrigger.py)",
+    )
+    parser.add_argument(
+        "--ray-tasks",
+        choices=("step", "recording"),
+        help="Ray engine: a task per recording-step (default) or per recording (reads each recording once)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -278,13 +344,19 @@ def build_parser() -> argparse.ArgumentParser:
     sample.add_argument("--force", action="store_true", help="regenerate recordings that already exist")
     sample.add_argument("--jobs", type=int, default=0, help="worker processes (0: one per core)")
     sample.set_defaults(func=cmd_sample)
-    evaluate = sub.add_parser("evaluate", help="replay recordings, run estimators, score them with the paper's metrics, write a report")
+    evaluate = sub.add_parser(
+        "evaluate", help="replay recordings, run estimators, score them with the paper's metrics, write a report"
+    )
     evaluate.add_argument("paths", type=Path, nargs="+", help="recordings or folders of recordings")
     evaluate.add_argument("--out", type=Path, required=True, help="report folder")
     _add_evaluation_options(evaluate)
     add_annotator_option(evaluate, None, "score this annotator's labels (default: each step's adjudicated label)")
-    evaluate.add_argument("--reviewer", type=annotator_arg, metavar="NAME",
-                          help="the annotator whose label decides a step they labelled (default: none)")
+    evaluate.add_argument(
+        "--reviewer",
+        type=annotator_arg,
+        metavar="NAME",
+        help="the annotator whose label decides a step they labelled (default: none)",
+    )
     add_goal_set_options(evaluate)
     evaluate.set_defaults(func=cmd_evaluate)
 
@@ -293,33 +365,57 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--host", default="127.0.0.1", help="listen address (loopback only)")
     view.add_argument("--port", type=int, default=8080)
     view.add_argument("--db", type=Path, help="label database (default: labels.sqlite beside the recordings)")
-    view.add_argument("--config", type=Path, help="TOML with [perception], [intent], [recording] sections "
-                                                  "(default: guider-viz.toml beside the recordings)")
+    view.add_argument(
+        "--config",
+        type=Path,
+        help="TOML with [perception], [intent], [recording] sections (default: guider-viz.toml beside the recordings)",
+    )
     view.add_argument("--no-cache", action="store_true", help="recompute replays instead of using the cache")
     add_goal_set_options(view)  # --goals: the path is a trajectory CSV or a folder of them
     view.set_defaults(func=cmd_view)
 
-    export = sub.add_parser("export", help="a recording with its replayed steps, belief and labels as MCAP (Foxglove, "
-                                           "Lichtblick) or RRD (Rerun)")
+    export = sub.add_parser(
+        "export",
+        help="a recording with its replayed steps, belief and labels as MCAP (Foxglove, Lichtblick) or RRD (Rerun)",
+    )
     export.add_argument("path", type=Path, help="one recording")
     export.add_argument("--out", type=Path, required=True, help="file to write (.mcap or .rrd)")
     export.add_argument("--format", choices=("mcap", "rerun"), help="default: from the --out suffix (.rrd: rerun)")
     _add_replay_options(export)
     export.set_defaults(func=cmd_export)
 
-    sweep = sub.add_parser("sweep", help="evaluate a grid or random sample of settings over recordings; summary table, "
-                                         "figure and the best setting as TOML")
-    sweep.add_argument("items", nargs="+", metavar="PATH|NAME=VALUES",
-                       help="recordings or folders, and swept settings such as intent.guider.beta=1,2,4,8 or "
-                            "perception.geometry.clearance_m=0.01,0.015")
-    sweep.add_argument("--out", type=Path, required=True, help="sweep folder (sweep.csv, sweep.md, sweep.png/.svg, best.toml)")
-    sweep.add_argument("--search", choices=("grid", "random"), default="grid", help="every combination (default) or --samples drawn at random")
+    sweep = sub.add_parser(
+        "sweep",
+        help="evaluate a grid or random sample of settings over recordings; summary table, "
+        "figure and the best setting as TOML",
+    )
+    sweep.add_argument(
+        "items",
+        nargs="+",
+        metavar="PATH|NAME=VALUES",
+        help="recordings or folders, and swept settings such as intent.guider.beta=1,2,4,8 or "
+        "perception.geometry.clearance_m=0.01,0.015",
+    )
+    sweep.add_argument(
+        "--out", type=Path, required=True, help="sweep folder (sweep.csv, sweep.md, sweep.png/.svg, best.toml)"
+    )
+    sweep.add_argument(
+        "--search",
+        choices=("grid", "random"),
+        default="grid",
+        help="every combination (default) or --samples drawn at random",
+    )
     sweep.add_argument("--samples", type=int, help="with --search random: how many distinct combinations")
     sweep.add_argument("--seed", type=int, default=0, help="with --search random: the draw's seed")
-    sweep.add_argument("--objective", default="tcp_within_8s",
-                       help="what ranks the points: tcp_within_8s (default), tcp_mean, tcp_median, rtcp_mean, stability_mean, "
-                            "full_stability or target_within (ties: lower mean TCP)")
-    sweep.add_argument("--best-for", help="the estimator whose results rank the points (default: the first of --estimator)")
+    sweep.add_argument(
+        "--objective",
+        default="tcp_within_8s",
+        help="what ranks the points: tcp_within_8s (default), tcp_mean, tcp_median, rtcp_mean, stability_mean, "
+        "full_stability or target_within (ties: lower mean TCP)",
+    )
+    sweep.add_argument(
+        "--best-for", help="the estimator whose results rank the points (default: the first of --estimator)"
+    )
     _add_evaluation_options(sweep)
     sweep.set_defaults(func=cmd_sweep)
 

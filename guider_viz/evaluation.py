@@ -91,15 +91,19 @@ def resolve_target(candidates: Sequence[Candidate], target: Target | None, radiu
     objects: dict[int, np.ndarray] = {}
     for c in candidates:
         if len(c.points_base):
-            objects[c.object_id] = np.vstack([objects[c.object_id], c.points_base]) if c.object_id in objects else c.points_base
+            objects[c.object_id] = (
+                np.vstack([objects[c.object_id], c.points_base]) if c.object_id in objects else c.points_base
+            )
     if not objects:
         return None
     nearest = {k: float(np.min(np.linalg.norm(p - point, axis=1))) for k, p in objects.items()}
     labelled = next((c.object_id for c in candidates if c.candidate_id == target.candidate_id), None)
     if labelled in nearest and nearest[labelled] <= radius_m:
         return labelled
-    box_distance = {k: float(np.linalg.norm(np.maximum(np.maximum(p.min(axis=0) - point, point - p.max(axis=0)), 0.0)))
-                    for k, p in objects.items()}
+    box_distance = {
+        k: float(np.linalg.norm(np.maximum(np.maximum(p.min(axis=0) - point, point - p.max(axis=0)), 0.0)))
+        for k, p in objects.items()
+    }
     inside = [k for k, d in box_distance.items() if d <= BOX_MARGIN_M]
     if inside:
         return min(inside, key=lambda k: (box_distance[k], nearest[k]))
@@ -107,14 +111,21 @@ def resolve_target(candidates: Sequence[Candidate], target: Target | None, radiu
     return best if nearest[best] <= radius_m else None
 
 
-def recording_labels(session: Session, store: LabelStore | None, annotator: str | None = None,
-                     reviewer: str | None = None) -> RecordingLabels | None:
+def recording_labels(
+    session: Session, store: LabelStore | None, annotator: str | None = None, reviewer: str | None = None
+) -> RecordingLabels | None:
     """The store's labels of this recording (``annotator``'s, else adjudicated with ``reviewer``), else its ground
     truth as labels, else None."""
     fingerprint = session.recording.fingerprint
-    stored = None if store is None else (
-        store.recording(fingerprint, annotator=annotator) if annotator is not None
-        else adjudicated_labels(store, fingerprint, reviewer))
+    stored = (
+        None
+        if store is None
+        else (
+            store.recording(fingerprint, annotator=annotator)
+            if annotator is not None
+            else adjudicated_labels(store, fingerprint, reviewer)
+        )
+    )
     if stored is not None and (stored.steps or stored.step_count is not None):
         return stored
     truth = session.ground_truth
@@ -129,8 +140,11 @@ def windows_for(session: Session, labels: RecordingLabels | None) -> tuple[StepW
     """
     pressed = list(session.recording.trigger_times_ns())
     by_index = {s.index: s for s in labels.steps} if labels else {}
-    count = labels.step_count if labels is not None and labels.step_count is not None else max(
-        len(pressed), max(by_index, default=-1) + 1)
+    count = (
+        labels.step_count
+        if labels is not None and labels.step_count is not None
+        else max(len(pressed), max(by_index, default=-1) + 1)
+    )
     triggers = []
     for i in range(count):
         labelled = by_index.get(i)
@@ -141,49 +155,73 @@ def windows_for(session: Session, labels: RecordingLabels | None) -> tuple[StepW
     return step_windows(triggers, session.recording.end_ns)
 
 
-def score_step(session: Session, replay: StepReplay, labels: StepLabels | None, scenario: str, trial: str,
-           config: EvaluationConfig) -> list[StepEvaluation]:
+def score_step(
+    session: Session, replay: StepReplay, labels: StepLabels | None, scenario: str, trial: str, config: EvaluationConfig
+) -> list[StepEvaluation]:
     target = labels.target if labels else None
     target_object = resolve_target(replay.candidates, target, config.target_radius_m)  # on the trigger's candidates
     if target is not None and target_object is None:
         target_object = NO_OBJECT  # labelled, but on no candidate: scored as never correct
     grasp_ns = labels.first_grasp_ns if labels else None
-    name = (labels.name if labels and labels.name else f"step {replay.window.index + 1}")
+    name = labels.name if labels and labels.name else f"step {replay.window.index + 1}"
     eef = session.tcp.between(replay.window.trigger_ns, replay.window.end_ns)  # includes the sample before t_s
     columns = replay.scored_candidates  # with re-runs of F_static: every set's, their objects tracked (retrigger.py)
     out = []
     for estimator, trace in replay.traces.items():
         metrics = step_metrics(
-            trace, columns, start_ns=replay.start_ns, grasp_ns=grasp_ns, target_object_id=target_object,
-            eef_times_ns=eef.times_ns, eef_positions=eef.positions,
+            trace,
+            columns,
+            start_ns=replay.start_ns,
+            grasp_ns=grasp_ns,
+            target_object_id=target_object,
+            eef_times_ns=eef.times_ns,
+            eef_positions=eef.positions,
             target_point=None if target is None else np.asarray(target.point_base),
-            stage_timings=replay.timings, scenario=scenario, step=name, estimator=estimator,
+            stage_timings=replay.timings,
+            scenario=scenario,
+            step=name,
+            estimator=estimator,
         )
-        out.append(StepEvaluation(
-            recording=session.name, scenario=scenario, trial=trial, step_index=replay.window.index, step=name,
-            estimator=estimator, mode=replay.mode, metrics=metrics, trace=trace,
-            candidate_object_ids=tuple(c.object_id for c in columns),
-            target_object_id=None if target_object == NO_OBJECT else target_object,
-            trigger_ns=replay.window.trigger_ns, start_ns=replay.start_ns, grasp_ns=grasp_ns,
-        ))
+        out.append(
+            StepEvaluation(
+                recording=session.name,
+                scenario=scenario,
+                trial=trial,
+                step_index=replay.window.index,
+                step=name,
+                estimator=estimator,
+                mode=replay.mode,
+                metrics=metrics,
+                trace=trace,
+                candidate_object_ids=tuple(c.object_id for c in columns),
+                target_object_id=None if target_object == NO_OBJECT else target_object,
+                trigger_ns=replay.window.trigger_ns,
+                start_ns=replay.start_ns,
+                grasp_ns=grasp_ns,
+            )
+        )
     return out
 
 
 def recording_scenario(session: Session, labels: RecordingLabels | None) -> str:
     """The scenario a recording belongs to: its labels', else its ground truth's, else its name."""
     return (labels.scenario if labels and labels.scenario else None) or (
-        session.ground_truth.scenario if session.ground_truth else session.name)
+        session.ground_truth.scenario if session.ground_truth else session.name
+    )
 
 
 def recording_trial(session: Session, labels: RecordingLabels | None) -> str:
     """The trial a recording is: its labels', else its ground truth's, else its name."""
     return (labels.trial if labels and labels.trial else None) or (
-        str(session.ground_truth.trial) if session.ground_truth else session.name)
+        str(session.ground_truth.trial) if session.ground_truth else session.name
+    )
 
 
 def scenario_pipeline(config: EvaluationConfig, scenario: str) -> Pipeline:
     """F_static as it runs for ``scenario``: the perception config with that scenario's overrides."""
-    perception = config.perception.for_scenario(scenario) if scenario in config.perception.scenarios else config.perception
+    perception = (
+        config.perception.for_scenario(scenario) if scenario in config.perception.scenarios else config.perception
+    )
     return Pipeline(perception)
 
 
@@ -192,8 +230,9 @@ def replay_key(config: EvaluationConfig, pipeline: Pipeline) -> str:
     return config_hash(config.estimators, config.mode, pipeline.config, config.intent, config.replay)
 
 
-def replay_cached(session: Session, window: StepWindow, pipeline: Pipeline, config: EvaluationConfig,
-                  cache: ResultCache) -> StepReplay:
+def replay_cached(
+    session: Session, window: StepWindow, pipeline: Pipeline, config: EvaluationConfig, cache: ResultCache
+) -> StepReplay:
     """The replay of one step, from the cache when this recording and configuration ran before.
 
     The key is taken from the pipeline's own (resolved) perception config, so two callers that
@@ -210,8 +249,9 @@ def replay_cached(session: Session, window: StepWindow, pipeline: Pipeline, conf
     return replay
 
 
-def labels_from(session: Session, db_path: Path | None, annotator: str | None = None,
-                reviewer: str | None = None) -> RecordingLabels | None:
+def labels_from(
+    session: Session, db_path: Path | None, annotator: str | None = None, reviewer: str | None = None
+) -> RecordingLabels | None:
     """:func:`recording_labels` with the label store at ``db_path`` (when it exists) opened for the read."""
     if db_path is None or not Path(db_path).exists():
         return recording_labels(session, None)
@@ -219,8 +259,14 @@ def labels_from(session: Session, db_path: Path | None, annotator: str | None = 
         return recording_labels(session, store, annotator, reviewer)
 
 
-def step_indices(path: Path, recording: RecordingConfig, db_path: Path | None, annotator: str | None = None,
-                 reviewer: str | None = None, keep_open: bool = False) -> tuple[int, ...]:
+def step_indices(
+    path: Path,
+    recording: RecordingConfig,
+    db_path: Path | None,
+    annotator: str | None = None,
+    reviewer: str | None = None,
+    keep_open: bool = False,
+) -> tuple[int, ...]:
     """The indices of the steps :func:`evaluate_recording` scores in one recording read with ``recording``
     (``keep_open``: as there)."""
     session = worker_session(path, recording) if keep_open else Session(path, recording)
@@ -231,8 +277,14 @@ def step_indices(path: Path, recording: RecordingConfig, db_path: Path | None, a
             session.close()
 
 
-def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | None, cache: ResultCache,
-                       steps: Collection[int] | None = None, keep_open: bool = False) -> list[StepEvaluation]:
+def evaluate_recording(
+    path: Path,
+    config: EvaluationConfig,
+    db_path: Path | None,
+    cache: ResultCache,
+    steps: Collection[int] | None = None,
+    keep_open: bool = False,
+) -> list[StepEvaluation]:
     """Every step of one recording (or those with an index in ``steps``), scored for every estimator.
 
     ``keep_open``: leave the recording open in this process for the next task on it (a task per step:
@@ -257,15 +309,28 @@ def evaluate_recording(path: Path, config: EvaluationConfig, db_path: Path | Non
             session.close()
 
 
-def evaluate(paths: Sequence[Path], config: EvaluationConfig, db_path: Path | None, cache: ResultCache,
-             jobs: int = 1, progress: Callable[[Path], object] | None = None, engine: Engine | None = None) -> list[StepEvaluation]:
+def evaluate(
+    paths: Sequence[Path],
+    config: EvaluationConfig,
+    db_path: Path | None,
+    cache: ResultCache,
+    jobs: int = 1,
+    progress: Callable[[Path], object] | None = None,
+    engine: Engine | None = None,
+) -> list[StepEvaluation]:
     """Evaluate recordings on ``engine`` (default: ``jobs`` local processes), results in the order of ``paths``."""
     report = None if progress is None else (lambda _config, path: progress(path))
     return evaluate_configs(paths, [config], db_path, cache, engine or LocalEngine(max(jobs, 1)), report)[0]
 
 
-def evaluate_configs(paths: Sequence[Path], configs: Sequence[EvaluationConfig], db_path: Path | None, cache: ResultCache,
-                     engine: Engine, progress: Callable[[int, Path], object] | None = None) -> list[list[StepEvaluation]]:
+def evaluate_configs(
+    paths: Sequence[Path],
+    configs: Sequence[EvaluationConfig],
+    db_path: Path | None,
+    cache: ResultCache,
+    engine: Engine,
+    progress: Callable[[int, Path], object] | None = None,
+) -> list[list[StepEvaluation]]:
     """Every recording under every config, as one batch of tasks on ``engine``: one list per config, in
     the order of ``paths``. ``progress(config index, path)`` is called once a recording is done.
 
@@ -277,11 +342,23 @@ def evaluate_configs(paths: Sequence[Path], configs: Sequence[EvaluationConfig],
         alike = lambda c: (c.recording, c.annotator, c.reviewer)  # noqa: E731 (same recordings, same labels)
         reading = [next(i for i, c in enumerate(configs) if alike(c) == alike(config)) for config in configs]
         listing = list(dict.fromkeys((p, reading[k]) for k, p in jobs))  # configs that read recordings alike share one
-        found = dict(zip(listing, engine.map(step_indices, [
-            (p, configs[r].recording, db_path, configs[r].annotator, configs[r].reviewer, True) for p, r in listing])))
+        found = dict(
+            zip(
+                listing,
+                engine.map(
+                    step_indices,
+                    [
+                        (p, configs[r].recording, db_path, configs[r].annotator, configs[r].reviewer, True)
+                        for p, r in listing
+                    ],
+                ),
+            )
+        )
         steps = [found[p, reading[k]] for k, p in jobs]
         owners = [j for j, indices in enumerate(steps) for _ in indices]
-        tasks: list[tuple] = [(p, configs[k], db_path, cache, (i,), True) for (k, p), indices in zip(jobs, steps) for i in indices]
+        tasks: list[tuple] = [
+            (p, configs[k], db_path, cache, (i,), True) for (k, p), indices in zip(jobs, steps) for i in indices
+        ]
     else:
         owners = list(range(len(jobs)))
         tasks = [(p, configs[k], db_path, cache) for k, p in jobs]

@@ -66,8 +66,11 @@ class GoalSet:
 
 
 def _vector(value: Any, where: str, scale: float = 1.0) -> tuple[float, float, float]:
-    if not (isinstance(value, (list, tuple)) and len(value) == 3 and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+    if not (
+        isinstance(value, (list, tuple))
+        and len(value) == 3
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+    ):
         raise ConfigError(f"{where} must be 3 finite numbers")
     return (float(value[0]) * scale, float(value[1]) * scale, float(value[2]) * scale)
 
@@ -95,8 +98,9 @@ def _goal(entry: Any, where: str, scale: float) -> Goal:
             raise ConfigError(f"{where}.approach must not be zero")
         approach = (approach[0] / norm, approach[1] / norm, approach[2] / norm)
     prior = entry.get("prior")
-    if prior is not None and (isinstance(prior, bool) or not isinstance(prior, (int, float))
-                              or not math.isfinite(prior) or prior < 0):
+    if prior is not None and (
+        isinstance(prior, bool) or not isinstance(prior, (int, float)) or not math.isfinite(prior) or prior < 0
+    ):
         raise ConfigError(f"{where}.prior must be a number >= 0")
     return Goal(goal_id, name, position, approach, None if prior is None else float(prior))
 
@@ -164,7 +168,17 @@ def goal_candidates(goals: Sequence[Goal]) -> tuple[tuple[Candidate, ...], np.nd
         prior = prior / prior.sum()
     share = 1.0 / len(goals)
     candidates = tuple(
-        Candidate(g.goal_id, CandidateKind.OBJECT, g.goal_id, np.zeros((1, 1), dtype=bool), np.array([g.position]),
-                  np.array(g.position), np.array(g.approach), GOAL_WIDTH_M, share if prior is None else float(prior[k]))
-        for k, g in enumerate(goals))
+        Candidate(
+            g.goal_id,
+            CandidateKind.OBJECT,
+            g.goal_id,
+            np.zeros((1, 1), dtype=bool),
+            np.array([g.position]),
+            np.array(g.position),
+            np.array(g.approach),
+            GOAL_WIDTH_M,
+            share if prior is None else float(prior[k]),
+        )
+        for k, g in enumerate(goals)
+    )
     return candidates, prior

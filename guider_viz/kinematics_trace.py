@@ -39,7 +39,9 @@ def tcp_trajectory(recording: Recording, robot: RobotModel) -> TcpTrajectory:
     try:
         q = series.columns(robot.arm_joint_names)
     except KeyError as exc:
-        raise RecordingError(recording.path, f"joint states lack the arm joints {exc.args[0]} of {robot.source}") from None
+        raise RecordingError(
+            recording.path, f"joint states lack the arm joints {exc.args[0]} of {robot.source}"
+        ) from None
     positions = np.array([robot.T_base_tcp(row)[:3, 3] for row in q])
     return TcpTrajectory(series.times_ns.copy(), positions)
 

@@ -72,12 +72,17 @@ def run_estimator(step: LabelledStep, name: str, intent: IntentConfig) -> Belief
     """The belief trace of estimator ``name`` over ``step``."""
     if not step.candidates:
         return BeliefTrace((), np.array([step.start_ns], dtype=np.int64), np.zeros((1, 0)))
-    return belief_trace(make_estimator(name, intent), step.candidates, step.prior, step.start_ns,
-                        step.times_ns, step.positions)
+    return belief_trace(
+        make_estimator(name, intent), step.candidates, step.prior, step.start_ns, step.times_ns, step.positions
+    )
 
 
-def evaluate_steps(steps: Sequence[LabelledStep], estimators: Sequence[str], intent: IntentConfig,
-                   progress: Callable[[], None] | None = None) -> list:
+def evaluate_steps(
+    steps: Sequence[LabelledStep],
+    estimators: Sequence[str],
+    intent: IntentConfig,
+    progress: Callable[[], None] | None = None,
+) -> list:
     """Every step scored for every estimator, as the report's StepEvaluation records."""
     from guider_viz.evaluation import NO_OBJECT, StepEvaluation
 
@@ -86,22 +91,44 @@ def evaluate_steps(steps: Sequence[LabelledStep], estimators: Sequence[str], int
         for name in estimators:
             trace = run_estimator(step, name, intent)
             metrics = step_metrics(
-                trace, step.candidates, start_ns=step.start_ns, grasp_ns=step.grasp_ns,
-                target_object_id=step.target_object_id, eef_times_ns=step.times_ns, eef_positions=step.positions,
-                target_point=step.target_point, stage_timings=step.timings, scenario=step.scenario, step=step.step,
-                estimator=name)
-            out.append(StepEvaluation(
-                recording=step.recording, scenario=step.scenario, trial=step.trial, step_index=step.step_index,
-                step=step.step, estimator=name, mode=step.mode, metrics=metrics, trace=trace,
-                candidate_object_ids=tuple(c.object_id for c in step.candidates),
-                target_object_id=None if step.target_object_id in (None, NO_OBJECT) else step.target_object_id,
-                trigger_ns=step.trigger_ns, start_ns=step.start_ns, grasp_ns=step.grasp_ns))
+                trace,
+                step.candidates,
+                start_ns=step.start_ns,
+                grasp_ns=step.grasp_ns,
+                target_object_id=step.target_object_id,
+                eef_times_ns=step.times_ns,
+                eef_positions=step.positions,
+                target_point=step.target_point,
+                stage_timings=step.timings,
+                scenario=step.scenario,
+                step=step.step,
+                estimator=name,
+            )
+            out.append(
+                StepEvaluation(
+                    recording=step.recording,
+                    scenario=step.scenario,
+                    trial=step.trial,
+                    step_index=step.step_index,
+                    step=step.step,
+                    estimator=name,
+                    mode=step.mode,
+                    metrics=metrics,
+                    trace=trace,
+                    candidate_object_ids=tuple(c.object_id for c in step.candidates),
+                    target_object_id=None if step.target_object_id in (None, NO_OBJECT) else step.target_object_id,
+                    trigger_ns=step.trigger_ns,
+                    start_ns=step.start_ns,
+                    grasp_ns=step.grasp_ns,
+                )
+            )
         if progress:
             progress()
     return out
 
 
 # --- goal sets --------------------------------------------------------------------------------------------------
+
 
 def load_goal_labels(path: str | Path | None) -> dict[str, Any]:
     """The ``trajectories`` table of a goal-set labels file ({} when ``path`` is None)."""
@@ -118,7 +145,7 @@ def load_goal_labels(path: str | Path | None) -> dict[str, Any]:
         raise LabelError(f"{path}: invalid JSON: {exc}") from None
     trajectories = data.get("trajectories") if isinstance(data, dict) else None
     if not isinstance(trajectories, dict):
-        raise LabelError(f"{path}: expected {{\"trajectories\": {{name: {{\"steps\": [...]}}}}}}")
+        raise LabelError(f'{path}: expected {{"trajectories": {{name: {{"steps": [...]}}}}}}')
     return {str(k): v for k, v in trajectories.items()}
 
 
@@ -198,18 +225,31 @@ def goal_set_steps(trajectory: Trajectory, goals: GoalSet, labels: dict[str, Any
             raise LabelError(f"{at}.target: {target!r} is not a goal id; known: {sorted(by_id)}")
         first = max(int(np.searchsorted(times, trigger, side="left")) - 1, 0)
         keep = slice(first, int(np.searchsorted(times, end, side="left")))
-        steps.append(LabelledStep(
-            recording=trajectory.name, scenario=scenario, trial=trial, step_index=i,
-            step=str(raw.get("name", f"step {i + 1}")), mode=PerceptionMode.OBJECT, candidates=candidates, prior=prior,
-            trigger_ns=trigger, start_ns=start, grasp_ns=_seconds(raw, "grasp_s", at),
-            target_object_id=None if target is None else (target if target in ids else -1),
-            target_point=None if target is None else np.array(by_id[target].position),
-            times_ns=times[keep], positions=positions[keep]))
+        steps.append(
+            LabelledStep(
+                recording=trajectory.name,
+                scenario=scenario,
+                trial=trial,
+                step_index=i,
+                step=str(raw.get("name", f"step {i + 1}")),
+                mode=PerceptionMode.OBJECT,
+                candidates=candidates,
+                prior=prior,
+                trigger_ns=trigger,
+                start_ns=start,
+                grasp_ns=_seconds(raw, "grasp_s", at),
+                target_object_id=None if target is None else (target if target in ids else -1),
+                target_point=None if target is None else np.array(by_id[target].position),
+                times_ns=times[keep],
+                positions=positions[keep],
+            )
+        )
     return steps
 
 
-def goal_set_dataset(folder: str | Path, goals: GoalSet, labels_path: str | Path | None, time_unit: str = "s",
-                     length_unit: str = "m") -> list[LabelledStep]:
+def goal_set_dataset(
+    folder: str | Path, goals: GoalSet, labels_path: str | Path | None, time_unit: str = "s", length_unit: str = "m"
+) -> list[LabelledStep]:
     """Every step of every trajectory in ``folder``."""
     labels = load_goal_labels(labels_path)
     where = str(labels_path) if labels_path else "labels"
@@ -221,12 +261,22 @@ def goal_set_dataset(folder: str | Path, goals: GoalSet, labels_path: str | Path
 
 # --- recordings ---------------------------------------------------------------------------------------------------
 
-def recorded_steps(paths: Sequence[Path], config, db_path: Path | None, cache,
-                   progress: Callable[[Path], None] | None = None) -> list[LabelledStep]:
+
+def recorded_steps(
+    paths: Sequence[Path], config, db_path: Path | None, cache, progress: Callable[[Path], None] | None = None
+) -> list[LabelledStep]:
     """The labelled steps of recordings: F_static replayed (cached) once per step, labels from the store or ground truth."""
     from guider_viz.annotations import LabelStore
-    from guider_viz.evaluation import (NO_OBJECT, recording_labels, recording_scenario, recording_trial, replay_cached,
-                                       resolve_target, scenario_pipeline, windows_for)
+    from guider_viz.evaluation import (
+        NO_OBJECT,
+        recording_labels,
+        recording_scenario,
+        recording_trial,
+        replay_cached,
+        resolve_target,
+        scenario_pipeline,
+        windows_for,
+    )
     from guider_viz.session import Session
 
     out: list[LabelledStep] = []
@@ -247,14 +297,26 @@ def recorded_steps(paths: Sequence[Path], config, db_path: Path | None, cache,
                     target_object = NO_OBJECT
                 eef = session.tcp.between(window.trigger_ns, window.end_ns)
                 prior = np.array([c.probability for c in replay.candidates]) if replay.candidates else None
-                out.append(LabelledStep(
-                    recording=session.name, scenario=scenario, trial=trial, step_index=window.index,
-                    step=(step_labels.name if step_labels and step_labels.name else f"step {window.index + 1}"),
-                    mode=replay.mode, candidates=replay.candidates, prior=prior, trigger_ns=window.trigger_ns,
-                    start_ns=replay.start_ns, grasp_ns=step_labels.first_grasp_ns if step_labels else None,
-                    target_object_id=target_object,
-                    target_point=None if target is None else np.asarray(target.point_base, dtype=float),
-                    times_ns=eef.times_ns, positions=eef.positions, timings=replay.timings))
+                out.append(
+                    LabelledStep(
+                        recording=session.name,
+                        scenario=scenario,
+                        trial=trial,
+                        step_index=window.index,
+                        step=(step_labels.name if step_labels and step_labels.name else f"step {window.index + 1}"),
+                        mode=replay.mode,
+                        candidates=replay.candidates,
+                        prior=prior,
+                        trigger_ns=window.trigger_ns,
+                        start_ns=replay.start_ns,
+                        grasp_ns=step_labels.first_grasp_ns if step_labels else None,
+                        target_object_id=target_object,
+                        target_point=None if target is None else np.asarray(target.point_base, dtype=float),
+                        times_ns=eef.times_ns,
+                        positions=eef.positions,
+                        timings=replay.timings,
+                    )
+                )
         finally:
             if store is not None:
                 store.close()

@@ -117,7 +117,9 @@ def _row_at(times_ns: np.ndarray, t_ns: int) -> int:
     return int(np.searchsorted(times_ns, t_ns, side="right")) - 1
 
 
-def _correct_segments(times_ns: np.ndarray, correct: np.ndarray, start_ns: int, grasp_ns: int) -> tuple[np.ndarray, np.ndarray]:
+def _correct_segments(
+    times_ns: np.ndarray, correct: np.ndarray, start_ns: int, grasp_ns: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Maximal runs ``[a, b)`` inside ``[start_ns, grasp_ns]`` of positive length where the prediction is correct."""
     ends_all = np.append(times_ns[1:], np.iinfo(np.int64).max)
     a = np.maximum(times_ns, start_ns)
@@ -132,8 +134,9 @@ def _correct_segments(times_ns: np.ndarray, correct: np.ndarray, start_ns: int, 
     return a[new_run], b[last_of_run]
 
 
-def time_to_confident_prediction(times_ns: np.ndarray, correct: np.ndarray, start_ns: int, grasp_ns: int,
-                                 sustain_ns: int = SUSTAIN_NS) -> int | None:
+def time_to_confident_prediction(
+    times_ns: np.ndarray, correct: np.ndarray, start_ns: int, grasp_ns: int, sustain_ns: int = SUSTAIN_NS
+) -> int | None:
     """TCP: the first ``t >= start_ns`` from which the prediction stays correct for ``sustain_ns``, minus ``start_ns``.
 
     The window is clipped at ``grasp_ns`` and correctness is judged by time, so a run
@@ -169,8 +172,13 @@ def correct_predictions(trace: BeliefTrace, candidates: Sequence[Candidate], tar
     return ~np.any(top & (object_ids != target_object_id)[None, :], axis=1)
 
 
-def correct_at_fractions(times_ns: np.ndarray, correct: np.ndarray, start_ns: int, grasp_ns: int,
-                         fractions: Sequence[float] = APPROACH_FRACTIONS) -> tuple[bool, ...]:
+def correct_at_fractions(
+    times_ns: np.ndarray,
+    correct: np.ndarray,
+    start_ns: int,
+    grasp_ns: int,
+    fractions: Sequence[float] = APPROACH_FRACTIONS,
+) -> tuple[bool, ...]:
     """Whether the prediction in force at ``start_ns + f (grasp_ns - start_ns)`` is correct, per ``f`` (none yet: False)."""
     times_ns = _times(times_ns)
     out = []
@@ -180,8 +188,14 @@ def correct_at_fractions(times_ns: np.ndarray, correct: np.ndarray, start_ns: in
     return tuple(out)
 
 
-def target_log_probability(trace: BeliefTrace, candidates: Sequence[Candidate], target_object_id: int,
-                           start_ns: int, grasp_ns: int, floor: float = 1e-6) -> float:
+def target_log_probability(
+    trace: BeliefTrace,
+    candidates: Sequence[Candidate],
+    target_object_id: int,
+    start_ns: int,
+    grasp_ns: int,
+    floor: float = 1e-6,
+) -> float:
     """Time average over ``[start_ns, grasp_ns]`` of ln P(target object) (candidates of the object summed, >= ``floor``).
 
     The score a calibration maximises: the log-probability of the labelled target over the approach.
@@ -224,28 +238,57 @@ def _normalized(trace: BeliefTrace, t_ns: int) -> tuple[float, ...] | None:
     return tuple(float(v) for v in (p / top if top > 0 else p))
 
 
-def step_metrics(trace: BeliefTrace, candidates: Sequence[Candidate], *, start_ns: int | None, grasp_ns: int | None,
-                 target_object_id: int | None, eef_times_ns: np.ndarray | None = None,
-                 eef_positions: np.ndarray | None = None, target_point: np.ndarray | None = None,
-                 stage_timings: Sequence[StageTiming] = (), sustain_ns: int = SUSTAIN_NS,
-                 scenario: str = "", step: str = "", estimator: str = "") -> StepMetrics:
+def step_metrics(
+    trace: BeliefTrace,
+    candidates: Sequence[Candidate],
+    *,
+    start_ns: int | None,
+    grasp_ns: int | None,
+    target_object_id: int | None,
+    eef_times_ns: np.ndarray | None = None,
+    eef_positions: np.ndarray | None = None,
+    target_point: np.ndarray | None = None,
+    stage_timings: Sequence[StageTiming] = (),
+    sustain_ns: int = SUSTAIN_NS,
+    scenario: str = "",
+    step: str = "",
+    estimator: str = "",
+) -> StepMetrics:
     """Score one step: ``start_ns`` is t_s (None: trigger unlabelled), ``grasp_ns`` t_g, ``target_object_id`` the target.
 
     Distances need the end-effector trajectory (``eef_times_ns`` (T,), ``eef_positions``
     (T, 3)) and ``target_point`` (3,); the position at a time is the last sample at or
     before it. ``stage_timings`` are passed through; the total runtime is their sum.
     """
-    missing = tuple(label for label, value in ((Label.TRIGGER, start_ns), (Label.FIRST_GRASP, grasp_ns),
-                                               (Label.TARGET, target_object_id)) if value is None)
+    missing = tuple(
+        label
+        for label, value in ((Label.TRIGGER, start_ns), (Label.FIRST_GRASP, grasp_ns), (Label.TARGET, target_object_id))
+        if value is None
+    )
     object_ids = _object_ids(trace, candidates)
     target_within = None if target_object_id is None else bool(np.any(object_ids == target_object_id))
     stages = tuple(stage_timings)
     runtime = float(sum(s.seconds for s in stages)) if stages else None
-    empty: dict[str, Any] = dict(human_time_ns=None, tcp_ns=None, rtcp_ns=None, stability=None, distance_at_start_m=None,
-                 distance_at_tcp_m=None, probabilities_at_start=None, probabilities_at_tcp=None,
-                 target_probability_at_start=None, target_probability_at_tcp=None)
-    ident: dict[str, Any] = dict(scenario=scenario, step=step, estimator=estimator, target_within=target_within,
-                 runtime_s=runtime, stage_runtimes=stages)
+    empty: dict[str, Any] = dict(
+        human_time_ns=None,
+        tcp_ns=None,
+        rtcp_ns=None,
+        stability=None,
+        distance_at_start_m=None,
+        distance_at_tcp_m=None,
+        probabilities_at_start=None,
+        probabilities_at_tcp=None,
+        target_probability_at_start=None,
+        target_probability_at_tcp=None,
+    )
+    ident: dict[str, Any] = dict(
+        scenario=scenario,
+        step=step,
+        estimator=estimator,
+        target_within=target_within,
+        runtime_s=runtime,
+        stage_runtimes=stages,
+    )
     if start_ns is None or grasp_ns is None or target_object_id is None:
         return StepMetrics(status=StepStatus.UNLABELLED, missing=missing, **ident, **empty)
     if grasp_ns < start_ns:
@@ -272,11 +315,19 @@ def step_metrics(trace: BeliefTrace, candidates: Sequence[Candidate], *, start_n
     p_tcp = None if tcp is None else _normalized(trace, start_ns + tcp)
     return StepMetrics(
         correct_at=correct_at_fractions(times, correct, start_ns, grasp_ns),
-        status=StepStatus.OK, missing=(), **ident,
-        human_time_ns=grasp_ns - start_ns, tcp_ns=tcp, rtcp_ns=rtcp, stability=stability,
-        distance_at_start_m=distance(start_ns), distance_at_tcp_m=None if tcp is None else distance(start_ns + tcp),
-        probabilities_at_start=p_start, probabilities_at_tcp=p_tcp,
-        target_probability_at_start=target_probability(p_start), target_probability_at_tcp=target_probability(p_tcp),
+        status=StepStatus.OK,
+        missing=(),
+        **ident,
+        human_time_ns=grasp_ns - start_ns,
+        tcp_ns=tcp,
+        rtcp_ns=rtcp,
+        stability=stability,
+        distance_at_start_m=distance(start_ns),
+        distance_at_tcp_m=None if tcp is None else distance(start_ns + tcp),
+        probabilities_at_start=p_start,
+        probabilities_at_tcp=p_tcp,
+        target_probability_at_start=target_probability(p_start),
+        target_probability_at_tcp=target_probability(p_tcp),
     )
 
 
@@ -287,12 +338,16 @@ def _summary(values: Iterable[float | int | None]) -> Summary:
     return Summary(float(v.mean()), float(np.median(v)), int(v.size))
 
 
-def aggregate(metrics: Sequence[StepMetrics], scenario: str | None, estimator: str,
-              tcp_within_ns: int = TCP_WITHIN_NS) -> Aggregate:
+def aggregate(
+    metrics: Sequence[StepMetrics], scenario: str | None, estimator: str, tcp_within_ns: int = TCP_WITHIN_NS
+) -> Aggregate:
     """Aggregate ``metrics`` (already selected by the caller) under the given scenario/estimator names."""
     scored = [m for m in metrics if m.status is StepStatus.OK]
     return Aggregate(
-        scenario=scenario, estimator=estimator, steps=len(metrics), scored=len(scored),
+        scenario=scenario,
+        estimator=estimator,
+        steps=len(metrics),
+        scored=len(scored),
         target_within=sum(1 for m in metrics if m.target_within),
         tcp_within=sum(1 for m in scored if m.tcp_ns is not None and m.tcp_ns <= tcp_within_ns),
         tcp_within_ns=tcp_within_ns,

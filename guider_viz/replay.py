@@ -187,8 +187,15 @@ def perception_input_at(session: Session, t_ns: int, pipeline: Pipeline) -> Perc
     if frame.intrinsics is None:
         raise RecordingError(rec.path, "no camera info: intrinsics are needed for perception")
     T_base_camera = camera_pose(rec, session.robot, frame.stamp_ns)
-    return PerceptionInput(frame.color.rgb, frame.depth.depth_m, frame.intrinsics, T_base_camera, frame.stamp_ns,
-                           camera_mount(session), joints_at(session, frame.stamp_ns, pipeline))
+    return PerceptionInput(
+        frame.color.rgb,
+        frame.depth.depth_m,
+        frame.intrinsics,
+        T_base_camera,
+        frame.stamp_ns,
+        camera_mount(session),
+        joints_at(session, frame.stamp_ns, pipeline),
+    )
 
 
 def perceive_at(session: Session, t_ns: int, pipeline: Pipeline, mode: PerceptionMode) -> tuple[int, PerceptionResult]:
@@ -198,8 +205,15 @@ def perceive_at(session: Session, t_ns: int, pipeline: Pipeline, mode: Perceptio
     return inp.stamp_ns, pipeline.run(inp, mode, robot=session.robot)
 
 
-def replay_step(session: Session, window: StepWindow, pipeline: Pipeline, mode: PerceptionMode,
-                estimators: Sequence[str], intent: IntentConfig, config: ReplayConfig) -> StepReplay:
+def replay_step(
+    session: Session,
+    window: StepWindow,
+    pipeline: Pipeline,
+    mode: PerceptionMode,
+    estimators: Sequence[str],
+    intent: IntentConfig,
+    config: ReplayConfig,
+) -> StepReplay:
     """F_static at the trigger, then every estimator over the end-effector samples from t_s to the window's end."""
     frame_ns, result = perceive_at(session, window.trigger_ns, pipeline, mode)
     latency_s = result.total_seconds if config.latency is Latency.FAITHFUL else config.fixed_latency_s
@@ -210,7 +224,9 @@ def replay_step(session: Session, window: StepWindow, pipeline: Pipeline, mode: 
     traces = {}
     for name in estimators:
         if candidates:
-            traces[name] = belief_trace(make_estimator(name, intent), candidates, prior, start_ns, eef.times_ns, eef.positions)
+            traces[name] = belief_trace(
+                make_estimator(name, intent), candidates, prior, start_ns, eef.times_ns, eef.positions
+            )
         else:
             traces[name] = BeliefTrace((), np.array([start_ns], dtype=np.int64), np.zeros((1, 0)))
     return StepReplay(

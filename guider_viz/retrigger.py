@@ -48,8 +48,15 @@ from guider_viz.intent import IntentConfig, belief_trace, make_estimator
 from guider_viz.intent.base import Estimator, GatedEstimator
 from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import PerceptionMode, PerceptionResult
-from guider_viz.replay import (Latency, PerceptionMaps, ReplayConfig, StepReplay, StepWindow, frame_at_or_before,
-                               perceive_at)
+from guider_viz.replay import (
+    Latency,
+    PerceptionMaps,
+    ReplayConfig,
+    StepReplay,
+    StepWindow,
+    frame_at_or_before,
+    perceive_at,
+)
 from guider_viz.session import Session
 from guider_viz.types import BeliefTrace, Candidate, StageTiming
 
@@ -84,7 +91,7 @@ def overlap(a: np.ndarray, b: np.ndarray, radius_m: float = MATCH_RADIUS_M) -> f
     if len(a) == 0 or len(b) == 0:
         return 0.0
     d2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
-    close = d2 <= radius_m ** 2
+    close = d2 <= radius_m**2
     return float(max(close.any(axis=1).mean(), close.any(axis=0).mean()))
 
 
@@ -106,8 +113,9 @@ def match_objects(new: dict[int, np.ndarray], tracks: dict[int, np.ndarray]) -> 
     return out
 
 
-def carry_belief(old: np.ndarray, old_tracks: Sequence[int], start: np.ndarray, new_tracks: Sequence[int],
-                 continued: Sequence[bool]) -> np.ndarray:
+def carry_belief(
+    old: np.ndarray, old_tracks: Sequence[int], start: np.ndarray, new_tracks: Sequence[int], continued: Sequence[bool]
+) -> np.ndarray:
     """The belief over the new candidates (see the module's "Carrying the belief").
 
     ``old`` are the probabilities of the current candidates, ``old_tracks`` their tracks; ``start`` the
@@ -183,8 +191,16 @@ class _Tracker:
         return tuple(out), tuple(matched[c.object_id] is not None for c in candidates)
 
 
-def reperceive(session: Session, window: StepWindow, start_ns: int, first: Sequence[Candidate], first_frame_ns: int,
-               pipeline: Pipeline, mode: PerceptionMode, config: ReplayConfig) -> tuple[list[Reperception], list[tuple[bool, ...]]]:
+def reperceive(
+    session: Session,
+    window: StepWindow,
+    start_ns: int,
+    first: Sequence[Candidate],
+    first_frame_ns: int,
+    pipeline: Pipeline,
+    mode: PerceptionMode,
+    config: ReplayConfig,
+) -> tuple[list[Reperception], list[tuple[bool, ...]]]:
     """The step's re-runs of F_static (see the module's "Timing"), each with whether its candidates continue a track."""
     if config.retrigger_every_s is None:
         return [], []
@@ -213,8 +229,15 @@ def reperceive(session: Session, window: StepWindow, start_ns: int, first: Seque
     return out, continued
 
 
-def retriggered_trace(estimator: Estimator, first: Sequence[Candidate], start_ns: int, reruns: Sequence[Reperception],
-                      continued: Sequence[tuple[bool, ...]], times_ns: np.ndarray, positions: np.ndarray) -> BeliefTrace:
+def retriggered_trace(
+    estimator: Estimator,
+    first: Sequence[Candidate],
+    start_ns: int,
+    reruns: Sequence[Reperception],
+    continued: Sequence[tuple[bool, ...]],
+    times_ns: np.ndarray,
+    positions: np.ndarray,
+) -> BeliefTrace:
     """One estimator over a step whose candidates change at each re-run's switch, its belief carried over.
 
     Columns: every candidate of every set (the first set's, then each re-run's). A re-run without
@@ -248,8 +271,13 @@ def retriggered_trace(estimator: Estimator, first: Sequence[Candidate], start_ns
             continue
         old = estimator.probabilities
         estimator.reset(candidates, _prior(candidates), starts[j])
-        belief = carry_belief(old, [c.object_id for c in sets[j - 1]], np.array(estimator.probabilities),
-                              [c.object_id for c in candidates], links[j])
+        belief = carry_belief(
+            old,
+            [c.object_id for c in sets[j - 1]],
+            np.array(estimator.probabilities),
+            [c.object_id for c in candidates],
+            links[j],
+        )
         resume(estimator, candidates, belief, starts[j])
         updates = [np.array(estimator.probabilities)]
         updates.extend(estimator.update(int(t), x) for t, x in zip(times[segment], xs[segment]))
@@ -259,22 +287,43 @@ def retriggered_trace(estimator: Estimator, first: Sequence[Candidate], start_ns
     probabilities = np.zeros((sum(len(t) for t in row_times), int(offsets[-1])))
     r = 0
     for j, block in enumerate(blocks):
-        probabilities[r:r + len(block), offsets[j]:offsets[j + 1]] = block
+        probabilities[r : r + len(block), offsets[j] : offsets[j + 1]] = block
         r += len(block)
-    return BeliefTrace(tuple(c.candidate_id for s in sets for c in s), np.concatenate(row_times).astype(np.int64),
-                       probabilities)
+    return BeliefTrace(
+        tuple(c.candidate_id for s in sets for c in s), np.concatenate(row_times).astype(np.int64), probabilities
+    )
 
 
-def replay_step_retriggered(session: Session, window: StepWindow, pipeline: Pipeline, mode: PerceptionMode,
-                            estimators: Sequence[str], intent: IntentConfig, config: ReplayConfig) -> StepReplay:
+def replay_step_retriggered(
+    session: Session,
+    window: StepWindow,
+    pipeline: Pipeline,
+    mode: PerceptionMode,
+    estimators: Sequence[str],
+    intent: IntentConfig,
+    config: ReplayConfig,
+) -> StepReplay:
     """:func:`guider_viz.replay.replay_step` with F_static re-run every ``config.retrigger_every_s`` seconds."""
     frame_ns, result = perceive_at(session, window.trigger_ns, pipeline, mode)
     start_ns = window.trigger_ns + int(round(_latency_s(result, config) * 1e9))
     first = result.candidates
     reruns, continued = reperceive(session, window, start_ns, first, frame_ns, pipeline, mode, config)
     eef = session.tcp.between(start_ns, window.end_ns)
-    traces = {name: retriggered_trace(make_estimator(name, intent), first, start_ns, reruns, continued,
-                                      eef.times_ns, eef.positions) for name in estimators}
-    return StepReplay(window=window, mode=mode, frame_ns=frame_ns, start_ns=start_ns, candidates=first,
-                      reason=result.reason, timings=result.timings, maps=PerceptionMaps.from_result(result),
-                      traces=traces, retriggers=tuple(reruns))
+    traces = {
+        name: retriggered_trace(
+            make_estimator(name, intent), first, start_ns, reruns, continued, eef.times_ns, eef.positions
+        )
+        for name in estimators
+    }
+    return StepReplay(
+        window=window,
+        mode=mode,
+        frame_ns=frame_ns,
+        start_ns=start_ns,
+        candidates=first,
+        reason=result.reason,
+        timings=result.timings,
+        maps=PerceptionMaps.from_result(result),
+        traces=traces,
+        retriggers=tuple(reruns),
+    )

@@ -34,8 +34,12 @@ class Session:
         return self.path.name
 
     def _robot(self, load_meshes: bool) -> RobotModel:
-        return robot_for_recording(self.recording.robot_description, self._urdf_path, load_meshes=load_meshes,
-                                   source=f"{self.recording.path}:/robot_description")
+        return robot_for_recording(
+            self.recording.robot_description,
+            self._urdf_path,
+            load_meshes=load_meshes,
+            source=f"{self.recording.path}:/robot_description",
+        )
 
     @cached_property
     def robot(self) -> RobotModel:

@@ -86,12 +86,15 @@ def gripper_press(recording: Recording, trigger_ns: int, end_ns: int) -> int | N
 
 
 def _near(point: np.ndarray, candidates: tuple[Candidate, ...]) -> bool:
-    return any(len(c.points_base) and float(np.min(np.linalg.norm(c.points_base - point, axis=1))) <= NEAR_CANDIDATE_M
-               for c in candidates)
+    return any(
+        len(c.points_base) and float(np.min(np.linalg.norm(c.points_base - point, axis=1))) <= NEAR_CANDIDATE_M
+        for c in candidates
+    )
 
 
-def comes_to_rest(tcp: TcpTrajectory, trigger_ns: int, end_ns: int,
-                  candidates: tuple[Candidate, ...] | None = None) -> int | None:
+def comes_to_rest(
+    tcp: TcpTrajectory, trigger_ns: int, end_ns: int, candidates: tuple[Candidate, ...] | None = None
+) -> int | None:
     """When the TCP comes to rest after moving away from its place at ``trigger_ns`` (near a candidate, when given)."""
     path = tcp.between(trigger_ns, end_ns)
     keep = path.times_ns >= trigger_ns
@@ -114,12 +117,19 @@ def comes_to_rest(tcp: TcpTrajectory, trigger_ns: int, end_ns: int,
     return None
 
 
-def suggest_first_grasp(recording: Recording, tcp: TcpTrajectory | None, trigger_ns: int, end_ns: int,
-                        candidates: tuple[Candidate, ...] | None = None) -> Suggestion | None:
+def suggest_first_grasp(
+    recording: Recording,
+    tcp: TcpTrajectory | None,
+    trigger_ns: int,
+    end_ns: int,
+    candidates: tuple[Candidate, ...] | None = None,
+) -> Suggestion | None:
     """The first grasp suggested by the first source (in the module's order) that finds one, or None."""
-    for source, find in ((FINGERS, lambda: fingers_closing(recording, trigger_ns, end_ns)),
-                         (GRIPPER_BUTTON, lambda: gripper_press(recording, trigger_ns, end_ns)),
-                         (AT_REST, lambda: None if tcp is None else comes_to_rest(tcp, trigger_ns, end_ns, candidates))):
+    for source, find in (
+        (FINGERS, lambda: fingers_closing(recording, trigger_ns, end_ns)),
+        (GRIPPER_BUTTON, lambda: gripper_press(recording, trigger_ns, end_ns)),
+        (AT_REST, lambda: None if tcp is None else comes_to_rest(tcp, trigger_ns, end_ns, candidates)),
+    ):
         t_ns = find()
         if t_ns is not None:
             return Suggestion(FIRST_GRASP, t_ns, source)

@@ -59,8 +59,20 @@ OBJECTIVES = {
     "full_stability": Objective("full_stability", True, "steps with 100 % stability"),
     "target_within": Objective("target_within", True, "steps whose candidates hold the target"),
 }
-COLUMNS = ("estimator", "steps", "scored", "target_within", "tcp_within_8s", "full_stability", "never_confident",
-           "tcp_mean_s", "tcp_median_s", "rtcp_mean_s", "stability_mean", "stability_median")
+COLUMNS = (
+    "estimator",
+    "steps",
+    "scored",
+    "target_within",
+    "tcp_within_8s",
+    "full_stability",
+    "never_confident",
+    "tcp_mean_s",
+    "tcp_median_s",
+    "rtcp_mean_s",
+    "stability_mean",
+    "stability_median",
+)
 
 
 @dataclass(frozen=True)
@@ -87,7 +99,9 @@ def setting_value(config: EvaluationConfig, name: str) -> Any:
     """The current value of dotted setting ``name``; ConfigError naming the valid choices when there is none."""
     parts = name.split(".")
     if parts[0] not in SECTIONS:
-        raise ConfigError(f"cannot sweep {name!r}: a setting starts with one of {', '.join(SECTIONS)} (e.g. intent.guider.beta)")
+        raise ConfigError(
+            f"cannot sweep {name!r}: a setting starts with one of {', '.join(SECTIONS)} (e.g. intent.guider.beta)"
+        )
     node: Any = config
     for depth, part in enumerate(parts):
         children = _children(node)
@@ -98,7 +112,9 @@ def setting_value(config: EvaluationConfig, name: str) -> Any:
     if is_dataclass(node):
         raise ConfigError(f"{name!r} is a section; name one of its settings: {', '.join(sorted(_children(node)))}")
     if not isinstance(node, (bool, int, float, str, Enum)):
-        raise ConfigError(f"cannot sweep {name!r}: its value is a {type(node).__name__}, not a number, flag, name or choice")
+        raise ConfigError(
+            f"cannot sweep {name!r}: its value is a {type(node).__name__}, not a number, flag, name or choice"
+        )
     return node
 
 
@@ -121,9 +137,15 @@ def parse_value(name: str, text: str, current: Any) -> Any:
             return value
         return text
     except ValueError:
-        kind = ("true or false" if isinstance(current, bool) else
-                f"one of {', '.join(e.value for e in type(current))}" if isinstance(current, Enum) else
-                "an integer" if isinstance(current, int) else "a number")
+        kind = (
+            "true or false"
+            if isinstance(current, bool)
+            else f"one of {', '.join(e.value for e in type(current))}"
+            if isinstance(current, Enum)
+            else "an integer"
+            if isinstance(current, int)
+            else "a number"
+        )
         raise ConfigError(f"{name}={text!r}: expected {kind}") from None
 
 
@@ -161,7 +183,9 @@ def is_setting(text: str) -> bool:
     return bool(sep) and name.split(".")[0] in SECTIONS and not Path(text).exists()
 
 
-def points(axes: Sequence[Axis], search: str = "grid", samples: int | None = None, seed: int = 0) -> list[dict[str, Any]]:
+def points(
+    axes: Sequence[Axis], search: str = "grid", samples: int | None = None, seed: int = 0
+) -> list[dict[str, Any]]:
     """The settings of every point: the full grid, or ``samples`` distinct grid points drawn at random (seeded)."""
     if search not in SEARCHES:
         raise ConfigError(f"unknown search {search!r}; choose from {', '.join(SEARCHES)}")
@@ -187,10 +211,20 @@ def point_config(base: EvaluationConfig, settings: Mapping[str, Any]) -> Evaluat
 
 
 def _summary_row(a: dict[str, Any]) -> dict[str, Any]:
-    return {"estimator": a["estimator"], "steps": a["steps"], "scored": a["scored"], "target_within": a["target_within"],
-            "tcp_within_8s": a["tcp_within_8s"], "full_stability": a["full_stability"], "never_confident": a["never_confident"],
-            "tcp_mean_s": a["tcp_s"]["mean"], "tcp_median_s": a["tcp_s"]["median"], "rtcp_mean_s": a["rtcp_s"]["mean"],
-            "stability_mean": a["stability"]["mean"], "stability_median": a["stability"]["median"]}
+    return {
+        "estimator": a["estimator"],
+        "steps": a["steps"],
+        "scored": a["scored"],
+        "target_within": a["target_within"],
+        "tcp_within_8s": a["tcp_within_8s"],
+        "full_stability": a["full_stability"],
+        "never_confident": a["never_confident"],
+        "tcp_mean_s": a["tcp_s"]["mean"],
+        "tcp_median_s": a["tcp_s"]["median"],
+        "rtcp_mean_s": a["rtcp_s"]["mean"],
+        "stability_mean": a["stability"]["mean"],
+        "stability_median": a["stability"]["median"],
+    }
 
 
 def summarise(settings: Mapping[str, Any], evaluations: Sequence[StepEvaluation]) -> PointResult:
@@ -199,11 +233,20 @@ def summarise(settings: Mapping[str, Any], evaluations: Sequence[StepEvaluation]
     return PointResult(dict(settings), tuple(_summary_row(a) for a in overall))
 
 
-def run_sweep(paths: Sequence[Path], base: EvaluationConfig, settings: Sequence[Mapping[str, Any]], db_path: Path | None,
-              cache: ResultCache, engine: Engine, progress: Callable[[int, Path], object] | None = None) -> list[PointResult]:
+def run_sweep(
+    paths: Sequence[Path],
+    base: EvaluationConfig,
+    settings: Sequence[Mapping[str, Any]],
+    db_path: Path | None,
+    cache: ResultCache,
+    engine: Engine,
+    progress: Callable[[int, Path], object] | None = None,
+) -> list[PointResult]:
     """Evaluate every point over every recording on ``engine`` (one batch), one PointResult per point."""
     configs = [point_config(base, s) for s in settings]
-    return [summarise(s, e) for s, e in zip(settings, evaluate_configs(paths, configs, db_path, cache, engine, progress))]
+    return [
+        summarise(s, e) for s, e in zip(settings, evaluate_configs(paths, configs, db_path, cache, engine, progress))
+    ]
 
 
 def check_ranking(objective: str, estimator: str, base: EvaluationConfig) -> None:
@@ -211,15 +254,22 @@ def check_ranking(objective: str, estimator: str, base: EvaluationConfig) -> Non
     if objective not in OBJECTIVES:
         raise ConfigError(f"unknown objective {objective!r}; choose from {', '.join(OBJECTIVES)}")
     if estimator not in base.estimators:
-        raise ConfigError(f"the points are ranked for {estimator!r}, which is not among the evaluated estimators "
-                          f"({', '.join(base.estimators)})")
+        raise ConfigError(
+            f"the points are ranked for {estimator!r}, which is not among the evaluated estimators "
+            f"({', '.join(base.estimators)})"
+        )
 
 
-def ranked(results: Sequence[PointResult], objective: str, estimator: str) -> list[tuple[PointResult, Mapping[str, Any]]]:
+def ranked(
+    results: Sequence[PointResult], objective: str, estimator: str
+) -> list[tuple[PointResult, Mapping[str, Any]]]:
     """The points with ``estimator``'s row, best first by ``objective`` (missing values last; ties: lower mean TCP)."""
     goal = OBJECTIVES[objective]
-    rows = [(r, next(row for row in r.rows if row["estimator"] == estimator)) for r in results
-            if any(row["estimator"] == estimator for row in r.rows)]
+    rows = [
+        (r, next(row for row in r.rows if row["estimator"] == estimator))
+        for r in results
+        if any(row["estimator"] == estimator for row in r.rows)
+    ]
 
     def key(item: tuple[PointResult, Mapping[str, Any]]) -> tuple:
         value, tcp = item[1][goal.column], item[1]["tcp_mean_s"]
@@ -238,8 +288,10 @@ def overridden(base: EvaluationConfig, names: Sequence[str]) -> list[str]:
             continue
         for scenario, sections in base.perception.scenarios.items():
             if parts[2] in sections.get(parts[1], {}):
-                notes.append(f"{name} is set to {sections[parts[1]][parts[2]]!r} for scenario {scenario!r} by the config: "
-                             f"its recordings keep that value")
+                notes.append(
+                    f"{name} is set to {sections[parts[1]][parts[2]]!r} for scenario {scenario!r} by the config: "
+                    f"its recordings keep that value"
+                )
     return notes
 
 
@@ -268,14 +320,22 @@ def sweep_markdown(results: Sequence[PointResult], objective: str, estimator: st
     order = ranked(results, objective, estimator)
     names = list(results[0].settings) if results else []
     goal = OBJECTIVES[objective]
-    lines = ["# guider-viz sweep", "",
-             f"{len(results)} points, ranked for {estimator} by {objective} ({goal.description}, "
-             f"{'higher' if goal.higher_is_better else 'lower'} is better; ties: lower mean TCP). "
-             "Aggregates over all recordings.", ""]
+    lines = [
+        "# guider-viz sweep",
+        "",
+        f"{len(results)} points, ranked for {estimator} by {objective} ({goal.description}, "
+        f"{'higher' if goal.higher_is_better else 'lower'} is better; ties: lower mean TCP). "
+        "Aggregates over all recordings.",
+        "",
+    ]
     head = ["rank", *names, *COLUMNS[1:]]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for rank, (r, row) in enumerate(order, 1):
-        lines.append("| " + " | ".join([str(rank), *(_cell(r.settings[n]) for n in names), *(_cell(row[c]) for c in COLUMNS[1:])]) + " |")
+        lines.append(
+            "| "
+            + " | ".join([str(rank), *(_cell(r.settings[n]) for n in names), *(_cell(row[c]) for c in COLUMNS[1:])])
+            + " |"
+        )
     if notes:
         lines += ["", "Notes:", ""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
@@ -319,7 +379,9 @@ def sweep_figure(results: Sequence[PointResult], objective: str, estimator: str)
         groups: dict[tuple, list[PointResult]] = {}
         for r in results:
             groups.setdefault(tuple((n, _cell(v)) for n, v in r.settings.items() if n != name), []).append(r)
-        numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (r.settings[name] for r in results))
+        numeric = all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in (r.settings[name] for r in results)
+        )
         labels = sorted({_cell(r.settings[name]) for r in results})
         for other, members in list(groups.items())[:10]:
             members = sorted(members, key=lambda r: r.settings[name] if numeric else _cell(r.settings[name]))
@@ -327,7 +389,9 @@ def sweep_figure(results: Sequence[PointResult], objective: str, estimator: str)
             for row_index, metric in enumerate(metrics):
                 y = [rows[id(r)][metric] if id(r) in rows else None for r in members]
                 y = [math.nan if v is None else v for v in y]
-                axes[row_index, col].plot(x, y, "o-", ms=4, lw=1, label=", ".join(f"{n.rsplit('.', 1)[1]}={v}" for n, v in other) or None)
+                axes[row_index, col].plot(
+                    x, y, "o-", ms=4, lw=1, label=", ".join(f"{n.rsplit('.', 1)[1]}={v}" for n, v in other) or None
+                )
         for row_index, metric in enumerate(metrics):
             ax = axes[row_index, col]
             ax.set_ylabel(metric, fontsize=8)
@@ -341,7 +405,9 @@ def sweep_figure(results: Sequence[PointResult], objective: str, estimator: str)
     return figure
 
 
-def write_sweep(results: Sequence[PointResult], out: Path, objective: str, estimator: str, notes: Sequence[str]) -> PointResult:
+def write_sweep(
+    results: Sequence[PointResult], out: Path, objective: str, estimator: str, notes: Sequence[str]
+) -> PointResult:
     """Write sweep.csv, sweep.md, sweep.png/.svg and best.toml into ``out``; returns the best point."""
     from guider_viz.report.figures import save
 
@@ -350,8 +416,11 @@ def write_sweep(results: Sequence[PointResult], out: Path, objective: str, estim
         raise ConfigError(f"estimator {estimator!r} was not evaluated in this sweep")
     out.mkdir(parents=True, exist_ok=True)
     best = order[0][0]
-    for name, text in (("sweep.csv", sweep_csv(results)), ("sweep.md", sweep_markdown(results, objective, estimator, notes)),
-                       ("best.toml", best_toml(best, objective, estimator))):
+    for name, text in (
+        ("sweep.csv", sweep_csv(results)),
+        ("sweep.md", sweep_markdown(results, objective, estimator, notes)),
+        ("best.toml", best_toml(best, objective, estimator)),
+    ):
         tmp = out / f".{name}.tmp"
         tmp.write_text(text)
         tmp.replace(out / name)

@@ -42,8 +42,13 @@ class Settings:
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
 
     @classmethod
-    def load(cls, path: Path | None, estimators: Sequence[str] | None = None,
-             mode: PerceptionMode = PerceptionMode.GRASP, replay: ReplayConfig = ReplayConfig()) -> Settings:
+    def load(
+        cls,
+        path: Path | None,
+        estimators: Sequence[str] | None = None,
+        mode: PerceptionMode = PerceptionMode.GRASP,
+        replay: ReplayConfig = ReplayConfig(),
+    ) -> Settings:
         """The settings of the TOML file ``path`` (one read; defaults when None) and the command's options.
 
         ``estimators`` None runs the file's ``[intent] estimators`` (default: guider).
@@ -56,9 +61,12 @@ class Settings:
                 raise ConfigError(f"{where}: [perception] must be a table")
             intent = intent_config_from_dict(data.get("intent", {}), f"{where}: [intent]")
             evaluation = EvaluationConfig(
-                estimators=tuple(estimators) if estimators else intent.estimators, mode=mode,
+                estimators=tuple(estimators) if estimators else intent.estimators,
+                mode=mode,
                 perception=parse_perception_config(perception, where, path.parent if path is not None else Path(".")),
-                intent=intent, replay=replay, recording=parse_recording_config(data, where),
+                intent=intent,
+                replay=replay,
+                recording=parse_recording_config(data, where),
             )
         except ConfigError as exc:  # every message names the file (a record's own check does not know it)
             raise (exc if str(exc).startswith(where) else ConfigError(f"{where}: {exc}")) from None
@@ -79,8 +87,11 @@ class Settings:
 
     def document(self) -> dict[str, Any]:
         """The settings as plain JSON values, with the guider-viz version: what a report records."""
-        return {"guider_viz_version": __version__, "config_file": str(self.source) if self.source else None,
-                **plain_value(self.evaluation)}
+        return {
+            "guider_viz_version": __version__,
+            "config_file": str(self.source) if self.source else None,
+            **plain_value(self.evaluation),
+        }
 
 
 @dataclass(frozen=True)
@@ -107,9 +118,17 @@ class Workspace:
     cache: ResultCache
 
     @classmethod
-    def open(cls, paths: Sequence[Path], config: Path | None = None, db: Path | None = None,
-             cache_dir: Path | None = None, use_cache: bool = True, estimators: Sequence[str] | None = None,
-             mode: PerceptionMode = PerceptionMode.GRASP, replay: ReplayConfig = ReplayConfig()) -> Workspace:
+    def open(
+        cls,
+        paths: Sequence[Path],
+        config: Path | None = None,
+        db: Path | None = None,
+        cache_dir: Path | None = None,
+        use_cache: bool = True,
+        estimators: Sequence[str] | None = None,
+        mode: PerceptionMode = PerceptionMode.GRASP,
+        replay: ReplayConfig = ReplayConfig(),
+    ) -> Workspace:
         """The workspace of ``paths`` (recordings, or the folder holding them).
 
         ``config`` defaults to the guider-viz.toml beside the recordings, ``db`` to the labels.sqlite beside them
@@ -132,7 +151,9 @@ class Workspace:
 
     def pipeline_for(self, scenario: str | None) -> ResolvedPipeline:
         """The pipeline of ``scenario`` (its overrides applied, when the config has any) and its cache key."""
-        pipeline = scenario_pipeline(self.config, scenario) if scenario is not None else Pipeline(self.config.perception)
+        pipeline = (
+            scenario_pipeline(self.config, scenario) if scenario is not None else Pipeline(self.config.perception)
+        )
         return ResolvedPipeline(scenario, pipeline, replay_key(self.config, pipeline))
 
     def labels(self, session: Session, store: LabelStore | None = None) -> RecordingLabels | None:
@@ -150,8 +171,14 @@ class Workspace:
         if stored is not None and (stored.steps or stored.step_count is not None):
             return {}
         rec = session.recording
-        steps = shown_steps(rec.fingerprint, session.path, rec.start_ns, rec.end_ns, self.labels(session, store),
-                            [int(t) for t in rec.trigger_times_ns()])
+        steps = shown_steps(
+            rec.fingerprint,
+            session.path,
+            rec.start_ns,
+            rec.end_ns,
+            self.labels(session, store),
+            [int(t) for t in rec.trigger_times_ns()],
+        )
         return {"shown": steps, "shown_by": GROUND_TRUTH_ACTOR if session.ground_truth is not None else None}
 
     def open_store(self) -> LabelStore:

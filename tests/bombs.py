@@ -58,17 +58,31 @@ def write_image_bomb(path: Path, image: bytes, camera_info: bool = True, n: int 
         for i in range(n):
             t = T0 + i * 100_000_000
             header = messages.make_header(t, "camera_color_optical_frame")
-            w.write(COLOR_TOPIC, messages.COMPRESSED_IMAGE,
-                    CompressedImage(header=header, format="rgb8; jpeg compressed bgr8", data=np.frombuffer(image, np.uint8)), t)
-            w.write_depth("/camera/camera/aligned_depth_to_color/image_raw", t, "camera_color_optical_frame",
-                          np.full((CAMERA.height, CAMERA.width), 0.5, np.float32))
+            w.write(
+                COLOR_TOPIC,
+                messages.COMPRESSED_IMAGE,
+                CompressedImage(
+                    header=header, format="rgb8; jpeg compressed bgr8", data=np.frombuffer(image, np.uint8)
+                ),
+                t,
+            )
+            w.write_depth(
+                "/camera/camera/aligned_depth_to_color/image_raw",
+                t,
+                "camera_color_optical_frame",
+                np.full((CAMERA.height, CAMERA.width), 0.5, np.float32),
+            )
             if camera_info:
                 w.write_camera_info("/camera/camera/color/camera_info", t, "camera_color_optical_frame", CAMERA)
-            w.write_joint_state("/joint_states", t, [f"panda_joint{j}" for j in range(1, 8)],
-                                [0.0, -0.5, 0.0, -2.0, 0.0, 1.6, 0.8])
+            w.write_joint_state(
+                "/joint_states", t, [f"panda_joint{j}" for j in range(1, 8)], [0.0, -0.5, 0.0, -2.0, 0.0, 1.6, 0.8]
+            )
             w.write_joy("/joy", t, [0.0, 0.0], [1 if i == 2 else 0, 0])
-        w.write_transforms("/tf_static", T0, [StampedTransform(T0, "panda_hand", "camera_color_optical_frame",
-                                                               make_transform(np.eye(3), [0, 0, 0.1]))])
+        w.write_transforms(
+            "/tf_static",
+            T0,
+            [StampedTransform(T0, "panda_hand", "camera_color_optical_frame", make_transform(np.eye(3), [0, 0, 0.1]))],
+        )
 
 
 # -- MCAP chunk bombs ------------------------------------------------------------
@@ -80,8 +94,9 @@ def _record(opcode: int, body: bytes) -> bytes:
     return struct.pack("<BQ", opcode, len(body)) + body
 
 
-_SCHEMA = _record(0x03, struct.pack("<H", 1) + _string("std_msgs/msg/String") + _string("ros2msg")
-                  + struct.pack("<I", 0))
+_SCHEMA = _record(
+    0x03, struct.pack("<H", 1) + _string("std_msgs/msg/String") + _string("ros2msg") + struct.pack("<I", 0)
+)
 _CHANNEL = _record(0x04, struct.pack("<HH", 1, 1) + _string("/chatter") + _string("cdr") + struct.pack("<I", 0))
 _MESSAGE = _record(0x05, struct.pack("<HIQQ", 1, 0, T0, T0) + b"\x00\x01\x00\x00\x01\x00\x00\x00\x00\x00\x00\x00")
 
@@ -101,8 +116,13 @@ def _zstd_of_messages(size: int) -> bytes:
 
 
 def _chunk(compressed: bytes, declared_size: int) -> bytes:
-    return _record(0x06, struct.pack("<QQQI", T0, T0, declared_size, 0) + _string("zstd")
-                   + struct.pack("<Q", len(compressed)) + compressed)
+    return _record(
+        0x06,
+        struct.pack("<QQQI", T0, T0, declared_size, 0)
+        + _string("zstd")
+        + struct.pack("<Q", len(compressed))
+        + compressed,
+    )
 
 
 def _mcap(records: bytes) -> bytes:
@@ -143,11 +163,19 @@ def _bag_record(header: bytes, data: bytes) -> bytes:
 
 
 def _bag_records(size: int) -> bytes:
-    connection = _bag_record(_fields(op=b"\x07", conn=struct.pack("<I", 0), topic=b"/chatter"),
-                             _fields(topic=b"/chatter", type=b"std_msgs/String", md5sum=b"992ce8a1687cec8c8bd883ec73ca41d1",
-                                     message_definition=b"string data\n"))
-    message = _bag_record(_fields(op=b"\x02", conn=struct.pack("<I", 0), time=struct.pack("<II", T0 // 10**9, 0)),
-                          struct.pack("<I", 1) + b"x")
+    connection = _bag_record(
+        _fields(op=b"\x07", conn=struct.pack("<I", 0), topic=b"/chatter"),
+        _fields(
+            topic=b"/chatter",
+            type=b"std_msgs/String",
+            md5sum=b"992ce8a1687cec8c8bd883ec73ca41d1",
+            message_definition=b"string data\n",
+        ),
+    )
+    message = _bag_record(
+        _fields(op=b"\x02", conn=struct.pack("<I", 0), time=struct.pack("<II", T0 // 10**9, 0)),
+        struct.pack("<I", 1) + b"x",
+    )
     return (connection + message * ((size - len(connection)) // len(message) + 1))[:size]
 
 
@@ -156,8 +184,9 @@ def write_bag_chunk_bomb(path: Path, inflated: int = 64 << 20, chunks: int = 1) 
     data = _bag_records(inflated)
     compressed = lz4.frame.compress(data)
     chunk = _bag_record(_fields(op=b"\x05", compression=b"lz4", size=struct.pack("<I", len(data))), compressed)
-    header = _fields(op=b"\x03", index_pos=struct.pack("<Q", 0), conn_count=struct.pack("<I", 0),
-                     chunk_count=struct.pack("<I", 0))
+    header = _fields(
+        op=b"\x03", index_pos=struct.pack("<Q", 0), conn_count=struct.pack("<I", 0), chunk_count=struct.pack("<I", 0)
+    )
     bag_header = _bag_record(header, b" " * (4096 - len(header) - 8))
     path.write_bytes(b"#ROSBAG V2.0\n" + bag_header + chunk * chunks)
 

@@ -39,11 +39,18 @@ SMALL = CameraIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)
 T0 = 1_700_000_000_000_000_000
 
 
-def write_small_recording(path: Path, n: int = 10, period_ns: int = 100_000_000, *, color_encoding: str = "rgb8",
-                          depth_encoding: str = "16UC1", compression: str = "zstd",
-                          color_topic: str = "/camera/camera/color/image_raw",
-                          depth_topic: str = "/camera/camera/aligned_depth_to_color/image_raw",
-                          chunk_size: int = 1 << 20) -> dict:
+def write_small_recording(
+    path: Path,
+    n: int = 10,
+    period_ns: int = 100_000_000,
+    *,
+    color_encoding: str = "rgb8",
+    depth_encoding: str = "16UC1",
+    compression: str = "zstd",
+    color_topic: str = "/camera/camera/color/image_raw",
+    depth_topic: str = "/camera/camera/aligned_depth_to_color/image_raw",
+    chunk_size: int = 1 << 20,
+) -> dict:
     """A recording with every role: images, camera info, joint states, Joy, TF; returns what was written."""
     rng = np.random.default_rng(0)
     written = {"rgb": [], "depth": [], "times": []}
@@ -62,7 +69,9 @@ def write_small_recording(path: Path, n: int = 10, period_ns: int = 100_000_000,
             written["rgb"].append(rgb)
             written["depth"].append(depth)
             written["times"].append(t)
-        w.write_transforms("/tf_static", T0, [StampedTransform(T0, "hand", "camera", make_transform(np.eye(3), [0, 0, 0.1]))])
+        w.write_transforms(
+            "/tf_static", T0, [StampedTransform(T0, "hand", "camera", make_transform(np.eye(3), [0, 0, 0.1]))]
+        )
         w.write_string("/robot_description", T0, "<robot name='r'/>")
     return written
 

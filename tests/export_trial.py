@@ -9,8 +9,12 @@ from guider_viz.cli import main
 from guider_viz.sim.trial import SimSettings, StepSpec, TrialSpec, simulate_trial
 from guider_viz.types import CameraIntrinsics
 
-SETTINGS = SimSettings(camera_rate_hz=1.0, joint_rate_hz=25.0, joy_rate_hz=12.5,
-                       intrinsics=CameraIntrinsics(320, 240, 190.0, 190.0, 159.5, 119.5))
+SETTINGS = SimSettings(
+    camera_rate_hz=1.0,
+    joint_rate_hz=25.0,
+    joy_rate_hz=12.5,
+    intrinsics=CameraIntrinsics(320, 240, 190.0, 190.0, 159.5, 119.5),
+)
 SPEC = TrialSpec("fetching_medicine", 9, 4242, (StepSpec("med 1", "medicine_pack_2"),))
 #: Replay options shared by export and evaluate: fixed latency makes t_s the same in both runs.
 REPLAY = ["--estimator", "all", "--latency", "fixed", "--fixed-latency", "0.4", "--no-cache"]

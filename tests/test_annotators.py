@@ -13,8 +13,17 @@ from pathlib import Path
 import pytest
 
 from guider_viz.annotations import LabelStore, StepLabels, Target, export_data
-from guider_viz.annotations.agreement import (AGREED, FLAGGED, REVIEWED, SINGLE, adjudicated_labels, agreement,
-                                              cohen_kappa, fleiss_kappa, step_agreement)
+from guider_viz.annotations.agreement import (
+    AGREED,
+    FLAGGED,
+    REVIEWED,
+    SINGLE,
+    adjudicated_labels,
+    agreement,
+    cohen_kappa,
+    fleiss_kappa,
+    step_agreement,
+)
 from guider_viz.annotations.cli import register
 from guider_viz.annotations.io import export_json, import_json
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR, SCHEMA_VERSION
@@ -41,8 +50,11 @@ def test_migration_keeps_every_label_step_count_and_history_as_the_default_annot
     with LabelStore(old_store) as store:
         assert export_data(store) == expected["labels"]
         assert {r.fingerprint: r.step_count for r in store.recordings()} == expected["step_counts"]
-        assert {f"{r.fingerprint}/{s.index}": len(store.history(r.fingerprint, s.index))
-                for r in store.recordings() for s in r.steps} == expected["history"]
+        assert {
+            f"{r.fingerprint}/{s.index}": len(store.history(r.fingerprint, s.index))
+            for r in store.recordings()
+            for s in r.steps
+        } == expected["history"]
         assert store.change_token() == expected["change_token"]
         assert store.annotators() == [DEFAULT_ANNOTATOR]
         # undo still walks the migrated history: recording a's steps were added and deleted after its last
@@ -103,7 +115,9 @@ def test_each_annotator_has_their_own_labels_validation_undo_and_steps(store):
     assert [s.index for s in store.steps(FP, annotator="ann")] == [0, 1]
     assert store.recording(FP, annotator="ann").step_count == 2
     assert store.recording(FP).step_count is None and [s.index for s in store.steps(FP)] == [0, 1]
-    assert [e.annotator for e in store.history(FP, 1, annotator="ann")] == ["ann"] * len(store.history(FP, 1, annotator="ann"))
+    assert [e.annotator for e in store.history(FP, 1, annotator="ann")] == ["ann"] * len(
+        store.history(FP, 1, annotator="ann")
+    )
     for bad in ("", " ann", "a\nb", "x" * 65, 7):
         with pytest.raises(LabelError, match="annotator must be"):
             store.set_trigger(FP, 0, S, "api", annotator=bad)

@@ -44,8 +44,9 @@ def served(tmp_path_factory, sample_dir):
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     wait_for(lambda: server.started, 20, "uvicorn to start")
-    with httpx.Client(base_url=f"http://127.0.0.1:{server.config.port}", timeout=120,
-                      headers={"Authorization": f"Bearer {TOKEN}"}) as client:
+    with httpx.Client(
+        base_url=f"http://127.0.0.1:{server.config.port}", timeout=120, headers={"Authorization": f"Bearer {TOKEN}"}
+    ) as client:
         yield client, db, folder, root / "cache"
     server.should_exit = True
     thread.join(timeout=30)
@@ -55,8 +56,13 @@ def _evaluate(client: httpx.Client, rid: str, **body) -> dict:
     started = client.post("/api/evaluations", json={"recordings": [rid], "estimators": ["guider"], **body})
     assert started.status_code == 202, started.text
     job_id = started.json()["id"]
-    return wait_for(lambda: (lambda j: j if j["state"] in ("done", "failed") else None)(
-        client.get(f"/api/evaluations/{job_id}").json()), 600, "the evaluation")
+    return wait_for(
+        lambda: (lambda j: j if j["state"] in ("done", "failed") else None)(
+            client.get(f"/api/evaluations/{job_id}").json()
+        ),
+        600,
+        "the evaluation",
+    )
 
 
 def _steps(client: httpx.Client, job: dict) -> list[dict[str, str]]:
@@ -116,7 +122,10 @@ def test_two_annotators_label_differently_and_the_report_shows_agreement_and_adj
     assert "reviewer ann" in client.get(f"/api/reports/{reviewed['id']}/html").text
     # step 2 scored on bob's cup and on ann's water container: the same belief, different targets
     bob_step, ann_step = _steps(client, as_bob)[1], _steps(client, reviewed)[1]
-    assert (bob_step["target_within"], bob_step["dist_trigger_m"]) != (ann_step["target_within"], ann_step["dist_trigger_m"])
+    assert (bob_step["target_within"], bob_step["dist_trigger_m"]) != (
+        ann_step["target_within"],
+        ann_step["dist_trigger_m"],
+    )
 
 
 def test_an_annotator_is_one_header_and_evaluations_refuse_a_bad_name(served):
@@ -132,8 +141,12 @@ def test_evaluate_on_the_command_line_scores_one_annotator_and_reports_the_agree
     _, db, folder, cache = served
     monkeypatch.setenv("GUIDER_VIZ_CACHE", str(cache))  # the server's replays
     out = tmp_path / "report"
-    assert cli.main(["evaluate", str(folder), "--db", str(db), "--out", str(out), "--estimator", "guider",
-                     "--annotator", "bob"]) == 0
+    assert (
+        cli.main(
+            ["evaluate", str(folder), "--db", str(db), "--out", str(out), "--estimator", "guider", "--annotator", "bob"]
+        )
+        == 0
+    )
     rows = list(csv.DictReader(io.StringIO((out / "steps.csv").read_text())))
     assert [r["status"] for r in rows] == ["ok", "ok"]
     agreement = json.loads((out / "agreement.json").read_text())

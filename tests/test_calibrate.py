@@ -11,8 +11,14 @@ import pytest
 from guider_viz.cli import main
 from guider_viz.goals import load_goal_set
 from guider_viz.intent import IntentConfig, load_intent_config
-from guider_viz.intent.calibrate import (SPACES, calibrate_estimator, calibrated_intent, parameter_vectors,
-                                         toml_fragment, with_parameters)
+from guider_viz.intent.calibrate import (
+    SPACES,
+    calibrate_estimator,
+    calibrated_intent,
+    parameter_vectors,
+    toml_fragment,
+    with_parameters,
+)
 from guider_viz.intent.config import intent_config_from_dict
 from guider_viz.labelled_steps import goal_set_dataset
 from guider_viz.sim.goalset import simulate_goal_set
@@ -93,8 +99,24 @@ def test_calibrate_command_writes_a_fragment_that_evaluate_takes(fast_steps, tmp
     folder, _ = fast_steps
     goals = ["--goals", str(folder / "goals.json"), "--labels", str(folder / "labels.json")]
     fragment = tmp_path / "intent.toml"
-    assert main(["calibrate", str(folder / "trajectories"), *goals, "--estimator", "guider,dragan", "--samples", "8",
-                 "--out", str(fragment), "--comparison", str(tmp_path / "cmp.md")]) == 0
+    assert (
+        main(
+            [
+                "calibrate",
+                str(folder / "trajectories"),
+                *goals,
+                "--estimator",
+                "guider,dragan",
+                "--samples",
+                "8",
+                "--out",
+                str(fragment),
+                "--comparison",
+                str(tmp_path / "cmp.md"),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "held-out" in printed and "| guider |" in printed and "default / calibrated (held-out)" in printed
     assert "guider at each baseline's held-out stability" in printed and "| dragan |" in printed
@@ -102,11 +124,27 @@ def test_calibrate_command_writes_a_fragment_that_evaluate_takes(fast_steps, tmp
     assert "[intent.guider]" in text and "[intent.guider.motion]" in text and "[intent.dragan]" in text
     assert load_intent_config(fragment).estimators == IntentConfig().estimators  # a valid [intent] config
     out = tmp_path / "report"
-    assert main(["evaluate", str(folder / "trajectories"), *goals, "--estimator", "all", "--config", str(fragment),
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(folder / "trajectories"),
+                *goals,
+                "--estimator",
+                "all",
+                "--config",
+                str(fragment),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     assert (out / "comparison.md").is_file()
-    assert main(["calibrate", str(folder / "trajectories"), "--goals", str(folder / "goals.json"), "--out",
-                 str(fragment)]) == 2  # no labels: nothing to fit
+    assert (
+        main(["calibrate", str(folder / "trajectories"), "--goals", str(folder / "goals.json"), "--out", str(fragment)])
+        == 2
+    )  # no labels: nothing to fit
     assert "no labelled steps" in capsys.readouterr().err
 
 
@@ -115,7 +153,9 @@ def test_a_footprint_prior_is_opt_in_target_agnostic_and_leaves_the_trajectories
     from guider_viz.sim.scene import build_scene, load_scenario
 
     plain = simulate_goal_set("hesitant", tmp_path / "plain", trials=2, steps_per_trial=2, seed=5)
-    with_prior = simulate_goal_set("hesitant", tmp_path / "prior", trials=2, steps_per_trial=2, seed=5, prior="footprint")
+    with_prior = simulate_goal_set(
+        "hesitant", tmp_path / "prior", trials=2, steps_per_trial=2, seed=5, prior="footprint"
+    )
     assert (plain / "labels.json").read_text() == (with_prior / "labels.json").read_text()
     for csv in (plain / "trajectories").iterdir():
         assert csv.read_bytes() == (with_prior / "trajectories" / csv.name).read_bytes()
@@ -123,8 +163,10 @@ def test_a_footprint_prior_is_opt_in_target_agnostic_and_leaves_the_trajectories
     goals = load_goal_set(with_prior / "goals.json")
     steps = goal_set_dataset(with_prior / "trajectories", goals, with_prior / "labels.json")
     for step in steps:
-        scene = build_scene(load_scenario(step.scenario), 1000 * list(OperatorStyle).index(OperatorStyle.HESITANT) + 5
-                            + int(step.recording.rsplit("_", 1)[1]) - 1)
+        scene = build_scene(
+            load_scenario(step.scenario),
+            1000 * list(OperatorStyle).index(OperatorStyle.HESITANT) + 5 + int(step.recording.rsplit("_", 1)[1]) - 1,
+        )
         by_id = dict(zip((o.object_id for o in scene.objects), footprint_prior(scene.objects)))
         expected = np.array([by_id[c.object_id] for c in step.candidates])
         assert step.prior == pytest.approx(expected / expected.sum(), abs=1e-5)  # from the scene alone, not the target
@@ -136,21 +178,45 @@ def test_a_footprint_prior_is_opt_in_target_agnostic_and_leaves_the_trajectories
 
 def test_calibrate_searches_the_same_number_of_vectors_for_every_estimator(fast_steps, tmp_path, capsys):
     folder, _ = fast_steps
-    assert main(["calibrate", str(folder / "trajectories"), "--goals", str(folder / "goals.json"), "--labels",
-                 str(folder / "labels.json"), "--estimator", "guider,vosa", "--samples", "6",
-                 "--out", str(tmp_path / "intent.toml")]) == 0
+    assert (
+        main(
+            [
+                "calibrate",
+                str(folder / "trajectories"),
+                "--goals",
+                str(folder / "goals.json"),
+                "--labels",
+                str(folder / "labels.json"),
+                "--estimator",
+                "guider,vosa",
+                "--samples",
+                "6",
+                "--out",
+                str(tmp_path / "intent.toml"),
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert "calibrating guider" in err and "calibrating vosa" in err
     assert err.count("6/6") >= 2  # both progress bars ran to the same budget
 
 
 def test_guider_is_compared_with_each_baseline_at_that_baselines_stability(tmp_path):
-    from guider_viz.intent.calibrate import (at_stability, cross_validated_choice, equal_stability_markdown,
-                                             equal_stability_rows, figures)
+    from guider_viz.intent.calibrate import (
+        at_stability,
+        cross_validated_choice,
+        equal_stability_markdown,
+        equal_stability_rows,
+        figures,
+    )
 
     folder = simulate_goal_set("hesitant", tmp_path, trials=3, steps_per_trial=2, seed=7)
-    steps = [s for s in goal_set_dataset(folder / "trajectories", load_goal_set(folder / "goals.json"),
-                                         folder / "labels.json") if s.labelled]
+    steps = [
+        s
+        for s in goal_set_dataset(folder / "trajectories", load_goal_set(folder / "goals.json"), folder / "labels.json")
+        if s.labelled
+    ]
     groups = [s.trial for s in steps]
     guider = calibrate_estimator(steps, groups, "guider", IntentConfig(), objective="tcp", count=12)
     vosa = calibrate_estimator(steps, groups, "vosa", IntentConfig(), objective="tcp", count=12)
@@ -164,7 +230,12 @@ def test_guider_is_compared_with_each_baseline_at_that_baselines_stability(tmp_p
     assert [r["baseline"] for r in rows] == ["vosa"]  # never compared with itself
     row = rows[0]
     assert row["stability_bound"] == vosa.held_out["stability"] and row["baseline_tcp_s"] == vosa.held_out["tcp_s"]
-    assert row == {**row, **{k: at_stability(guider, row["stability_bound"])[v] for k, v in
-                             (("tcp_s", "tcp_s"), ("stability", "stability"))}}
+    assert row == {
+        **row,
+        **{
+            k: at_stability(guider, row["stability_bound"])[v]
+            for k, v in (("tcp_s", "tcp_s"), ("stability", "stability"))
+        },
+    }
     assert row["faster"] == (row["tcp_s"] < row["baseline_tcp_s"] and row["stability"] >= row["stability_bound"] - 1e-9)
     assert "| vosa |" in equal_stability_markdown(guider, rows)

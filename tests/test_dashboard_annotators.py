@@ -23,8 +23,12 @@ TEA = "making_tea_trial1"
 
 @pytest.fixture
 def dashboard(sample_dir: Path, tmp_path: Path, tmp_path_factory):
-    d = Dashboard([sample_dir / TEA], DashboardOptions(port=free_port(), db_path=tmp_path / "labels.sqlite",
-                                                       cache_dir=tmp_path_factory.mktemp("replays")))
+    d = Dashboard(
+        [sample_dir / TEA],
+        DashboardOptions(
+            port=free_port(), db_path=tmp_path / "labels.sqlite", cache_dir=tmp_path_factory.mktemp("replays")
+        ),
+    )
     yield d
     d.stop()
 
@@ -32,8 +36,15 @@ def dashboard(sample_dir: Path, tmp_path: Path, tmp_path_factory):
 def _as(browser: Browser, name: str):
     """Name the tab's annotator; returns its panel once the recording is shown again for them."""
     browser.set(browser.tab.annotator_field, name)
-    return wait_for(lambda: browser.tab.annotator == name and browser.tab._panel is not None
-                    and browser.tab._panel.trial.annotator == name and browser.tab._panel, what=f"{name}'s panel")
+    return wait_for(
+        lambda: (
+            browser.tab.annotator == name
+            and browser.tab._panel is not None
+            and browser.tab._panel.trial.annotator == name
+            and browser.tab._panel
+        ),
+        what=f"{name}'s panel",
+    )
 
 
 def test_two_tabs_label_as_two_annotators_and_a_suggestion_is_written_only_when_accepted(dashboard, sample_dir):
@@ -44,8 +55,9 @@ def test_two_tabs_label_as_two_annotators_and_a_suggestion_is_written_only_when_
         rec = ann_panel.trial.session.recording
         window = ann_panel.trial.windows()[0]
         ann.tab._timeline.seek(window.trigger_ns + 5_000_000_000)  # inside step 1
-        wait_for(lambda: ann_panel._index == 0 and ann_panel.suggested.button.disabled is False,
-                 what="step 1's suggestion")
+        wait_for(
+            lambda: ann_panel._index == 0 and ann_panel.suggested.button.disabled is False, what="step 1's suggestion"
+        )
         expected = fingers_closing(rec, window.trigger_ns, window.end_ns)
         assert f"first grasp {(expected - rec.start_ns) / 1e9:.2f} s (fingers)" in ann_panel.suggested.text.content
         with LabelStore(dashboard.store.path) as store:
@@ -57,8 +69,10 @@ def test_two_tabs_label_as_two_annotators_and_a_suggestion_is_written_only_when_
             assert store.step(fingerprint, 0, annotator="ann").first_grasp_ns == expected
             assert store.step(fingerprint, 0) is None and store.annotators() == ["ann"]
         # the labels now hold the suggestions: after the redraw nothing is offered any more
-        wait_for(lambda: ann_panel.suggested.button.disabled and "= label" in ann_panel.suggested.text.content,
-                 what="the suggestion shown as the label")
+        wait_for(
+            lambda: ann_panel.suggested.button.disabled and "= label" in ann_panel.suggested.text.content,
+            what="the suggestion shown as the label",
+        )
         assert ann_panel.suggested.button.disabled
 
         bob.tab._timeline.seek(expected + 700_000_000)  # bob labels the first grasp 0.7 s later, by hand

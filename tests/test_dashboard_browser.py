@@ -19,12 +19,13 @@ VIEWPORT = {"width": 1280, "height": 800}
 PANEL_PX = 420  # the GUI panel on the right; the 3D canvas is the rest
 
 
-
 @pytest.fixture(scope="module")
 def dashboard(sample_dir: Path, tmp_path_factory):
     folder = tmp_path_factory.mktemp("dashboard")
     paths = [sample_dir / "fetching_medicine_trial1", sample_dir / "making_tea_trial1"]
-    d = Dashboard(paths, DashboardOptions(port=free_port(), db_path=folder / "labels.sqlite", cache_dir=folder / "cache"))
+    d = Dashboard(
+        paths, DashboardOptions(port=free_port(), db_path=folder / "labels.sqlite", cache_dir=folder / "cache")
+    )
     yield d
     d.stop()
 
@@ -48,7 +49,9 @@ def canvas(page) -> np.ndarray:
 def stored_step(dashboard: Dashboard, fingerprint: str, index: int) -> dict:
     with sqlite3.connect(dashboard.store.path) as db:
         db.row_factory = sqlite3.Row
-        row = db.execute("SELECT * FROM steps WHERE fingerprint = ? AND step_index = ?", (fingerprint, index)).fetchone()
+        row = db.execute(
+            "SELECT * FROM steps WHERE fingerprint = ? AND step_index = ?", (fingerprint, index)
+        ).fetchone()
         return dict(row) if row else {}
 
 
@@ -76,12 +79,18 @@ def test_labelling_through_the_gui_lands_in_sqlite_and_updates_metrics(dashboard
         before = tab._panel.metrics.content
         t_click = tab._timeline.t_ns
         page.get_by_role("button", name="first grasp here").click()
-        wait_for(lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") == t_click, what="the label in SQLite")
+        wait_for(
+            lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") == t_click,
+            what="the label in SQLite",
+        )
         wait_for(lambda: tab._panel.metrics.content != before, what="the metrics panel to change")
         human_s = (t_click - tab._panel._view.replay.start_ns) / 1e9
         assert f"human time: {human_s:.2f} s" in tab._panel.metrics.content
         page.get_by_role("button", name="undo").click()
-        wait_for(lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") != t_click, what="the undo in SQLite")
+        wait_for(
+            lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") != t_click,
+            what="the undo in SQLite",
+        )
 
 
 def test_two_tabs_labelling_different_steps_lose_nothing(dashboard):
@@ -100,11 +109,19 @@ def test_two_tabs_labelling_different_steps_lose_nothing(dashboard):
             # force: two pages redrawing at once on a busy machine may never look "stable" to Playwright
             page_a.get_by_role("button", name="first grasp here").click(no_wait_after=True, force=True)
             page_b.get_by_role("button", name="first grasp here").click(no_wait_after=True, force=True)
-            wait_for(lambda last=last: all(stored_step(dashboard, trial.fingerprint, k).get("first_grasp_ns") == v for k, v in last.items()),
-                     what="both labels in SQLite")
+            wait_for(
+                lambda last=last: all(
+                    stored_step(dashboard, trial.fingerprint, k).get("first_grasp_ns") == v for k, v in last.items()
+                ),
+                what="both labels in SQLite",
+            )
         with sqlite3.connect(dashboard.store.path) as db:
-            actors = dict(db.execute("SELECT c.actor, count(*) FROM audit a JOIN changes c ON a.change_id = c.id "
-                                     "WHERE a.field = 'first_grasp' GROUP BY c.actor").fetchall())
+            actors = dict(
+                db.execute(
+                    "SELECT c.actor, count(*) FROM audit a JOIN changes c ON a.change_id = c.id "
+                    "WHERE a.field = 'first_grasp' GROUP BY c.actor"
+                ).fetchall()
+            )
         assert actors.get(tab_a._panel.actor) == 4 and actors.get(tab_b._panel.actor) == 4
         # Each tab sees the other's label (labels are shared; playheads are not).
         wait_for(lambda: tab_b._panel.trial.step(0).labels.first_grasp_ns == last[0], what="tab B to see tab A's label")
@@ -119,7 +136,10 @@ def test_a_full_step_labelled_in_the_browser_shows_each_confirmation(dashboard):
         trial = panel.trial
         window = trial.windows()[0]
         start = trial.session.recording.start_ns
-        for action, t in (("trigger here", window.trigger_ns + 500_000_000), ("first grasp here", window.trigger_ns + 25 * 10**9)):
+        for action, t in (
+            ("trigger here", window.trigger_ns + 500_000_000),
+            ("first grasp here", window.trigger_ns + 25 * 10**9),
+        ):
             tab._timeline.seek(t)
             wait_for(lambda t=t: tab._panel._index == 0 and tab._timeline.t_ns == t, what="the playhead placed")
             page.get_by_role("button", name=action).click()
@@ -127,10 +147,18 @@ def test_a_full_step_labelled_in_the_browser_shows_each_confirmation(dashboard):
             page.get_by_text(saved).wait_for(timeout=180_000)
         field = {"trigger": "trigger_ns", "first grasp": "first_grasp_ns"}
         step = stored_step(dashboard, trial.fingerprint, 0)
-        assert (step[field["trigger"]], step[field["first grasp"]]) == (window.trigger_ns + 500_000_000,
-                                                                          window.trigger_ns + 25 * 10**9)
-        wait_for(lambda: tab._panel._view is not None and tab._panel._view.replay is not None
-                 and len(tab._panel.target.options) > 2, what="the recomputed step's candidates")
+        assert (step[field["trigger"]], step[field["first grasp"]]) == (
+            window.trigger_ns + 500_000_000,
+            window.trigger_ns + 25 * 10**9,
+        )
+        wait_for(
+            lambda: (
+                tab._panel._view is not None
+                and tab._panel._view.replay is not None
+                and len(tab._panel.target.options) > 2
+            ),
+            what="the recomputed step's candidates",
+        )
         option = tab._panel.target.options[1]
         page.get_by_label("true target").click()
         page.get_by_role("option", name=option).click()

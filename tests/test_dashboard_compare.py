@@ -32,11 +32,17 @@ def test_sides_are_parsed_with_their_steps_and_estimators(sample_dir: Path):
 def test_a_step_the_recording_lacks_is_refused_before_serving(sample_dir: Path, tmp_path: Path):
     a = sample_dir / "making_tea_trial1"
     with pytest.raises(ConfigError, match="no step 99"):
-        Compare((Side(a, 99, "guider"), Side(a, 1, "guider")), DashboardOptions(port=free_port(), db_path=tmp_path / "l.sqlite"))
+        Compare(
+            (Side(a, 99, "guider"), Side(a, 1, "guider")),
+            DashboardOptions(port=free_port(), db_path=tmp_path / "l.sqlite"),
+        )
 
 
 def test_two_trials_under_two_estimators_move_in_lock_step(sample_dir: Path, tmp_path: Path):
-    sides = (Side(sample_dir / "fetching_medicine_trial1", 1, "guider"), Side(sample_dir / "making_tea_trial1", 1, "dragan"))
+    sides = (
+        Side(sample_dir / "fetching_medicine_trial1", 1, "guider"),
+        Side(sample_dir / "making_tea_trial1", 1, "dragan"),
+    )
     compare = Compare(sides, DashboardOptions(port=free_port(), db_path=tmp_path / "labels.sqlite"))
     try:
         with browser() as b:
@@ -47,8 +53,9 @@ def test_two_trials_under_two_estimators_move_in_lock_step(sample_dir: Path, tmp
             wait_for(lambda: all(p.time_at(0.5) is not None for p in tab.plots), what="both beliefs")
             table = tab.differences.content
             assert "B − A" in table and "computing" not in table
-            evaluations = [next(e for e in t.step(0).evaluations if e.estimator == s.estimator)
-                           for s, t in zip(sides, tab.trials)]
+            evaluations = [
+                next(e for e in t.step(0).evaluations if e.estimator == s.estimator) for s, t in zip(sides, tab.trials)
+            ]
             a, b = (e.metrics.tcp_ns for e in evaluations)
             if a is not None and b is not None:
                 assert f"{(b - a) / 1e9:+.2f} s" in table
@@ -59,14 +66,18 @@ def test_two_trials_under_two_estimators_move_in_lock_step(sample_dir: Path, tmp
             wait_for(lambda: tab.timeline.t_ns == 3 * 10**9, what="the shared playhead three seconds after t0")
             for scene, trial, window in zip(tab.scenes, tab.trials, tab.windows):  # both scenes at their t0 + 3 s
                 expected = trial.session.tcp.at(window.trigger_ns + 3 * 10**9)
-                wait_for(lambda scene=scene, expected=expected: np.allclose(scene._tcp.position, expected, atol=1e-6),
-                         what="a scene at its trigger + 3 s")
+                wait_for(
+                    lambda scene=scene, expected=expected: np.allclose(scene._tcp.position, expected, atol=1e-6),
+                    what="a scene at its trigger + 3 s",
+                )
             area = page.locator(".uplot", has=page.locator(".u-title", has_text="p_k(t) · B")).locator(".u-over")
             area.scroll_into_view_if_needed()
             box = area.bounding_box()
             area.click(position={"x": 0.5 * box["width"], "y": box["height"] / 2})
             expected = tab.plots[1].time_at(0.5) - tab.windows[1].trigger_ns
-            wait_for(lambda: abs(tab.timeline.t_ns - expected) < 5_000_000, what="the playhead at the click in B's plot")
+            wait_for(
+                lambda: abs(tab.timeline.t_ns - expected) < 5_000_000, what="the playhead at the click in B's plot"
+            )
             page.keyboard.press("t")  # labels are the dashboard's: refused here, with the reason
             page.get_by_text("labels and links are the dashboard's").wait_for(timeout=60_000)
     finally:

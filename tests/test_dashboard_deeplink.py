@@ -37,8 +37,14 @@ def test_the_trial_browsers_open_in_3d_link_opens_that_recording_and_step(sample
             page = b.new_page(viewport={"width": 1280, "height": 800})
             page.goto(link)
             tab = wait_for(lambda: next(iter(dashboard.tabs()), None), what="the tab")
-            wait_for(lambda: tab._panel is not None and tab._panel.trial.session.name == NAMES[1]
-                     and tab._timeline.t_ns == windows[step - 1].trigger_ns, what="the linked recording and step")
+            wait_for(
+                lambda: (
+                    tab._panel is not None
+                    and tab._panel.trial.session.name == NAMES[1]
+                    and tab._timeline.t_ns == windows[step - 1].trigger_ns
+                ),
+                what="the linked recording and step",
+            )
             assert tab.picker.value == NAMES[1]
             wait_for(lambda: tab._panel._index == step - 1, what="the step panel on the linked step")
             assert "showing" not in " ".join(caplog.messages)  # no second view raced the first one

@@ -74,7 +74,10 @@ def test_the_token_guards_actions_too():
     try:
         tab, _ = channel.register(lambda params: "done")
         assert get(f"{guard.url}{ACTION_PATH}?tab={tab}&key=t", {HEADER: "1"})[0] == 401
-        assert get(f"{guard.url}{ACTION_PATH}?tab={tab}&key=t", {HEADER: "1", "Cookie": "guider_viz_token=s3cret"})[0] == 200
+        assert (
+            get(f"{guard.url}{ACTION_PATH}?tab={tab}&key=t", {HEADER: "1", "Cookie": "guider_viz_token=s3cret"})[0]
+            == 200
+        )
     finally:
         guard.stop()
         server.stop()
@@ -96,11 +99,14 @@ def test_requests_a_tab_cannot_act_on_are_answered_with_the_reason():
 
 # -- in the browser --------------------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def dashboard(sample_dir: Path, tmp_path_factory):
     folder = tmp_path_factory.mktemp("keyboard")
     paths = [sample_dir / "fetching_medicine_trial1", sample_dir / "making_tea_trial1"]
-    d = Dashboard(paths, DashboardOptions(port=free_port(), db_path=folder / "labels.sqlite", cache_dir=folder / "cache"))
+    d = Dashboard(
+        paths, DashboardOptions(port=free_port(), db_path=folder / "labels.sqlite", cache_dir=folder / "cache")
+    )
     yield d
     d.stop()
 
@@ -124,7 +130,9 @@ def computed(tab) -> bool:
 def stored_step(dashboard: Dashboard, fingerprint: str, index: int) -> dict:
     with sqlite3.connect(dashboard.store.path) as db:
         db.row_factory = sqlite3.Row
-        row = db.execute("SELECT * FROM steps WHERE fingerprint = ? AND step_index = ?", (fingerprint, index)).fetchone()
+        row = db.execute(
+            "SELECT * FROM steps WHERE fingerprint = ? AND step_index = ?", (fingerprint, index)
+        ).fetchone()
         return dict(row) if row else {}
 
 
@@ -137,14 +145,21 @@ def test_a_whole_step_labelled_with_the_keyboard_only(dashboard):
         page.keyboard.press("]")  # the first event after the start: step 1's trigger
         wait_for(lambda: tab._timeline.t_ns == window.trigger_ns, what="the playhead at the trigger")
         page.keyboard.press("t")
-        wait_for(lambda: stored_step(dashboard, trial.fingerprint, 0).get("trigger_ns") == window.trigger_ns,
-                 what="the trigger in SQLite")
+        wait_for(
+            lambda: stored_step(dashboard, trial.fingerprint, 0).get("trigger_ns") == window.trigger_ns,
+            what="the trigger in SQLite",
+        )
         wait_for(lambda: computed(tab) and tab._panel._index == 0, what="the step's candidates")
         candidates = tab._panel._view.replay.candidates
         page.keyboard.press("2" if len(candidates) > 1 else "1")
         rank = 2 if len(candidates) > 1 else 1
-        wait_for(lambda: stored_step(dashboard, trial.fingerprint, 0).get("target_candidate_id")
-                 == candidates[rank - 1].candidate_id, what="the true target in SQLite")
+        wait_for(
+            lambda: (
+                stored_step(dashboard, trial.fingerprint, 0).get("target_candidate_id")
+                == candidates[rank - 1].candidate_id
+            ),
+            what="the true target in SQLite",
+        )
         for _ in range(4):
             page.keyboard.press("Shift+ArrowRight")
         expected = window.trigger_ns + 4 * 10**9
@@ -158,15 +173,24 @@ def test_a_whole_step_labelled_with_the_keyboard_only(dashboard):
         expected = int(frames[frames < expected - 1_000_000][-1])
         wait_for(lambda: tab._timeline.t_ns == expected, what="one frame back")
         page.keyboard.press("g")
-        wait_for(lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") == expected,
-                 what="the first grasp in SQLite")
+        wait_for(
+            lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") == expected,
+            what="the first grasp in SQLite",
+        )
         page.keyboard.press("z")
-        wait_for(lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") != expected, what="the undo")
+        wait_for(
+            lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") != expected, what="the undo"
+        )
         page.keyboard.press("g")
-        wait_for(lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") == expected, what="the redo")
+        wait_for(
+            lambda: stored_step(dashboard, trial.fingerprint, 0).get("first_grasp_ns") == expected, what="the redo"
+        )
         step = stored_step(dashboard, trial.fingerprint, 0)
         assert (step["trigger_ns"], step["target_candidate_id"], step["first_grasp_ns"]) == (
-            window.trigger_ns, candidates[rank - 1].candidate_id, expected)
+            window.trigger_ns,
+            candidates[rank - 1].candidate_id,
+            expected,
+        )
         page.keyboard.press("[")  # back to the previous event, whatever it is: earlier than the grasp
         wait_for(lambda: tab._timeline.t_ns < expected, what="the previous event")
         page.keyboard.press(" ")
@@ -203,8 +227,10 @@ def test_a_click_and_a_drag_in_the_belief_plot_move_the_playhead(dashboard):
         page, tab = open_tab(dashboard, b)
         window = tab._panel.trial.windows()[0]
         tab._timeline.seek(window.trigger_ns + 10**9)
-        wait_for(lambda: computed(tab) and tab._panel._index == 0 and tab._panel.plot.time_at(0.5) is not None,
-                 what="the step's belief plot")
+        wait_for(
+            lambda: computed(tab) and tab._panel._index == 0 and tab._panel.plot.time_at(0.5) is not None,
+            what="the step's belief plot",
+        )
         plot = tab._panel.plot
         labels = [s["label"] for s in plot._plot.series]
         assert {"now", "t0", "t_s", "TCP", "t_g"} <= set(labels)

@@ -31,21 +31,35 @@ TEA = "making_tea_trial1"
 MEDICINE = "fetching_medicine_trial1"
 
 
-
 class Browser:
     """One tab as viser's web client is to the server: a WebSocket reading all it is sent and sending events."""
 
     def __init__(self, dashboard: Dashboard) -> None:
         known = {id(t) for t in dashboard.tabs()}
-        self._ws = connect(f"ws://127.0.0.1:{dashboard.server.get_port()}", subprotocols=[f"viser-v{viser.__version__}"],
-                           max_size=None, open_timeout=60)
+        self._ws = connect(
+            f"ws://127.0.0.1:{dashboard.server.get_port()}",
+            subprotocols=[f"viser-v{viser.__version__}"],
+            max_size=None,
+            open_timeout=60,
+        )
         self._reader = threading.Thread(target=self._drain, daemon=True)
         self._reader.start()
         # A client counts as connected once it reports its camera, as viser's web client does first.
-        self.send("ViewerCameraMessage", wxyz=(1.0, 0.0, 0.0, 0.0), position=(1.0, 1.0, 1.0), fov=1.0, near=0.01,
-                  far=100.0, image_height=800, image_width=860, look_at=(0.0, 0.0, 0.0), up_direction=(0.0, 0.0, 1.0))
-        self.tab: TabView = wait_for(lambda: next((t for t in dashboard.tabs() if id(t) not in known), None),
-                                     what="the tab's view")
+        self.send(
+            "ViewerCameraMessage",
+            wxyz=(1.0, 0.0, 0.0, 0.0),
+            position=(1.0, 1.0, 1.0),
+            fov=1.0,
+            near=0.01,
+            far=100.0,
+            image_height=800,
+            image_width=860,
+            look_at=(0.0, 0.0, 0.0),
+            up_direction=(0.0, 0.0, 1.0),
+        )
+        self.tab: TabView = wait_for(
+            lambda: next((t for t in dashboard.tabs() if id(t) not in known), None), what="the tab's view"
+        )
 
     def _drain(self) -> None:
         try:
@@ -63,13 +77,26 @@ class Browser:
 
     def click_node(self, name: str) -> None:
         # The web client echoes the owner of the node (this tab's scene) it was told when the node was added.
-        self.send("SceneNodeClickMessage", name=name, instance_index=None, ray_origin=(0.0, 0.0, 1.0),
-                  ray_direction=(0.0, 0.0, -1.0), screen_pos=(0.5, 0.5), modifier=None,
-                  owner=self.tab.client.scene._owner_id)
+        self.send(
+            "SceneNodeClickMessage",
+            name=name,
+            instance_index=None,
+            ray_origin=(0.0, 0.0, 1.0),
+            ray_direction=(0.0, 0.0, -1.0),
+            screen_pos=(0.5, 0.5),
+            modifier=None,
+            owner=self.tab.client.scene._owner_id,
+        )
 
     def click_scene(self, origin, direction) -> None:
-        self.send("ScenePointerMessage", event_type="click", ray_origin=tuple(map(float, origin)),
-                  ray_direction=tuple(map(float, direction)), screen_pos=((0.5, 0.5),), modifier=None)
+        self.send(
+            "ScenePointerMessage",
+            event_type="click",
+            ray_origin=tuple(map(float, origin)),
+            ray_direction=tuple(map(float, direction)),
+            screen_pos=((0.5, 0.5),),
+            modifier=None,
+        )
 
     def close(self) -> None:
         self._ws.close()
@@ -83,8 +110,10 @@ def cache_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture
 def dashboard(sample_dir: Path, tmp_path: Path, cache_dir: Path):
-    d = Dashboard([sample_dir / TEA, sample_dir / MEDICINE],
-                  DashboardOptions(port=free_port(), db_path=tmp_path / "labels.sqlite", cache_dir=cache_dir))
+    d = Dashboard(
+        [sample_dir / TEA, sample_dir / MEDICINE],
+        DashboardOptions(port=free_port(), db_path=tmp_path / "labels.sqlite", cache_dir=cache_dir),
+    )
     yield d
     d.stop()
 
@@ -98,8 +127,16 @@ def browser(dashboard):
 
 def computed(tab: TabView):
     """The tab's panel once its step's replay is drawn."""
-    return wait_for(lambda: tab._panel is not None and tab._panel._view is not None and tab._panel._view.replay is not None
-                    and "candidates" in tab._panel.metrics.content and tab._panel, what="the step's replay")
+    return wait_for(
+        lambda: (
+            tab._panel is not None
+            and tab._panel._view is not None
+            and tab._panel._view.replay is not None
+            and "candidates" in tab._panel.metrics.content
+            and tab._panel
+        ),
+        what="the step's replay",
+    )
 
 
 def target_changes(store, fingerprint: str, index: int) -> list:
@@ -119,15 +156,22 @@ def test_the_programs_own_widget_updates_never_lose_a_label(dashboard, browser):
     same = resolve_target(candidates, truth.target, trial.config.target_radius_m)
     chosen = next((c for c in candidates if c.object_id == same), candidates[0])
     browser.click_node(f"/step/candidate_{chosen.candidate_id}/handle")
-    wait_for(lambda: store.step(trial.fingerprint, 0) is not None
-             and store.step(trial.fingerprint, 0).target.candidate_id == chosen.candidate_id, what="the picked candidate")
+    wait_for(
+        lambda: (
+            store.step(trial.fingerprint, 0) is not None
+            and store.step(trial.fingerprint, 0).target.candidate_id == chosen.candidate_id
+        ),
+        what="the picked candidate",
+    )
     wait_for(lambda: panel.target.value.startswith(f"#{chosen.candidate_id} "), what="the dropdown showing it")
     time.sleep(1.0)  # room for any echo of the redraw to (wrongly) write again
     assert len(target_changes(store, trial.fingerprint, 0)) == 2  # the adopted ground truth, then the one click
     picked = store.step(trial.fingerprint, 0).target
     assert picked.object_name == (truth.target.object_name if chosen.object_id == same else None)
     assert (store.step(trial.fingerprint, 0).trigger_ns, store.step(trial.fingerprint, 0).first_grasp_ns) == (
-        truth.trigger_ns, truth.first_grasp_ns)
+        truth.trigger_ns,
+        truth.first_grasp_ns,
+    )
 
     browser.set(panel.pick_point, True)
     wait_for(lambda: panel.pick_point.value is True, what="point picking armed")
@@ -179,8 +223,10 @@ def test_the_belief_plot_belongs_to_its_recordings_step_folder(dashboard, browse
     new_panel = wait_for(lambda: tab._panel is not None and tab._panel is not panel and tab._panel, what="the switch")
     assert old_plot._impl.removed and old_folder._impl.removed  # nothing of the previous recording stays
     computed(tab)
-    new_plot = wait_for(lambda: "computing" not in (new_panel.plot._plot.title or "") and new_panel.plot._plot,
-                        what="the new belief plot")
+    new_plot = wait_for(
+        lambda: "computing" not in (new_panel.plot._plot.title or "") and new_panel.plot._plot,
+        what="the new belief plot",
+    )
     assert new_plot._impl.parent_container_id == new_panel.folder._impl.uuid
     assert new_plot.order == new_panel.plot._order  # in the place it was made, above the report buttons
 
@@ -196,8 +242,10 @@ def test_steps_are_chosen_moved_added_and_deleted_from_the_dashboard(dashboard, 
     timeline.seek(t_move)
     wait_for(lambda: panel._index == 1 and timeline.t_ns == t_move, what="the playhead in step 1's window")
     browser.set(panel.label_buttons, "trigger here")
-    wait_for(lambda: store.step(trial.fingerprint, 1) is not None and store.step(trial.fingerprint, 1).trigger_ns == t_move,
-             what="step 2's trigger moved")
+    wait_for(
+        lambda: store.step(trial.fingerprint, 1) is not None and store.step(trial.fingerprint, 1).trigger_ns == t_move,
+        what="step 2's trigger moved",
+    )
     wait_for(lambda: "step 2: trigger saved at" in panel.message.content, what="the confirmation")
     # A refusal says why, in seconds since the start.
     timeline.seek(truth[0].trigger_ns + 10**9)
@@ -213,10 +261,14 @@ def test_steps_are_chosen_moved_added_and_deleted_from_the_dashboard(dashboard, 
     timeline.seek(t_new)
     wait_for(lambda: timeline.t_ns == t_new, what="the playhead at the end")
     browser.set(panel.step_buttons, "add step here")
-    wait_for(lambda: len(trial.windows()) == 3 and store.recording(trial.fingerprint).step_count == 3, what="a new step")
+    wait_for(
+        lambda: len(trial.windows()) == 3 and store.recording(trial.fingerprint).step_count == 3, what="a new step"
+    )
     wait_for(lambda: "step 3 added" in panel.message.content and panel._index == 2, what="the new step active")
     browser.set(panel.step_buttons, "delete step")
-    wait_for(lambda: store.recording(trial.fingerprint).step_count == 2 and len(trial.windows()) == 2, what="the deletion")
+    wait_for(
+        lambda: store.recording(trial.fingerprint).step_count == 2 and len(trial.windows()) == 2, what="the deletion"
+    )
     wait_for(lambda: "step 3 deleted" in panel.message.content, what="the deletion's confirmation")
     assert [s.name for s in store.steps(trial.fingerprint)] == [s.name for s in truth]
 

@@ -29,8 +29,10 @@ def dataset(request, tmp_path_factory) -> Path:
 
 @pytest.fixture
 def browser(dataset: Path, tmp_path: Path):
-    dashboard = Dashboard([dataset / "episode_000000", dataset / "episode_000001"],
-                          DashboardOptions(port=free_port(), db_path=tmp_path / "labels.sqlite"))
+    dashboard = Dashboard(
+        [dataset / "episode_000000", dataset / "episode_000001"],
+        DashboardOptions(port=free_port(), db_path=tmp_path / "labels.sqlite"),
+    )
     b = Browser(dashboard)
     yield dashboard, b
     b.close()
@@ -40,8 +42,10 @@ def browser(dataset: Path, tmp_path: Path):
 def test_a_lerobot_episode_opens_with_robot_trail_timeline_and_a_reason_for_no_perception(browser) -> None:
     dashboard, b = browser
     tab = b.tab
-    panel = wait_for(lambda: tab._panel is not None and "no steps" in tab._panel.metrics.content and tab._panel,
-                     what="the step panel drawn")
+    panel = wait_for(
+        lambda: tab._panel is not None and "no steps" in tab._panel.metrics.content and tab._panel,
+        what="the step panel drawn",
+    )
     assert tab.status.content.startswith("**episode_000000**"), tab.status.content
     scene, timeline, trial = tab._scene, tab._timeline, panel.trial
     assert scene._urdf is not None and scene._frustum is None  # the robot from the joint states; no camera pose
@@ -69,11 +73,20 @@ def test_a_lerobot_episode_opens_with_robot_trail_timeline_and_a_reason_for_no_p
     wait_for(lambda: timeline.t_ns == grasp, what="the playhead at the grasp")
     b.set(panel.label_buttons, "first grasp here")
     wait_for(lambda: store.step(trial.fingerprint, 0).first_grasp_ns == grasp, what="the first grasp")
-    wait_for(lambda: "cannot compute this step:** perception unavailable: no aligned depth topic" in panel.metrics.content,
-             what="the step's reason")
+    wait_for(
+        lambda: "cannot compute this step:** perception unavailable: no aligned depth topic" in panel.metrics.content,
+        what="the step's reason",
+    )
     assert trial.pending() == 0 and trial.step(0).replay is None
 
     # The other episode opens too.
     b.set(tab.picker, "episode_000001")
-    wait_for(lambda: tab._panel is not None and tab._panel is not panel and tab._panel.trial.session.name == "episode_000001"
-             and NO_DEPTH in tab._panel.metrics.content, what="the other episode")
+    wait_for(
+        lambda: (
+            tab._panel is not None
+            and tab._panel is not panel
+            and tab._panel.trial.session.name == "episode_000001"
+            and NO_DEPTH in tab._panel.metrics.content
+        ),
+        what="the other episode",
+    )

@@ -31,8 +31,10 @@ def test_coarse_to_fine_takes_every_frame_once_spread_over_the_step():
 
 @pytest.fixture
 def browser(sample_dir: Path, tmp_path: Path):
-    dashboard = Dashboard([sample_dir / TEA], DashboardOptions(port=free_port(), db_path=tmp_path / "labels.sqlite",
-                                                               cache_dir=tmp_path / "replays"))
+    dashboard = Dashboard(
+        [sample_dir / TEA],
+        DashboardOptions(port=free_port(), db_path=tmp_path / "labels.sqlite", cache_dir=tmp_path / "replays"),
+    )
     b = Browser(dashboard)
     yield dashboard, b
     b.close()
@@ -46,8 +48,11 @@ def test_every_frame_of_the_step_is_perceived_in_the_background_and_shown(browse
     trial, view = panel.trial, panel.per_frame
     window = trial.windows()[0]
     tab._timeline.seek(window.trigger_ns)
-    step = wait_for(lambda: (s := trial.step(0)) is not None and s.replay is not None and s, timeout_s=600,
-                    what="step 1 replayed at the trigger")
+    step = wait_for(
+        lambda: (s := trial.step(0)) is not None and s.replay is not None and s,
+        timeout_s=600,
+        what="step 1 replayed at the trigger",
+    )
     assert view.worker is None and not view.plot.visible  # off by default: nothing runs
 
     b.set(view.enabled, True)
@@ -61,8 +66,12 @@ def test_every_frame_of_the_step_is_perceived_in_the_background_and_shown(browse
     assert worker.name.startswith("per-frame-")
     # The trigger's frame gives the replay's candidates and prior: F_static runs as the replay runs it.
     assert len(first.candidates) == len(step.replay.candidates)
-    np.testing.assert_allclose([c.probability for c in first.candidates], [c.probability for c in step.replay.candidates])
-    np.testing.assert_allclose([c.anchor_base for c in first.candidates], [c.anchor_base for c in step.replay.candidates])
+    np.testing.assert_allclose(
+        [c.probability for c in first.candidates], [c.probability for c in step.replay.candidates]
+    )
+    np.testing.assert_allclose(
+        [c.anchor_base for c in first.candidates], [c.anchor_base for c in step.replay.candidates]
+    )
     wait_for(lambda: view._drawn_frame == trigger_frame and view._nodes, what="the playhead frame's candidates in 3D")
     assert len(view._nodes) >= len(first.candidates)
 

@@ -26,7 +26,9 @@ def test_cached_urdf_matches_viser_nodes_with_lighter_meshes_made_once() -> None
         cfg = np.full(len(ours.get_actuated_joint_names()), 0.3)
         ours.update_cfg(cfg)  # the joints move the same frames
         theirs.update_cfg(cfg)
-        for a, b in zip(sorted(ours._joint_frames, key=lambda h: h.name), sorted(theirs._joint_frames, key=lambda h: h.name)):
+        for a, b in zip(
+            sorted(ours._joint_frames, key=lambda h: h.name), sorted(theirs._joint_frames, key=lambda h: h.name)
+        ):
             np.testing.assert_allclose(a.wxyz, b.wxyz, atol=1e-9)
             np.testing.assert_allclose(a.position, b.position, atol=1e-9)
     finally:

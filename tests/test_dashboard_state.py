@@ -47,8 +47,9 @@ def test_the_first_edit_stores_the_steps_shown_with_it(trial: TrialState):
     assert trial.source() == "store"
     stored = trial.labels()
     assert stored is not None and stored.steps[1].name == "pour the water"
-    assert ([(s.trigger_ns, s.first_grasp_ns, s.target) for s in stored.steps]
-            == [(s.trigger_ns, s.first_grasp_ns, s.target) for s in shown.steps])  # the other labels stayed
+    assert [(s.trigger_ns, s.first_grasp_ns, s.target) for s in stored.steps] == [
+        (s.trigger_ns, s.first_grasp_ns, s.target) for s in shown.steps
+    ]  # the other labels stayed
     assert stored.scenario == shown.scenario and stored.trial == shown.trial
 
 

@@ -28,7 +28,7 @@ def without_runtime(csv_text: str) -> str:
     """steps.csv without its runtime_s column (the only one that depends on the machine)."""
     rows = [line.split(",") for line in csv_text.splitlines()]
     column = rows[0].index("runtime_s")
-    return "\n".join(",".join(r[:column] + r[column + 1:]) for r in rows) + "\n"
+    return "\n".join(",".join(r[:column] + r[column + 1 :]) for r in rows) + "\n"
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +45,9 @@ def recordings(sample_dir: Path) -> list[Path]:
 
 @pytest.fixture(scope="module")
 def config(sample_dir: Path) -> EvaluationConfig:
-    return EvaluationConfig(estimators=("guider", "dragan"), replay=FIXED,
-                            perception=load_perception_config(sample_dir / "guider-viz.toml"))
+    return EvaluationConfig(
+        estimators=("guider", "dragan"), replay=FIXED, perception=load_perception_config(sample_dir / "guider-viz.toml")
+    )
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +58,9 @@ def local_csv(recordings, config, tmp_path_factory) -> str:
 
 def test_ray_gives_the_local_engines_results(ray_engine, recordings, config, local_csv, tmp_path):
     done = []
-    evaluations = evaluate(recordings, config, None, ResultCache(tmp_path, enabled=False), engine=ray_engine,
-                           progress=done.append)
+    evaluations = evaluate(
+        recordings, config, None, ResultCache(tmp_path, enabled=False), engine=ray_engine, progress=done.append
+    )
     assert sorted(done) == sorted(recordings)  # once per recording, after its last step
     assert len(evaluations) == 2 * 2 * 2  # two recordings, two steps each, two estimators
     assert without_runtime(steps_csv(evaluations)) == without_runtime(local_csv)
@@ -84,8 +86,19 @@ def test_ray_workers_share_the_replay_cache(ray_engine, recordings, config, tmp_
 
 def test_cli_evaluate_on_ray_writes_the_same_report(ray_engine, recordings, local_csv, tmp_path, monkeypatch):
     monkeypatch.setenv("GUIDER_VIZ_CACHE", str(tmp_path / "cache"))
-    args = ["evaluate", *map(str, recordings), "--estimator", "guider,dragan", "--latency", "fixed", "--no-cache",
-            "--out", str(tmp_path / "report"), "--engine", "ray"]
+    args = [
+        "evaluate",
+        *map(str, recordings),
+        "--estimator",
+        "guider,dragan",
+        "--latency",
+        "fixed",
+        "--no-cache",
+        "--out",
+        str(tmp_path / "report"),
+        "--engine",
+        "ray",
+    ]
     assert main(args) == 0  # joins the Ray this process already runs in
     assert without_runtime((tmp_path / "report" / "steps.csv").read_text()) == without_runtime(local_csv)
     assert (tmp_path / "report" / "report.html").exists()
@@ -97,12 +110,33 @@ def test_cli_joins_a_running_cluster_by_address(ray_engine, recordings, local_cs
     address = ray.get_runtime_context().gcs_address  # the test's local Ray, joined as a cluster by a second driver
     env = {**os.environ, "GUIDER_VIZ_CACHE": str(tmp_path / "cache")}
     out = tmp_path / "report"
-    run = subprocess.run([sys.executable, "-m", "guider_viz.cli", "evaluate", str(recordings[0]), "--estimator", "guider,dragan",
-                          "--latency", "fixed", "--no-cache", "--out", str(out), "--engine", "ray", "--address", address],
-                         env=env, capture_output=True, text=True, timeout=600)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "guider_viz.cli",
+            "evaluate",
+            str(recordings[0]),
+            "--estimator",
+            "guider,dragan",
+            "--latency",
+            "fixed",
+            "--no-cache",
+            "--out",
+            str(out),
+            "--engine",
+            "ray",
+            "--address",
+            address,
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert run.returncode == 0, run.stderr[-2000:]
     assert f"Ray at {address}" in run.stderr  # the progress line names the cluster
-    first_recording_rows = without_runtime(local_csv).splitlines()[:1 + 4]
+    first_recording_rows = without_runtime(local_csv).splitlines()[: 1 + 4]
     assert without_runtime(out.joinpath("steps.csv").read_text()).splitlines() == first_recording_rows
     assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2  # the other driver left the cluster running
 

@@ -36,8 +36,20 @@ ANCHORS = np.array([[0.5, -0.04, 0.03], [0.5, 0.0, 0.03], [0.5, 0.04, 0.03]])
 
 def candidates(anchors: np.ndarray = ANCHORS, approach: np.ndarray | None = None) -> list[Candidate]:
     axis = np.array([0.0, 0.0, -1.0]) if approach is None else approach
-    return [Candidate(k, CandidateKind.GRASP_REGION, k, np.zeros((1, 1), bool), np.zeros((1, 3)), a, axis, 0.04,
-                      1.0 / len(anchors)) for k, a in enumerate(anchors)]
+    return [
+        Candidate(
+            k,
+            CandidateKind.GRASP_REGION,
+            k,
+            np.zeros((1, 1), bool),
+            np.zeros((1, 3)),
+            a,
+            axis,
+            0.04,
+            1.0 / len(anchors),
+        )
+        for k, a in enumerate(anchors)
+    ]
 
 
 def approach(est: Estimator, goal: np.ndarray, start=(0.4, 0.0, 0.3), n: int = 300, t0: int = 0) -> np.ndarray:
@@ -72,8 +84,15 @@ def test_guider_uses_the_prior_and_the_ablation_does_not():
     np.testing.assert_allclose(est.probabilities, prior)
 
 
-@pytest.mark.parametrize("prior, message", [(np.array([0.5, 0.5]), "2 entries"), (np.array([0.5, -0.1, 0.6]), "non-negative"),
-                                            (np.zeros(3), "not all zero"), (np.array([np.nan, 1, 1]), "finite")])
+@pytest.mark.parametrize(
+    "prior, message",
+    [
+        (np.array([0.5, 0.5]), "2 entries"),
+        (np.array([0.5, -0.1, 0.6]), "non-negative"),
+        (np.zeros(3), "not all zero"),
+        (np.array([np.nan, 1, 1]), "finite"),
+    ],
+)
 def test_bad_priors_are_rejected(prior, message):
     with pytest.raises(ValueError, match=message):
         GuiderEstimator().reset(candidates(), prior, 0)
@@ -249,26 +268,29 @@ switch_probability = 0.1
     assert load_intent_config(tmp_path / "empty.toml") == IntentConfig()
 
 
-@pytest.mark.parametrize("section, message", [
-    ({"estimators": ["guider", "nope"]}, "unknown estimators"),
-    ({"estimators": []}, "at least one"),
-    ({"kalman": {}}, "unknown settings"),
-    ({"guider": {"betta": 1.0}}, "unknown settings"),
-    ({"guider": {"beta": -1.0}}, "beta must be > 0"),
-    ({"guider": {"beta": "big"}}, "must be a number"),
-    ({"guider": {"eta": 0.02}}, "unknown settings"),  # the per-step eta became transition_rate_per_s
-    ({"guider": {"transition_rate_per_s": -0.1}}, "transition_rate_per_s"),
-    ({"guider": {"min_probability": 0.5}}, "min_probability"),
-    ({"guider": {"max_evidence_per_m": 0}}, "max_evidence_per_m"),
-    ({"guider": {"lateral_scale": 0.5}}, "lateral_scale"),
-    ({"guider": {"approach_axis": "sideways"}}, "not one of"),
-    ({"guider": {"use_prior": 1}}, "true or false"),
-    ({"guider": {"motion": {"min_step_m": 0}}}, "min_step_m"),
-    ({"javdani": {"max_probability": 1.5}}, "max_probability"),
-    ({"vosa": {"temperature": 0.0}}, "temperature"),
-    ({"velocity_angle": {"max_angle_deg": 200}}, "max_angle_deg"),
-    ({"dragan": 3}, "must be a table"),
-])
+@pytest.mark.parametrize(
+    "section, message",
+    [
+        ({"estimators": ["guider", "nope"]}, "unknown estimators"),
+        ({"estimators": []}, "at least one"),
+        ({"kalman": {}}, "unknown settings"),
+        ({"guider": {"betta": 1.0}}, "unknown settings"),
+        ({"guider": {"beta": -1.0}}, "beta must be > 0"),
+        ({"guider": {"beta": "big"}}, "must be a number"),
+        ({"guider": {"eta": 0.02}}, "unknown settings"),  # the per-step eta became transition_rate_per_s
+        ({"guider": {"transition_rate_per_s": -0.1}}, "transition_rate_per_s"),
+        ({"guider": {"min_probability": 0.5}}, "min_probability"),
+        ({"guider": {"max_evidence_per_m": 0}}, "max_evidence_per_m"),
+        ({"guider": {"lateral_scale": 0.5}}, "lateral_scale"),
+        ({"guider": {"approach_axis": "sideways"}}, "not one of"),
+        ({"guider": {"use_prior": 1}}, "true or false"),
+        ({"guider": {"motion": {"min_step_m": 0}}}, "min_step_m"),
+        ({"javdani": {"max_probability": 1.5}}, "max_probability"),
+        ({"vosa": {"temperature": 0.0}}, "temperature"),
+        ({"velocity_angle": {"max_angle_deg": 200}}, "max_angle_deg"),
+        ({"dragan": 3}, "must be a table"),
+    ],
+)
 def test_invalid_intent_settings_are_config_errors(section, message):
     with pytest.raises(ConfigError, match=message):
         intent_config_from_dict(section)

@@ -39,10 +39,14 @@ def test_step_windows_end_at_the_next_trigger():
 def test_replay_latency_modes(recording):
     session = Session(recording)
     window = step_windows(session.recording.trigger_times_ns(), session.recording.end_ns)[0]
-    fixed = replay_step(session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent, FIXED)
+    fixed = replay_step(
+        session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent, FIXED
+    )
     assert fixed.start_ns == window.trigger_ns + 500_000_000
     assert fixed.frame_ns <= window.trigger_ns  # the frame the system had at the trigger, not a later one
-    faithful = replay_step(session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent, ReplayConfig())
+    faithful = replay_step(
+        session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent, ReplayConfig()
+    )
     assert faithful.start_ns == window.trigger_ns + int(round(faithful.runtime_s * 1e9))
     trace = faithful.traces["guider"]
     assert trace.times_ns[0] == faithful.start_ns and trace.times_ns[-1] < window.end_ns
@@ -61,7 +65,11 @@ def test_evaluation_is_cached_and_deterministic(recording, tmp_path):
     assert [e.metrics for e in again] == [e.metrics for e in first]
     uncached = evaluate([recording], config, None, ResultCache(tmp_path / "other", enabled=False))
     for a, b in zip(first, uncached):  # same inputs, same results, except the runtime
-        assert (a.metrics.tcp_ns, a.metrics.stability, a.metrics.target_within) == (b.metrics.tcp_ns, b.metrics.stability, b.metrics.target_within)
+        assert (a.metrics.tcp_ns, a.metrics.stability, a.metrics.target_within) == (
+            b.metrics.tcp_ns,
+            b.metrics.stability,
+            b.metrics.target_within,
+        )
     assert not (tmp_path / "other").exists()
 
 
@@ -90,7 +98,9 @@ def test_labels_drive_the_evaluation(recording, tmp_path):
 def test_resolve_target_needs_a_nearby_candidate(recording):
     session = Session(recording)
     window = windows_for(session, None)[0]
-    replay = replay_step(session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent, FIXED)
+    replay = replay_step(
+        session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent, FIXED
+    )
     c = replay.candidates[0]
     assert resolve_target(replay.candidates, Target(tuple(c.points_base[0])), 0.03) == c.object_id
     far = tuple(c.points_base[0] + np.array([0.0, 0.0, 0.5]))
@@ -105,12 +115,32 @@ def test_report_files_and_determinism(recording, tmp_path):
     out_a, out_b = tmp_path / "a", tmp_path / "b"
     write_report(evaluations, out_a)
     write_report(evaluate([recording], config, None, ResultCache(tmp_path / "fresh", enabled=False)), out_b)
-    for name in ("steps.csv", "summary.json", "summary.md", "tables.tex", "report.html", "figures/runtime_per_stage.svg"):
+    for name in (
+        "steps.csv",
+        "summary.json",
+        "summary.md",
+        "tables.tex",
+        "report.html",
+        "figures/runtime_per_stage.svg",
+    ):
         assert (out_a / name).exists(), name
     rows = list(csv.DictReader(io.StringIO((out_a / "steps.csv").read_text())))
     assert len(rows) == 2 * len(ESTIMATOR_NAMES)
-    assert list(rows[0])[:13] == ["scenario", "trial", "step", "estimator", "mode", "target_within", "tcp_s", "rtcp_s",
-                                  "stability", "human_time_s", "runtime_s", "dist_trigger_m", "dist_tcp_m"]
+    assert list(rows[0])[:13] == [
+        "scenario",
+        "trial",
+        "step",
+        "estimator",
+        "mode",
+        "target_within",
+        "tcp_s",
+        "rtcp_s",
+        "stability",
+        "human_time_s",
+        "runtime_s",
+        "dist_trigger_m",
+        "dist_tcp_m",
+    ]
     strip = lambda text: [{k: v for k, v in r.items() if k != "runtime_s"} for r in csv.DictReader(io.StringIO(text))]  # noqa: E731
     assert strip((out_a / "steps.csv").read_text()) == strip((out_b / "steps.csv").read_text())
     belief = sorted(p.name for p in (out_a / "figures").glob("belief_*.svg"))
@@ -125,8 +155,23 @@ def test_report_files_and_determinism(recording, tmp_path):
 def test_evaluate_command(recording, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("GUIDER_VIZ_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "report"
-    assert main(["evaluate", str(recording), "--estimator", "guider,vosa", "--latency", "fixed", "--out", str(out),
-                 "--db", str(tmp_path / "labels.sqlite")]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(recording),
+                "--estimator",
+                "guider,vosa",
+                "--latency",
+                "fixed",
+                "--out",
+                str(out),
+                "--db",
+                str(tmp_path / "labels.sqlite"),
+            ]
+        )
+        == 0
+    )
     assert "4 step evaluations" in capsys.readouterr().out
     assert (out / "report.html").exists()
     assert main(["evaluate", str(recording), "--estimator", "oracle", "--out", str(out)]) == 2
@@ -136,8 +181,17 @@ def test_evaluate_command(recording, tmp_path, monkeypatch, capsys):
 def _candidate(candidate_id: int, object_id: int, points: np.ndarray):
     from guider_viz.types import Candidate, CandidateKind
 
-    return Candidate(candidate_id, CandidateKind.GRASP_REGION, object_id, np.zeros((2, 2), bool), points,
-                     points.mean(axis=0), np.array([0.0, 0.0, -1.0]), 0.03, 0.5)
+    return Candidate(
+        candidate_id,
+        CandidateKind.GRASP_REGION,
+        object_id,
+        np.zeros((2, 2), bool),
+        points,
+        points.mean(axis=0),
+        np.array([0.0, 0.0, -1.0]),
+        0.03,
+        0.5,
+    )
 
 
 def test_resolve_target_off_the_surface():

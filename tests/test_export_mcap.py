@@ -114,7 +114,9 @@ def test_candidates_and_overlays_decode(exported) -> None:
 
 
 def test_event_times_match_the_report(exported) -> None:
-    rows = {r["estimator"]: r for r in report_rows(exported["recording"], exported["folder"] / "report", exported["db"])}
+    rows = {
+        r["estimator"]: r for r in report_rows(exported["recording"], exported["folder"] / "report", exported["db"])
+    }
     assert set(rows) == set(ESTIMATOR_NAMES)
     events = defaultdict(list)
     for _, t, _, event in _mcap_messages(exported["out"])[EVENTS_TOPIC]:

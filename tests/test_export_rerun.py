@@ -26,8 +26,22 @@ def exported(tmp_path_factory):
     folder = tmp_path_factory.mktemp("export_rerun")
     recording = make_trial(folder)
     out = folder / "trial.rrd"
-    assert main(["export", str(recording), "--format", "rerun", "--out", str(out), "--db", str(folder / "labels.sqlite"),
-                 *REPLAY]) == 0
+    assert (
+        main(
+            [
+                "export",
+                str(recording),
+                "--format",
+                "rerun",
+                "--out",
+                str(out),
+                "--db",
+                str(folder / "labels.sqlite"),
+                *REPLAY,
+            ]
+        )
+        == 0
+    )
     config = EvaluationConfig(estimators=ESTIMATOR_NAMES, replay=ReplayConfig(Latency.FIXED, 0.4))
     trial = collect_trial(recording, config, None, ResultCache(folder / "cache", enabled=False))
     rows: dict[str, list] = defaultdict(list)  # entity -> record batches with a time column

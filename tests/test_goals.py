@@ -15,10 +15,13 @@ from guider_viz.labelled_steps import evaluate_steps, goal_set_dataset
 from guider_viz.metrics import StepStatus
 from guider_viz.trajectory_csv import load_trajectory_csv, write_trajectory_csv
 
-GOALS = {"units": "cm", "goals": [
-    {"id": 1, "name": "cup", "position": [50, -10, 3], "prior": 1},
-    {"id": 2, "name": "box", "position": [50, 10, 3], "approach": [0, 0, -2], "prior": 3},
-]}
+GOALS = {
+    "units": "cm",
+    "goals": [
+        {"id": 1, "name": "cup", "position": [50, -10, 3], "prior": 1},
+        {"id": 2, "name": "box", "position": [50, 10, 3], "approach": [0, 0, -2], "prior": 3},
+    ],
+}
 
 
 def reach(goal: np.ndarray, seconds: float = 2.0, rate_hz: float = 25.0) -> tuple[np.ndarray, np.ndarray]:
@@ -43,16 +46,19 @@ def test_goal_file_json_and_toml(tmp_path):
     assert goal_candidates(toml.goals)[1] is None  # no priors: uniform
 
 
-@pytest.mark.parametrize("data, message", [
-    ({"goals": [{"id": 1}]}, "position"),
-    ({"goals": [{"id": 1, "position": [0, 0]}]}, "3 finite numbers"),
-    ({"goals": [{"id": "a", "position": [0, 0, 0]}]}, "integer"),
-    ({"goals": [{"id": 1, "position": [0, 0, 0]}, {"id": 1, "position": [1, 0, 0]}]}, "unique"),
-    ({"goals": [{"id": 1, "position": [0, 0, 0], "colour": "red"}]}, "unknown keys"),
-    ({"goals": [{"id": 1, "position": [0, 0, 0], "prior": -1}]}, "prior"),
-    ({"units": "inch", "goals": []}, "units"),
-    ({}, "no goals"),
-])
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"goals": [{"id": 1}]}, "position"),
+        ({"goals": [{"id": 1, "position": [0, 0]}]}, "3 finite numbers"),
+        ({"goals": [{"id": "a", "position": [0, 0, 0]}]}, "integer"),
+        ({"goals": [{"id": 1, "position": [0, 0, 0]}, {"id": 1, "position": [1, 0, 0]}]}, "unique"),
+        ({"goals": [{"id": 1, "position": [0, 0, 0], "colour": "red"}]}, "unknown keys"),
+        ({"goals": [{"id": 1, "position": [0, 0, 0], "prior": -1}]}, "prior"),
+        ({"units": "inch", "goals": []}, "units"),
+        ({}, "no goals"),
+    ],
+)
 def test_bad_goal_files_name_the_file_and_the_problem(tmp_path, data, message):
     path = tmp_path / "goals.json"
     path.write_text(json.dumps(data))
@@ -72,9 +78,13 @@ def test_trajectory_csv_units_and_errors(tmp_path):
     back = load_trajectory_csv(tmp_path / "round.csv")
     assert back.times_ns.tolist() == times.tolist()
     np.testing.assert_allclose(back.positions, positions, atol=1e-6)
-    for text, message in (("x,y,z\n1,2,3\n", "must name t, x, y, z"), ("t,x,y,z\n0,1,2,3\n1,1,x,3\n", "line 3"),
-                          ("t,x,y,z\n0,1,2,3\n0,1,2,3\n", "strictly increasing"), ("t,x,y,z\n0,1,2,nan\n1,1,1,1\n", "finite"),
-                          ("", "empty")):
+    for text, message in (
+        ("x,y,z\n1,2,3\n", "must name t, x, y, z"),
+        ("t,x,y,z\n0,1,2,3\n1,1,x,3\n", "line 3"),
+        ("t,x,y,z\n0,1,2,3\n0,1,2,3\n", "strictly increasing"),
+        ("t,x,y,z\n0,1,2,nan\n1,1,1,1\n", "finite"),
+        ("", "empty"),
+    ):
         path.write_text(text)
         with pytest.raises(RecordingError, match=message):
             load_trajectory_csv(path)
@@ -90,8 +100,11 @@ def goal_set_folder(tmp_path):
     for goal in goals.goals:
         times, positions = reach(np.array(goal.position))
         write_trajectory_csv(folder / f"reach_{goal.goal_id}.csv", times, positions)
-        labels[f"reach_{goal.goal_id}"] = {"scenario": "shelf", "trial": f"t{goal.goal_id}",
-                                           "steps": [{"name": goal.name, "start_s": 0.5, "grasp_s": 2.5, "target": goal.goal_id}]}
+        labels[f"reach_{goal.goal_id}"] = {
+            "scenario": "shelf",
+            "trial": f"t{goal.goal_id}",
+            "steps": [{"name": goal.name, "start_s": 0.5, "grasp_s": 2.5, "target": goal.goal_id}],
+        }
     (tmp_path / "labels.json").write_text(json.dumps({"trajectories": labels}))
     return folder, goals
 
@@ -112,10 +125,12 @@ def test_goal_set_steps_are_scored_by_every_estimator(tmp_path):
 
 def test_bad_goal_set_labels(tmp_path):
     folder, goals = goal_set_folder(tmp_path)
-    for data, message in (({"trajectories": {"reach_1": {"steps": [{"target": 9}]}}}, "not a goal id"),
-                          ({"trajectories": {"reach_1": {"steps": [{"goals": [1, 5]}]}}}, "unknown goal ids"),
-                          ({"trajectories": {"reach_1": {"steps": [{"grasp_s": "late"}]}}}, "seconds"),
-                          ([], "expected")):
+    for data, message in (
+        ({"trajectories": {"reach_1": {"steps": [{"target": 9}]}}}, "not a goal id"),
+        ({"trajectories": {"reach_1": {"steps": [{"goals": [1, 5]}]}}}, "unknown goal ids"),
+        ({"trajectories": {"reach_1": {"steps": [{"grasp_s": "late"}]}}}, "seconds"),
+        ([], "expected"),
+    ):
         (tmp_path / "bad.json").write_text(json.dumps(data))
         with pytest.raises(LabelError, match=message):
             goal_set_dataset(folder, goals, tmp_path / "bad.json")
@@ -124,9 +139,26 @@ def test_bad_goal_set_labels(tmp_path):
 def test_evaluate_with_goals_writes_the_report_and_the_comparison(tmp_path, capsys):
     folder, _ = goal_set_folder(tmp_path)
     out = tmp_path / "report"
-    assert main(["evaluate", str(folder), "--goals", str(tmp_path / "goals.json"), "--labels", str(tmp_path / "labels.json"),
-                 "--estimator", "all", "--out", str(out)]) == 0
-    assert (out / "report.html").is_file() and (out / "steps.csv").read_text().count("\n") == 1 + 2 * len(ESTIMATOR_NAMES)
+    assert (
+        main(
+            [
+                "evaluate",
+                str(folder),
+                "--goals",
+                str(tmp_path / "goals.json"),
+                "--labels",
+                str(tmp_path / "labels.json"),
+                "--estimator",
+                "all",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    assert (out / "report.html").is_file() and (out / "steps.csv").read_text().count("\n") == 1 + 2 * len(
+        ESTIMATOR_NAMES
+    )
     table = (out / "comparison.md").read_text()
     assert all(f"| {name} |" in table for name in ESTIMATOR_NAMES)
     assert main(["evaluate", str(folder), "--goals", str(tmp_path / "missing.json"), "--out", str(out)]) == 2

@@ -37,8 +37,9 @@ def goal_set(tmp_path_factory) -> Path:
 @pytest.fixture
 def dashboard(goal_set: Path):
     goals, labels = load_goal_set(goal_set / "goals.json"), load_goal_labels(goal_set / "labels.json")
-    pool = GoalSetPool(find_trajectories(goal_set / "trajectories"), goals, labels, "labels.json", ESTIMATOR_NAMES,
-                       IntentConfig())
+    pool = GoalSetPool(
+        find_trajectories(goal_set / "trajectories"), goals, labels, "labels.json", ESTIMATOR_NAMES, IntentConfig()
+    )
     d = GoalSetDashboard(pool, GoalSetViewOptions(port=free_port()))
     yield d
     d.stop()
@@ -72,7 +73,9 @@ def test_trajectory_goals_and_belief_follow_the_playhead(dashboard, browser) -> 
     browser.set(tab.timeline.slider, (t - trial.start_ns) / 1e9)
     wait_for(lambda: abs(tab.timeline.t_ns - t) < 10_000_000, what="the slider")
     t = tab.timeline.t_ns
-    wait_for(lambda: np.allclose(tab.marker.position, trial.position_at(t), atol=1e-5), what="the marker at the playhead")
+    wait_for(
+        lambda: np.allclose(tab.marker.position, trial.position_at(t), atol=1e-5), what="the marker at the playhead"
+    )
     assert np.allclose(tab.trail.points[-1], trial.position_at(t), atol=1e-5)
     p = belief_at(trial.evaluations[0]["guider"].trace, t)
     assert p is not None and not np.allclose(p, p[0])  # moving: the belief is not uniform any more
@@ -84,7 +87,9 @@ def test_trajectory_goals_and_belief_follow_the_playhead(dashboard, browser) -> 
     # Sized by another estimator: the spheres follow its belief at the same playhead.
     browser.set(tab.sized_by, "dragan")
     q = belief_at(trial.evaluations[0]["dragan"].trace, t)
-    wait_for(lambda: [h.radius for h in tab.layer._handles] == pytest.approx([radius(v) for v in q]), what="dragan's sizes")
+    wait_for(
+        lambda: [h.radius for h in tab.layer._handles] == pytest.approx([radius(v) for v in q]), what="dragan's sizes"
+    )
     browser.set(tab.sized_by, "no-such-estimator")
     wait_for(lambda: "no such estimator" in tab.message.content, what="a refused estimator")
 
@@ -94,17 +99,28 @@ def test_trajectory_goals_and_belief_follow_the_playhead(dashboard, browser) -> 
         before = tab.timeline.t_ns
         browser.set(tab.timeline.steps, "event ▶")
         wait_for(lambda before=before: tab.timeline.t_ns > before, what="the next event")
-    wait_for(lambda: tab.step_index == 1 and len(tab.layer._candidates) == len(second.candidates), what="step 2's goals")
+    wait_for(
+        lambda: tab.step_index == 1 and len(tab.layer._candidates) == len(second.candidates), what="step 2's goals"
+    )
     assert len(second.candidates) == len(step.candidates) - 1
     wait_for(lambda: tab.plots["guider"]._key[0] == id(trial.evaluations[1]["guider"].trace), what="step 2's plot")
 
     # A trajectory that cannot be read says why; the other ones still open.
     browser.set(tab.picker, "zz_broken.csv")
-    wait_for(lambda: "Cannot open zz_broken.csv" in tab.status.content and "line" in tab.status.content, what="the error")
+    wait_for(
+        lambda: "Cannot open zz_broken.csv" in tab.status.content and "line" in tab.status.content, what="the error"
+    )
     other = next(p.name for p in dashboard.pool.paths if p.name not in ("zz_broken.csv", f"{trial.name}.csv"))
     browser.set(tab.picker, other)
-    wait_for(lambda: tab.trial is not None and f"{tab.trial.name}.csv" == other and tab.step_index == 0
-             and tab.plots["guider"]._key is not None, what="the other trajectory drawn")
+    wait_for(
+        lambda: (
+            tab.trial is not None
+            and f"{tab.trial.name}.csv" == other
+            and tab.step_index == 0
+            and tab.plots["guider"]._key is not None
+        ),
+        what="the other trajectory drawn",
+    )
     with tab._lock:  # show() holds it until the whole view is drawn: nothing is sent after the browser leaves
         assert all(plot._key is not None for plot in tab.plots.values())
 
@@ -127,9 +143,22 @@ def test_view_goals_refuses_bad_input_clearly(goal_set: Path, tmp_path: Path, ca
     assert f"{missing}: cannot read goal file" in capsys.readouterr().err
     bad_labels = tmp_path / "labels.json"
     bad_labels.write_text(json.dumps({"steps": []}))
-    assert main(["view", str(goal_set / "trajectories"), "--goals", str(goal_set / "goals.json"), "--labels",
-                 str(bad_labels)]) != 0
+    assert (
+        main(
+            [
+                "view",
+                str(goal_set / "trajectories"),
+                "--goals",
+                str(goal_set / "goals.json"),
+                "--labels",
+                str(bad_labels),
+            ]
+        )
+        != 0
+    )
     assert f"{bad_labels}: expected" in capsys.readouterr().err
-    assert main(["view", str(goal_set / "trajectories"), "--goals", str(goal_set / "goals.json"), "--host",
-                 "0.0.0.0"]) != 0
+    assert (
+        main(["view", str(goal_set / "trajectories"), "--goals", str(goal_set / "goals.json"), "--host", "0.0.0.0"])
+        != 0
+    )
     assert "loopback only" in capsys.readouterr().err

@@ -34,8 +34,11 @@ def test_image_headers_give_the_size_before_decoding():
     assert images.compressed_size(jpeg_claiming(CLAIMED, 7)) == ("jpeg", CLAIMED, 7)
     assert images.compressed_size(png_claiming(30000, 20000)) == ("png", 30000, 20000)
     ok, webp = cv2.imencode(".webp", rgb)
-    for bad, why in ((webp.tobytes(), "neither JPEG nor PNG"), (b"\xff\xd8\xff\xda\x00\x02", "no frame header"),
-                     (b"\x89PNG\r\n\x1a\n", "no IHDR")):
+    for bad, why in (
+        (webp.tobytes(), "neither JPEG nor PNG"),
+        (b"\xff\xd8\xff\xda\x00\x02", "no frame header"),
+        (b"\x89PNG\r\n\x1a\n", "no IHDR"),
+    ):
         with pytest.raises(images.ImageDecodeError, match=why):
             images.compressed_size(bad)
 
@@ -43,8 +46,11 @@ def test_image_headers_give_the_size_before_decoding():
 def test_a_bomb_header_is_refused_before_decoding():
     def message(data: bytes):
         CompressedImage = messages.types()[messages.COMPRESSED_IMAGE]
-        return CompressedImage(header=messages.make_header(0, "cam"), format="rgb8; jpeg compressed bgr8",
-                               data=np.frombuffer(data, np.uint8))
+        return CompressedImage(
+            header=messages.make_header(0, "cam"),
+            format="rgb8; jpeg compressed bgr8",
+            data=np.frombuffer(data, np.uint8),
+        )
 
     with pytest.raises(images.ImageDecodeError, match="32767x32767 pixels, more than the limit"):
         images.decode_compressed_color(message(jpeg_claiming(CLAIMED, CLAIMED)))
@@ -64,8 +70,11 @@ def test_a_recording_of_bombs_reads_as_clean_errors(tmp_path):
     write_image_bomb(path, jpeg_claiming(CLAIMED, CLAIMED))
     with open_recording(path) as rec:
         assert rec.color.limits == images.ImageLimits(width=64, height=48)
-        with pytest.raises(RecordingError, match=r"bomb\.mcap.*frame 0: JPEG header claims 32767x32767 pixels, "
-                                                 r"larger than the camera info's 64x48"):
+        with pytest.raises(
+            RecordingError,
+            match=r"bomb\.mcap.*frame 0: JPEG header claims 32767x32767 pixels, "
+            r"larger than the camera info's 64x48",
+        ):
             rec.color.frame(0)
     write_image_bomb(path, jpeg_claiming(CLAIMED, CLAIMED), camera_info=False)
     with open_recording(path, RecordingConfig(max_image_pixels=1000)) as rec:
@@ -113,6 +122,7 @@ def test_the_chunk_cache_is_bounded_in_bytes_and_remembers_bad_chunks():
             if n == 99:
                 raise DecompressError("corrupt zstd data")
             return bytes(100)
+
         return go
 
     for n in (0, 1, 2, 0):

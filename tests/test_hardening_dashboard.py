@@ -24,13 +24,13 @@ TOKEN = "s3cret-token"
 PROTOCOL = f"viser-v{viser.__version__}"
 
 
-
 def start_dashboard(folder: Path, token: str | None) -> Dashboard:
     recording = folder / "small.mcap"
     if not recording.exists():
         write_small_recording(recording, n=4)
-    return Dashboard([recording], DashboardOptions(port=free_port(), db_path=folder / f"labels_{token}.sqlite",
-                                                   token=token))
+    return Dashboard(
+        [recording], DashboardOptions(port=free_port(), db_path=folder / f"labels_{token}.sqlite", token=token)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +52,13 @@ def handshake(dashboard: Dashboard, path: str = "/", host: str = "127.0.0.1", **
     HTTP status refusing it."""
     port = dashboard.guard.port
     try:
-        with websockets.sync.client.connect(f"ws://{host}:{port}{path}", sock=socket.create_connection(("127.0.0.1", port)),
-                                            subprotocols=[PROTOCOL], additional_headers=headers, open_timeout=30) as ws:
+        with websockets.sync.client.connect(
+            f"ws://{host}:{port}{path}",
+            sock=socket.create_connection(("127.0.0.1", port)),
+            subprotocols=[PROTOCOL],
+            additional_headers=headers,
+            open_timeout=30,
+        ) as ws:
             ws.recv(timeout=30)  # the viser server speaks through the guard
             return "open"
     except InvalidStatus as exc:
@@ -170,7 +175,9 @@ def chromium():
     path = chromium_path()
     with sync_playwright() as p:
         # evil.test resolves to this machine: the page is foreign by name, and the name can rebind to loopback
-        b = p.chromium.launch(executable_path=path, args=CHROMIUM_ARGS + ["--host-resolver-rules=MAP evil.test 127.0.0.1"])
+        b = p.chromium.launch(
+            executable_path=path, args=CHROMIUM_ARGS + ["--host-resolver-rules=MAP evil.test 127.0.0.1"]
+        )
         yield b
         b.close()
 
@@ -179,20 +186,34 @@ def chromium():
 def test_a_foreign_page_cannot_open_the_dashboards_websocket(which, chromium, request):
     dashboard = request.getfixturevalue(which)
     port = dashboard.guard.port
-    targets = {"direct": f"ws://127.0.0.1:{port}/", "rebound": f"ws://evil.test:{port}/",
-               "with_token": f"ws://127.0.0.1:{port}/?token={TOKEN}"}
+    targets = {
+        "direct": f"ws://127.0.0.1:{port}/",
+        "rebound": f"ws://evil.test:{port}/",
+        "with_token": f"ws://127.0.0.1:{port}/?token={TOKEN}",
+    }
     page_html = ATTACK.replace("TARGETS", repr(targets).replace("'", '"')).replace("PROTOCOL", PROTOCOL)
     server, page_port = serve_attack_page(page_html)
     tabs_before = len(dashboard.tabs())
     context = chromium.new_context()
     try:
         if which == "token_dashboard":  # the labeller's browser holds the cookie: SameSite keeps it from foreign pages
-            context.add_cookies([{"name": COOKIE, "value": TOKEN, "url": f"http://127.0.0.1:{port}/",
-                                  "httpOnly": True, "sameSite": "Strict"}])
+            context.add_cookies(
+                [
+                    {
+                        "name": COOKIE,
+                        "value": TOKEN,
+                        "url": f"http://127.0.0.1:{port}/",
+                        "httpOnly": True,
+                        "sameSite": "Strict",
+                    }
+                ]
+            )
         page = context.new_page()
         page.goto(f"http://evil.test:{page_port}/")
-        results = wait_for(lambda: (r := page.evaluate("window.results"))
-                           and all(name in r for name in targets) and r, what="every WebSocket to settle")
+        results = wait_for(
+            lambda: (r := page.evaluate("window.results")) and all(name in r for name in targets) and r,
+            what="every WebSocket to settle",
+        )
         assert all(results[name].startswith("closed") for name in targets), results
         assert not any(key.endswith("_bytes") for key in results), results
         assert len(dashboard.tabs()) == tabs_before  # no client ever reached the viser server

@@ -47,14 +47,20 @@ def test_a_finished_job_has_its_figures_and_html_report_drawn_already(sample_dir
         reports = app.state.web.reports
         results = app.state.web.jobs.get(job["id"]).results[tea]
         steps = sorted({e.step_index for e in results})
-        wanted = [figure_key("runtime", job["id"]), figure_key("distance", job["id"], "guider"),
-                  figure_key("distance", job["id"], "vosa")]
+        wanted = [
+            figure_key("runtime", job["id"]),
+            figure_key("distance", job["id"], "guider"),
+            figure_key("distance", job["id"], "vosa"),
+        ]
         wanted += [figure_key("belief", job["id"], tea, i, ("guider", "vosa")) for i in steps]
         drawn = dict(reports._figures)
         assert all(key in drawn for key in wanted), set(wanted) - set(drawn)  # before any request asked for them
         assert (reports.root / job["id"] / "report.html").exists()
-        urls = [f"/api/reports/{job['id']}/figures/runtime.svg", f"/api/reports/{job['id']}/figures/distance/vosa.svg",
-                *(f"/api/recordings/{tea}/steps/{i}/belief.svg" for i in steps)]
+        urls = [
+            f"/api/reports/{job['id']}/figures/runtime.svg",
+            f"/api/reports/{job['id']}/figures/distance/vosa.svg",
+            *(f"/api/recordings/{tea}/steps/{i}/belief.svg" for i in steps),
+        ]
         for url, key in zip(urls, [wanted[0], wanted[2], *wanted[3:]]):
             response = client.get(url)
             assert response.status_code == 200 and response.content == drawn[key]  # served, not drawn again
@@ -94,14 +100,18 @@ def test_a_trickled_request_body_times_out():
     server = _serve(app, port)
     try:
         with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
-            s.sendall(f"POST /api/echo HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
-                      "Content-Length: 100\r\n\r\n{\"a\": ".encode())  # and then nothing more
+            s.sendall(
+                f"POST /api/echo HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+                'Content-Length: 100\r\n\r\n{"a": '.encode()
+            )  # and then nothing more
             answer = _answer(s)
         assert answer.startswith("HTTP/1.1 408"), answer
         assert "did not arrive within 1 s" in answer
         with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
-            s.sendall(f"POST /api/echo HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
-                      "Content-Length: 2\r\nConnection: close\r\n\r\n{}".encode())
+            s.sendall(
+                f"POST /api/echo HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nContent-Type: application/json\r\n"
+                "Content-Length: 2\r\nConnection: close\r\n\r\n{}".encode()
+            )
             assert "got 2 bytes" in _answer(s)
     finally:
         server.should_exit = True
@@ -109,8 +119,9 @@ def test_a_trickled_request_body_times_out():
 
 @pytest.mark.parametrize("tls", [False, True])
 def test_the_token_cookie_is_secure_under_tls(small_folder, tmp_path, tls):
-    app = create_app(small_folder, tmp_path / "labels.sqlite", token="t0ken", cache=ResultCache(tmp_path / "cache"),
-                     tls=tls)
+    app = create_app(
+        small_folder, tmp_path / "labels.sqlite", token="t0ken", cache=ResultCache(tmp_path / "cache"), tls=tls
+    )
     with TestClient(app, base_url="https://127.0.0.1" if tls else "http://127.0.0.1") as client:
         response = client.get("/?token=t0ken", follow_redirects=False)
     cookie = response.headers["set-cookie"]
@@ -124,8 +135,10 @@ def test_allow_headers_list_every_method_the_schema_has(small_folder, tmp_path):
     with TestClient(app, **LOCAL) as client:
         schema = client.get("/api/openapi.json").json()["paths"]
         rid = "0123456789abcdef"
-        for path, template in ((f"/api/recordings/{rid}/steps/0/labels", "/api/recordings/{rid}/steps/{index}/labels"),
-                               ("/api/evaluations", "/api/evaluations")):
+        for path, template in (
+            (f"/api/recordings/{rid}/steps/0/labels", "/api/recordings/{rid}/steps/{index}/labels"),
+            ("/api/evaluations", "/api/evaluations"),
+        ):
             response = client.request("TRACE", path)
             assert response.status_code == 405
             assert response.headers["allow"] == ", ".join(sorted(m.upper() for m in schema[template]))

@@ -79,22 +79,25 @@ string frame_id
 
 ================================================================================
 MSG: franka_msgs/Errors
-""" + "".join(f"bool {name}\n" for name in (
-    "joint_position_limits_violation cartesian_position_limits_violation self_collision_avoidance_violation "
-    "joint_velocity_violation cartesian_velocity_violation force_control_safety_violation joint_reflex "
-    "cartesian_reflex max_goal_pose_deviation_violation max_path_pose_deviation_violation "
-    "cartesian_velocity_profile_safety_violation joint_position_motion_generator_start_pose_invalid "
-    "joint_motion_generator_position_limits_violation joint_motion_generator_velocity_limits_violation "
-    "joint_motion_generator_velocity_discontinuity joint_motion_generator_acceleration_discontinuity "
-    "cartesian_position_motion_generator_start_pose_invalid cartesian_motion_generator_elbow_limit_violation "
-    "cartesian_motion_generator_velocity_limits_violation cartesian_motion_generator_velocity_discontinuity "
-    "cartesian_motion_generator_acceleration_discontinuity cartesian_motion_generator_elbow_sign_inconsistent "
-    "cartesian_motion_generator_start_elbow_invalid cartesian_motion_generator_joint_position_limits_violation "
-    "cartesian_motion_generator_joint_velocity_limits_violation cartesian_motion_generator_joint_velocity_discontinuity "
-    "cartesian_motion_generator_joint_acceleration_discontinuity cartesian_position_motion_generator_invalid_frame "
-    "force_controller_desired_force_tolerance_violation controller_torque_discontinuity start_elbow_sign_inconsistent "
-    "communication_constraints_violation power_limit_violation"
-).split())
+""" + "".join(
+    f"bool {name}\n"
+    for name in (
+        "joint_position_limits_violation cartesian_position_limits_violation self_collision_avoidance_violation "
+        "joint_velocity_violation cartesian_velocity_violation force_control_safety_violation joint_reflex "
+        "cartesian_reflex max_goal_pose_deviation_violation max_path_pose_deviation_violation "
+        "cartesian_velocity_profile_safety_violation joint_position_motion_generator_start_pose_invalid "
+        "joint_motion_generator_position_limits_violation joint_motion_generator_velocity_limits_violation "
+        "joint_motion_generator_velocity_discontinuity joint_motion_generator_acceleration_discontinuity "
+        "cartesian_position_motion_generator_start_pose_invalid cartesian_motion_generator_elbow_limit_violation "
+        "cartesian_motion_generator_velocity_limits_violation cartesian_motion_generator_velocity_discontinuity "
+        "cartesian_motion_generator_acceleration_discontinuity cartesian_motion_generator_elbow_sign_inconsistent "
+        "cartesian_motion_generator_start_elbow_invalid cartesian_motion_generator_joint_position_limits_violation "
+        "cartesian_motion_generator_joint_velocity_limits_violation cartesian_motion_generator_joint_velocity_discontinuity "
+        "cartesian_motion_generator_joint_acceleration_discontinuity cartesian_position_motion_generator_invalid_frame "
+        "force_controller_desired_force_tolerance_violation controller_torque_discontinuity start_elbow_sign_inconsistent "
+        "communication_constraints_violation power_limit_violation"
+    ).split()
+)
 FRANKA_TOPIC = "/franka_state_controller/franka_states"
 COLOR_TOPIC = "/camera/color/image_raw"
 DEPTH_TOPIC = "/camera/aligned_depth_to_color/image_raw"
@@ -117,7 +120,9 @@ def ee_pose(i: int) -> np.ndarray:
 
 def _header(store, t_ns: int, frame_id: str, seq: int = 0):
     Time = store.types["builtin_interfaces/msg/Time"]
-    return store.types["std_msgs/msg/Header"](seq=seq, stamp=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=frame_id)
+    return store.types["std_msgs/msg/Header"](
+        seq=seq, stamp=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9), frame_id=frame_id
+    )
 
 
 def write_ros1_bag(path: Path, n: int = 6, *, compression: str = "none", chunk_threshold: int = 1 << 20) -> dict:
@@ -138,7 +143,9 @@ def write_ros1_bag(path: Path, n: int = 6, *, compression: str = "none", chunk_t
             if key not in conns:
                 if type_name == messages.FRANKA_STATE:
                     md5 = store.generate_msgdef(type_name)[1]
-                    conns[key] = bag.add_connection(topic, type_name, msgdef=FRANKA_STATE_MSGDEF, md5sum=md5, callerid=callerid)
+                    conns[key] = bag.add_connection(
+                        topic, type_name, msgdef=FRANKA_STATE_MSGDEF, md5sum=md5, callerid=callerid
+                    )
                 else:
                     conns[key] = bag.add_connection(topic, type_name, typestore=store, callerid=callerid)
             return conns[key]
@@ -152,32 +159,96 @@ def write_ros1_bag(path: Path, n: int = 6, *, compression: str = "none", chunk_t
             t = T0 + i * 100_000_000
             rgb = rng.integers(0, 255, (SMALL.height, SMALL.width, 3), dtype=np.uint8)
             depth = rng.integers(300, 900, (SMALL.height, SMALL.width), dtype=np.uint16)
-            write(COLOR_TOPIC, messages.IMAGE, types[messages.IMAGE](
-                header=_header(store, t, "camera_color_optical_frame", i), height=SMALL.height, width=SMALL.width,
-                encoding="rgb8", is_bigendian=0, step=SMALL.width * 3, data=rgb.reshape(-1)), t)
-            write(DEPTH_TOPIC, messages.IMAGE, types[messages.IMAGE](
-                header=_header(store, t, "camera_color_optical_frame", i), height=SMALL.height, width=SMALL.width,
-                encoding="16UC1", is_bigendian=0, step=SMALL.width * 2, data=depth.reshape(-1).view(np.uint8)), t)
+            write(
+                COLOR_TOPIC,
+                messages.IMAGE,
+                types[messages.IMAGE](
+                    header=_header(store, t, "camera_color_optical_frame", i),
+                    height=SMALL.height,
+                    width=SMALL.width,
+                    encoding="rgb8",
+                    is_bigendian=0,
+                    step=SMALL.width * 3,
+                    data=rgb.reshape(-1),
+                ),
+                t,
+            )
+            write(
+                DEPTH_TOPIC,
+                messages.IMAGE,
+                types[messages.IMAGE](
+                    header=_header(store, t, "camera_color_optical_frame", i),
+                    height=SMALL.height,
+                    width=SMALL.width,
+                    encoding="16UC1",
+                    is_bigendian=0,
+                    step=SMALL.width * 2,
+                    data=depth.reshape(-1).view(np.uint8),
+                ),
+                t,
+            )
             K = SMALL.K.reshape(-1)
-            write("/camera/color/camera_info", messages.CAMERA_INFO, types[messages.CAMERA_INFO](
-                header=_header(store, t, "camera_color_optical_frame"), height=SMALL.height, width=SMALL.width,
-                distortion_model="plumb_bob", D=np.zeros(5), K=K, R=np.eye(3).reshape(-1), P=np.zeros(12),
-                binning_x=0, binning_y=0, roi=types["sensor_msgs/msg/RegionOfInterest"](
-                    x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)), t)
+            write(
+                "/camera/color/camera_info",
+                messages.CAMERA_INFO,
+                types[messages.CAMERA_INFO](
+                    header=_header(store, t, "camera_color_optical_frame"),
+                    height=SMALL.height,
+                    width=SMALL.width,
+                    distortion_model="plumb_bob",
+                    D=np.zeros(5),
+                    K=K,
+                    R=np.eye(3).reshape(-1),
+                    P=np.zeros(12),
+                    binning_x=0,
+                    binning_y=0,
+                    roi=types["sensor_msgs/msg/RegionOfInterest"](
+                        x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+                    ),
+                ),
+                t,
+            )
             q = np.linspace(-0.5, 0.5, 7) + 0.01 * i
-            fields = {name: np.zeros(desc[1][1]) if desc[0] == 3 else 0.0
-                      for name, desc in store.fielddefs[messages.FRANKA_STATE][1] if desc[0] in (1, 3)}
-            fields.update(header=_header(store, t, "panda_link0", i), q=q, O_T_EE=ee_pose(i).reshape(-1, order="F"),
-                          robot_mode=2, current_errors=no_errors, last_motion_errors=no_errors)
+            fields = {
+                name: np.zeros(desc[1][1]) if desc[0] == 3 else 0.0
+                for name, desc in store.fielddefs[messages.FRANKA_STATE][1]
+                if desc[0] in (1, 3)
+            }
+            fields.update(
+                header=_header(store, t, "panda_link0", i),
+                q=q,
+                O_T_EE=ee_pose(i).reshape(-1, order="F"),
+                robot_mode=2,
+                current_errors=no_errors,
+                last_motion_errors=no_errors,
+            )
             write(FRANKA_TOPIC, messages.FRANKA_STATE, types[messages.FRANKA_STATE](**fields), t)
-            write("/joy", messages.JOY, types[messages.JOY](
-                header=_header(store, t, "joy"), axes=np.zeros(2, np.float32),
-                buttons=np.array([1 if i == 2 else 0, 0], np.int32)), t)
+            write(
+                "/joy",
+                messages.JOY,
+                types[messages.JOY](
+                    header=_header(store, t, "joy"),
+                    axes=np.zeros(2, np.float32),
+                    buttons=np.array([1 if i == 2 else 0, 0], np.int32),
+                ),
+                t,
+            )
             TransformStamped = types["geometry_msgs/msg/TransformStamped"]
-            tf = TransformStamped(header=_header(store, t, "panda_link0"), child_frame_id="panda_hand", transform=types[
-                "geometry_msgs/msg/Transform"](translation=types["geometry_msgs/msg/Vector3"](x=0.1 * i, y=0.0, z=0.5),
-                                               rotation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)))
-            write("/tf", messages.TF_MESSAGE, types[messages.TF_MESSAGE](transforms=[tf]), t, callerid="/state_publisher" if i % 2 else "/other")
+            tf = TransformStamped(
+                header=_header(store, t, "panda_link0"),
+                child_frame_id="panda_hand",
+                transform=types["geometry_msgs/msg/Transform"](
+                    translation=types["geometry_msgs/msg/Vector3"](x=0.1 * i, y=0.0, z=0.5),
+                    rotation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+                ),
+            )
+            write(
+                "/tf",
+                messages.TF_MESSAGE,
+                types[messages.TF_MESSAGE](transforms=[tf]),
+                t,
+                callerid="/state_publisher" if i % 2 else "/other",
+            )
             written["rgb"].append(rgb)
             written["depth_mm"].append(depth)
             written["times"].append(t)
@@ -198,7 +269,9 @@ def test_franka_bag_gives_end_effector_poses_without_fk(tmp_path):
         assert ee.frame_id == "panda_link0" and ee.times_ns.tolist() == written["times"]
         for i in range(6):
             np.testing.assert_allclose(ee.T_base_ee[i], ee_pose(i), atol=1e-12)
-        np.testing.assert_allclose(ee.at(T0 + 50_000_000), make_transform(rotation_about_axis([0, 0, 1], 0.05), [0.305, 0, 0.5]), atol=1e-9)
+        np.testing.assert_allclose(
+            ee.at(T0 + 50_000_000), make_transform(rotation_about_axis([0, 0, 1], 0.05), [0.305, 0, 0.5]), atol=1e-9
+        )
         js = rec.joint_states
         assert js.names == PANDA_JOINTS
         np.testing.assert_allclose(js.positions, np.array(written["q"]))
@@ -259,13 +332,28 @@ def test_ros1_type_with_another_layout_than_its_ros2_namesake(tmp_path):
     store = get_typestore(Stores.ROS1_NOETIC)  # ROS 1 visualization_msgs/Marker lacks the texture fields of ROS 2's
     Marker = store.types["visualization_msgs/msg/Marker"]
     types = store.types
-    marker = Marker(**{"header": _header(store, T0, "base"), "ns": "targets", "id": 7, "type": 2, "action": 0,
-                       "pose": types["geometry_msgs/msg/Pose"](position=types["geometry_msgs/msg/Point"](x=1.0, y=2.0, z=3.0),
-                                                               orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
-                       "scale": types["geometry_msgs/msg/Vector3"](x=0.1, y=0.1, z=0.1),
-                       "color": types["std_msgs/msg/ColorRGBA"](r=1.0, g=0.0, b=0.0, a=1.0),
-                       "lifetime": types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0), "frame_locked": False,
-                       "points": [], "colors": [], "text": "mug", "mesh_resource": "", "mesh_use_embedded_materials": False})
+    marker = Marker(
+        **{
+            "header": _header(store, T0, "base"),
+            "ns": "targets",
+            "id": 7,
+            "type": 2,
+            "action": 0,
+            "pose": types["geometry_msgs/msg/Pose"](
+                position=types["geometry_msgs/msg/Point"](x=1.0, y=2.0, z=3.0),
+                orientation=types["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            ),
+            "scale": types["geometry_msgs/msg/Vector3"](x=0.1, y=0.1, z=0.1),
+            "color": types["std_msgs/msg/ColorRGBA"](r=1.0, g=0.0, b=0.0, a=1.0),
+            "lifetime": types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+            "frame_locked": False,
+            "points": [],
+            "colors": [],
+            "text": "mug",
+            "mesh_resource": "",
+            "mesh_use_embedded_materials": False,
+        }
+    )
     path = tmp_path / "markers.bag"
     with Bag1Writer(path) as bag:
         conn = bag.add_connection("/markers", "visualization_msgs/msg/Marker", typestore=store)
@@ -308,23 +396,60 @@ def write_realsense_like_bag(path: Path, depth_unit_m: float, n: int = 3) -> lis
             ("/device_0/sensor_0/Depth_0/info/camera_info", messages.CAMERA_INFO),
         ]:
             conns[topic] = bag.add_connection(topic, type_name, typestore=store)
-        bag.write(conns["/device_0/sensor_0/option/Depth Units/value"], 1, store.serialize_ros1(types[messages.FLOAT32](data=depth_unit_m), messages.FLOAT32))
+        bag.write(
+            conns["/device_0/sensor_0/option/Depth Units/value"],
+            1,
+            store.serialize_ros1(types[messages.FLOAT32](data=depth_unit_m), messages.FLOAT32),
+        )
         for sensor in (0, 1):
             info = types[messages.CAMERA_INFO](
-                header=_header(store, 0, ""), height=4, width=6, distortion_model="Brown Conrady", D=np.zeros(5),
-                K=np.array([5.0 + sensor, 0, 3, 0, 5, 2, 0, 0, 1]), R=np.eye(3).reshape(-1), P=np.zeros(12), binning_x=0, binning_y=0,
-                roi=types["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+                header=_header(store, 0, ""),
+                height=4,
+                width=6,
+                distortion_model="Brown Conrady",
+                D=np.zeros(5),
+                K=np.array([5.0 + sensor, 0, 3, 0, 5, 2, 0, 0, 1]),
+                R=np.eye(3).reshape(-1),
+                P=np.zeros(12),
+                binning_x=0,
+                binning_y=0,
+                roi=types["sensor_msgs/msg/RegionOfInterest"](
+                    x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+                ),
+            )
             topic = f"/device_0/sensor_{sensor}/{'Depth' if sensor == 0 else 'Color'}_0/info/camera_info"
             bag.write(conns[topic], 1, store.serialize_ros1(info, messages.CAMERA_INFO))
         for i in range(n):
             t = 1_000 + i * 33_000_000
             raw = np.full((4, 6), 1000 * (i + 1), np.uint16)
-            depth = types[messages.IMAGE](header=_header(store, T0 + t, "1"), height=4, width=6, encoding="mono16", is_bigendian=0,
-                                          step=12, data=raw.reshape(-1).view(np.uint8))
-            color = types[messages.IMAGE](header=_header(store, T0 + t, "1"), height=4, width=6, encoding="rgb8", is_bigendian=0,
-                                          step=18, data=np.full(72, i, np.uint8))
-            bag.write(conns["/device_0/sensor_0/Depth_0/image/data"], t, bytes(store.serialize_ros1(depth, messages.IMAGE)) + b"\x6f\x12\x83\x3a")
-            bag.write(conns["/device_0/sensor_1/Color_0/image/data"], t + 1_000_000, bytes(store.serialize_ros1(color, messages.IMAGE)) + bytes(4))
+            depth = types[messages.IMAGE](
+                header=_header(store, T0 + t, "1"),
+                height=4,
+                width=6,
+                encoding="mono16",
+                is_bigendian=0,
+                step=12,
+                data=raw.reshape(-1).view(np.uint8),
+            )
+            color = types[messages.IMAGE](
+                header=_header(store, T0 + t, "1"),
+                height=4,
+                width=6,
+                encoding="rgb8",
+                is_bigendian=0,
+                step=18,
+                data=np.full(72, i, np.uint8),
+            )
+            bag.write(
+                conns["/device_0/sensor_0/Depth_0/image/data"],
+                t,
+                bytes(store.serialize_ros1(depth, messages.IMAGE)) + b"\x6f\x12\x83\x3a",
+            )
+            bag.write(
+                conns["/device_0/sensor_1/Color_0/image/data"],
+                t + 1_000_000,
+                bytes(store.serialize_ros1(color, messages.IMAGE)) + bytes(4),
+            )
             raw_depths.append(raw)
     return raw_depths
 
@@ -340,12 +465,17 @@ def test_realsense_layout_quirks_and_depth_units(tmp_path):
         assert int(rec.color.frame(2).rgb[0, 0, 0]) == 2
         assert any("4 bytes after their last field" in w for w in rec.warnings)
         assert any("not aligned to colour" in w for w in rec.warnings)
-        assert rec.rgbd_at(int(rec.color.times_ns[0])).depth.depth_m.shape == (4, 6)  # equal sizes: a pair, reported as unaligned
+        assert rec.rgbd_at(int(rec.color.times_ns[0])).depth.depth_m.shape == (
+            4,
+            6,
+        )  # equal sizes: a pair, reported as unaligned
     out = tmp_path / "l515_import"
     import_recording(path, out, progress=False)
     with open_recording(out, load_recording_config(out / "topic_profile.toml")) as rec:
         assert rec.format_name == "MCAP"
-        np.testing.assert_allclose(rec.depth.frame(1).depth_m, raw[1] * np.float32(0.00025), rtol=1e-6)  # written as 32FC1 metres
+        np.testing.assert_allclose(
+            rec.depth.frame(1).depth_m, raw[1] * np.float32(0.00025), rtol=1e-6
+        )  # written as 32FC1 metres
         assert not any("bytes after their last field" in w for w in rec.warnings)
 
 
@@ -383,7 +513,9 @@ def test_import_real_realsense_bag(tmp_path):
     assert profile["import"]["layout"] == "realsense" and profile["import"]["depth_unit_m"] == 0.001
     assert any("not aligned" in w for w in profile["import"]["warnings"])
     with open_recording(path) as src, open_recording(out, load_recording_config(result.profile_path)) as rec:
-        assert [(t.topic, t.count, t.first_ns) for t in rec.topics()] == [(t.topic, t.count, t.first_ns) for t in src.topics()]
+        assert [(t.topic, t.count, t.first_ns) for t in rec.topics()] == [
+            (t.topic, t.count, t.first_ns) for t in src.topics()
+        ]
         assert rec.intrinsics == src.intrinsics and rec.depth_unit_m == 0.001
         assert rec.color.times_ns.tolist() == src.color.times_ns.tolist()
         assert np.array_equal(rec.color.frame(4).rgb, src.color.frame(4).rgb)
@@ -401,18 +533,33 @@ def test_mcap_with_ros1_messages_and_pose_stamped_end_effector(tmp_path):
         w.start(profile="ros1", library="test")
         image_def = store.generate_msgdef(messages.IMAGE)[0]
         pose_def = store.generate_msgdef(messages.POSE_STAMPED)[0]
-        image_ch = w.register_channel(COLOR_TOPIC, "ros1", w.register_schema("sensor_msgs/Image", "ros1msg", image_def.encode()))
-        pose_ch = w.register_channel("/panda/ee_pose", "ros1", w.register_schema("geometry_msgs/PoseStamped", "ros1msg", pose_def.encode()))
+        image_ch = w.register_channel(
+            COLOR_TOPIC, "ros1", w.register_schema("sensor_msgs/Image", "ros1msg", image_def.encode())
+        )
+        pose_ch = w.register_channel(
+            "/panda/ee_pose", "ros1", w.register_schema("geometry_msgs/PoseStamped", "ros1msg", pose_def.encode())
+        )
         for i in range(3):
             t = T0 + i * 10**8
-            image = types[messages.IMAGE](header=_header(store, t, "cam", i), height=2, width=2, encoding="rgb8",
-                                          is_bigendian=0, step=6, data=np.full(12, i, np.uint8))
+            image = types[messages.IMAGE](
+                header=_header(store, t, "cam", i),
+                height=2,
+                width=2,
+                encoding="rgb8",
+                is_bigendian=0,
+                step=6,
+                data=np.full(12, i, np.uint8),
+            )
             w.add_message(image_ch, t, bytes(store.serialize_ros1(image, messages.IMAGE)), t)
             T = ee_pose(i)
             q = matrix_to_quaternion(T[:3, :3])
-            pose = types[messages.POSE_STAMPED](header=_header(store, t, "panda_link0", i), pose=types["geometry_msgs/msg/Pose"](
-                position=types["geometry_msgs/msg/Point"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
-                orientation=types["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])))
+            pose = types[messages.POSE_STAMPED](
+                header=_header(store, t, "panda_link0", i),
+                pose=types["geometry_msgs/msg/Pose"](
+                    position=types["geometry_msgs/msg/Point"](x=T[0, 3], y=T[1, 3], z=T[2, 3]),
+                    orientation=types["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+                ),
+            )
             w.add_message(pose_ch, t, bytes(store.serialize_ros1(pose, messages.POSE_STAMPED)), t)
         w.finish()
     with open_recording(path) as rec:
@@ -424,7 +571,10 @@ def test_mcap_with_ros1_messages_and_pose_stamped_end_effector(tmp_path):
 
 # -- rosbag2 sqlite3 ------------------------------------------------------------------------
 def test_real_talker_in_both_storages_reads_the_same():
-    with open_recording(real_data("rosbag2_talker", "sqlite3")) as db, open_recording(real_data("rosbag2_talker", "mcap")) as mc:
+    with (
+        open_recording(real_data("rosbag2_talker", "sqlite3")) as db,
+        open_recording(real_data("rosbag2_talker", "mcap")) as mc,
+    ):
         assert db.format_name == "rosbag2 sqlite3" and db.mcap_path.name == "talker.db3"
         listed = [(t.topic, t.type_name, t.count, t.first_ns, t.last_ns) for t in db.topics()]
         assert listed == [(t.topic, t.type_name, t.count, t.first_ns, t.last_ns) for t in mc.topics()]
@@ -433,7 +583,14 @@ def test_real_talker_in_both_storages_reads_the_same():
         strings = []
         for rec in (db, mc):
             ch = next(c for c in rec.index.channels.values() if c.topic == "/topic")
-            strings.append([m.data for m in MessageStream(rec.index, ch, rec.index.channel_index(ch.channel_id).log_time_ns).readable()[1]])
+            strings.append(
+                [
+                    m.data
+                    for m in MessageStream(
+                        rec.index, ch, rec.index.channel_index(ch.channel_id).log_time_ns
+                    ).readable()[1]
+                ]
+            )
         assert strings[0] == strings[1] and strings[0][0] == "Hello, world! 0"
 
 
@@ -441,7 +598,9 @@ def test_import_real_sqlite_talker(tmp_path):
     result = import_recording(real_data("rosbag2_talker", "sqlite3", "talker.db3"), tmp_path / "talker", progress=False)
     assert result.messages_written == 20 and result.format_name == "rosbag2 sqlite3"
     with open_recording(real_data("rosbag2_talker", "mcap")) as src, open_recording(tmp_path / "talker") as rec:
-        assert [(t.topic, t.count, t.first_ns) for t in rec.topics()] == [(t.topic, t.count, t.first_ns) for t in src.topics()]
+        assert [(t.topic, t.count, t.first_ns) for t in rec.topics()] == [
+            (t.topic, t.count, t.first_ns) for t in src.topics()
+        ]
 
 
 def test_find_recordings_of_every_format(tmp_path):
@@ -490,7 +649,11 @@ def test_import_command(tmp_path, capsys):
     assert _cli(str(tmp_path / "src"), str(out), "--no-progress") == 0
     printed = capsys.readouterr().out
     assert "replay:   ready" in printed and "out.topic_profile.toml" in printed
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.mcap", "out.topic_profile.toml", "src"]  # no staging left
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "out.mcap",
+        "out.topic_profile.toml",
+        "src",
+    ]  # no staging left
     with pytest.raises(GuiderVizError, match="already exists"):
         _cli(str(tmp_path / "src"), str(out), "--no-progress")
     assert _cli(str(tmp_path / "src"), str(out), "--no-progress", "--force", "--compression", "lz4") == 0
@@ -505,8 +668,11 @@ def test_import_command(tmp_path, capsys):
 
 # -- profiles --------------------------------------------------------------------------------
 def test_end_effector_role_prefers_franka_state_and_ee_named_poses():
-    topics = {"/equilibrium_pose": messages.POSE_STAMPED, "/franka/ee_pose": messages.POSE_STAMPED,
-              "/joint_states": messages.JOINT_STATE}
+    topics = {
+        "/equilibrium_pose": messages.POSE_STAMPED,
+        "/franka/ee_pose": messages.POSE_STAMPED,
+        "/joint_states": messages.JOINT_STATE,
+    }
     profile = detect_profile(topics, RecordingConfig())
     assert profile.topic("end_effector") == "/franka/ee_pose" and profile.topic("joint_states") == "/joint_states"
     topics["/panda/state"] = messages.FRANKA_STATE
@@ -581,10 +747,28 @@ def test_time_going_backwards_and_bad_frames(tmp_path):
     with RecordingWriter(path) as w:
         for i, t in enumerate([T0, T0 + 200, T0 + 100]):
             w.write_color("/camera/camera/color/image_raw", t, "cam", np.full((2, 2, 3), i, np.uint8))
-            w.write_depth("/camera/camera/aligned_depth_to_color/image_raw", t, "cam", np.full((2, 2), np.nan if i == 1 else 1.0, np.float32), "32FC1")
+            w.write_depth(
+                "/camera/camera/aligned_depth_to_color/image_raw",
+                t,
+                "cam",
+                np.full((2, 2), np.nan if i == 1 else 1.0, np.float32),
+                "32FC1",
+            )
         Image = messages.types()[messages.IMAGE]
-        w.write("/camera/camera/color/image_raw", messages.IMAGE, Image(header=messages.make_header(T0 + 300, "cam"), height=0,
-                width=0, encoding="rgb8", is_bigendian=0, step=0, data=np.zeros(0, np.uint8)), T0 + 300)
+        w.write(
+            "/camera/camera/color/image_raw",
+            messages.IMAGE,
+            Image(
+                header=messages.make_header(T0 + 300, "cam"),
+                height=0,
+                width=0,
+                encoding="rgb8",
+                is_bigendian=0,
+                step=0,
+                data=np.zeros(0, np.uint8),
+            ),
+            T0 + 300,
+        )
         zero_k = CameraIntrinsics(2, 2, 0.0, 0.0, 0.0, 0.0)
         w.write_camera_info("/camera/camera/color/camera_info", T0, "cam", zero_k)
     with open_recording(path) as rec:
@@ -606,6 +790,8 @@ def test_broken_sqlite_and_metadata(tmp_path):
         open_recording(db)
     folder = tmp_path / "bag"
     folder.mkdir()
-    (folder / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n  relative_file_paths: [bag_0.db3]\n")
+    (folder / "metadata.yaml").write_text(
+        "rosbag2_bagfile_information:\n  storage_identifier: sqlite3\n  relative_file_paths: [bag_0.db3]\n"
+    )
     with pytest.raises(RecordingError, match="bag_0.db3, which is missing"):
         open_recording(folder)

@@ -28,9 +28,20 @@ FEW = settings(max_examples=25, deadline=None)
 
 def candidates(anchors: np.ndarray) -> list[Candidate]:
     n = len(anchors)
-    return [Candidate(k, CandidateKind.GRASP_REGION, 100 + k, np.zeros((1, 1), bool), np.zeros((1, 3)),
-                      np.asarray(a, dtype=float), np.array([0.0, 0.0, -1.0]), 0.04, 1.0 / n)
-            for k, a in enumerate(anchors)]
+    return [
+        Candidate(
+            k,
+            CandidateKind.GRASP_REGION,
+            100 + k,
+            np.zeros((1, 1), bool),
+            np.zeros((1, 3)),
+            np.asarray(a, dtype=float),
+            np.array([0.0, 0.0, -1.0]),
+            0.04,
+            1.0 / n,
+        )
+        for k, a in enumerate(anchors)
+    ]
 
 
 @st.composite
@@ -39,8 +50,12 @@ def scenes(draw, min_n: int = 2, max_n: int = 6) -> np.ndarray:
     n = draw(st.integers(min_n, max_n))
     cells = draw(st.lists(st.tuples(st.integers(0, 7), st.integers(0, 7)), min_size=n, max_size=n, unique=True))
     jitter = draw(st.lists(st.tuples(*[st.floats(-0.004, 0.004)] * 2, st.floats(0.0, 0.06)), min_size=n, max_size=n))
-    return np.array([[0.35 + SPACING_M * i + jx, -0.15 + SPACING_M * j + jy, 0.02 + z]
-                     for (i, j), (jx, jy, z) in zip(cells, jitter)])
+    return np.array(
+        [
+            [0.35 + SPACING_M * i + jx, -0.15 + SPACING_M * j + jy, 0.02 + z]
+            for (i, j), (jx, jy, z) in zip(cells, jitter)
+        ]
+    )
 
 
 def priors(n: int):
@@ -73,8 +88,11 @@ def assert_distribution(p: np.ndarray, n: int) -> None:
 
 
 coordinates = st.floats(-2.0, 2.0, allow_nan=False)
-moves = st.lists(st.tuples(st.integers(1, 300_000_000), st.tuples(coordinates, coordinates, coordinates),
-                           st.booleans()), min_size=1, max_size=80)
+moves = st.lists(
+    st.tuples(st.integers(1, 300_000_000), st.tuples(coordinates, coordinates, coordinates), st.booleans()),
+    min_size=1,
+    max_size=80,
+)
 
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
@@ -96,8 +114,11 @@ def test_probabilities_stay_a_distribution(name, data, anchors, motion):
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 @FEW
-@given(anchors=scenes(2, 6), k=st.integers(0, 5),
-       start=st.tuples(st.floats(0.25, 0.75), st.floats(-0.3, 0.3), st.floats(0.25, 0.4)))
+@given(
+    anchors=scenes(2, 6),
+    k=st.integers(0, 5),
+    start=st.tuples(st.floats(0.25, 0.75), st.floats(-0.3, 0.3), st.floats(0.25, 0.4)),
+)
 def test_moving_straight_at_a_candidate_makes_it_top(name, anchors, k, start):
     k %= len(anchors)
     est = make_estimator(name)
@@ -113,8 +134,12 @@ def test_moving_straight_at_a_candidate_makes_it_top(name, anchors, k, start):
 
 @pytest.mark.parametrize("name", ["dragan", "javdani"])
 @FEW
-@given(anchors=scenes(2, 6), k=st.integers(0, 5), data=st.data(),
-       start=st.tuples(st.floats(0.25, 0.75), st.floats(-0.3, 0.3), st.floats(0.25, 0.4)))
+@given(
+    anchors=scenes(2, 6),
+    k=st.integers(0, 5),
+    data=st.data(),
+    start=st.tuples(st.floats(0.25, 0.75), st.floats(-0.3, 0.3), st.floats(0.25, 0.4)),
+)
 def test_path_length_rules_raise_the_goal_at_every_step(name, anchors, k, data, start):
     """With path length as cost, a step straight at g is optimal for g only, so p_g never drops (cap included)."""
     k %= len(anchors)
@@ -130,7 +155,11 @@ def test_path_length_rules_raise_the_goal_at_every_step(name, anchors, k, data, 
 
 @pytest.mark.parametrize("name", ESTIMATOR_NAMES)
 @FEW
-@given(anchors=scenes(2, 6), data=st.data(), waypoint=st.tuples(st.floats(0.3, 0.7), st.floats(-0.2, 0.2), st.floats(0.1, 0.4)))
+@given(
+    anchors=scenes(2, 6),
+    data=st.data(),
+    waypoint=st.tuples(st.floats(0.3, 0.7), st.floats(-0.2, 0.2), st.floats(0.1, 0.4)),
+)
 def test_holding_still_changes_nothing(name, anchors, data, waypoint):
     est = make_estimator(name)
     est.reset(candidates(anchors), data.draw(priors(len(anchors))), 0)
@@ -183,8 +212,14 @@ def test_guider_recovers_after_a_detour(anchors, k, offset, fraction):
 
 
 @FEW
-@given(n=st.integers(2, 4), k=st.integers(0, 3), wrong=st.integers(0, 3), y0=st.floats(-0.1, 0.1),
-       error=st.tuples(st.floats(-0.012, 0.012), st.floats(-0.012, 0.012)), speed=st.floats(0.003, 0.012))
+@given(
+    n=st.integers(2, 4),
+    k=st.integers(0, 3),
+    wrong=st.integers(0, 3),
+    y0=st.floats(-0.1, 0.1),
+    error=st.tuples(st.floats(-0.012, 0.012), st.floats(-0.012, 0.012)),
+    speed=st.floats(0.003, 0.012),
+)
 def test_guider_separates_candidates_4cm_apart_on_the_final_approach(n, k, wrong, y0, error, speed):
     """Align 10 cm above the target with a 1 cm error, correct it slowly, descend: the target ends on top."""
     k, wrong = k % n, wrong % n
@@ -207,6 +242,7 @@ def test_guider_separates_candidates_4cm_apart_on_the_final_approach(n, k, wrong
 
 # --- scale invariance of guider's evidence (issue 11) -------------------------------------------------------------
 
+
 def walk(vertices: np.ndarray, seconds: float, rate_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The polyline ``vertices`` walked at constant speed in ``seconds``, sampled at ``rate_hz`` plus at every vertex.
 
@@ -222,6 +258,7 @@ def walk(vertices: np.ndarray, seconds: float, rate_hz: float) -> tuple[np.ndarr
 
 def beliefs_at_vertices(config, anchors, prior, vertices, seconds, rate_hz) -> np.ndarray:
     from guider_viz.intent import GuiderEstimator
+
     est = GuiderEstimator(config)
     est.reset(candidates(anchors), prior, 0)
     est.update(0, vertices[0])
@@ -234,22 +271,36 @@ def log_odds(p: np.ndarray) -> np.ndarray:
     return np.log(p) - np.log(p).mean(axis=-1, keepdims=True)
 
 
-paths = st.integers(2, 5).flatmap(lambda n: st.lists(
-    st.tuples(st.floats(0.25, 0.75), st.floats(-0.25, 0.25), st.floats(0.05, 0.4)), min_size=n + 1, max_size=n + 1)).filter(
-    lambda v: np.all(np.linalg.norm(np.diff(np.array(v), axis=0), axis=1) > 0.02))  # segments of at least 2 cm
+paths = (
+    st.integers(2, 5)
+    .flatmap(
+        lambda n: st.lists(
+            st.tuples(st.floats(0.25, 0.75), st.floats(-0.25, 0.25), st.floats(0.05, 0.4)),
+            min_size=n + 1,
+            max_size=n + 1,
+        )
+    )
+    .filter(lambda v: np.all(np.linalg.norm(np.diff(np.array(v), axis=0), axis=1) > 0.02))
+)  # segments of at least 2 cm
 
 
 def fine_gate(**guider):
     """guider with a 0.1 mm gate: every sample here is scored, so the belief at a vertex is the belief of the vertex
     (with the default 5 mm gate the anchor may lag up to 5 mm behind it, which near a candidate is visible)."""
     from guider_viz.intent import GuiderConfig, MotionConfig
+
     motion = MotionConfig(smoothing_s=guider.pop("smoothing_s", 0.1), min_step_m=0.0001, min_speed_mps=0.0)
     return GuiderConfig(motion=motion, **guider)
 
 
 @FEW
-@given(anchors=scenes(2, 6), data=st.data(), vertices=paths, seconds=st.floats(1.0, 10.0),
-       rates=st.tuples(st.floats(20.0, 30.0), st.floats(90.0, 110.0)))
+@given(
+    anchors=scenes(2, 6),
+    data=st.data(),
+    vertices=paths,
+    seconds=st.floats(1.0, 10.0),
+    rates=st.tuples(st.floats(20.0, 30.0), st.floats(90.0, 110.0)),
+)
 def test_guider_belief_does_not_depend_on_the_sample_rate(anchors, data, vertices, seconds, rates):
     """The same path in the same time at 20-30 Hz and at 90-110 Hz: the same belief at every vertex
     (transition and smoothing on, their defaults), up to the resolution of the gate."""
@@ -261,8 +312,13 @@ def test_guider_belief_does_not_depend_on_the_sample_rate(anchors, data, vertice
 
 
 @FEW
-@given(anchors=scenes(2, 6), data=st.data(), vertices=paths, durations=st.tuples(st.floats(1.0, 3.0), st.floats(10.0, 30.0)),
-       rates=st.tuples(st.floats(20.0, 100.0), st.floats(20.0, 30.0)))
+@given(
+    anchors=scenes(2, 6),
+    data=st.data(),
+    vertices=paths,
+    durations=st.tuples(st.floats(1.0, 3.0), st.floats(10.0, 30.0)),
+    rates=st.tuples(st.floats(20.0, 100.0), st.floats(20.0, 30.0)),
+)
 def test_guider_evidence_does_not_depend_on_speed_or_rate(anchors, data, vertices, durations, rates):
     """The same path walked in 1-3 s and in 10-30 s, each at its own rate: without the (per-second) transition
     and the (time-domain) smoothing, the same belief at every vertex."""

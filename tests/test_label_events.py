@@ -8,7 +8,15 @@ from pathlib import Path
 
 import pytest
 
-from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Target, export_data, export_json, import_json
+from guider_viz.annotations import (
+    LabelStore,
+    RecordingLabels,
+    StepLabels,
+    Target,
+    export_data,
+    export_json,
+    import_json,
+)
 from guider_viz.annotations.events import EVENTS_FORMAT, events_document, parse_label_events
 from guider_viz.cli import main
 from guider_viz.errors import LabelError
@@ -21,16 +29,24 @@ EMPTY = "00000000000000000000000000000000"
 
 #: Every shape a step's labels can take: all set, name only, nothing, target without times, only a grasp ...
 RECORDINGS = [
-    RecordingLabels(FP, "/data/trial1", "making_tea", "1", (
-        StepLabels(0, "tea bag", T0 + 1_800_000_000, T0 + 5_940_000_001, Target((0.51, -0.07, 0.1), 3, "tea_bag_2")),
-        StepLabels(1, "water", T0 + 7_000_000_000, None, Target((0.1 + 0.2, 1e-17, -0.3), None, None)),
-        StepLabels(2, "name only"),
-        StepLabels(3),
-        StepLabels(4, None, None, T0 + 9_000_000_000, Target((0.2, 0.3, 0.4), None, "cup")),
-        StepLabels(5, "untimed target", None, None, Target((1.0, 2.0, 3.0), 7, None)),
-        StepLabels(7, "gap before", T0, T0),
-    )),
-    RecordingLabels(OTHER, "/data/ünïcode trial", None, None, (StepLabels(0, "a \"quoted\" name", 5, 6),)),
+    RecordingLabels(
+        FP,
+        "/data/trial1",
+        "making_tea",
+        "1",
+        (
+            StepLabels(
+                0, "tea bag", T0 + 1_800_000_000, T0 + 5_940_000_001, Target((0.51, -0.07, 0.1), 3, "tea_bag_2")
+            ),
+            StepLabels(1, "water", T0 + 7_000_000_000, None, Target((0.1 + 0.2, 1e-17, -0.3), None, None)),
+            StepLabels(2, "name only"),
+            StepLabels(3),
+            StepLabels(4, None, None, T0 + 9_000_000_000, Target((0.2, 0.3, 0.4), None, "cup")),
+            StepLabels(5, "untimed target", None, None, Target((1.0, 2.0, 3.0), 7, None)),
+            StepLabels(7, "gap before", T0, T0),
+        ),
+    ),
+    RecordingLabels(OTHER, "/data/ünïcode trial", None, None, (StepLabels(0, 'a "quoted" name', 5, 6),)),
     RecordingLabels(EMPTY, "/data/unlabelled", "stacking", "3", ()),
 ]
 
@@ -78,8 +94,14 @@ def test_events_place_labels_in_time() -> None:
     assert grasp["start_time"] == {"sec": tg // 10**9, "nsec": 940_000_001}
     assert (target["start_time"], target["end_time"]) == (trigger["start_time"], grasp["start_time"])
     meta = {m["key"]: m["value"] for m in target["metadata"]}
-    assert meta == {"recording": FP, "step": "0", "step_name": "tea bag", "point_base": "[0.51, -0.07, 0.1]",
-                    "candidate_id": "3", "object_name": "tea_bag_2"}
+    assert meta == {
+        "recording": FP,
+        "step": "0",
+        "step_name": "tea bag",
+        "point_base": "[0.51, -0.07, 0.1]",
+        "candidate_id": "3",
+        "object_name": "tea_bag_2",
+    }
     names = [e["name"] for e in events]
     assert names.count("step") == 2  # steps 2 (a name only) and 3 have no label placed in time
 
@@ -89,8 +111,11 @@ def test_events_are_foxglove_events() -> None:
     from foxglove.messages import Event, KeyValuePair, Timestamp
 
     for e in events_document(RECORDINGS)["events"]:
-        message = Event(start_time=Timestamp(**e["start_time"]), end_time=Timestamp(**e["end_time"]),
-                        metadata=[KeyValuePair(**m) for m in e["metadata"]])
+        message = Event(
+            start_time=Timestamp(**e["start_time"]),
+            end_time=Timestamp(**e["end_time"]),
+            metadata=[KeyValuePair(**m) for m in e["metadata"]],
+        )
         encoded = message.encode()
         assert isinstance(encoded, bytes) and len(encoded) > 0
         assert e["metadata"][0]["value"].encode() in encoded
@@ -112,17 +137,23 @@ def _document(**event_changes) -> dict:
     return document
 
 
-@pytest.mark.parametrize(("document", "problem"), [
-    (_document(name="lunch"), "unknown event name 'lunch'"),
-    (_document(start_time={"sec": 1, "nsec": 10**9}), "nsec an integer in [0, 1e9)"),
-    (_document(start_time={"sec": -1, "nsec": 0}), "sec must be an integer >= 0"),
-    (_document(end_time={"sec": 0, "nsec": 0}), "end_time is before start_time"),
-    (_document(metadata=[{"key": "step", "value": 0}]), "key and value must be strings"),
-    (_document(metadata=[{"key": "recording", "value": "nobody"}]), "names no recording"),
-    (_document(metadata=[{"key": "recording", "value": FP}, {"key": "step", "value": "x"}]), "must be a step index"),
-    (_document(colour="red"), "unknown keys colour"),
-    ({"format": EVENTS_FORMAT, "recordings": [], "events": {}}, "events: expected a list"),
-])
+@pytest.mark.parametrize(
+    ("document", "problem"),
+    [
+        (_document(name="lunch"), "unknown event name 'lunch'"),
+        (_document(start_time={"sec": 1, "nsec": 10**9}), "nsec an integer in [0, 1e9)"),
+        (_document(start_time={"sec": -1, "nsec": 0}), "sec must be an integer >= 0"),
+        (_document(end_time={"sec": 0, "nsec": 0}), "end_time is before start_time"),
+        (_document(metadata=[{"key": "step", "value": 0}]), "key and value must be strings"),
+        (_document(metadata=[{"key": "recording", "value": "nobody"}]), "names no recording"),
+        (
+            _document(metadata=[{"key": "recording", "value": FP}, {"key": "step", "value": "x"}]),
+            "must be a step index",
+        ),
+        (_document(colour="red"), "unknown keys colour"),
+        ({"format": EVENTS_FORMAT, "recordings": [], "events": {}}, "events: expected a list"),
+    ],
+)
 def test_bad_event_documents_are_refused(document: dict, problem: str) -> None:
     with pytest.raises(LabelError, match=None) as info:
         parse_label_events(document)

@@ -34,8 +34,11 @@ def _seconds(t: float) -> int:
 def store(tmp_path: Path):
     """A recording of 60 s whose three steps (triggers at 10, 20, 30 s; grasps at 15, 25 s) the store holds."""
     with LabelStore(tmp_path / "labels.sqlite") as s:
-        steps = (StepLabels(0, "a", _seconds(10), _seconds(15)), StepLabels(1, "b", _seconds(20), _seconds(25)),
-                 StepLabels(2, "c", _seconds(30)))
+        steps = (
+            StepLabels(0, "a", _seconds(10), _seconds(15)),
+            StepLabels(1, "b", _seconds(20), _seconds(25)),
+            StepLabels(2, "c", _seconds(30)),
+        )
         assert s.adopt(RecordingLabels(FP, "/data/trial", "tea", "1", steps, START, END), "dashboard:1")
         yield s
 
@@ -47,19 +50,36 @@ def test_adopt_stores_the_shown_steps_once_and_fixes_the_count(store):
     assert store.recording(FP).steps == rec.steps
 
 
-@pytest.mark.parametrize("write, message", [
-    (lambda s: s.set_trigger(FP, 0, START - S, "api"), "step 1: trigger at -1.000 s is outside the recording (0 to 60.000 s)"),
-    (lambda s: s.set_first_grasp(FP, 2, END + S, "api"), "step 3: first grasp at 61.000 s is outside the recording"),
-    (lambda s: s.set_trigger(FP, 0, _seconds(21), "api"), "before the trigger at 21.000 s"),  # after its own grasp
-    (lambda s: s.set_first_grasp(FP, 0, _seconds(22), "api"),
-     "step 2's trigger at 20.000 s is not after step 1's first grasp at 22.000 s"),
-    (lambda s: s.set_trigger(FP, 2, _seconds(24), "api"), "step 3's trigger at 24.000 s is not after step 2's first grasp"),
-    (lambda s: s.set_target(FP, 0, (1000.0, 0.0, 0.0), None, None, "api"), "outside the workspace"),
-    (lambda s: s.set_trigger(FP, 3, _seconds(40), "api"), "step 4 does not exist (the recording has 3 steps"),
-    (lambda s: s.set_step(FP, 3, {"name": "new"}, "api"), "step 4 does not exist"),
-    (lambda s: s.insert_step(FP, _seconds(12), "api"), "step 2's trigger at 12.000 s is not after step 1's first grasp at 15.000 s"),
-    (lambda s: s.insert_step(FP, END + 1, "api"), "outside the recording"),
-])
+@pytest.mark.parametrize(
+    "write, message",
+    [
+        (
+            lambda s: s.set_trigger(FP, 0, START - S, "api"),
+            "step 1: trigger at -1.000 s is outside the recording (0 to 60.000 s)",
+        ),
+        (
+            lambda s: s.set_first_grasp(FP, 2, END + S, "api"),
+            "step 3: first grasp at 61.000 s is outside the recording",
+        ),
+        (lambda s: s.set_trigger(FP, 0, _seconds(21), "api"), "before the trigger at 21.000 s"),  # after its own grasp
+        (
+            lambda s: s.set_first_grasp(FP, 0, _seconds(22), "api"),
+            "step 2's trigger at 20.000 s is not after step 1's first grasp at 22.000 s",
+        ),
+        (
+            lambda s: s.set_trigger(FP, 2, _seconds(24), "api"),
+            "step 3's trigger at 24.000 s is not after step 2's first grasp",
+        ),
+        (lambda s: s.set_target(FP, 0, (1000.0, 0.0, 0.0), None, None, "api"), "outside the workspace"),
+        (lambda s: s.set_trigger(FP, 3, _seconds(40), "api"), "step 4 does not exist (the recording has 3 steps"),
+        (lambda s: s.set_step(FP, 3, {"name": "new"}, "api"), "step 4 does not exist"),
+        (
+            lambda s: s.insert_step(FP, _seconds(12), "api"),
+            "step 2's trigger at 12.000 s is not after step 1's first grasp at 15.000 s",
+        ),
+        (lambda s: s.insert_step(FP, END + 1, "api"), "outside the recording"),
+    ],
+)
 def test_an_invalid_write_is_refused_in_seconds_and_changes_nothing(store, write, message):
     before, token = store.recording(FP), store.change_token()
     with pytest.raises(LabelError) as err:
@@ -88,9 +108,12 @@ def test_set_step_writes_the_fields_sent_or_replaces_all_in_one_change(store):
     target = Target((0.5, 0.1, 0.02), 4, "cup")
     token = store.change_token()
     assert store.set_step(FP, 1, {"first_grasp": _seconds(26), "target": target}, "api") == StepLabels(
-        1, "b", _seconds(20), _seconds(26), target)
+        1, "b", _seconds(20), _seconds(26), target
+    )
     assert store.change_token() == token + 1  # one change for both fields
-    assert store.set_step(FP, 1, {"trigger": _seconds(21)}, "api", replace_all=True) == StepLabels(1, trigger_ns=_seconds(21))
+    assert store.set_step(FP, 1, {"trigger": _seconds(21)}, "api", replace_all=True) == StepLabels(
+        1, trigger_ns=_seconds(21)
+    )
     assert store.undo(FP, 1) and store.step(FP, 1) == StepLabels(1, "b", _seconds(20), _seconds(26), target)
     with pytest.raises(LabelError, match="unknown label fields trigger_ns"):
         store.set_step(FP, 1, {"trigger_ns": 1}, "api")
@@ -98,11 +121,16 @@ def test_set_step_writes_the_fields_sent_or_replaces_all_in_one_change(store):
 
 # -- 8 concurrent writers: every read is a state some writer wrote ------------------------------------------------
 
+
 def _state(writer: int, round_: int) -> dict:
     """What writer ``writer`` PUTs in round ``round_``: every field depends on both, so a mixed state is visible."""
     k = writer * 1000 + round_
-    return {"name": f"w{k}", "trigger": _seconds(20 + k / 1e5), "first_grasp": _seconds(25 + k / 1e5),
-            "target": Target((0.1 + k / 1e6, 0.0, 0.0), k, f"object {k}")}
+    return {
+        "name": f"w{k}",
+        "trigger": _seconds(20 + k / 1e5),
+        "first_grasp": _seconds(25 + k / 1e5),
+        "target": Target((0.1 + k / 1e6, 0.0, 0.0), k, f"object {k}"),
+    }
 
 
 def _as_step(values: dict) -> StepLabels:
@@ -145,6 +173,7 @@ def test_eight_processes_putting_one_step_leave_only_states_they_wrote(store):
 
 # -- the same from the command line (steps numbered from 1, times in seconds since the start) ------------------------
 
+
 def test_labels_commands_add_move_and_delete_steps_with_the_stores_validation(tmp_path, capsys):
     bag = tmp_path / "bags" / "bag"
     write_small_recording(bag, n=10)  # 0.9 s; one trigger press at 0.3 s
@@ -155,12 +184,18 @@ def test_labels_commands_add_move_and_delete_steps_with_the_stores_validation(tm
     assert main(["labels", "set", str(bag), "2", "--first-grasp", "0.8"]) == 0
     with LabelStore(tmp_path / "bags" / "labels.sqlite") as store:
         assert [(s.index, s.trigger_ns, s.first_grasp_ns) for s in store.steps(fingerprint)] == [
-            (0, start + 300_000_000, None), (1, start + 600_000_000, start + 800_000_000)]
-    for argv, problem in ([["set", str(bag), "1", "--first-grasp", "0.7"], "step 2's trigger at 0.600 s is not after "
-                                                                           "step 1's first grasp at 0.700 s"],
-                          [["add-step", str(bag), "--at", "5"], "outside the recording (0 to 0.900 s)"],
-                          [["set", str(bag), "3", "--name", "x"], "step 3 does not exist"],
-                          [["delete-step", str(bag), "3"], "step 3 does not exist"]):
+            (0, start + 300_000_000, None),
+            (1, start + 600_000_000, start + 800_000_000),
+        ]
+    for argv, problem in (
+        [
+            ["set", str(bag), "1", "--first-grasp", "0.7"],
+            "step 2's trigger at 0.600 s is not after step 1's first grasp at 0.700 s",
+        ],
+        [["add-step", str(bag), "--at", "5"], "outside the recording (0 to 0.900 s)"],
+        [["set", str(bag), "3", "--name", "x"], "step 3 does not exist"],
+        [["delete-step", str(bag), "3"], "step 3 does not exist"],
+    ):
         assert main(["labels", *argv]) != 0
         assert problem in capsys.readouterr().err
     assert main(["labels", "delete-step", str(bag), "1"]) == 0

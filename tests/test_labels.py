@@ -58,8 +58,12 @@ FIELD_CASES = {
     "name": ("name", lambda s, v: s.set_step_name(FP, 0, v, "api"), "tea bag", "water container"),
     "trigger": ("trigger_ns", lambda s, v: s.set_trigger(FP, 0, v, "api"), T0, T0 + 5),
     "first_grasp": ("first_grasp_ns", lambda s, v: s.set_first_grasp(FP, 0, v, "api"), T0 + 10, T0 + 20),
-    "target": ("target", lambda s, v: s.set_target(FP, 0, v.point_base, v.candidate_id, v.object_name, "api"),
-               Target((0.5, -0.1, 0.02), 7, "tea_bag_2"), Target((0.4, 0.2, 0.05))),
+    "target": (
+        "target",
+        lambda s, v: s.set_target(FP, 0, v.point_base, v.candidate_id, v.object_name, "api"),
+        Target((0.5, -0.1, 0.02), 7, "tea_bag_2"),
+        Target((0.4, 0.2, 0.05)),
+    ),
 }
 
 
@@ -183,6 +187,7 @@ def test_numpy_numbers_are_accepted_as_plain_values(store):
 
 # -- recordings, schema -------------------------------------------------------------------------------------------
 
+
 def test_a_moved_recording_keeps_its_labels(tmp_path, db):
     write_small_recording(tmp_path / "a" / "bag", n=3)
     with open_recording(tmp_path / "a" / "bag") as rec:
@@ -246,6 +251,7 @@ def _use_inherited_store(store: LabelStore) -> None:
 
 # -- change counter -----------------------------------------------------------------------------------------------
 
+
 def test_the_change_counter_advances_on_every_change_and_not_on_reads(store):
     tokens = [store.change_token()]
 
@@ -287,6 +293,7 @@ def test_the_change_counter_advances_on_every_change_and_not_on_reads(store):
 
 # -- JSON ---------------------------------------------------------------------------------------------------------
 
+
 def _fill(store: LabelStore) -> None:
     store.upsert_recording(OTHER, "/data/trial2", "fetching_medicine")
     store.set_step_name(FP, 0, "tea bag", "api")
@@ -318,18 +325,30 @@ def test_json_round_trip_and_import_twice_changes_nothing(store, tmp_path):
 def test_import_merges_keeping_stored_labels_and_paths(store, tmp_path):
     store.set_trigger(FP, 0, 100, "api")
     store.set_step_name(FP, 3, "kept", "api")
-    doc = {"format": "guider-viz-labels/1", "recordings": [
-        {"fingerprint": FP, "path": "/elsewhere/trial1", "scenario": None, "trial": None, "steps": [
-            {"index": 0, "name": None, "trigger_ns": None, "first_grasp_ns": 200, "target": None},
-            {"index": 1, "name": "new step"},
-        ]},
-    ]}
+    doc = {
+        "format": "guider-viz-labels/1",
+        "recordings": [
+            {
+                "fingerprint": FP,
+                "path": "/elsewhere/trial1",
+                "scenario": None,
+                "trial": None,
+                "steps": [
+                    {"index": 0, "name": None, "trigger_ns": None, "first_grasp_ns": 200, "target": None},
+                    {"index": 1, "name": "new step"},
+                ],
+            },
+        ],
+    }
     (tmp_path / "in.json").write_text(json.dumps(doc))
     import_json(store, tmp_path / "in.json", actor="import:lab")
     rec = store.recording(FP)
     assert rec.path == "/data/trial1" and rec.scenario == "making_tea"
-    assert rec.steps == (StepLabels(0, trigger_ns=100, first_grasp_ns=200), StepLabels(1, "new step"),
-                         StepLabels(3, "kept"))
+    assert rec.steps == (
+        StepLabels(0, trigger_ns=100, first_grasp_ns=200),
+        StepLabels(1, "new step"),
+        StepLabels(3, "kept"),
+    )
 
 
 VALID_RECORDING = {"fingerprint": OTHER, "path": "/data/trial2", "steps": [{"index": 0, "trigger_ns": 5}]}
@@ -337,18 +356,57 @@ BAD_FILES = {
     "not json": ("{not json", "not a JSON file"),
     "wrong format": (json.dumps({"format": "guider-viz-labels/9", "recordings": []}), "format"),
     "not an object": (json.dumps([1, 2]), "expected an object"),
-    "unknown key": (json.dumps({"format": "guider-viz-labels/1", "recordings": [
-        {**VALID_RECORDING, "steps": [{"index": 0, "trigger": 5}]}]}), "unknown keys trigger"),
-    "bad value after a good recording": (json.dumps({"format": "guider-viz-labels/1", "recordings": [
-        VALID_RECORDING, {"fingerprint": FP, "path": "/p", "steps": [{"index": 0, "trigger_ns": -5}]}]}),
-        "step 1: trigger time"),
-    "grasp before stored trigger": (json.dumps({"format": "guider-viz-labels/1", "recordings": [
-        VALID_RECORDING, {"fingerprint": FP, "path": "/p", "steps": [{"index": 0, "first_grasp_ns": 50}]}]}),
-        "before the trigger"),
-    "step twice": (json.dumps({"format": "guider-viz-labels/1", "recordings": [
-        {**VALID_RECORDING, "steps": [{"index": 0}, {"index": 0}]}]}), "repeat"),
-    "target without point": (json.dumps({"format": "guider-viz-labels/1", "recordings": [
-        {**VALID_RECORDING, "steps": [{"index": 0, "target": {"object_name": "cup"}}]}]}), "point_base"),
+    "unknown key": (
+        json.dumps(
+            {
+                "format": "guider-viz-labels/1",
+                "recordings": [{**VALID_RECORDING, "steps": [{"index": 0, "trigger": 5}]}],
+            }
+        ),
+        "unknown keys trigger",
+    ),
+    "bad value after a good recording": (
+        json.dumps(
+            {
+                "format": "guider-viz-labels/1",
+                "recordings": [
+                    VALID_RECORDING,
+                    {"fingerprint": FP, "path": "/p", "steps": [{"index": 0, "trigger_ns": -5}]},
+                ],
+            }
+        ),
+        "step 1: trigger time",
+    ),
+    "grasp before stored trigger": (
+        json.dumps(
+            {
+                "format": "guider-viz-labels/1",
+                "recordings": [
+                    VALID_RECORDING,
+                    {"fingerprint": FP, "path": "/p", "steps": [{"index": 0, "first_grasp_ns": 50}]},
+                ],
+            }
+        ),
+        "before the trigger",
+    ),
+    "step twice": (
+        json.dumps(
+            {
+                "format": "guider-viz-labels/1",
+                "recordings": [{**VALID_RECORDING, "steps": [{"index": 0}, {"index": 0}]}],
+            }
+        ),
+        "repeat",
+    ),
+    "target without point": (
+        json.dumps(
+            {
+                "format": "guider-viz-labels/1",
+                "recordings": [{**VALID_RECORDING, "steps": [{"index": 0, "target": {"object_name": "cup"}}]}],
+            }
+        ),
+        "point_base",
+    ),
 }
 
 
@@ -367,14 +425,23 @@ def test_an_invalid_labels_file_changes_nothing_and_names_file_and_problem(store
 
 # -- ground truth -------------------------------------------------------------------------------------------------
 
+
 def _truth() -> GroundTruth:
     objects = tuple(
-        GroundTruthObject(i, f"obj_{i}", tuple(tuple(float(r == c) for c in range(4)) for r in range(4)),
-                          (0.05, 0.05, 0.1), (0.5, 0.1 * i, 0.05), (0.5, 0.1 * i, 0.1))
+        GroundTruthObject(
+            i,
+            f"obj_{i}",
+            tuple(tuple(float(r == c) for c in range(4)) for r in range(4)),
+            (0.05, 0.05, 0.1),
+            (0.5, 0.1 * i, 0.05),
+            (0.5, 0.1 * i, 0.1),
+        )
         for i in (1, 2)
     )
-    steps = (GroundTruthStep(0, "tea bag", T0 + 100, T0 + 200, T0 + 300, 2, "obj_2"),
-             GroundTruthStep(1, "water container", T0 + 400, T0 + 500, T0 + 600, 1, "obj_1"))
+    steps = (
+        GroundTruthStep(0, "tea bag", T0 + 100, T0 + 200, T0 + 300, 2, "obj_2"),
+        GroundTruthStep(1, "water container", T0 + 400, T0 + 500, T0 + 600, 1, "obj_1"),
+    )
     identity = tuple(tuple(float(r == c) for c in range(4)) for r in range(4))
     return GroundTruth("making_tea", 3, 7, "hash", steps, objects, SMALL, identity)
 
@@ -396,6 +463,7 @@ def test_ground_truth_import_writes_every_label(tmp_path, db):
 
 
 # -- the `labels` commands ----------------------------------------------------------------------------------------
+
 
 def _labels(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="guider-viz")
@@ -424,8 +492,17 @@ def test_labels_commands_import_show_export_and_import(tmp_path, capsys):
     assert table[4].split() == ["step", "name", "trigger", "first", "grasp", "target", "missing"]
     assert table[5].split()[:3] == ["1", "tea", "bag"] and table[5].split()[-1] == "-"  # steps numbered from 1
     assert "0.000 s" in table[5] and "obj_2 (0.500, 0.200, 0.100)" in table[5]
-    assert table[6].rstrip().endswith("target") and table[7].split() == ["3", "-", "-", "-", "-",
-                                                                         "name,", "trigger,", "first_grasp,", "target"]
+    assert table[6].rstrip().endswith("target") and table[7].split() == [
+        "3",
+        "-",
+        "-",
+        "-",
+        "-",
+        "name,",
+        "trigger,",
+        "first_grasp,",
+        "target",
+    ]
 
     out_file = tmp_path / "export.json"
     assert _labels(["export", str(bags / "with_truth"), "--out", str(out_file)]) == 0
@@ -467,10 +544,13 @@ def test_a_recording_opened_through_symbolic_links_finds_the_labels_beside_it(tm
     for f in (tmp_path / "real" / "bag").iterdir():
         (tmp_path / "mine" / "bag" / f.name).symlink_to(f)
     mcap = resolve_mcap_path(tmp_path / "mine" / "bag")
-    assert default_db_path([mcap]) == default_db_path([tmp_path / "mine" / "bag"]) == tmp_path / "mine" / "labels.sqlite"
+    assert (
+        default_db_path([mcap]) == default_db_path([tmp_path / "mine" / "bag"]) == tmp_path / "mine" / "labels.sqlite"
+    )
 
 
 # -- concurrent writers -------------------------------------------------------------------------------------------
+
 
 def _label_many(db: Path, index: int, shared: LabelStore | None = None, barrier=None) -> None:
     """Label one step WRITES times, first grasp then trigger (2 * WRITES changes)."""
@@ -486,7 +566,9 @@ def _label_many(db: Path, index: int, shared: LabelStore | None = None, barrier=
 
 def _check_nothing_lost(store: LabelStore, indexes: range) -> None:
     for i in indexes:
-        assert store.step(FP, i) == StepLabels(i, trigger_ns=1000 * (WRITES - 1), first_grasp_ns=1000 * (WRITES - 1) + 500)
+        assert store.step(FP, i) == StepLabels(
+            i, trigger_ns=1000 * (WRITES - 1), first_grasp_ns=1000 * (WRITES - 1) + 500
+        )
         history = store.history(FP, i)
         assert len(history) == 1 + 2 * WRITES  # the step's creation and every write
         assert {e.actor for e in history} == {f"writer-{i}"}
@@ -525,7 +607,9 @@ def test_two_processes_labelling_different_steps_lose_nothing(store, db):
     assert [w.exitcode for w in workers] == [0, 0]
     _check_nothing_lost(store, range(2))
     with sqlite3.connect(db) as raw:
-        assert raw.execute("SELECT COUNT(*) FROM audit WHERE step_index IS NOT NULL").fetchone()[0] == 2 * (1 + 2 * WRITES)
+        assert raw.execute("SELECT COUNT(*) FROM audit WHERE step_index IS NOT NULL").fetchone()[0] == 2 * (
+            1 + 2 * WRITES
+        )
 
 
 def _die_inside_a_write(db: Path) -> None:
@@ -577,4 +661,3 @@ def test_a_writer_killed_at_any_moment_leaves_labels_and_audit_consistent(store,
         assert len(fresh.history(FP, 0)) == 1 + target.candidate_id
     with sqlite3.connect(db) as raw:
         assert raw.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
-

@@ -79,8 +79,13 @@ def test_episodes_are_labelled_and_exported_like_any_recording(dataset: Path, tm
     with open_recording(episode) as rec:
         fingerprint = rec.fingerprint
     db = tmp_path / "labels.sqlite"
-    labels = RecordingLabels(fingerprint, str(episode), "drawer", "1",
-                             (StepLabels(0, "handle", 100_000_000, 700_000_000, Target((0.5, 0.0, 0.2), None, "drawer")),))
+    labels = RecordingLabels(
+        fingerprint,
+        str(episode),
+        "drawer",
+        "1",
+        (StepLabels(0, "handle", 100_000_000, 700_000_000, Target((0.5, 0.0, 0.2), None, "drawer")),),
+    )
     with LabelStore(db) as store:
         store.merge([labels], "test")
     assert main(["labels", "show", str(episode), "--db", str(db)]) == 0
@@ -109,7 +114,9 @@ def test_the_trial_browser_lists_and_labels_episodes(dataset: Path, tmp_path: Pa
 
 def test_columns_are_configured_in_the_datasets_toml(copy: Path) -> None:
     names = [f"j{k}" for k in range(8)]
-    (copy / "guider-viz.toml").write_text(f'[lerobot]\njoint_state = "action"\njoint_names = {names[:7]!r}\n'.replace("'", '"'))
+    (copy / "guider-viz.toml").write_text(
+        f'[lerobot]\njoint_state = "action"\njoint_names = {names[:7]!r}\n'.replace("'", '"')
+    )
     with open_recording(copy / "episode_000000") as rec:
         assert rec.joint_states.names == tuple(names[:7])
         assert np.allclose(rec.joint_states.positions[3], state(0, 3)[:7], atol=1e-6)
@@ -122,6 +129,7 @@ def test_columns_are_configured_in_the_datasets_toml(copy: Path) -> None:
 
 
 # -- bad input ------------------------------------------------------------------------------------------------------
+
 
 def test_missing_or_broken_meta_is_a_clear_error(copy: Path, capsys) -> None:
     info = copy / "meta" / "info.json"
@@ -163,9 +171,14 @@ def test_a_truncated_video_leaves_the_rest(copy: Path) -> None:
     with open_recording(copy / "episode_000000") as rec:
         assert len(rec.joint_states) == LENGTHS[0]  # the frames' other columns load
         problems = " ".join(rec.warnings)
-        assert f"{path}: cannot open the video" in problems and "the camera observation.images.wrist is left out" in problems
+        assert (
+            f"{path}: cannot open the video" in problems
+            and "the camera observation.images.wrist is left out" in problems
+        )
         assert rec.profile.topic("color") == "/lerobot/observation/images/front"  # the other camera
-        assert [abs(float(rec.color.frame(i).rgb.mean()) - grey(0, i, 1)) < 3 for i in range(LENGTHS[0])] == [True] * LENGTHS[0]
+        assert [abs(float(rec.color.frame(i).rgb.mean()) - grey(0, i, 1)) < 3 for i in range(LENGTHS[0])] == [
+            True
+        ] * LENGTHS[0]
 
 
 def _decodable_frames(path: Path) -> int:
@@ -225,14 +238,33 @@ def test_a_column_of_the_wrong_type_is_left_out_with_a_warning(copy: Path) -> No
 def test_episodes_are_evaluated_with_a_goal_file(dataset: Path, tmp_path: Path) -> None:
     """Goal sets need no perception: candidates from the goal file, the TCP from the episode's joint states (FK)."""
     goals = tmp_path / "goals.json"
-    goals.write_text('{"units": "m", "goals": [{"id": 1, "name": "cup", "position": [0.5, -0.1, 0.03]},'
-                     ' {"id": 2, "name": "box", "position": [0.5, 0.1, 0.03]}]}')
+    goals.write_text(
+        '{"units": "m", "goals": [{"id": 1, "name": "cup", "position": [0.5, -0.1, 0.03]},'
+        ' {"id": 2, "name": "box", "position": [0.5, 0.1, 0.03]}]}'
+    )
     labels = tmp_path / "labels.json"
-    labels.write_text('{"trajectories": {"episode_000000": {"steps": [{"name": "reach", "start_s": 0.1, "grasp_s": 1.0,'
-                      ' "target": 1}]}}}')
+    labels.write_text(
+        '{"trajectories": {"episode_000000": {"steps": [{"name": "reach", "start_s": 0.1, "grasp_s": 1.0,'
+        ' "target": 1}]}}}'
+    )
     out = tmp_path / "report"
-    assert main(["evaluate", str(dataset), "--goals", str(goals), "--labels", str(labels), "--estimator", "guider",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                str(dataset),
+                "--goals",
+                str(goals),
+                "--labels",
+                str(labels),
+                "--estimator",
+                "guider",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rows = (out / "steps.csv").read_text().splitlines()[1:]
     assert [r.split(",")[0] for r in rows] == ["episode_000000", "episode_000001"]
     scored = rows[0].split(",")
@@ -263,7 +295,9 @@ def test_an_episode_exports_to_mcap(dataset: Path, tmp_path: Path) -> None:
     from mcap_ros2.decoder import DecoderFactory
 
     out = tmp_path / "episode.mcap"
-    assert main(["export", str(dataset / "episode_000001"), "--out", str(out), "--db", str(tmp_path / "none.sqlite")]) == 0
+    assert (
+        main(["export", str(dataset / "episode_000001"), "--out", str(out), "--db", str(tmp_path / "none.sqlite")]) == 0
+    )
     counts, greys = Counter(), []
     with open(out, "rb") as f:
         for _, channel, _, message in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
@@ -300,12 +334,22 @@ def test_a_labelled_episode_exports_its_labels_without_a_replay(dataset: Path, t
         fingerprint = rec.fingerprint
     db = tmp_path / "labels.sqlite"
     with LabelStore(db) as store:
-        store.merge([RecordingLabels(fingerprint, str(episode), None, None, (StepLabels(0, "reach", 200_000_000, 900_000_000),))],
-                    "test")
+        store.merge(
+            [
+                RecordingLabels(
+                    fingerprint, str(episode), None, None, (StepLabels(0, "reach", 200_000_000, 900_000_000),)
+                )
+            ],
+            "test",
+        )
     out = tmp_path / "episode.mcap"
     assert main(["export", str(episode), "--out", str(out), "--db", str(db)]) == 0
     assert "no step replayed (no aligned depth topic" in capsys.readouterr().err
     with open(out, "rb") as f:
-        events = [(m.log_time, {kv.key: kv.value for kv in e.metadata}["name"]) for _, c, m, e in
-                  make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/guider/events"])]
+        events = [
+            (m.log_time, {kv.key: kv.value for kv in e.metadata}["name"])
+            for _, c, m, e in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/guider/events"]
+            )
+        ]
     assert events == [(200_000_000, "trigger"), (900_000_000, "first_grasp")]

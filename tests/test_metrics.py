@@ -25,8 +25,17 @@ OBJECT_IDS = (1, 2, 1, 3)
 
 
 def candidate(index: int, object_id: int) -> Candidate:
-    return Candidate(10 + index, CandidateKind.GRASP_REGION, object_id, np.zeros((2, 2), bool), np.zeros((1, 3)),
-                     np.zeros(3), np.array([0.0, 0.0, -1.0]), 0.04, 0.25)
+    return Candidate(
+        10 + index,
+        CandidateKind.GRASP_REGION,
+        object_id,
+        np.zeros((2, 2), bool),
+        np.zeros((1, 3)),
+        np.zeros(3),
+        np.array([0.0, 0.0, -1.0]),
+        0.04,
+        0.25,
+    )
 
 
 CANDIDATES = [candidate(i, o) for i, o in enumerate(OBJECT_IDS)]
@@ -121,15 +130,24 @@ def test_ties_count_only_when_all_tied_belong_to_the_target(case, row, correct):
     assert (m.tcp_ns == 0) is correct
 
 
-@pytest.mark.parametrize("start, grasp, target, missing", [
-    (None, ns(10), TARGET, (Label.TRIGGER,)),
-    (0, None, TARGET, (Label.FIRST_GRASP,)),
-    (0, ns(10), None, (Label.TARGET,)),
-    (None, None, None, (Label.TRIGGER, Label.FIRST_GRASP, Label.TARGET)),
-])
+@pytest.mark.parametrize(
+    "start, grasp, target, missing",
+    [
+        (None, ns(10), TARGET, (Label.TRIGGER,)),
+        (0, None, TARGET, (Label.FIRST_GRASP,)),
+        (0, ns(10), None, (Label.TARGET,)),
+        (None, None, None, (Label.TRIGGER, Label.FIRST_GRASP, Label.TARGET)),
+    ],
+)
 def test_missing_labels_give_an_unlabelled_step(start, grasp, target, missing):
-    m = step_metrics(trace([(0, 0)]), CANDIDATES, start_ns=start, grasp_ns=grasp, target_object_id=target,
-                     stage_timings=[StageTiming("a", 1.0)])
+    m = step_metrics(
+        trace([(0, 0)]),
+        CANDIDATES,
+        start_ns=start,
+        grasp_ns=grasp,
+        target_object_id=target,
+        stage_timings=[StageTiming("a", 1.0)],
+    )
     assert m.status is StepStatus.UNLABELLED
     assert m.missing == missing
     assert m.tcp_ns is None and m.rtcp_ns is None and m.stability is None and m.human_time_ns is None
@@ -155,8 +173,16 @@ def test_distances_and_normalised_probabilities_at_start_and_tcp():
     target = np.array([0.3, 0.0, 0.0])
     probs = np.array([[0.1, 0.4, 0.3, 0.2], [0.5, 0.2, 0.2, 0.1]])
     tr = BeliefTrace(tuple(c.candidate_id for c in CANDIDATES), np.array([0, ns(2.5)], dtype=np.int64), probs)
-    m = step_metrics(tr, CANDIDATES, start_ns=0, grasp_ns=ns(10), target_object_id=TARGET, eef_times_ns=times,
-                     eef_positions=positions, target_point=target)
+    m = step_metrics(
+        tr,
+        CANDIDATES,
+        start_ns=0,
+        grasp_ns=ns(10),
+        target_object_id=TARGET,
+        eef_times_ns=times,
+        eef_positions=positions,
+        target_point=target,
+    )
     assert m.tcp_ns == ns(2.5)
     assert m.distance_at_start_m == pytest.approx(np.hypot(0.2, 0.3))
     assert m.distance_at_tcp_m == pytest.approx(np.hypot(0.1, 0.3))  # the sample at 2 s holds at 2.5 s
@@ -196,22 +222,46 @@ def test_time_to_confident_prediction_on_raw_arrays():
     assert time_to_confident_prediction(times, np.array([False, True, False]), 0, 10 * S, sustain_ns=S + 1) is None
 
 
-def metric(scenario: str, estimator: str, tcp_s: float | None, stability: float | None, human_s: float = 40.0,
-           status: StepStatus = StepStatus.OK, within: bool | None = True) -> StepMetrics:
+def metric(
+    scenario: str,
+    estimator: str,
+    tcp_s: float | None,
+    stability: float | None,
+    human_s: float = 40.0,
+    status: StepStatus = StepStatus.OK,
+    within: bool | None = True,
+) -> StepMetrics:
     tcp = None if tcp_s is None else ns(tcp_s)
     return StepMetrics(
-        scenario=scenario, step="s", estimator=estimator, status=status, missing=(), target_within=within,
-        human_time_ns=ns(human_s) if status is StepStatus.OK else None, tcp_ns=tcp,
-        rtcp_ns=None if tcp is None else ns(human_s) - tcp, stability=stability,
-        distance_at_start_m=0.3 if status is StepStatus.OK else None, distance_at_tcp_m=None if tcp is None else 0.2,
-        probabilities_at_start=None, probabilities_at_tcp=None, target_probability_at_start=None,
-        target_probability_at_tcp=None, runtime_s=4.0, stage_runtimes=())
+        scenario=scenario,
+        step="s",
+        estimator=estimator,
+        status=status,
+        missing=(),
+        target_within=within,
+        human_time_ns=ns(human_s) if status is StepStatus.OK else None,
+        tcp_ns=tcp,
+        rtcp_ns=None if tcp is None else ns(human_s) - tcp,
+        stability=stability,
+        distance_at_start_m=0.3 if status is StepStatus.OK else None,
+        distance_at_tcp_m=None if tcp is None else 0.2,
+        probabilities_at_start=None,
+        probabilities_at_tcp=None,
+        target_probability_at_start=None,
+        target_probability_at_tcp=None,
+        runtime_s=4.0,
+        stage_runtimes=(),
+    )
 
 
 def test_aggregate_counts_means_and_medians():
-    steps = [metric("tea", "guider", 2.0, 1.0), metric("tea", "guider", 8.0, 0.9),
-             metric("tea", "guider", 17.0, 1.0), metric("tea", "guider", None, None),
-             metric("tea", "guider", None, None, status=StepStatus.UNLABELLED, within=None)]
+    steps = [
+        metric("tea", "guider", 2.0, 1.0),
+        metric("tea", "guider", 8.0, 0.9),
+        metric("tea", "guider", 17.0, 1.0),
+        metric("tea", "guider", None, None),
+        metric("tea", "guider", None, None, status=StepStatus.UNLABELLED, within=None),
+    ]
     a = aggregate(steps, "tea", "guider")
     assert isinstance(a, Aggregate)
     assert (a.steps, a.scored, a.target_within, a.never_confident) == (5, 4, 4, 1)
@@ -230,11 +280,20 @@ def test_aggregate_of_nothing_scored():
 
 
 def test_aggregate_by_scenario_and_estimator():
-    steps = [metric("tea", "guider", 1.0, 1.0), metric("med", "guider", 3.0, 0.5), metric("tea", "dragan", 9.0, 1.0),
-             metric("tea", "guider", 5.0, 1.0)]
+    steps = [
+        metric("tea", "guider", 1.0, 1.0),
+        metric("med", "guider", 3.0, 0.5),
+        metric("tea", "dragan", 9.0, 1.0),
+        metric("tea", "guider", 5.0, 1.0),
+    ]
     groups = aggregate_by_scenario(steps)
     assert [(a.estimator, a.scenario, a.steps) for a in groups] == [
-        ("guider", "tea", 2), ("guider", "med", 1), ("guider", None, 3), ("dragan", "tea", 1), ("dragan", None, 1)]
+        ("guider", "tea", 2),
+        ("guider", "med", 1),
+        ("guider", None, 3),
+        ("dragan", "tea", 1),
+        ("dragan", None, 1),
+    ]
     overall = groups[2]
     assert overall.tcp_ns.mean == pytest.approx(ns(3.0)) and overall.full_stability == 2 and overall.tcp_within == 3
     assert groups[3].tcp_within == 0
@@ -253,8 +312,20 @@ def test_correct_at_fractions_reads_the_prediction_in_force():
 def test_target_log_probability_is_a_time_average_over_the_approach():
     from guider_viz.metrics import target_log_probability
 
-    cands = [Candidate(k, CandidateKind.GRASP_REGION, obj, np.zeros((1, 1), bool), np.zeros((1, 3)), np.zeros(3),
-                       np.array([0, 0, -1.0]), 0.04, 1 / 3) for k, obj in enumerate((7, 7, 8))]
+    cands = [
+        Candidate(
+            k,
+            CandidateKind.GRASP_REGION,
+            obj,
+            np.zeros((1, 1), bool),
+            np.zeros((1, 3)),
+            np.zeros(3),
+            np.array([0, 0, -1.0]),
+            0.04,
+            1 / 3,
+        )
+        for k, obj in enumerate((7, 7, 8))
+    ]
     trace = BeliefTrace((0, 1, 2), np.array([0, 250], dtype=np.int64), np.array([[0.2, 0.2, 0.6], [0.4, 0.5, 0.1]]))
     # object 7 has two grasp regions: 0.4 for the first quarter, 0.9 for the rest
     expected = 0.25 * np.log(0.4) + 0.75 * np.log(0.9)

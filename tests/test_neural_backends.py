@@ -13,8 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from guider_viz.perception.backends import (BackendConfig, BackendUnavailable, ImageEvidence, make_saliency_backend,
-                                            make_segmentation_backend)
+from guider_viz.perception.backends import (
+    BackendConfig,
+    BackendUnavailable,
+    ImageEvidence,
+    make_saliency_backend,
+    make_segmentation_backend,
+)
 
 PIP_HINT = "pip install 'guider-viz[neural]'"
 HAS_TORCH = importlib.util.find_spec("torch") is not None
@@ -77,20 +82,36 @@ PUBLIC_KEYS = {
 #: Learnable values of U2NET / U2NETP (176.3 MB / 4.7 MB as float32 with the BatchNorm statistics).
 PUBLIC_PARAMETER_COUNT = {"u2net": 44_009_869, "u2netp": 1_131_181}
 #: RSU height L of every stage of the original (RSU7 ... RSU4, RSU4F has the names of RSU4).
-RSU_HEIGHTS = {"stage1": 7, "stage2": 6, "stage3": 5, "stage4": 4, "stage5": 4, "stage6": 4,
-               "stage5d": 4, "stage4d": 4, "stage3d": 5, "stage2d": 6, "stage1d": 7}
+RSU_HEIGHTS = {
+    "stage1": 7,
+    "stage2": 6,
+    "stage3": 5,
+    "stage4": 4,
+    "stage5": 4,
+    "stage6": 4,
+    "stage5d": 4,
+    "stage4d": 4,
+    "stage3d": 5,
+    "stage2d": 6,
+    "stage1d": 7,
+}
 
 
 def public_key_set() -> set[str]:
     """Every key of the public checkpoints, by the naming of the original REBNCONV / RSU / U2NET modules."""
     keys = {f"side{i}.{p}" for i in range(1, 7) for p in ("weight", "bias")} | {"outconv.weight", "outconv.bias"}
     for stage, height in RSU_HEIGHTS.items():
-        convs = (["rebnconvin"] + [f"rebnconv{i}" for i in range(1, height + 1)]
-                 + [f"rebnconv{i}d" for i in range(1, height)])
+        convs = (
+            ["rebnconvin"]
+            + [f"rebnconv{i}" for i in range(1, height + 1)]
+            + [f"rebnconv{i}d" for i in range(1, height)]
+        )
         for conv in convs:
             keys |= {f"{stage}.{conv}.conv_s1.{p}" for p in ("weight", "bias")}
-            keys |= {f"{stage}.{conv}.bn_s1.{p}" for p in ("weight", "bias", "running_mean", "running_var",
-                                                              "num_batches_tracked")}
+            keys |= {
+                f"{stage}.{conv}.bn_s1.{p}"
+                for p in ("weight", "bias", "running_mean", "running_var", "num_batches_tracked")
+            }
     return keys
 
 
@@ -193,8 +214,9 @@ def test_forward_matches_the_original():
     with torch.inference_mode():
         outputs = model(x)
     assert len(outputs) == 7 and all(d.shape == (1, 1, 72, 88) for d in outputs)
-    found = [[float(d[0, 0, y, x_]) for y, x_ in ((0, 0), (36, 44), (71, 87), (10, 60))] + [float(d.mean())]
-             for d in outputs]
+    found = [
+        [float(d[0, 0, y, x_]) for y, x_ in ((0, 0), (36, 44), (71, 87), (10, 60))] + [float(d.mean())] for d in outputs
+    ]
     np.testing.assert_allclose(found, GOLDEN_U2NETP, atol=2e-5)
 
 
@@ -266,10 +288,13 @@ def reshaped(state: dict) -> dict:
 
 
 @needs_torch
-@pytest.mark.parametrize(("corrupt", "expected"), [
-    (renamed, ["missing keys side6.weight", "unexpected keys side6.weights"]),
-    (reshaped, ["outconv.weight is [1, 5, 1, 1] in the file but [1, 6, 1, 1] in the model"]),
-])
+@pytest.mark.parametrize(
+    ("corrupt", "expected"),
+    [
+        (renamed, ["missing keys side6.weight", "unexpected keys side6.weights"]),
+        (reshaped, ["outconv.weight is [1, 5, 1, 1] in the file but [1, 6, 1, 1] in the model"]),
+    ],
+)
 def test_mismatched_checkpoint_is_rejected_naming_the_key(models, tmp_path, corrupt, expected):
     path = save(corrupt(models["u2netp"].state_dict()), tmp_path / "u2netp.pth")
     with pytest.raises(BackendUnavailable) as error:
@@ -287,12 +312,15 @@ def test_checkpoint_of_the_other_variant_says_so(models, tmp_path):
 
 
 @needs_torch
-@pytest.mark.parametrize(("content", "expected"), [
-    (None, "needs a weights file: download u2net.pth from https://github.com/xuebinqin/U-2-Net"),
-    ("missing", "not found; download u2net.pth"),
-    (b"this is not a checkpoint", "is not a PyTorch state dict"),
-    ("tensor", "holds a Tensor, not a state dict"),
-])
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [
+        (None, "needs a weights file: download u2net.pth from https://github.com/xuebinqin/U-2-Net"),
+        ("missing", "not found; download u2net.pth"),
+        (b"this is not a checkpoint", "is not a PyTorch state dict"),
+        ("tensor", "holds a Tensor, not a state dict"),
+    ],
+)
 def test_missing_or_unreadable_weights_are_reported(tmp_path, content, expected):
     import torch
 
@@ -360,14 +388,34 @@ class Case:
 
 
 CASES = [
-    Case((480, 640), 1.0, (0, 80), (200, 150, 60), (130, 80, 270, 220), (330, 230, 630, 470), (400, 300, 560, 420),
-         (20, 300, 120, 420)),
-    Case((320, 240), 2.0, (80, 0), (80, 90, 30), (45, 55, 115, 125), (120, 180, 235, 315), (140, 200, 220, 300),
-         (10, 200, 60, 300)),
+    Case(
+        (480, 640),
+        1.0,
+        (0, 80),
+        (200, 150, 60),
+        (130, 80, 270, 220),
+        (330, 230, 630, 470),
+        (400, 300, 560, 420),
+        (20, 300, 120, 420),
+    ),
+    Case(
+        (320, 240),
+        2.0,
+        (80, 0),
+        (80, 90, 30),
+        (45, 55, 115, 125),
+        (120, 180, 235, 315),
+        (140, 200, 220, 300),
+        (10, 200, 60, 300),
+    ),
 ]
 # (anchor, box name, x shift, score, prototype channel): A, A's duplicate 3 px to the right, B, the weak box
-DETECTIONS = [(17, "box_a", 0, 0.9, 0), (4000, "box_a", 3, 0.7, 0), (8399, "box_b", 0, 0.8, 1),
-              (123, "box_weak", 0, 0.3, 2)]
+DETECTIONS = [
+    (17, "box_a", 0, 0.9, 0),
+    (4000, "box_a", 3, 0.7, 0),
+    (8399, "box_b", 0, 0.8, 1),
+    (123, "box_weak", 0, 0.3, 2),
+]
 
 
 def fastsam_outputs(case: Case) -> tuple[np.ndarray, np.ndarray]:
@@ -397,9 +445,11 @@ def write_graph(path: Path, outputs: dict[str, np.ndarray], input_shape=(1, 3, 6
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
-    nodes = [helper.make_node("ReduceMean", ["images"], ["mean"], keepdims=0),
-             helper.make_node("Constant", [], ["zero"], value=numpy_helper.from_array(np.array(0, np.float32))),
-             helper.make_node("Mul", ["mean", "zero"], ["nothing"])]
+    nodes = [
+        helper.make_node("ReduceMean", ["images"], ["mean"], keepdims=0),
+        helper.make_node("Constant", [], ["zero"], value=numpy_helper.from_array(np.array(0, np.float32))),
+        helper.make_node("Mul", ["mean", "zero"], ["nothing"]),
+    ]
     for name, value in outputs.items():
         nodes.append(helper.make_node("Constant", [], [f"{name}_value"], value=numpy_helper.from_array(value)))
         nodes.append(helper.make_node("Add", [f"{name}_value", "nothing"], [name]))
@@ -423,7 +473,7 @@ def segment(path: Path, shape: tuple[int, int], params=None):
 
 def box_mask(shape: tuple[int, int], box: tuple[int, int, int, int]) -> np.ndarray:
     mask = np.zeros(shape, bool)
-    mask[box[1]:box[3], box[0]:box[2]] = True
+    mask[box[1] : box[3], box[0] : box[2]] = True
     return mask
 
 
@@ -447,11 +497,14 @@ def test_fastsam_masks_land_in_original_coordinates(tmp_path, case):
 
 
 @needs_ort
-@pytest.mark.parametrize(("params", "scores"), [
-    ({"max_masks": 1}, [0.9]),
-    ({"confidence": 0.2}, [0.9, 0.8, 0.3]),
-    ({"iou": 0.99}, [0.9, 0.8, 0.7]),  # the duplicate overlaps A with IoU 0.958
-])
+@pytest.mark.parametrize(
+    ("params", "scores"),
+    [
+        ({"max_masks": 1}, [0.9]),
+        ({"confidence": 0.2}, [0.9, 0.8, 0.3]),
+        ({"iou": 0.99}, [0.9, 0.8, 0.7]),  # the duplicate overlaps A with IoU 0.958
+    ],
+)
 def test_fastsam_thresholds_and_cap(tmp_path, params, scores):
     from guider_viz.perception.neural.fastsam import FastSAMParams
 
@@ -479,16 +532,31 @@ def test_letterbox_pads_with_grey_and_keeps_the_aspect_ratio():
 
 
 @needs_ort
-@pytest.mark.parametrize(("outputs", "input_shape", "expected"), [
-    ({"output0": np.zeros((1, 37, ANCHORS), np.float32), "protos": np.zeros((1, 32, 160, 160), np.float32)},
-     (1, 3, 640, 640), "no output 'output1'"),
-    ({"output0": np.zeros((1, 20, ANCHORS), np.float32), "output1": np.zeros((1, 32, 160, 160), np.float32)},
-     (1, 3, 640, 640), r"output 'output0' has shape \[1, 20, 8400\]"),
-    ({"output0": np.zeros((1, 37, ANCHORS), np.float32), "output1": np.zeros((1, 32, 80, 80), np.float32)},
-     (1, 3, 640, 640), r"output 'output1' has shape \[1, 32, 80, 80\]"),
-    ({"output0": np.zeros((1, 37, ANCHORS), np.float32), "output1": np.zeros((1, 32, 160, 160), np.float32)},
-     (1, 640, 640, 3), "a FastSAM export has one input 'images'"),
-])
+@pytest.mark.parametrize(
+    ("outputs", "input_shape", "expected"),
+    [
+        (
+            {"output0": np.zeros((1, 37, ANCHORS), np.float32), "protos": np.zeros((1, 32, 160, 160), np.float32)},
+            (1, 3, 640, 640),
+            "no output 'output1'",
+        ),
+        (
+            {"output0": np.zeros((1, 20, ANCHORS), np.float32), "output1": np.zeros((1, 32, 160, 160), np.float32)},
+            (1, 3, 640, 640),
+            r"output 'output0' has shape \[1, 20, 8400\]",
+        ),
+        (
+            {"output0": np.zeros((1, 37, ANCHORS), np.float32), "output1": np.zeros((1, 32, 80, 80), np.float32)},
+            (1, 3, 640, 640),
+            r"output 'output1' has shape \[1, 32, 80, 80\]",
+        ),
+        (
+            {"output0": np.zeros((1, 37, ANCHORS), np.float32), "output1": np.zeros((1, 32, 160, 160), np.float32)},
+            (1, 640, 640, 3),
+            "a FastSAM export has one input 'images'",
+        ),
+    ],
+)
 def test_fastsam_graph_with_wrong_signature_is_rejected(tmp_path, outputs, input_shape, expected):
     path = write_graph(tmp_path / "bad.onnx", outputs, input_shape)
     with pytest.raises(BackendUnavailable, match=expected):
@@ -496,11 +564,14 @@ def test_fastsam_graph_with_wrong_signature_is_rejected(tmp_path, outputs, input
 
 
 @needs_ort
-@pytest.mark.parametrize(("content", "expected"), [
-    (None, "needs an ONNX export of FastSAM"),
-    ("missing", "not found; download FastSAM-s.pt"),
-    (b"not onnx at all", "is not a loadable ONNX model"),
-])
+@pytest.mark.parametrize(
+    ("content", "expected"),
+    [
+        (None, "needs an ONNX export of FastSAM"),
+        ("missing", "not found; download FastSAM-s.pt"),
+        (b"not onnx at all", "is not a loadable ONNX model"),
+    ],
+)
 def test_fastsam_missing_or_unreadable_weights_are_reported(tmp_path, content, expected):
     path = tmp_path / "fastsam.onnx"
     if isinstance(content, bytes):

@@ -36,7 +36,9 @@ def _write_pair(folder, depth_format="png"):
 def test_register_adds_the_subcommand():
     parser = argparse.ArgumentParser(prog="guider-viz")
     register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["perceive", "--color", "c.png", "--depth", "d.png", "--intrinsics", "1,1,0,0", "--mode", "object"])
+    args = parser.parse_args(
+        ["perceive", "--color", "c.png", "--depth", "d.png", "--intrinsics", "1,1,0,0", "--mode", "object"]
+    )
     assert args.command == "perceive" and args.mode == "object" and args.depth_scale == 0.001 and callable(args.func)
 
 
@@ -44,15 +46,31 @@ def test_register_adds_the_subcommand():
 def test_an_image_pair_writes_candidates_timing_and_overlays(tmp_path, capsys, depth_format):
     color, depth, k = _write_pair(tmp_path, depth_format)
     out = tmp_path / "out"
-    assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--out", str(out), "--overlays", "all"]) == 0
+    assert (
+        main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--out", str(out), "--overlays", "all"])
+        == 0
+    )
     doc = json.loads((out / "candidates.json").read_text())
     assert doc["format"] == "guider-viz-candidates/1" and doc["mode"] == "grasp" and doc["reason"] is None
     assert doc["source"]["frame"].startswith("camera")
-    assert len(doc["candidates"]) >= 2 and sum(c["probability"] for c in doc["candidates"]) == pytest.approx(1.0, abs=1e-5)
+    assert len(doc["candidates"]) >= 2 and sum(c["probability"] for c in doc["candidates"]) == pytest.approx(
+        1.0, abs=1e-5
+    )
     first = doc["candidates"][0]
-    assert set(first) == {"id", "kind", "object_id", "anchor_base", "approach_base", "grasp_width_m", "probability", "pixels"}
+    assert set(first) == {
+        "id",
+        "kind",
+        "object_id",
+        "anchor_base",
+        "approach_base",
+        "grasp_width_m",
+        "probability",
+        "pixels",
+    }
     assert first["kind"] == "grasp_region" and first["pixels"] > 0
-    assert abs(first["anchor_base"][2] - 0.37) < 0.03 or abs(first["anchor_base"][2] - 0.36) < 0.03  # camera frame: box tops
+    assert (
+        abs(first["anchor_base"][2] - 0.37) < 0.03 or abs(first["anchor_base"][2] - 0.36) < 0.03
+    )  # camera frame: box tops
     timing = json.loads((out / "timing.json").read_text())
     assert [s["name"] for s in timing["stages"]] == list(STAGE_NAMES)
     assert timing["total_seconds"] == pytest.approx(sum(s["seconds"] for s in timing["stages"]))
@@ -67,16 +85,38 @@ def test_overlays_only_when_asked(tmp_path):
     out = tmp_path / "out"
     assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["candidates.json", "timing.json"]
-    assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--out", str(out), "--overlays", "robot,plane"]) == 0
+    assert (
+        main(
+            [
+                "--color",
+                str(color),
+                "--depth",
+                str(depth),
+                "--intrinsics",
+                k,
+                "--out",
+                str(out),
+                "--overlays",
+                "robot,plane",
+            ]
+        )
+        == 0
+    )
     assert sorted(p.name for p in out.glob("*.png")) == ["plane.png", "robot.png"]
 
 
 def test_object_mode_and_camera_range(tmp_path, capsys):
     color, depth, k = _write_pair(tmp_path)
     out = tmp_path / "out"
-    assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--mode", "object", "--out", str(out)]) == 0
+    assert (
+        main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--mode", "object", "--out", str(out)])
+        == 0
+    )
     assert {c["kind"] for c in json.loads((out / "candidates.json").read_text())["candidates"]} == {"object"}
-    assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--max-range", "0.3", "--out", str(out)]) == 0
+    assert (
+        main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--max-range", "0.3", "--out", str(out)])
+        == 0
+    )
     doc = json.loads((out / "candidates.json").read_text())
     assert doc["candidates"] == [] and doc["reason"] == "no valid depth within 0.3 m of the camera"
     assert "no candidates: no valid depth within 0.3 m of the camera" in capsys.readouterr().out
@@ -88,7 +128,9 @@ def test_a_recording_at_its_first_trigger(sample_dir, tmp_path, capsys):
     doc = json.loads((out / "candidates.json").read_text())
     assert doc["source"]["frame"] == "panda_link0" and doc["source"]["time_s"] > 0
     assert doc["plane"]["inlier_share"] > 0.5
-    assert all(0 < c["anchor_base"][2] < 0.3 for c in doc["candidates"]) and doc["candidates"]  # on the table, base frame
+    assert (
+        all(0 < c["anchor_base"][2] < 0.3 for c in doc["candidates"]) and doc["candidates"]
+    )  # on the table, base frame
     assert main([str(sample_dir / "making_tea_trial1"), "--at", "10.8", "--mode", "object", "--out", str(out)]) == 0
 
 
@@ -105,23 +147,158 @@ def test_a_recording_without_tf_falls_back_to_the_camera_frame(tmp_path, capsys)
     "argv, message",
     [
         (["--color", "{tmp}/missing.png", "--depth", "{tmp}/d.png", "--intrinsics", "1,1,1,1"], "no such colour image"),
-        (["--color", "{tmp}/junk.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120"], "cannot read the colour image"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/junk.png", "--intrinsics", "300,300,160,120"], "cannot read the depth image"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/junk.npy", "--intrinsics", "300,300,160,120"], "cannot read the depth array"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/color.png", "--intrinsics", "300,300,160,120"], "single-channel"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/small.png", "--intrinsics", "300,300,160,120"], "sizes differ"),
+        (
+            ["--color", "{tmp}/junk.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120"],
+            "cannot read the colour image",
+        ),
+        (
+            ["--color", "{tmp}/color.png", "--depth", "{tmp}/junk.png", "--intrinsics", "300,300,160,120"],
+            "cannot read the depth image",
+        ),
+        (
+            ["--color", "{tmp}/color.png", "--depth", "{tmp}/junk.npy", "--intrinsics", "300,300,160,120"],
+            "cannot read the depth array",
+        ),
+        (
+            ["--color", "{tmp}/color.png", "--depth", "{tmp}/color.png", "--intrinsics", "300,300,160,120"],
+            "single-channel",
+        ),
+        (
+            ["--color", "{tmp}/color.png", "--depth", "{tmp}/small.png", "--intrinsics", "300,300,160,120"],
+            "sizes differ",
+        ),
         (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300"], "fx,fy,cx,cy"),
         (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png"], "give a recording, or all of"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--depth-scale", "0"], "depth-scale"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--max-range", "-1"], "camera-range"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--workspace-radius", "0"], "workspace-radius"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--camera-pose", "{tmp}/pose.json"], "not a rigid transform"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--camera-pose", "{tmp}/junk.npy"], "cannot read a 4x4 camera pose"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--camera-pose", "{tmp}/missing.json"], "no such camera pose file"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--joints", "{tmp}/pose.json"], "need --camera-pose"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--overlays", "plane,optics"], "unknown optics"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--config", "{tmp}/bad.toml"], "unknown sections"),
-        (["--color", "{tmp}/color.png", "--depth", "{tmp}/depth.png", "--intrinsics", "300,300,160,120", "--scenario", "tea"], "no perception settings"),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--depth-scale",
+                "0",
+            ],
+            "depth-scale",
+        ),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--max-range",
+                "-1",
+            ],
+            "camera-range",
+        ),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--workspace-radius",
+                "0",
+            ],
+            "workspace-radius",
+        ),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--camera-pose",
+                "{tmp}/pose.json",
+            ],
+            "not a rigid transform",
+        ),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--camera-pose",
+                "{tmp}/junk.npy",
+            ],
+            "cannot read a 4x4 camera pose",
+        ),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--camera-pose",
+                "{tmp}/missing.json",
+            ],
+            "no such camera pose file",
+        ),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--joints",
+                "{tmp}/pose.json",
+            ],
+            "need --camera-pose",
+        ),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--overlays",
+                "plane,optics",
+            ],
+            "unknown optics",
+        ),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--config",
+                "{tmp}/bad.toml",
+            ],
+            "unknown sections",
+        ),
+        (
+            [
+                "--color",
+                "{tmp}/color.png",
+                "--depth",
+                "{tmp}/depth.png",
+                "--intrinsics",
+                "300,300,160,120",
+                "--scenario",
+                "tea",
+            ],
+            "no perception settings",
+        ),
         (["{tmp}/nothing_here"], "no such file or folder"),
         (["{tmp}/bag"], "exactly one of --at"),
         (["{tmp}/nothing_here", "--at", "1"], "no such file or folder"),
@@ -147,8 +324,20 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path, capsys, argv, message):
 def test_the_real_tum_frame(tmp_path, capsys):
     folder = real_data("tum_rgbd")
     out = tmp_path / "tum"
-    argv = ["--color", str(folder / "TUM_color.png"), "--depth", str(folder / "TUM_depth.png"),
-            "--intrinsics", "525,525,319.5,239.5", "--depth-scale", "0.0002", "--max-range", "3", "--out", str(out)]
+    argv = [
+        "--color",
+        str(folder / "TUM_color.png"),
+        "--depth",
+        str(folder / "TUM_depth.png"),
+        "--intrinsics",
+        "525,525,319.5,239.5",
+        "--depth-scale",
+        "0.0002",
+        "--max-range",
+        "3",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     doc = json.loads((out / "candidates.json").read_text())
     assert doc["candidates"] and doc["plane"]["inlier_share"] > 0.05
@@ -164,8 +353,22 @@ def test_a_static_camera_pose_and_joint_state(tmp_path):
     np.save(tmp_path / "pose.npy", frame.T_base_camera)
     (tmp_path / "joints.json").write_text(json.dumps(frame.joint_positions))
     out = tmp_path / "out"
-    argv = ["--color", str(tmp_path / "c.png"), "--depth", str(tmp_path / "d.png"), "--intrinsics", "455,455,319.5,179.5",
-            "--camera-pose", str(tmp_path / "pose.npy"), "--joints", str(tmp_path / "joints.json"), "--out", str(out), "--overlays", "robot"]
+    argv = [
+        "--color",
+        str(tmp_path / "c.png"),
+        "--depth",
+        str(tmp_path / "d.png"),
+        "--intrinsics",
+        "455,455,319.5,179.5",
+        "--camera-pose",
+        str(tmp_path / "pose.npy"),
+        "--joints",
+        str(tmp_path / "joints.json"),
+        "--out",
+        str(out),
+        "--overlays",
+        "robot",
+    ]
     assert main(argv) == 0
     doc = json.loads((out / "candidates.json").read_text())
     assert doc["source"]["camera_mount"] == "static" and doc["source"]["frame"] == "base"

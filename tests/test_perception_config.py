@@ -29,7 +29,11 @@ FAMILIES = [GeometryConfig, ClusterConfig, FilterConfig, FusionConfig, GripperCo
 
 def test_defaults_follow_the_paper_and_the_panda():
     config = PerceptionConfig()
-    assert config.geometry.camera_range_m == 1.0 and config.geometry.clearance_m == 0.01 and config.geometry.workspace_radius_m == 1.0
+    assert (
+        config.geometry.camera_range_m == 1.0
+        and config.geometry.clearance_m == 0.01
+        and config.geometry.workspace_radius_m == 1.0
+    )
     assert config.gripper.max_opening_m == PANDA_MAX_OPENING_M == 0.08 and config.gripper.finger_width_m == 0.02
     assert config.saliency == BackendConfig() and config.segmentation.backend == "default"
     assert load_perception_config(None) == config
@@ -38,7 +42,7 @@ def test_defaults_follow_the_paper_and_the_panda():
 def test_every_field_has_a_comment():
     source = Path(__import__("guider_viz.perception.config", fromlist=["x"]).__file__).read_text()
     for cls in FAMILIES:
-        block = source[source.index(f"class {cls.__name__}"):]
+        block = source[source.index(f"class {cls.__name__}") :]
         block = block[: block.index("def __post_init__")]
         for f in fields(cls):
             line = next(row for row in block.splitlines() if row.strip().startswith(f"{f.name}:"))
@@ -114,13 +118,19 @@ def test_families_are_frozen_and_validated_on_replace(cls):
     config = cls()
     with pytest.raises(AttributeError):
         config.__setattr__(fields(cls)[0].name, 1)
-    numeric = next(f for f in fields(cls) if isinstance(getattr(config, f.name), (int, float)) and not isinstance(getattr(config, f.name), bool))
+    numeric = next(
+        f
+        for f in fields(cls)
+        if isinstance(getattr(config, f.name), (int, float)) and not isinstance(getattr(config, f.name), bool)
+    )
     with pytest.raises(ConfigError):
         replace(config, **{numeric.name: -1000})
 
 
 def test_configs_and_the_cli_load_without_the_heavy_libraries():
-    code = ("import sys, guider_viz.perception.cli, guider_viz.perception.config; "
-            "heavy = [m for m in ('open3d', 'sklearn', 'yourdfpy', 'torch') if m in sys.modules]; print(heavy)")
+    code = (
+        "import sys, guider_viz.perception.cli, guider_viz.perception.config; "
+        "heavy = [m for m in ('open3d', 'sklearn', 'yourdfpy', 'torch') if m in sys.modules]; print(heavy)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"

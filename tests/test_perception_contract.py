@@ -41,8 +41,19 @@ def _parameters(cls: type) -> list[str]:
 
 
 STAGES = build_stages(PerceptionConfig())
-FIELDS = ["cloud", "plane", "clusters", "saliency", "objects", "fused", "gripper", "morphological", "advanced",
-          "refined", "candidates"]
+FIELDS = [
+    "cloud",
+    "plane",
+    "clusters",
+    "saliency",
+    "objects",
+    "fused",
+    "gripper",
+    "morphological",
+    "advanced",
+    "refined",
+    "candidates",
+]
 
 
 @pytest.fixture(scope="module")
@@ -61,8 +72,11 @@ def test_the_stages_carry_the_papers_names_in_order():
     assert len(set(STAGE_NAMES)) == 11
 
 
-@pytest.mark.parametrize("stage", STAGES + (ColorGeometrySaliency(BackendConfig()), RegionGrowingSegmentation(BackendConfig())),
-                         ids=list(STAGE_NAMES) + ["default saliency backend", "default segmentation backend"])
+@pytest.mark.parametrize(
+    "stage",
+    STAGES + (ColorGeometrySaliency(BackendConfig()), RegionGrowingSegmentation(BackendConfig())),
+    ids=list(STAGE_NAMES) + ["default saliency backend", "default segmentation backend"],
+)
 def test_constructor_only_stores_its_parameters(stage):
     names = _parameters(type(stage))
     assert sorted(vars(stage)) == sorted(names)

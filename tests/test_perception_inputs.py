@@ -16,7 +16,11 @@ K = SYNTHETIC_K
 
 def _run(depth: np.ndarray, rgb: np.ndarray | None = None):
     rgb = np.full(depth.shape + (3,), 128, np.uint8) if rgb is None else rgb
-    inp = PerceptionInput(rgb, depth, CameraIntrinsics(depth.shape[1], depth.shape[0], 300.0, 300.0, depth.shape[1] / 2, depth.shape[0] / 2))
+    inp = PerceptionInput(
+        rgb,
+        depth,
+        CameraIntrinsics(depth.shape[1], depth.shape[0], 300.0, 300.0, depth.shape[1] / 2, depth.shape[0] / 2),
+    )
     return {mode: Pipeline().run(inp, mode) for mode in PerceptionMode}
 
 
@@ -54,7 +58,9 @@ def test_a_bare_table_has_nothing_above_the_plane():
 
 def test_objects_flatter_than_the_clearance_are_ignored():
     result = Pipeline().run(synthetic_scene([(0.0, 0.0, 0.08, 0.05, 0.006)]))  # a 6 mm high booklet (tau is 1 cm)
-    assert result.candidates == () and result.reason.startswith(("nothing above the support plane", "no object-like region"))
+    assert result.candidates == () and result.reason.startswith(
+        ("nothing above the support plane", "no object-like region")
+    )
     assert result.plane.clearance_mask.sum() < 50  # at most a few noisy pixels clear tau
 
 
@@ -76,15 +82,58 @@ def test_sparse_valid_depth_still_works():
 @pytest.mark.parametrize(
     "rgb, depth, k, message",
     [
-        (np.zeros((48, 64, 3), np.uint8), np.zeros((40, 64), np.float32), CameraIntrinsics(64, 48, 50, 50, 32, 24), "sizes differ"),
-        (np.zeros((48, 64), np.uint8), np.zeros((48, 64), np.float32), CameraIntrinsics(64, 48, 50, 50, 32, 24), "HxWx3 uint8"),
-        (np.zeros((48, 64, 3), np.float32), np.zeros((48, 64), np.float32), CameraIntrinsics(64, 48, 50, 50, 32, 24), "HxWx3 uint8"),
-        (np.zeros((48, 64, 3), np.uint8), np.zeros((48, 64, 2), np.float32), CameraIntrinsics(64, 48, 50, 50, 32, 24), "HxW numeric"),
-        (np.zeros((48, 64, 3), np.uint8), np.zeros((48, 64), np.float32), CameraIntrinsics(640, 480, 50, 50, 32, 24), "intrinsics are for 640x480"),
-        (np.zeros((48, 64, 3), np.uint8), np.zeros((48, 64), np.float32), CameraIntrinsics(64, 48, 0, 50, 32, 24), "fx, fy > 0"),
-        (np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.float32), CameraIntrinsics(4, 4, 50, 50, 2, 2), "too small"),
+        (
+            np.zeros((48, 64, 3), np.uint8),
+            np.zeros((40, 64), np.float32),
+            CameraIntrinsics(64, 48, 50, 50, 32, 24),
+            "sizes differ",
+        ),
+        (
+            np.zeros((48, 64), np.uint8),
+            np.zeros((48, 64), np.float32),
+            CameraIntrinsics(64, 48, 50, 50, 32, 24),
+            "HxWx3 uint8",
+        ),
+        (
+            np.zeros((48, 64, 3), np.float32),
+            np.zeros((48, 64), np.float32),
+            CameraIntrinsics(64, 48, 50, 50, 32, 24),
+            "HxWx3 uint8",
+        ),
+        (
+            np.zeros((48, 64, 3), np.uint8),
+            np.zeros((48, 64, 2), np.float32),
+            CameraIntrinsics(64, 48, 50, 50, 32, 24),
+            "HxW numeric",
+        ),
+        (
+            np.zeros((48, 64, 3), np.uint8),
+            np.zeros((48, 64), np.float32),
+            CameraIntrinsics(640, 480, 50, 50, 32, 24),
+            "intrinsics are for 640x480",
+        ),
+        (
+            np.zeros((48, 64, 3), np.uint8),
+            np.zeros((48, 64), np.float32),
+            CameraIntrinsics(64, 48, 0, 50, 32, 24),
+            "fx, fy > 0",
+        ),
+        (
+            np.zeros((4, 4, 3), np.uint8),
+            np.zeros((4, 4), np.float32),
+            CameraIntrinsics(4, 4, 50, 50, 2, 2),
+            "too small",
+        ),
     ],
-    ids=["mismatched sizes", "grey colour", "float colour", "multi-channel depth", "intrinsics size", "zero focal", "tiny"],
+    ids=[
+        "mismatched sizes",
+        "grey colour",
+        "float colour",
+        "multi-channel depth",
+        "intrinsics size",
+        "zero focal",
+        "tiny",
+    ],
 )
 def test_malformed_input_is_a_clear_error(rgb, depth, k, message):
     with pytest.raises(PerceptionInputError, match=message) as info:

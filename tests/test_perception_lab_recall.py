@@ -17,12 +17,21 @@ from guider_viz.sim.lab import LAB_CAMERAS, found_objects, graspable, lab_scenar
 from guider_viz.sim.render import ROBOT_ID
 
 VIEWS = (0, 1)
-MIN_RECALL = {PerceptionMode.GRASP: 0.75, PerceptionMode.OBJECT: 0.9}  # today's floor per mode (the goal is 0.9: issue 10)
+MIN_RECALL = {
+    PerceptionMode.GRASP: 0.75,
+    PerceptionMode.OBJECT: 0.9,
+}  # today's floor per mode (the goal is 0.9: issue 10)
 
 
 def lab_input(frame) -> PerceptionInput:
-    return PerceptionInput(frame.rgb, frame.depth_m, frame.intrinsics, frame.T_base_camera,
-                           camera_mount=CameraMount.STATIC, joint_positions=frame.joint_positions)
+    return PerceptionInput(
+        frame.rgb,
+        frame.depth_m,
+        frame.intrinsics,
+        frame.T_base_camera,
+        camera_mount=CameraMount.STATIC,
+        joint_positions=frame.joint_positions,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +54,9 @@ def test_there_are_lab_scenes_as_hard_as_the_issue_asks():
     assert frame.rgb.shape == (720, 1280, 3)
     assert 8 <= len(frame.scene.objects) <= 12 and frame.scene.side_tables
     assert np.count_nonzero(frame.object_ids == ROBOT_ID) > 5000  # the arm is in view
-    assert any(o.finish == "dark" for o in frame.scene.objects) and any(o.finish == "shiny" for o in frame.scene.objects)
+    assert any(o.finish == "dark" for o in frame.scene.objects) and any(
+        o.finish == "shiny" for o in frame.scene.objects
+    )
     dark = [o.object_id for o in frame.scene.objects if o.finish == "dark"]
     on_dark = np.isin(frame.object_ids, dark)
     assert (frame.depth_m[on_dark] == 0).mean() > 0.3  # holes on dark surfaces
@@ -60,10 +71,14 @@ def test_per_object_recall(runs, mode, capsys):
         found, total = found + sum(hits.values()), total + len(hits)
         fits = [v for k, v in hits.items() if graspable(next(o for o in frame.scene.objects if o.name == k))]
         fit_found, fit_total = fit_found + sum(fits), fit_total + len(fits)
-        lines.append(f"  {name} view {view}: {sum(hits.values())}/{len(hits)} (missed: {', '.join(k for k, v in hits.items() if not v) or '-'})")
+        lines.append(
+            f"  {name} view {view}: {sum(hits.values())}/{len(hits)} (missed: {', '.join(k for k, v in hits.items() if not v) or '-'})"
+        )
     with capsys.disabled():
-        print(f"\n{mode.value} mode recall on lab frames: {found}/{total} = {found / total:.0%} "
-              f"(objects the hand fits: {fit_found}/{fit_total})\n" + "\n".join(lines))
+        print(
+            f"\n{mode.value} mode recall on lab frames: {found}/{total} = {found / total:.0%} "
+            f"(objects the hand fits: {fit_found}/{fit_total})\n" + "\n".join(lines)
+        )
     assert found / total >= MIN_RECALL[mode]
 
 

@@ -13,7 +13,9 @@ from guider_viz.perception.products import CameraMount
 from guider_viz.types import CameraIntrinsics
 
 
-def _box_footprint(rng: np.random.Generator, short: float, long: float, angle: float, noise: float, n: int = 1500) -> np.ndarray:
+def _box_footprint(
+    rng: np.random.Generator, short: float, long: float, angle: float, noise: float, n: int = 1500
+) -> np.ndarray:
     """Points filling a short x long rectangle rotated by ``angle``, blurred by ``noise`` across its short side
     (depth noise along the camera's rays, projected on the table: the worst case for the hand)."""
     local = rng.uniform([-long / 2, -short / 2], [long / 2, short / 2], (n, 2))

@@ -38,9 +38,11 @@ def test_the_support_plane_is_the_desk_seen_from_above(tum, capsys):
     assert plane is not None
     tilt = np.degrees(np.arccos(plane.normal @ UP_IN_CAMERA))
     with capsys.disabled():
-        print(f"\nTUM: plane inlier share {plane.inlier_share:.1%} ({plane.inlier_count} points), normal {np.round(plane.normal, 3)}, "
-              f"{tilt:.0f} deg from image-up, {plane.offset_m:.2f} m from the camera; "
-              f"{len(result.candidates)} grasp regions, {len(tum[PerceptionMode.OBJECT].candidates)} objects")
+        print(
+            f"\nTUM: plane inlier share {plane.inlier_share:.1%} ({plane.inlier_count} points), normal {np.round(plane.normal, 3)}, "
+            f"{tilt:.0f} deg from image-up, {plane.offset_m:.2f} m from the camera; "
+            f"{len(result.candidates)} grasp regions, {len(tum[PerceptionMode.OBJECT].candidates)} objects"
+        )
     assert tilt < 45.0  # a horizontal surface below a camera looking down at it
     assert 0.05 < plane.inlier_share < 0.9
     below = result.plane.distance_m[result.cloud.kept] < -0.1

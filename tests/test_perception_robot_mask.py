@@ -32,15 +32,29 @@ def test_link_meshes_cover_the_arm(panda):
 
 def test_a_static_camera_loses_the_arm_and_keeps_the_table():
     frame = render_lab_frame("lab_kitchen", 0, 1)
-    inp = PerceptionInput(frame.rgb, frame.depth_m, frame.intrinsics, frame.T_base_camera,
-                          camera_mount=CameraMount.STATIC, joint_positions=frame.joint_positions)
-    mask = robot_pixels(RobotModel.panda(load_meshes=False), inp.joint_positions, inp.T_base_camera, inp.intrinsics,
-                        inp.depth_m, RobotFilterConfig())
+    inp = PerceptionInput(
+        frame.rgb,
+        frame.depth_m,
+        frame.intrinsics,
+        frame.T_base_camera,
+        camera_mount=CameraMount.STATIC,
+        joint_positions=frame.joint_positions,
+    )
+    mask = robot_pixels(
+        RobotModel.panda(load_meshes=False),
+        inp.joint_positions,
+        inp.T_base_camera,
+        inp.intrinsics,
+        inp.depth_m,
+        RobotFilterConfig(),
+    )
     arm = (frame.object_ids == ROBOT_ID) & (frame.depth_m > 0)
     assert arm.sum() > 5000
     assert mask[arm].mean() > 0.97  # the arm is gone
     assert mask[frame.object_ids >= 0].mean() < 0.02  # and little else
-    without = Pipeline().run(PerceptionInput(inp.rgb, inp.depth_m, inp.intrinsics, inp.T_base_camera, camera_mount=CameraMount.STATIC))
+    without = Pipeline().run(
+        PerceptionInput(inp.rgb, inp.depth_m, inp.intrinsics, inp.T_base_camera, camera_mount=CameraMount.STATIC)
+    )
     assert without.cloud.robot.sum() == 0  # no joint state: nothing masked
 
 
@@ -50,7 +64,9 @@ def test_the_wrist_camera_loses_its_fingers(panda):
     q = np.array([joints[n] for n in panda.arm_joint_names])
     T = panda.T_base_camera(q, DEFAULT_T_HAND_CAMERA)
     scene = build_scene(load_scenario("making_tea"), 1)
-    frame = SceneRenderer(scene, tuple(posed_meshes(panda, joints, "visual"))).render(T, D405_640x480, np.random.default_rng(0))
+    frame = SceneRenderer(scene, tuple(posed_meshes(panda, joints, "visual"))).render(
+        T, D405_640x480, np.random.default_rng(0)
+    )
     fingers = frame.object_ids == ROBOT_ID
     assert fingers.sum() > 200  # the fingertips are at the bottom of the wrist image
     depth = frame.depth_mm.astype(np.float32) / 1000

@@ -57,7 +57,10 @@ def _step(steps: dict[str, SampleStep], scenario: str, index: int) -> SampleStep
 
 
 def _check_step(step: SampleStep) -> None:
-    for mode, kind in ((PerceptionMode.GRASP, CandidateKind.GRASP_REGION), (PerceptionMode.OBJECT, CandidateKind.OBJECT)):
+    for mode, kind in (
+        (PerceptionMode.GRASP, CandidateKind.GRASP_REGION),
+        (PerceptionMode.OBJECT, CandidateKind.OBJECT),
+    ):
         result = _result(step, mode)
         candidates = result.candidates
         assert candidates, f"{mode.value} mode: no candidates ({result.reason})"
@@ -101,8 +104,10 @@ def test_summary_of_target_ranks(steps, capsys):
         lines.append("  ".join(row))
     for mode, values in ranks.items():
         found = [r for r in values if r is not None]
-        lines.append(f"{mode.value}: target within candidates {len(found)}/{len(values)}, "
-                     f"rank distribution {dict(sorted(Counter(found).items()))}, top-1 {found.count(1)}")
+        lines.append(
+            f"{mode.value}: target within candidates {len(found)}/{len(values)}, "
+            f"rank distribution {dict(sorted(Counter(found).items()))}, top-1 {found.count(1)}"
+        )
     with capsys.disabled():
         print("\n" + "\n".join(lines))
     assert all(len(v) == 20 for v in ranks.values())

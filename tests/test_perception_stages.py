@@ -35,7 +35,7 @@ def _tilted_table(angle_deg: float, distance_m: float) -> np.ndarray:
     """Depth of a plane seen by a camera pitched by ``angle_deg`` at ``distance_m`` along its normal."""
     a = math.radians(angle_deg)
     n = np.array([0.0, -math.sin(a), -math.cos(a)])  # unit normal towards the camera
-    v, u = np.mgrid[0:K.height, 0:K.width]
+    v, u = np.mgrid[0 : K.height, 0 : K.width]
     rays = np.dstack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones(u.shape)])
     return (distance_m / -(rays @ n)).astype(np.float32), n
 
@@ -92,7 +92,10 @@ def test_hdbscan_separates_objects_on_a_voxel_grid():
     cloud = reconstruct(inp.depth_m, K, GeometryConfig())
     fit = fit_support_plane(cloud, GeometryConfig())
     clusters = cluster_off_plane(cloud, fit, ClusterConfig())
-    a, b = clusters.labels[K.height // 2, int(K.cx - 0.08 * K.fx / 0.37)], clusters.labels[int(K.cy + 0.03 * K.fy / 0.35), int(K.cx + 0.06 * K.fx / 0.35)]
+    a, b = (
+        clusters.labels[K.height // 2, int(K.cx - 0.08 * K.fx / 0.37)],
+        clusters.labels[int(K.cy + 0.03 * K.fy / 0.35), int(K.cx + 0.06 * K.fx / 0.35)],
+    )
     assert clusters.count == 2 and {a, b} == {1, 2} and clusters.touching == ()
     assert len(clusters.voxel_centres) == len(clusters.voxel_labels) < np.count_nonzero(fit.clearance_mask)
     coarse = cluster_off_plane(cloud, fit, ClusterConfig(max_voxels=40, min_cluster_size=3, min_samples=2))
@@ -116,7 +119,11 @@ def test_products_respect_the_clearance_mask():
 def test_a_small_box_is_graspable_across_both_sides():
     result = _run([(0.0, 0.0, 0.05, 0.04, 0.03)])
     check = result.gripper[0]
-    assert check.encloses and check.width_m == pytest.approx(0.04, abs=0.004) and check.length_m == pytest.approx(0.05, abs=0.004)
+    assert (
+        check.encloses
+        and check.width_m == pytest.approx(0.04, abs=0.004)
+        and check.length_m == pytest.approx(0.05, abs=0.004)
+    )
     widths = {round(math.degrees(r.angle_rad)) % 180: r.part_width_m for r in result.advanced.rectangles}
     assert widths[0] == pytest.approx(0.05, abs=0.005) and widths[90] == pytest.approx(0.04, abs=0.005)
     assert all(abs(((math.degrees(r.angle_rad) + 30) % 90) - 30) <= 30 for r in result.advanced.rectangles)
@@ -148,7 +155,10 @@ def test_a_jaw_cannot_go_into_a_gap_narrower_than_the_finger():
 def test_grasp_candidates_are_regions_of_their_objects():
     config = replace(PerceptionConfig(), candidates=replace(PerceptionConfig().candidates, max_regions_per_object=1))
     boxes = [(0.0, 0.0, 0.05, 0.05, 0.03), (-0.1, 0.05, 0.015, 0.1, 0.04), (0.1, 0.0, 0.12, 0.12, 0.05)]
-    for mode, kind in ((PerceptionMode.GRASP, CandidateKind.GRASP_REGION), (PerceptionMode.OBJECT, CandidateKind.OBJECT)):
+    for mode, kind in (
+        (PerceptionMode.GRASP, CandidateKind.GRASP_REGION),
+        (PerceptionMode.OBJECT, CandidateKind.OBJECT),
+    ):
         result = _run(boxes, mode, config)
         assert len(result.candidates) == (2 if mode is PerceptionMode.GRASP else 3)  # the 12 cm box has no grasp
         assert sum(c.probability for c in result.candidates) == pytest.approx(1.0)
@@ -176,7 +186,9 @@ def test_the_image_border_counts_as_unknown_for_a_jaw():
     k = inp.intrinsics
     cut = slice(0, k.width // 2 + 8)  # crop so the box touches the right border
     small = CameraIntrinsics(cut.stop, k.height, k.fx, k.fy, k.cx, k.cy)
-    cropped = PerceptionInput(np.ascontiguousarray(inp.rgb[:, cut]), np.ascontiguousarray(inp.depth_m[:, cut]), small, inp.T_base_camera)
+    cropped = PerceptionInput(
+        np.ascontiguousarray(inp.rgb[:, cut]), np.ascontiguousarray(inp.depth_m[:, cut]), small, inp.T_base_camera
+    )
     result = Pipeline().run(cropped)
     assert all(round(math.degrees(r.angle_rad)) % 180 in (90, 68, 112) for r in result.advanced.rectangles)
 

@@ -95,8 +95,11 @@ def _load_steps(sample_dir: str) -> tuple[SampleStep, ...]:
 SYNTHETIC_K = CameraIntrinsics(320, 240, 300.0, 300.0, 159.5, 119.5)
 
 
-def synthetic_scene(boxes: list[tuple[float, float, float, float, float]], distance_m: float = 0.4,
-                    intrinsics: CameraIntrinsics = SYNTHETIC_K) -> PerceptionInput:
+def synthetic_scene(
+    boxes: list[tuple[float, float, float, float, float]],
+    distance_m: float = 0.4,
+    intrinsics: CameraIntrinsics = SYNTHETIC_K,
+) -> PerceptionInput:
     """A camera looking straight down at a table ``distance_m`` away with axis-aligned boxes on it.
 
     Each box is (x, y, size_x, size_y, height) in metres, x right and y down in the camera
@@ -119,7 +122,9 @@ def synthetic_scene(boxes: list[tuple[float, float, float, float, float]], dista
 
 
 def test_inside_share_counts_points_in_the_grown_box():
-    obj = GroundTruthObject(1, "box", tuple(map(tuple, np.eye(4))), (0.1, 0.04, 0.02), (0.5, 0.0, 0.01), (0.5, 0.0, 0.02))
+    obj = GroundTruthObject(
+        1, "box", tuple(map(tuple, np.eye(4))), (0.1, 0.04, 0.02), (0.5, 0.0, 0.01), (0.5, 0.0, 0.02)
+    )
     pts = np.array([[0.5, 0.0, 0.01], [0.559, 0.0, 0.01], [0.57, 0.0, 0.01], [0.5, 0.029, 0.0]])
     assert inside_share(pts, obj) == 0.75
     assert inside_share(pts, obj, margin_m=0.0) == 0.25

@@ -26,7 +26,9 @@ def test_round_trip_every_stream(small_recording):
         assert rec.color.times_ns.tolist() == written["times"]
         for i in (0, 5, 9):
             assert np.array_equal(rec.color.frame(i).rgb, written["rgb"][i])
-            np.testing.assert_allclose(rec.depth.frame(i).depth_m, np.round(written["depth"][i] * 1000) / 1000, atol=1e-6)
+            np.testing.assert_allclose(
+                rec.depth.frame(i).depth_m, np.round(written["depth"][i] * 1000) / 1000, atol=1e-6
+            )
         assert rec.intrinsics == SMALL
         js = rec.joint_states
         assert js.names == ("j1", "j2")
@@ -47,8 +49,12 @@ def test_bare_mcap_and_lz4(tmp_path):
 
 @pytest.mark.parametrize("encoding", ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "jpeg", "png"])
 def test_colour_encodings(tmp_path, encoding):
-    written = write_small_recording(tmp_path / "bag", n=2, color_encoding=encoding,
-                                    color_topic="/camera/camera/color/image_raw" + ("/compressed" if encoding in ("jpeg", "png") else ""))
+    written = write_small_recording(
+        tmp_path / "bag",
+        n=2,
+        color_encoding=encoding,
+        color_topic="/camera/camera/color/image_raw" + ("/compressed" if encoding in ("jpeg", "png") else ""),
+    )
     with open_recording(tmp_path / "bag") as rec:
         rgb = rec.color.frame(1).rgb
     expected = written["rgb"][1]
@@ -65,7 +71,9 @@ def test_colour_encodings(tmp_path, encoding):
 
 @pytest.mark.parametrize("encoding,atol", [("16UC1", 5e-4), ("32FC1", 0.0), ("compressedDepth", 5e-4)])
 def test_depth_encodings(tmp_path, encoding, atol):
-    topic = "/camera/camera/aligned_depth_to_color/image_raw" + ("/compressedDepth" if encoding == "compressedDepth" else "")
+    topic = "/camera/camera/aligned_depth_to_color/image_raw" + (
+        "/compressedDepth" if encoding == "compressedDepth" else ""
+    )
     written = write_small_recording(tmp_path / "bag", n=2, depth_encoding=encoding, depth_topic=topic)
     with open_recording(tmp_path / "bag") as rec:
         depth = rec.depth.frame(1).depth_m
@@ -90,14 +98,46 @@ def test_raw_image_edge_cases():
     px = np.arange(6, dtype=">u2").reshape(2, 3)
     padded = np.zeros((2, 8), dtype=np.uint8)
     padded[:, :6] = px.view(np.uint8).reshape(2, 6)
-    msg = Image(header=messages.make_header(0, ""), height=2, width=3, encoding="16UC1", is_bigendian=1, step=8, data=padded.reshape(-1))
+    msg = Image(
+        header=messages.make_header(0, ""),
+        height=2,
+        width=3,
+        encoding="16UC1",
+        is_bigendian=1,
+        step=8,
+        data=padded.reshape(-1),
+    )
     np.testing.assert_allclose(images.decode_depth(msg), px.astype(np.float32) / 1000)
     nan_depth = images.encode_depth(0, "", np.array([[np.nan, -1.0, np.inf, 0.5]], dtype=np.float32), "32FC1")
     assert images.decode_depth(nan_depth).tolist() == [[0.0, 0.0, 0.0, 0.5]]
     for bad in (
-        Image(header=messages.make_header(0, ""), height=0, width=0, encoding="rgb8", is_bigendian=0, step=0, data=np.zeros(0, np.uint8)),
-        Image(header=messages.make_header(0, ""), height=2, width=2, encoding="rgb8", is_bigendian=0, step=6, data=np.zeros(5, np.uint8)),
-        Image(header=messages.make_header(0, ""), height=1, width=1, encoding="yuv422", is_bigendian=0, step=2, data=np.zeros(2, np.uint8)),
+        Image(
+            header=messages.make_header(0, ""),
+            height=0,
+            width=0,
+            encoding="rgb8",
+            is_bigendian=0,
+            step=0,
+            data=np.zeros(0, np.uint8),
+        ),
+        Image(
+            header=messages.make_header(0, ""),
+            height=2,
+            width=2,
+            encoding="rgb8",
+            is_bigendian=0,
+            step=6,
+            data=np.zeros(5, np.uint8),
+        ),
+        Image(
+            header=messages.make_header(0, ""),
+            height=1,
+            width=1,
+            encoding="yuv422",
+            is_bigendian=0,
+            step=2,
+            data=np.zeros(2, np.uint8),
+        ),
     ):
         with pytest.raises(images.ImageDecodeError):
             images.decode_color(bad)
@@ -109,7 +149,9 @@ def test_time_index_uses_header_stamps_and_log_time_fallback(tmp_path):
         for i in range(5):
             stamp = T0 + i * 100_000_000
             msg = images.encode_color(stamp, "cam", np.zeros((4, 4, 3), np.uint8))
-            w.write("/camera/camera/color/image_raw", messages.IMAGE, msg, log_time_ns=stamp + 30_000_000)  # arrives 30 ms late
+            w.write(
+                "/camera/camera/color/image_raw", messages.IMAGE, msg, log_time_ns=stamp + 30_000_000
+            )  # arrives 30 ms late
     with open_recording(path) as rec:
         assert rec.color.times_ns.tolist() == [T0 + i * 100_000_000 for i in range(5)]
         assert rec.color.nearest(T0 + 149_000_000) == 1
@@ -136,7 +178,12 @@ def test_rgbd_pairing_tolerance(tmp_path):
         for i in range(3):
             t = T0 + i * 10**8
             w.write_color("/camera/camera/color/image_raw", t, "cam", np.zeros((4, 6, 3), np.uint8))
-            w.write_depth("/camera/camera/aligned_depth_to_color/image_raw", t + 5_000_000 + i * 20_000_000, "cam", np.ones((4, 6), np.float32))
+            w.write_depth(
+                "/camera/camera/aligned_depth_to_color/image_raw",
+                t + 5_000_000 + i * 20_000_000,
+                "cam",
+                np.ones((4, 6), np.float32),
+            )
     with open_recording(path) as rec:
         frame = rec.rgbd_at(T0)
         assert frame.depth.stamp_ns - frame.color.stamp_ns == 5_000_000
@@ -171,11 +218,15 @@ def test_tf_interpolates_and_chains(small_recording):
     path, _ = small_recording
     with open_recording(path) as rec:
         T = rec.tf.lookup("base", "camera", T0 + 150_000_000)  # halfway between samples 1 and 2
-        expected = make_transform(rotation_about_axis([0, 0, 1], 0.15), [0.075, 0, 0.5]) @ make_transform(np.eye(3), [0, 0, 0.1])
+        expected = make_transform(rotation_about_axis([0, 0, 1], 0.15), [0.075, 0, 0.5]) @ make_transform(
+            np.eye(3), [0, 0, 0.1]
+        )
         np.testing.assert_allclose(T, expected, atol=1e-9)
         inverse = rec.tf.lookup("camera", "base", T0 + 150_000_000)
         np.testing.assert_allclose(inverse @ T, np.eye(4), atol=1e-9)
-        np.testing.assert_allclose(rec.tf.lookup("base", "hand", T0 - 10**9)[:3, 3], [0, 0, 0.5])  # held before the first sample
+        np.testing.assert_allclose(
+            rec.tf.lookup("base", "hand", T0 - 10**9)[:3, 3], [0, 0, 0.5]
+        )  # held before the first sample
         with pytest.raises(TfLookupError, match="no transform chain"):
             rec.tf.lookup("base", "elsewhere", T0)
 
@@ -221,7 +272,7 @@ def test_config_file(tmp_path):
     bad.write_text('[topics]\ncolour = "/c"\n')
     with pytest.raises(ConfigError, match="unknown topic roles"):
         load_recording_config(bad)
-    bad.write_text('[recording]\ntrigger_buton = 4\n')
+    bad.write_text("[recording]\ntrigger_buton = 4\n")
     with pytest.raises(ConfigError, match="trigger_buton"):
         load_recording_config(bad)
     bad.write_text("[recording\n")
@@ -259,7 +310,10 @@ def test_other_tools_read_our_files(small_recording):
     with AnyReader([path]) as bag:
         types = {c.topic: c.msgtype for c in bag.connections}
         assert types["/tf_static"] == "tf2_msgs/msg/TFMessage"
-        joint_msgs = [bag.deserialize(raw, c.msgtype) for c, _, raw in bag.messages([c for c in bag.connections if c.topic == "/joint_states"])]
+        joint_msgs = [
+            bag.deserialize(raw, c.msgtype)
+            for c, _, raw in bag.messages([c for c in bag.connections if c.topic == "/joint_states"])
+        ]
         assert joint_msgs[9].position.tolist() == pytest.approx([0.9, -1.8])
 
 
@@ -301,7 +355,9 @@ def test_bad_paths(tmp_path):
         open_recording(text)
     folder = tmp_path / "empty_bag"
     folder.mkdir()
-    (folder / "metadata.yaml").write_text("rosbag2_bagfile_information:\n  storage_identifier: mcap\n  relative_file_paths: [gone.mcap]\n")
+    (folder / "metadata.yaml").write_text(
+        "rosbag2_bagfile_information:\n  storage_identifier: mcap\n  relative_file_paths: [gone.mcap]\n"
+    )
     with pytest.raises(RecordingError, match="gone.mcap, which is missing"):
         open_recording(folder)
     (folder / "metadata.yaml").write_text(": : not yaml [")
@@ -336,8 +392,13 @@ def test_real_talker_mcap_lists_topics():
 
 
 def test_real_talker_sqlite_is_refused_clearly():
-    with open_recording(real_data("rosbag2_talker", "sqlite3")) as rec, open_recording(real_data("rosbag2_talker", "mcap")) as ref:
-        assert [(t.topic, t.type_name, t.count) for t in rec.topics()] == [(t.topic, t.type_name, t.count) for t in ref.topics()]
+    with (
+        open_recording(real_data("rosbag2_talker", "sqlite3")) as rec,
+        open_recording(real_data("rosbag2_talker", "mcap")) as ref,
+    ):
+        assert [(t.topic, t.type_name, t.count) for t in rec.topics()] == [
+            (t.topic, t.type_name, t.count) for t in ref.topics()
+        ]
 
 
 def test_real_tum_frame_through_converters():
@@ -353,6 +414,9 @@ def test_real_tum_frame_through_converters():
     valid = depth[depth > 0]
     assert 0.5 < valid.size / depth.size <= 1.0
     assert 1.0 < valid.min() < 2.0 and 8.0 < valid.max() < 10.0
-    png = messages.types()[messages.COMPRESSED_IMAGE](header=messages.make_header(T0, "kinect"), format="16UC1; png",
-                                                      data=np.frombuffer(cv2.imencode(".png", raw_depth)[1].tobytes(), np.uint8))
+    png = messages.types()[messages.COMPRESSED_IMAGE](
+        header=messages.make_header(T0, "kinect"),
+        format="16UC1; png",
+        data=np.frombuffer(cv2.imencode(".png", raw_depth)[1].tobytes(), np.uint8),
+    )
     np.testing.assert_array_equal(images.decode_compressed_depth(png, depth_unit_m=1 / 5000), depth)

@@ -33,8 +33,14 @@ PERIOD_NS = 100_000_000
 FRAME = "camera_color_optical_frame"
 
 
-def _write_frames(path: Path, rgb: np.ndarray, depth_mm: np.ndarray, joints: dict[str, float] | None,
-                  T_base_camera: np.ndarray, n: int = 3) -> None:
+def _write_frames(
+    path: Path,
+    rgb: np.ndarray,
+    depth_mm: np.ndarray,
+    joints: dict[str, float] | None,
+    T_base_camera: np.ndarray,
+    n: int = 3,
+) -> None:
     """``n`` copies of one wrist frame with a trigger press; joint states, or else TF for the camera pose."""
     with RecordingWriter(path) as w:
         for i in range(n):
@@ -57,13 +63,20 @@ def wrist_scene(tmp_path_factory) -> dict:
     joints.update(dict.fromkeys(panda.finger_joint_names, 0.04))
     T = panda.T_base_camera(np.array([joints[n] for n in panda.arm_joint_names]), DEFAULT_T_HAND_CAMERA)
     scene = build_scene(load_scenario("making_tea"), 1)
-    frame = SceneRenderer(scene, tuple(posed_meshes(panda, joints, "visual"))).render(T, D405_640x480, np.random.default_rng(0))
+    frame = SceneRenderer(scene, tuple(posed_meshes(panda, joints, "visual"))).render(
+        T, D405_640x480, np.random.default_rng(0)
+    )
     root = tmp_path_factory.mktemp("replay_robot")
     with_joints, without_joints = root / "with_joints", root / "without_joints"
     _write_frames(with_joints, frame.rgb, frame.depth_mm, joints, T)
     _write_frames(without_joints, frame.rgb, frame.depth_mm, None, T)
-    return {"joints": joints, "T": T, "fingers": frame.object_ids == ROBOT_ID,
-            "with_joints": with_joints, "without_joints": without_joints}
+    return {
+        "joints": joints,
+        "T": T,
+        "fingers": frame.object_ids == ROBOT_ID,
+        "with_joints": with_joints,
+        "without_joints": without_joints,
+    }
 
 
 def test_the_replay_input_carries_the_recorded_joints(wrist_scene):
@@ -83,8 +96,15 @@ def test_a_replayed_step_loses_the_fingers_and_shows_them_as_an_overlay(wrist_sc
     fingers = wrist_scene["fingers"]
     assert fingers.sum() > 200  # the fingertips are at the bottom of the wrist image
     window = step_windows(session.recording.trigger_times_ns(), session.recording.end_ns)[0]
-    replay = replay_step(session, window, Pipeline(), PerceptionMode.GRASP, ("guider",), EvaluationConfig().intent,
-                         ReplayConfig(Latency.FIXED, 0.0))
+    replay = replay_step(
+        session,
+        window,
+        Pipeline(),
+        PerceptionMode.GRASP,
+        ("guider",),
+        EvaluationConfig().intent,
+        ReplayConfig(Latency.FIXED, 0.0),
+    )
     robot = replay.maps.robot
     assert robot.shape == fingers.shape and robot.dtype == bool
     assert robot[fingers].mean() > 0.97  # the fingers are removed ...
@@ -130,8 +150,9 @@ def test_the_filter_masks_the_robot_the_recording_is_replayed_with(wrist_scene, 
     pipeline = Pipeline()
     t = T0 + PERIOD_NS
     _, bundled = perceive_at(Session(wrist_scene["with_joints"]), t, pipeline, PerceptionMode.GRASP)
-    _, bigger = perceive_at(Session(wrist_scene["with_joints"], urdf_path=tmp_path / "big_panda.urdf"), t, pipeline,
-                            PerceptionMode.GRASP)
+    _, bigger = perceive_at(
+        Session(wrist_scene["with_joints"], urdf_path=tmp_path / "big_panda.urdf"), t, pipeline, PerceptionMode.GRASP
+    )
     assert bundled.cloud.robot.sum() > 200
     assert bigger.cloud.robot.sum() > 1.2 * bundled.cloud.robot.sum()
     assert (bigger.cloud.robot | ~bundled.cloud.robot).mean() > 0.99  # it covers what the bundled one masks

@@ -16,8 +16,15 @@ from guider_viz.perception.config import load_perception_config
 from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import PerceptionMode
 from guider_viz.replay import Latency, ReplayConfig, replay_step
-from guider_viz.retrigger import (MATCH_RADIUS_M, Reperception, carry_belief, match_objects, object_points,
-                                  replay_step_retriggered, retriggered_trace)
+from guider_viz.retrigger import (
+    MATCH_RADIUS_M,
+    Reperception,
+    carry_belief,
+    match_objects,
+    object_points,
+    replay_step_retriggered,
+    retriggered_trace,
+)
 from guider_viz.session import Session
 from guider_viz.types import Candidate, CandidateKind
 
@@ -28,8 +35,17 @@ def blob(centre, n: int = 200, size: float = 0.04, seed: int = 0) -> np.ndarray:
 
 
 def candidate(cid: int, object_id: int, centre, probability: float, seed: int = 0) -> Candidate:
-    return Candidate(cid, CandidateKind.GRASP_REGION, object_id, np.zeros((2, 2), dtype=bool), blob(centre, seed=seed),
-                     np.asarray(centre, dtype=float), np.array([0.0, 0.0, 1.0]), 0.04, probability)
+    return Candidate(
+        cid,
+        CandidateKind.GRASP_REGION,
+        object_id,
+        np.zeros((2, 2), dtype=bool),
+        blob(centre, seed=seed),
+        np.asarray(centre, dtype=float),
+        np.array([0.0, 0.0, 1.0]),
+        0.04,
+        probability,
+    )
 
 
 A, B, C = (0.5, 0.2, 0.05), (0.5, -0.2, 0.05), (0.7, 0.0, 0.05)
@@ -37,8 +53,12 @@ A, B, C = (0.5, 0.2, 0.05), (0.5, -0.2, 0.05), (0.7, 0.0, 0.05)
 
 def test_objects_match_by_3d_overlap_not_by_id():
     old = object_points([candidate(0, 0, A, 0.5), candidate(1, 1, B, 0.5)])
-    seen_again = object_points([candidate(7, 3, np.add(A, (0.01, 0, 0)), 1.0, seed=1),  # A, seen from elsewhere
-                                candidate(8, 4, C, 1.0)])  # never seen before
+    seen_again = object_points(
+        [
+            candidate(7, 3, np.add(A, (0.01, 0, 0)), 1.0, seed=1),  # A, seen from elsewhere
+            candidate(8, 4, C, 1.0),
+        ]
+    )  # never seen before
     assert match_objects(seen_again, old) == {3: 0, 4: None}
     far = object_points([candidate(9, 5, np.add(A, (3 * MATCH_RADIUS_M + 0.04, 0, 0)), 1.0)])
     assert match_objects(far, old) == {5: None}
@@ -77,9 +97,13 @@ def test_without_reruns_the_trace_is_the_plain_one():
 def test_the_belief_is_carried_to_the_new_set_at_the_switch(estimator):
     first = (candidate(0, 0, A, 0.5), candidate(1, 1, B, 0.5))
     switch = 2_000_000_000
-    rerun = Reperception(frame_ns=1_500_000_000, switch_ns=switch, timings=(), reason=None,
-                         candidates=(candidate(2, 0, A, 0.4, seed=3), candidate(3, 1, B, 0.4, seed=4),
-                                     candidate(4, 2, C, 0.2)))
+    rerun = Reperception(
+        frame_ns=1_500_000_000,
+        switch_ns=switch,
+        timings=(),
+        reason=None,
+        candidates=(candidate(2, 0, A, 0.4, seed=3), candidate(3, 1, B, 0.4, seed=4), candidate(4, 2, C, 0.2)),
+    )
     times, xs = eef_path(0, 4_000_000_000, A)
     trace = retriggered_trace(make_estimator(estimator), first, 0, [rerun], [(True, True, False)], times, xs)
     assert trace.candidate_ids == (0, 1, 2, 3, 4)
@@ -109,7 +133,9 @@ def test_a_retriggered_sample_step_is_scored_on_the_tracked_target(sample_dir, s
     session, window = sample_step
     pipeline = Pipeline(load_perception_config(sample_dir / "guider-viz.toml"))
     config = replace(FIXED, retrigger_every_s=10.0)
-    replay = replay_step_retriggered(session, window, pipeline, PerceptionMode.GRASP, ("guider", "dragan"), IntentConfig(), config)
+    replay = replay_step_retriggered(
+        session, window, pipeline, PerceptionMode.GRASP, ("guider", "dragan"), IntentConfig(), config
+    )
     assert replay.retriggers, "a 40 s step re-runs F_static every 10 s"
     frames = [r.frame_ns for r in replay.retriggers]
     switches = [r.switch_ns for r in replay.retriggers]
@@ -124,12 +150,17 @@ def test_a_retriggered_sample_step_is_scored_on_the_tracked_target(sample_dir, s
     plain = replay_step(session, window, pipeline, PerceptionMode.GRASP, ("guider", "dragan"), IntentConfig(), FIXED)
     for name, trace in replay.traces.items():  # identical up to the first switch
         k = int(np.searchsorted(trace.times_ns, switches[0]))
-        np.testing.assert_array_equal(trace.probabilities[:k, :len(replay.candidates)], plain.traces[name].probabilities[:k])
-    evaluation = EvaluationConfig(estimators=("guider", "dragan"), replay=config,
-                                  perception=load_perception_config(sample_dir / "guider-viz.toml"))
+        np.testing.assert_array_equal(
+            trace.probabilities[:k, : len(replay.candidates)], plain.traces[name].probabilities[:k]
+        )
+    evaluation = EvaluationConfig(
+        estimators=("guider", "dragan"),
+        replay=config,
+        perception=load_perception_config(sample_dir / "guider-viz.toml"),
+    )
     scored = evaluate_recording(session.path, evaluation, None, ResultCache(tmp_path), steps={window.index})
     target = scored[0].target_object_id
-    assert target is not None and target in scored[0].candidate_object_ids[:len(replay.candidates)]
+    assert target is not None and target in scored[0].candidate_object_ids[: len(replay.candidates)]
     assert scored[0].metrics.target_within
     assert len(scored[0].candidate_object_ids) == len(ids)
 
@@ -137,14 +168,19 @@ def test_a_retriggered_sample_step_is_scored_on_the_tracked_target(sample_dir, s
 def test_retrigger_is_part_of_the_cache_key(sample_dir, sample_step, tmp_path):
     session, window = sample_step
     cache = ResultCache(tmp_path)
-    base = EvaluationConfig(estimators=("guider",), replay=FIXED, perception=load_perception_config(sample_dir / "guider-viz.toml"))
+    base = EvaluationConfig(
+        estimators=("guider",), replay=FIXED, perception=load_perception_config(sample_dir / "guider-viz.toml")
+    )
     plain = evaluate_recording(session.path, base, None, cache, steps={window.index})
-    again = evaluate_recording(session.path, replace(base, replay=replace(FIXED, retrigger_every_s=15.0)), None, cache,
-                               steps={window.index})
+    again = evaluate_recording(
+        session.path, replace(base, replay=replace(FIXED, retrigger_every_s=15.0)), None, cache, steps={window.index}
+    )
     assert len(again[0].candidate_object_ids) > len(plain[0].candidate_object_ids)
 
 
 def test_a_bad_retrigger_period_is_a_one_line_error(sample_dir, tmp_path, capsys):
-    code = main(["evaluate", str(sample_dir / "making_tea_trial1"), "--out", str(tmp_path / "r"), "--retrigger-every", "0"])
+    code = main(
+        ["evaluate", str(sample_dir / "making_tea_trial1"), "--out", str(tmp_path / "r"), "--retrigger-every", "0"]
+    )
     err = capsys.readouterr().err
     assert code != 0 and "--retrigger-every must be > 0" in err and "Traceback" not in err

@@ -23,7 +23,9 @@ def test_dashboard_and_evaluate_use_the_scenario_overrides_and_one_cache_entry(s
     config_file = tmp_path / "guider-viz.toml"
     config_file.write_text(OVERRIDE)
     recording = sample_dir / TEA
-    options = dashboard_options([recording], "127.0.0.1", 8080, config_file, tmp_path / "labels.sqlite", tmp_path / "cache")
+    options = dashboard_options(
+        [recording], "127.0.0.1", 8080, config_file, tmp_path / "labels.sqlite", tmp_path / "cache"
+    )
     config = options.evaluation
     resolved = config.perception.for_scenario("making_tea")
     assert resolved.geometry.clearance_m == 0.02 != config.perception.geometry.clearance_m
@@ -42,8 +44,9 @@ def test_dashboard_and_evaluate_use_the_scenario_overrides_and_one_cache_entry(s
         store.close()
         session.close()
     expected_key = config_hash(config.estimators, config.mode, resolved, config.intent, config.replay)
-    workspace = Workspace.open([recording], config_file, tmp_path / "labels.sqlite", tmp_path / "cache",
-                               estimators=config.estimators)
+    workspace = Workspace.open(
+        [recording], config_file, tmp_path / "labels.sqlite", tmp_path / "cache", estimators=config.estimators
+    )
     assert workspace.pipeline_for("making_tea").cache_key == expected_key  # what the workspace hands every entry point
     fingerprint_dir = next((tmp_path / "cache").iterdir())
     assert [p.name for p in fingerprint_dir.iterdir()] == [expected_key]

@@ -66,7 +66,7 @@ def test_every_object_in_view_has_pixels(rendered):
 def test_projected_centre_lies_on_object_pixels(rendered):
     scene, frame = rendered
     for obj in scene.objects:
-        (u, v), = INTRINSICS.project(to_frame(frame.T_base_camera, obj.center_base[None]))
+        ((u, v),) = INTRINSICS.project(to_frame(frame.T_base_camera, obj.center_base[None]))
         rows, cols = np.nonzero(frame.object_ids == obj.object_id)
         hull = cv2.convexHull(np.column_stack([cols, rows]).astype(np.float32))
         distance = cv2.pointPolygonTest(hull, (float(u), float(v)), True)
@@ -92,7 +92,7 @@ def test_depth_at_top_of_flat_objects_matches_pose():
     frame = SceneRenderer(scene).render(T, INTRINSICS, np.random.default_rng(1))
     for obj in scene.objects[:2]:
         top = to_frame(T, obj.grasp_point_base[None])
-        (u, v), = np.rint(INTRINSICS.project(top)).astype(int)
+        ((u, v),) = np.rint(INTRINSICS.project(top)).astype(int)
         window = frame.depth_mm[v - 3 : v + 4, u - 3 : u + 4]
         assert np.all(frame.object_ids[v - 3 : v + 4, u - 3 : u + 4] == obj.object_id)
         measured = np.median(window[window > 0]) / 1000.0
@@ -290,10 +290,14 @@ def test_a_d435_has_flying_pixels_and_dark_and_shiny_holes():
     dark = [SceneObject(**{**o.__dict__, "finish": "dark"}) if o.object_id == 5 else o for o in scene.objects]
     shiny = [SceneObject(**{**o.__dict__, "finish": "shiny"}) if o.object_id == 1 else o for o in scene.objects]
     top = scene.object(1).center_base
-    glint = look_at(top + 0.6 * LIGHT_DIR * np.array([-1.0, -1.0, 1.0]), top, np.array([0.0, 0.0, 1.0]))  # the light's mirror view
+    glint = look_at(
+        top + 0.6 * LIGHT_DIR * np.array([-1.0, -1.0, 1.0]), top, np.array([0.0, 0.0, 1.0])
+    )  # the light's mirror view
     for objects, object_id, pose in ((dark, 5, T), (shiny, 1, glint)):
         matte = SceneRenderer(scene).render(pose, INTRINSICS, np.random.default_rng(0))
-        frame = SceneRenderer(Scene(scene.scenario, scene.seed, scene.table, tuple(objects))).render(pose, INTRINSICS, np.random.default_rng(0))
+        frame = SceneRenderer(Scene(scene.scenario, scene.seed, scene.table, tuple(objects))).render(
+            pose, INTRINSICS, np.random.default_rng(0)
+        )
         on = frame.object_ids == object_id
         assert on.sum() > 200
         assert (frame.depth_mm[on] == 0).mean() > (matte.depth_mm[on] == 0).mean() + 0.2

@@ -67,7 +67,11 @@ def test_grasp_happens_at_the_target(trial, robot):
         target = np.array(truth.object(step.target_object_id).grasp_point_base)
         assert np.linalg.norm(tcp[:2] - target[:2]) < 0.015
         assert abs(tcp[2] - target[2]) < 0.03
-        others = [np.linalg.norm(tcp[:2] - np.array(o.grasp_point_base)[:2]) for o in truth.objects if o.object_id != step.target_object_id]
+        others = [
+            np.linalg.norm(tcp[:2] - np.array(o.grasp_point_base)[:2])
+            for o in truth.objects
+            if o.object_id != step.target_object_id
+        ]
         assert min(others) > 0.03
 
 
@@ -105,10 +109,20 @@ def test_sample_spec_follows_the_paper_protocol():
     by_scenario: dict[str, list[TrialSpec]] = {}
     for t in trials:
         by_scenario.setdefault(t.scenario, []).append(t)
-    assert {k: len(v) for k, v in by_scenario.items()} == {"making_tea": 3, "fetching_medicine": 4, "finding_belongings": 1}
+    assert {k: len(v) for k, v in by_scenario.items()} == {
+        "making_tea": 3,
+        "fetching_medicine": 4,
+        "finding_belongings": 1,
+    }
     assert sum(len(t.steps) for t in trials) == 20
     assert [s.name for s in by_scenario["finding_belongings"][0].steps] == [
-        "medicine", "cellphone", "glue stick", "tape", "lens cleaner", "bag handle"]
+        "medicine",
+        "cellphone",
+        "glue stick",
+        "tape",
+        "lens cleaner",
+        "bag handle",
+    ]
     assert settings.camera_rate_hz > 0
 
 

@@ -9,8 +9,20 @@ from guider_viz.annotations.ground_truth import load_ground_truth
 from guider_viz.kinematics_trace import TcpTrajectory
 from guider_viz.recording import open_recording
 from guider_viz.replay import step_windows
-from guider_viz.suggestions import (AT_REST, FINGERS, FIRST_GRASP, GRIPPER_BUTTON, REST_S, TRIGGER, TRIGGER_BUTTON, comes_to_rest,
-                                    fingers_closing, gripper_press, suggest_first_grasp, suggest_trigger)
+from guider_viz.suggestions import (
+    AT_REST,
+    FINGERS,
+    FIRST_GRASP,
+    GRIPPER_BUTTON,
+    REST_S,
+    TRIGGER,
+    TRIGGER_BUTTON,
+    comes_to_rest,
+    fingers_closing,
+    gripper_press,
+    suggest_first_grasp,
+    suggest_trigger,
+)
 from guider_viz.types import Candidate, CandidateKind
 
 TEA = "making_tea_trial1"
@@ -40,8 +52,17 @@ def test_suggestions_on_a_sample_trial_are_near_its_ground_truth(sample_dir):
 
 
 def _candidate(points: np.ndarray) -> Candidate:
-    return Candidate(0, CandidateKind.OBJECT, 0, np.zeros((2, 2), bool), points, points.mean(axis=0),
-                     np.array([0.0, 0.0, -1.0]), 0.05, 1.0)
+    return Candidate(
+        0,
+        CandidateKind.OBJECT,
+        0,
+        np.zeros((2, 2), bool),
+        points,
+        points.mean(axis=0),
+        np.array([0.0, 0.0, -1.0]),
+        0.05,
+        1.0,
+    )
 
 
 def test_the_end_effector_at_rest_after_moving_and_near_a_candidate():

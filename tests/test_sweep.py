@@ -18,8 +18,21 @@ from guider_viz.intent import load_intent_config
 from guider_viz.intent.config import ApproachAxis
 from guider_viz.perception.config import load_perception_config
 from guider_viz.replay import Latency, ReplayConfig
-from guider_viz.sweep import (Axis, PointResult, best_toml, is_setting, overridden, parse_axis, points, ranked, run_sweep,
-                              setting_value, summarise, with_setting, write_sweep)
+from guider_viz.sweep import (
+    Axis,
+    PointResult,
+    best_toml,
+    is_setting,
+    overridden,
+    parse_axis,
+    points,
+    ranked,
+    run_sweep,
+    setting_value,
+    summarise,
+    with_setting,
+    write_sweep,
+)
 
 BASE = EvaluationConfig()
 FIXED = ReplayConfig(Latency.FIXED, 0.5)
@@ -40,18 +53,21 @@ def test_values_take_the_settings_type():
     assert parse_axis("perception.clustering.min_samples=2,4,4", BASE).values == (2, 4)  # ints; repeats once
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("intent.guider.betta=1", r"unknown setting 'intent.guider.betta': intent.guider has .*beta"),
-    ("intent.nope.beta=1", r"intent has .*guider"),
-    ("intent.guider=1", r"is a section; name one of its settings: .*beta"),
-    ("replay.fixed_latency_s=1", r"starts with one of intent, perception"),
-    ("intent.guider.beta=-1", r"intent.guider.beta=-1.0: guider beta must be > 0"),
-    ("intent.guider.beta=fast", r"expected a number"),
-    ("intent.guider.use_prior=yes", r"expected true or false"),
-    ("intent.guider.approach_axis=sideways", r"expected one of vertical, candidate"),
-    ("perception.clustering.min_samples=2.5", r"expected an integer"),
-    ("intent.guider.beta", r"NAME=VALUE"),
-])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("intent.guider.betta=1", r"unknown setting 'intent.guider.betta': intent.guider has .*beta"),
+        ("intent.nope.beta=1", r"intent has .*guider"),
+        ("intent.guider=1", r"is a section; name one of its settings: .*beta"),
+        ("replay.fixed_latency_s=1", r"starts with one of intent, perception"),
+        ("intent.guider.beta=-1", r"intent.guider.beta=-1.0: guider beta must be > 0"),
+        ("intent.guider.beta=fast", r"expected a number"),
+        ("intent.guider.use_prior=yes", r"expected true or false"),
+        ("intent.guider.approach_axis=sideways", r"expected one of vertical, candidate"),
+        ("perception.clustering.min_samples=2.5", r"expected an integer"),
+        ("intent.guider.beta", r"NAME=VALUE"),
+    ],
+)
 def test_bad_settings_are_clear_errors(text, message):
     with pytest.raises(ConfigError, match=message):
         parse_axis(text, BASE)
@@ -80,28 +96,47 @@ def test_is_setting_tells_settings_from_paths(tmp_path):
 
 
 def _row(estimator: str, within: int, tcp: float | None) -> dict:
-    return {"estimator": estimator, "steps": 2, "scored": 2, "target_within": 2, "tcp_within_8s": within, "full_stability": 0,
-            "never_confident": 0, "tcp_mean_s": tcp, "tcp_median_s": tcp, "rtcp_mean_s": None, "stability_mean": 0.5,
-            "stability_median": 0.5}
+    return {
+        "estimator": estimator,
+        "steps": 2,
+        "scored": 2,
+        "target_within": 2,
+        "tcp_within_8s": within,
+        "full_stability": 0,
+        "never_confident": 0,
+        "tcp_mean_s": tcp,
+        "tcp_median_s": tcp,
+        "rtcp_mean_s": None,
+        "stability_mean": 0.5,
+        "stability_median": 0.5,
+    }
 
 
 def test_ranking_and_the_best_toml_round_trip(tmp_path):
-    results = [PointResult({"intent.guider.beta": 1.0, "perception.geometry.clearance_m": 0.01}, (_row("guider", 1, 2.0),)),
-               PointResult({"intent.guider.beta": 4.0, "perception.geometry.clearance_m": 0.01}, (_row("guider", 2, 5.0),)),
-               PointResult({"intent.guider.beta": 8.0, "perception.geometry.clearance_m": 0.015}, (_row("guider", 2, 3.0),))]
+    results = [
+        PointResult({"intent.guider.beta": 1.0, "perception.geometry.clearance_m": 0.01}, (_row("guider", 1, 2.0),)),
+        PointResult({"intent.guider.beta": 4.0, "perception.geometry.clearance_m": 0.01}, (_row("guider", 2, 5.0),)),
+        PointResult({"intent.guider.beta": 8.0, "perception.geometry.clearance_m": 0.015}, (_row("guider", 2, 3.0),)),
+    ]
     assert [r.settings["intent.guider.beta"] for r, _ in ranked(results, "tcp_within_8s", "guider")] == [8.0, 4.0, 1.0]
     assert [r.settings["intent.guider.beta"] for r, _ in ranked(results, "tcp_mean", "guider")] == [1.0, 8.0, 4.0]
     best = write_sweep(results, tmp_path, "tcp_within_8s", "guider", ["a note"])
     assert best is results[2]
     text = (tmp_path / "best.toml").read_text()
-    assert tomllib.loads(text) == {"intent": {"guider": {"beta": 8.0}}, "perception": {"geometry": {"clearance_m": 0.015}}}
+    assert tomllib.loads(text) == {
+        "intent": {"guider": {"beta": 8.0}},
+        "perception": {"geometry": {"clearance_m": 0.015}},
+    }
     assert load_intent_config(tmp_path / "best.toml").guider.beta == 8.0
     assert load_perception_config(tmp_path / "best.toml").geometry.clearance_m == 0.015
     assert "a note" in (tmp_path / "sweep.md").read_text()
     assert (tmp_path / "sweep.png").stat().st_size > 0 and (tmp_path / "sweep.svg").exists()
-    enum_best = PointResult({"intent.guider.approach_axis": ApproachAxis.CANDIDATE, "intent.guider.use_prior": False}, ())
+    enum_best = PointResult(
+        {"intent.guider.approach_axis": ApproachAxis.CANDIDATE, "intent.guider.use_prior": False}, ()
+    )
     assert tomllib.loads(best_toml(enum_best, "tcp_mean", "guider")) == {
-        "intent": {"guider": {"approach_axis": "candidate", "use_prior": False}}}
+        "intent": {"guider": {"approach_axis": "candidate", "use_prior": False}}
+    }
 
 
 def test_scenario_overrides_of_a_swept_setting_are_noted(sample_dir):
@@ -121,7 +156,9 @@ def test_a_sweep_is_each_point_evaluated_on_its_own(recording, tmp_path):
     cache = ResultCache(tmp_path, enabled=False)
     results = run_sweep([recording], base, settings, None, cache, LocalEngine(1))
     for point, result in zip(settings, results):
-        alone = evaluate([recording], with_setting(base, "intent.guider.beta", point["intent.guider.beta"]), None, cache)
+        alone = evaluate(
+            [recording], with_setting(base, "intent.guider.beta", point["intent.guider.beta"]), None, cache
+        )
         assert result == summarise(point, alone)
     assert [row["estimator"] for row in results[0].rows] == ["guider", "dragan"]
     assert results[0].rows[1] == results[1].rows[1]  # beta is guider's: dragan does not change
@@ -131,12 +168,28 @@ def test_a_sweep_is_each_point_evaluated_on_its_own(recording, tmp_path):
 def test_cli_sweep_writes_the_table_figure_and_best(recording, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("GUIDER_VIZ_CACHE", str(tmp_path / "cache"))
     out = tmp_path / "sweep"
-    assert main(["sweep", str(recording), "intent.guider.beta=1,16", "--latency", "fixed", "--out", str(out),
-                 "--objective", "stability_mean"]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                str(recording),
+                "intent.guider.beta=1,16",
+                "--latency",
+                "fixed",
+                "--out",
+                str(out),
+                "--objective",
+                "stability_mean",
+            ]
+        )
+        == 0
+    )
     rows = list(csv.DictReader(io.StringIO((out / "sweep.csv").read_text())))
     assert [r["intent.guider.beta"] for r in rows] == ["1", "16"] and {r["estimator"] for r in rows} == {"guider"}
     best = max(rows, key=lambda r: (float(r["stability_mean"]), -float(r["tcp_mean_s"] or "inf")))
-    assert tomllib.loads((out / "best.toml").read_text())["intent"]["guider"]["beta"] == float(best["intent.guider.beta"])
+    assert tomllib.loads((out / "best.toml").read_text())["intent"]["guider"]["beta"] == float(
+        best["intent.guider.beta"]
+    )
     assert "best for guider by stability_mean" in capsys.readouterr().out
     assert (out / "sweep.md").exists() and (out / "sweep.svg").exists()
 

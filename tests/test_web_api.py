@@ -107,14 +107,20 @@ def assert_error(response, status: int, words: str = "") -> dict:
 
 # -- recordings ----------------------------------------------------------------------------------------------------
 
+
 def test_the_list_names_every_recording_and_the_broken_one_with_its_error(client, folder):
     listed = {r["name"]: r for r in client.get("/api/recordings").json()}
     assert set(listed) == {TEA, "small_bag", "broken"}
     tea = listed[TEA]
     assert (tea["scenario"], tea["trial"], tea["step_count"]) == ("making_tea", "1", 2)
     assert tea["duration_s"] == pytest.approx(129.92)
-    assert tea["labels"] == {"source": "ground_truth", "fields_set": 8, "fields_total": 8, "complete_steps": 2,
-                             "steps": 2}
+    assert tea["labels"] == {
+        "source": "ground_truth",
+        "fields_set": 8,
+        "fields_total": 8,
+        "complete_steps": 2,
+        "steps": 2,
+    }
     small = listed["small_bag"]
     assert small["step_count"] == 1 and small["labels"]["source"] == "none" and small["labels"]["fields_set"] == 0
     broken = listed["broken"]
@@ -160,15 +166,18 @@ def test_a_recording_shows_topics_steps_labels_and_links(client):
     assert step["metrics"] == [] and d["evaluation"] is None
 
 
-@pytest.mark.parametrize("url", [
-    "/api/recordings/0000000000000000",
-    "/api/recordings/..%2F..%2Fetc%2Fpasswd",
-    "/api/recordings/..%2F..%2Fetc%2Fpasswd/steps/0/labels",
-    "/api/recordings/%2e%2e",
-    "/api/recordings/making_tea_trial1",
-    "/api/recordings/0000000000000000/steps/0/thumbnails/trigger",
-    "/api/nothing-here",
-])
+@pytest.mark.parametrize(
+    "url",
+    [
+        "/api/recordings/0000000000000000",
+        "/api/recordings/..%2F..%2Fetc%2Fpasswd",
+        "/api/recordings/..%2F..%2Fetc%2Fpasswd/steps/0/labels",
+        "/api/recordings/%2e%2e",
+        "/api/recordings/making_tea_trial1",
+        "/api/recordings/0000000000000000/steps/0/thumbnails/trigger",
+        "/api/nothing-here",
+    ],
+)
 def test_unknown_ids_and_path_traversal_are_404(client, url):
     assert_error(client.get(url), 404)
 
@@ -212,6 +221,7 @@ def test_thumbnail_errors(client):
 
 # -- labels --------------------------------------------------------------------------------------------------------
 
+
 def labels_url(client: TestClient, name: str = TEA, step: int = 0) -> str:
     return f"/api/recordings/{ids(client)[name]}/steps/{step}/labels"
 
@@ -223,8 +233,9 @@ def test_labels_show_ground_truth_until_edited_then_the_store(client, db):
     assert before["trigger_ns"] == "1772445610800000000" and before["first_grasp_s"] == pytest.approx(50.94)
     edited = client.patch(url, json={"name": "green tea bag"}).json()
     assert edited["source"] == "store" and edited["name"] == "green tea bag"
-    assert {k: edited[k] for k in ("trigger_ns", "first_grasp_ns", "target")} == \
-        {k: before[k] for k in ("trigger_ns", "first_grasp_ns", "target")}
+    assert {k: edited[k] for k in ("trigger_ns", "first_grasp_ns", "target")} == {
+        k: before[k] for k in ("trigger_ns", "first_grasp_ns", "target")
+    }
     other = client.get(labels_url(client, step=1)).json()
     assert other["name"] == "water container" and other["source"] == "store" and other["missing"] == []
     with LabelStore(db) as store:
@@ -240,8 +251,12 @@ def test_put_replaces_every_field_and_patch_only_those_sent(client):
     put = client.put(url, json=body)
     assert put.status_code == 200, put.text
     got = put.json()
-    assert (got["name"], got["trigger_ns"], got["first_grasp_ns"], got["target"]) == \
-        ("cup", "1772445605000000001", "1772445609000000000", None)  # exact beyond 2**53; target cleared
+    assert (got["name"], got["trigger_ns"], got["first_grasp_ns"], got["target"]) == (
+        "cup",
+        "1772445605000000001",
+        "1772445609000000000",
+        None,
+    )  # exact beyond 2**53; target cleared
     assert got["trigger_s"] == pytest.approx(5.000000001) and got["missing"] == ["target"]
     target = {"point_base": [0.5, -0.1, 0.02], "candidate_id": 3, "object_name": "cup_1"}
     patched = client.patch(url, json={"target": target, "first_grasp_ns": None}).json()
@@ -275,8 +290,9 @@ MALFORMED = {
 }
 
 
-MALFORMED_CASES = [(m, c) for c in MALFORMED for m in ("put", "patch")
-                   if (m, c) != ("put", "grasp before the stored trigger")]  # PUT clears the stored trigger
+MALFORMED_CASES = [
+    (m, c) for c in MALFORMED for m in ("put", "patch") if (m, c) != ("put", "grasp before the stored trigger")
+]  # PUT clears the stored trigger
 
 
 @pytest.mark.parametrize("method, case", MALFORMED_CASES, ids=[f"{m}-{c}" for m, c in MALFORMED_CASES])
@@ -288,9 +304,16 @@ def test_malformed_labels_are_refused_and_change_nothing(client, method, case):
     assert client.get(url).json() == before
 
 
-@pytest.mark.parametrize("raw, status", [('{"name": "x"', 422), ('{"trigger_ns": NaN}', 422),
-                                         ('{"target": {"point_base": [1e400, 0, 0]}}', 422),
-                                         ('{"name": "\\ud800"}', 422), (b'{"name": "\xff"}', 400)])
+@pytest.mark.parametrize(
+    "raw, status",
+    [
+        ('{"name": "x"', 422),
+        ('{"trigger_ns": NaN}', 422),
+        ('{"target": {"point_base": [1e400, 0, 0]}}', 422),
+        ('{"name": "\\ud800"}', 422),
+        (b'{"name": "\xff"}', 400),
+    ],
+)
 def test_bodies_that_are_not_valid_json_labels_are_refused(client, raw, status):
     url = labels_url(client)
     response = client.patch(url, content=raw, headers={"Content-Type": "application/json"})
@@ -315,13 +338,21 @@ def test_steps_are_added_by_time_and_deleted_through_the_api(client):
     assert (added.json()["index"], added.json()["name"], added.json()["trigger_s"]) == (1, "spoon", 60.0)
     detail = client.get(f"/api/recordings/{rid}").json()
     assert detail["step_count"] == 3 and [s["labels"]["name"] for s in detail["steps"]] == [
-        "tea bag", "spoon", "water container"]
-    assert_error(client.post(steps_url, json={"trigger_ns": str(START + 30 * 10**9)}), 422,
-                 "step 2's trigger at 30.000 s is not after step 1's first grasp at 50.940 s")
+        "tea bag",
+        "spoon",
+        "water container",
+    ]
+    assert_error(
+        client.post(steps_url, json={"trigger_ns": str(START + 30 * 10**9)}),
+        422,
+        "step 2's trigger at 30.000 s is not after step 1's first grasp at 50.940 s",
+    )
     assert_error(client.post(steps_url, json={"trigger_ns": str(START - 10**9)}), 422, "outside the recording")
     assert client.delete(f"{steps_url}/1").json() == {"recording_id": rid, "index": 1, "step_count": 2}
     assert [s["labels"]["name"] for s in client.get(f"/api/recordings/{rid}").json()["steps"]] == [
-        "tea bag", "water container"]
+        "tea bag",
+        "water container",
+    ]
     assert client.delete(f"{steps_url}/1").status_code == 200
     assert client.get(f"/api/recordings/{rid}").json()["step_count"] == 1  # "2/3 forever" no more
     assert_error(client.delete(f"{steps_url}/1"), 404, "does not exist")
@@ -330,11 +361,17 @@ def test_steps_are_added_by_time_and_deleted_through_the_api(client):
 def test_labels_are_validated_in_the_store_with_times_in_seconds(client):
     url = labels_url(client)
     before = client.get(url).json()
-    assert_error(client.patch(url, json={"first_grasp_ns": str(START + 70 * 10**9)}), 422,
-                 "step 2's trigger at 68.260 s is not after step 1's first grasp at 70.000 s")
+    assert_error(
+        client.patch(url, json={"first_grasp_ns": str(START + 70 * 10**9)}),
+        422,
+        "step 2's trigger at 68.260 s is not after step 1's first grasp at 70.000 s",
+    )
     assert_error(client.patch(url, json={"target": {"point_base": [1000.0, 0.0, 0.0]}}), 422, "outside the workspace")
-    assert_error(client.patch(url, json={"trigger_ns": str(START + 55 * 10**9)}), 422,
-                 "first grasp at 50.940 s is before the trigger at 55.000 s")
+    assert_error(
+        client.patch(url, json={"trigger_ns": str(START + 55 * 10**9)}),
+        422,
+        "first grasp at 50.940 s is before the trigger at 55.000 s",
+    )
     assert client.get(url).json() == before  # nothing written, still the ground truth
 
 
@@ -344,8 +381,12 @@ def test_eight_clients_putting_one_step_only_ever_leave_a_state_one_of_them_sent
 
     def body(writer: int, k: int) -> dict:
         n = writer * 100 + k
-        return {"name": f"client {n}", "trigger_ns": str(START + 10 * 10**9 + n), "first_grasp_ns": str(START + 40 * 10**9 + n),
-                "target": {"point_base": [0.5, 0.001 * n, 0.02], "candidate_id": n, "object_name": f"object {n}"}}
+        return {
+            "name": f"client {n}",
+            "trigger_ns": str(START + 10 * 10**9 + n),
+            "first_grasp_ns": str(START + 40 * 10**9 + n),
+            "target": {"point_base": [0.5, 0.001 * n, 0.02], "candidate_id": n, "object_name": f"object {n}"},
+        }
 
     sent = {json.dumps(body(w, k), sort_keys=True) for w in range(writers) for k in range(rounds)}
     reads: list[dict] = []
@@ -418,6 +459,7 @@ def test_a_label_written_through_the_api_and_one_through_another_store_are_both_
 
 # -- evaluations and reports ---------------------------------------------------------------------------------------
 
+
 def test_an_evaluation_reports_progress_then_metrics_figures_and_reports(evaluated):
     client, job = evaluated
     assert job["state"] == "done" and job["errors"] == []
@@ -466,9 +508,16 @@ def test_reports_in_every_format(evaluated):
 def test_evaluation_and_report_bad_inputs(evaluated):
     client, job = evaluated
     tea = ids(client)[TEA]
-    for body in ({"estimators": ["oracle"]}, {"recordings": ["0123456789abcdef"]}, {"recordings": []},
-                 {"recordings": ["../etc"]}, {"mode": "telepathy"}, {"estimators": []}, {"speed": "fast"},
-                 {"recordings": tea}):
+    for body in (
+        {"estimators": ["oracle"]},
+        {"recordings": ["0123456789abcdef"]},
+        {"recordings": []},
+        {"recordings": ["../etc"]},
+        {"mode": "telepathy"},
+        {"estimators": []},
+        {"speed": "fast"},
+        {"recordings": tea},
+    ):
         assert_error(client.post("/api/evaluations", json=body), 422)
     assert_error(client.get("/api/evaluations/0123456789abcdef"), 404)
     assert_error(client.get("/api/reports/0123456789abcdef/csv"), 404)
@@ -526,6 +575,7 @@ def test_metrics_are_marked_stale_when_labels_change_after_the_evaluation(evalua
 
 # -- pages ---------------------------------------------------------------------------------------------------------
 
+
 def test_the_trial_list_page_shows_trials_metrics_colours_and_filters(evaluated):
     client, _ = evaluated
     page = client.get("/")
@@ -547,7 +597,7 @@ def test_the_trial_page_shows_steps_thumbnails_metrics_figures_and_the_dashboard
     html = client.get(f"/recordings/{rid}").text
     assert f'src="/api/recordings/{rid}/steps/0/thumbnails/trigger"' in html
     assert f'src="/api/recordings/{rid}/steps/1/thumbnails/first_grasp"' in html
-    assert f'src="/api/recordings/{rid}/steps/0/belief.svg"' in html and html.count("<table class=\"metrics\">") == 2
+    assert f'src="/api/recordings/{rid}/steps/0/belief.svg"' in html and html.count('<table class="metrics">') == 2
     assert f'href="{DASHBOARD}/?recording={TEA}&amp;step=1"' in html
     assert f'data-labels="/api/recordings/{rid}/steps/0/labels"' in html and 'value="10.8"' in html
     assert job["id"] in html
@@ -566,8 +616,11 @@ def test_the_report_page_shows_tables_figures_and_downloads(evaluated, client):
 
 
 def test_pages_show_friendly_error_pages(client):
-    for url, status in (("/recordings/0000000000000000", 404), ("/nowhere", 404),
-                        ("/recordings/..%2F..%2Fetc%2Fpasswd", 404)):
+    for url, status in (
+        ("/recordings/0000000000000000", 404),
+        ("/nowhere", 404),
+        ("/recordings/..%2F..%2Fetc%2Fpasswd", 404),
+    ):
         response = client.get(url)
         assert response.status_code == status and response.headers["content-type"].startswith("text/html")
         assert "Back to the trial list" in response.text and "Traceback" not in response.text
@@ -589,10 +642,12 @@ def test_internal_errors_are_reported_without_a_stack_trace(folder, db, cache, m
 
 # -- security ------------------------------------------------------------------------------------------------------
 
+
 @pytest.fixture
 def token_client(folder, db, cache):
-    with client_for(folder, db, cache, token=TOKEN, base_url="http://lab-pc.local:8000",
-                    client=("192.168.1.20", 40000)) as c:
+    with client_for(
+        folder, db, cache, token=TOKEN, base_url="http://lab-pc.local:8000", client=("192.168.1.20", 40000)
+    ) as c:
         yield c
 
 
@@ -606,7 +661,11 @@ def test_with_a_token_every_request_needs_it(token_client):
     assert c.get("/api/recordings", headers={"Authorization": f"Bearer {TOKEN}"}).status_code == 200
     assert c.get("/api/openapi.json").status_code == 401
     page = c.get("/")
-    assert page.status_code == 401 and "guider-viz serve printed" in page.text and page.headers["content-type"].startswith("text/html")
+    assert (
+        page.status_code == 401
+        and "guider-viz serve printed" in page.text
+        and page.headers["content-type"].startswith("text/html")
+    )
     assert c.get("/static/app.js").status_code == 401
 
 
@@ -688,6 +747,7 @@ def test_the_access_token_rules():
 
 # -- openapi and the serve command ---------------------------------------------------------------------------------
 
+
 def test_every_api_route_is_documented_with_models(client):
     schema = client.get("/api/openapi.json").json()
     operations = {(m.upper(), p) for p, ops in schema["paths"].items() for m in ops}
@@ -698,8 +758,15 @@ def test_every_api_route_is_documented_with_models(client):
             assert op["responses"]["422"]["content"]["application/json"]["schema"]["$ref"].endswith("/ErrorOut")
             ok = next(r for code, r in op["responses"].items() if code.startswith("2"))
             assert ok.get("content"), (method, path)
-    assert set(schema["components"]["schemas"]) >= {"LabelsIn", "LabelsOut", "StepIn", "StepDeletedOut", "RecordingDetail",
-                                                     "JobOut", "ErrorOut"}
+    assert set(schema["components"]["schemas"]) >= {
+        "LabelsIn",
+        "LabelsOut",
+        "StepIn",
+        "StepDeletedOut",
+        "RecordingDetail",
+        "JobOut",
+        "ErrorOut",
+    }
 
 
 def test_serve_starts_the_dashboard_and_the_web_app_and_prints_both_addresses(folder, db, monkeypatch, capsys):

@@ -50,8 +50,13 @@ def base_url(tmp_path_factory, sample_dir):
     for f in (sample_dir / TEA).iterdir():
         (folder / TEA / f.name).symlink_to(f.resolve())
     write_small_recording(folder / "small_bag")
-    app = create_app(folder, root / "labels.sqlite", token=TOKEN, cache=ResultCache(root / "cache"),
-                     dashboard_url="http://127.0.0.1:8080")
+    app = create_app(
+        folder,
+        root / "labels.sqlite",
+        token=TOKEN,
+        cache=ResultCache(root / "cache"),
+        dashboard_url="http://127.0.0.1:8080",
+    )
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=free_port(), log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
@@ -74,9 +79,16 @@ def api(base_url):
 @pytest.fixture(scope="module")
 def browser():
     with playwright_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-            "--no-first-run"])
+        browser = p.chromium.launch(
+            executable_path=CHROMIUM,
+            args=[
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--no-first-run",
+            ],
+        )
         yield browser
         browser.close()
 
@@ -184,8 +196,9 @@ def test_an_evaluation_started_on_the_page_shows_metrics_and_its_report_download
     assert page.locator("#step-0 table.metrics tbody tr").count() == 1
     assert page.locator("#step-0 table.metrics td.grade-good").count() >= 1
     page.locator("#step-0 figure.belief img").scroll_into_view_if_needed()
-    page.wait_for_function("img => img.complete && img.naturalWidth > 0",
-                           arg=page.locator("#step-0 figure.belief img").element_handle())
+    page.wait_for_function(
+        "img => img.complete && img.naturalWidth > 0", arg=page.locator("#step-0 figure.belief img").element_handle()
+    )
 
     page.get_by_role("link", name="Report").click()
     page.wait_for_url(f"{base_url}/report")

@@ -99,8 +99,9 @@ def test_no_request_gets_a_server_error_or_an_undocumented_response(web_schema, 
     operation = web_schema[path][method]
 
     @given(case=operation.as_strategy(generation_mode=mode))
-    @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True,
-              database=None)
+    @settings(
+        max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True, database=None
+    )
     def fuzz(case):
         case.call_and_validate(headers=AUTH, excluded_checks=LENIENT.get((method, path), []))
 

@@ -33,8 +33,18 @@ print(json.dumps({"package": guider_viz.__file__, "web": str(WEB_DIR), "static":
 
 
 #: What a wheel is built from: the checkout without its environments, caches and generated data.
-_NOT_SOURCES = shutil.ignore_patterns(".git", ".venv", "build", "*.egg-info", "__pycache__", "generated", ".guider_cache",
-                                      ".hypothesis", "tests", "benchmarks")
+_NOT_SOURCES = shutil.ignore_patterns(
+    ".git",
+    ".venv",
+    "build",
+    "*.egg-info",
+    "__pycache__",
+    "generated",
+    ".guider_cache",
+    ".hypothesis",
+    "tests",
+    "benchmarks",
+)
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +52,12 @@ def wheel(tmp_path_factory) -> Path:
     source = tmp_path_factory.mktemp("source") / "guider-viz"
     shutil.copytree(PROJECT_ROOT, source, ignore=_NOT_SOURCES)  # setuptools writes build/ into the tree it builds
     out = tmp_path_factory.mktemp("wheel")
-    build = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                            "-w", str(out), str(source)], capture_output=True, text=True, timeout=300)
+    build = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(out), str(source)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert build.returncode == 0, build.stderr
     (path,) = out.glob("guider_viz-*.whl")
     return path
@@ -60,13 +74,22 @@ def test_the_wheel_holds_templates_assets_and_scenarios(wheel: Path):
 
 def test_serve_from_the_installed_wheel_finds_its_pages(wheel: Path, tmp_path: Path):
     target = tmp_path / "site"
-    install = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target),
-                              str(wheel)], capture_output=True, text=True, timeout=300)
+    install = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert install.returncode == 0, install.stderr
     folder = tmp_path / "recordings"
     write_small_recording(folder / "small_bag")
-    run = subprocess.run([sys.executable, "-I", "-c", _SERVE_FROM_INSTALL, str(folder), str(target)],
-                         capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    run = subprocess.run(
+        [sys.executable, "-I", "-c", _SERVE_FROM_INSTALL, str(folder), str(target)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert run.returncode == 0, run.stderr
     seen = json.loads(run.stdout.strip().splitlines()[-1])
     assert seen["package"].startswith(str(target))

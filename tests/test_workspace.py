@@ -56,12 +56,15 @@ def test_settings_come_from_one_file_with_every_section(tmp_path: Path):
     assert Settings.load(None).evaluation.estimators == ("guider",)
 
 
-@pytest.mark.parametrize("text, problem", [
-    ("[perception\n", "invalid TOML"),
-    ("[recording]\ntrigger_buton = 1\n", "trigger_buton"),
-    ("[intent]\nestimators = ['nobody']\n", "nobody"),
-    ("[perception.geometry]\nclearance_m = 'wide'\n", "clearance_m"),
-])
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        ("[perception\n", "invalid TOML"),
+        ("[recording]\ntrigger_buton = 1\n", "trigger_buton"),
+        ("[intent]\nestimators = ['nobody']\n", "nobody"),
+        ("[perception.geometry]\nclearance_m = 'wide'\n", "clearance_m"),
+    ],
+)
 def test_a_bad_config_names_the_file_and_the_problem(tmp_path: Path, text: str, problem: str):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -98,7 +101,9 @@ def test_labels_are_the_ground_truth_until_the_store_has_steps(sample_dir: Path,
         with workspace.open_store() as store:
             assert workspace.labels(session, store) == truth
             first = truth.steps[0]
-            store.set_step(session.recording.fingerprint, 0, {"name": "renamed"}, "test", **workspace.shown(session, store))
+            store.set_step(
+                session.recording.fingerprint, 0, {"name": "renamed"}, "test", **workspace.shown(session, store)
+            )
             assert workspace.shown(session, store) == {}  # seeded once, at the first edit
             stored = workspace.labels(session, store)
         assert stored is not None and stored.steps[0].name == "renamed"
@@ -143,7 +148,9 @@ def test_serve_hands_one_workspace_to_both_servers(sample_dir: Path, tmp_path: P
 def test_a_web_app_without_a_workspace_reads_the_folders_config(tmp_path: Path):
     (tmp_path / "guider-viz.toml").write_text(CONFIG)
     cache = ResultCache(tmp_path / "cache")
-    with TestClient(create_app(tmp_path, tmp_path / "labels.sqlite", cache=cache), base_url="http://127.0.0.1") as client:
+    with TestClient(
+        create_app(tmp_path, tmp_path / "labels.sqlite", cache=cache), base_url="http://127.0.0.1"
+    ) as client:
         web = client.app.state.web
         assert web.settings.recording.topics == {"joy": "/teleop/joy"} and web.jobs.cache is cache
 
@@ -151,8 +158,23 @@ def test_a_web_app_without_a_workspace_reads_the_folders_config(tmp_path: Path):
 def test_serve_reads_its_config_option(sample_dir: Path, tmp_path: Path):
     bad = tmp_path / "broken.toml"
     bad.write_text("[intent]\nestimators = ['nobody']\n")
-    run = subprocess.run([sys.executable, "-m", "guider_viz.cli", "serve", str(sample_dir), "--config", str(bad),
-                          "--db", str(tmp_path / "labels.sqlite"), "--port", "0"],
-                         capture_output=True, text=True, timeout=120)
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "guider_viz.cli",
+            "serve",
+            str(sample_dir),
+            "--config",
+            str(bad),
+            "--db",
+            str(tmp_path / "labels.sqlite"),
+            "--port",
+            "0",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 2, run.stderr
     assert "broken.toml" in run.stderr and "nobody" in run.stderr and "Traceback" not in run.stderr

@@ -121,14 +121,26 @@ def step_agreement(index: int, labels: Mapping[str, StepLabels], reviewer: str |
         everyone = len(labels)
         agree = (
             len({s.name for s in labels.values()}) == 1
-            and len(targets) in (0, everyone) and same is not False
-            and len(triggers) in (0, everyone) and (trigger_diff or 0.0) <= AGREE_S
-            and len(grasps) in (0, everyone) and (grasp_diff or 0.0) <= AGREE_S
+            and len(targets) in (0, everyone)
+            and same is not False
+            and len(triggers) in (0, everyone)
+            and (trigger_diff or 0.0) <= AGREE_S
+            and len(grasps) in (0, everyone)
+            and (grasp_diff or 0.0) <= AGREE_S
         )
         first = labels[min(labels)]
         status = AGREED if agree else FLAGGED
-        adjudicated = StepLabels(index, first.name, _mean_ns(triggers) if triggers else None,
-                                 _mean_ns(grasps) if grasps else None, first.target) if agree else None
+        adjudicated = (
+            StepLabels(
+                index,
+                first.name,
+                _mean_ns(triggers) if triggers else None,
+                _mean_ns(grasps) if grasps else None,
+                first.target,
+            )
+            if agree
+            else None
+        )
     return StepAgreement(index, dict(labels), same, trigger_diff, grasp_diff, status, adjudicated)
 
 
@@ -188,8 +200,17 @@ def agreement(annotations: Mapping[str, Mapping[str, RecordingLabels]], reviewer
     else:
         kappa, kind = None, "none (one annotator)"
     share = sum(len(set(r)) == 1 for r in rated) / len(rated) if rated else None
-    return Agreement(tuple(names), reviewer, tuple(steps), len(rated), share, kappa, kind,
-                     _times([s.trigger_diff_s for _, s in steps]), _times([s.first_grasp_diff_s for _, s in steps]))
+    return Agreement(
+        tuple(names),
+        reviewer,
+        tuple(steps),
+        len(rated),
+        share,
+        kappa,
+        kind,
+        _times([s.trigger_diff_s for _, s in steps]),
+        _times([s.first_grasp_diff_s for _, s in steps]),
+    )
 
 
 def adjudicated_labels(store: LabelStore, fingerprint: str, reviewer: str | None = None) -> RecordingLabels | None:
@@ -206,5 +227,14 @@ def adjudicated_labels(store: LabelStore, fingerprint: str, reviewer: str | None
     counts = {rec.step_count for rec in by.values()}
     count = by[reviewer].step_count if reviewer in by else (counts.pop() if len(counts) == 1 else None)
     first = next(iter(by.values()))
-    return RecordingLabels(first.fingerprint, first.path, first.scenario, first.trial, steps, first.start_ns,
-                           first.end_ns, count, reviewer or "adjudicated")
+    return RecordingLabels(
+        first.fingerprint,
+        first.path,
+        first.scenario,
+        first.trial,
+        steps,
+        first.start_ns,
+        first.end_ns,
+        count,
+        reviewer or "adjudicated",
+    )

@@ -101,8 +101,14 @@ def format_steps(steps: Sequence[StepLabels], start_ns: int) -> str:
     missing labels."""
     header = ("step", "name", "trigger", "first grasp", "target", "missing")
     rows = [header] + [
-        (str(s.index + 1), s.name or "-", _seconds(s.trigger_ns, start_ns), _seconds(s.first_grasp_ns, start_ns),
-         _target(s), ", ".join(s.missing) or "-")
+        (
+            str(s.index + 1),
+            s.name or "-",
+            _seconds(s.trigger_ns, start_ns),
+            _seconds(s.first_grasp_ns, start_ns),
+            _target(s),
+            ", ".join(s.missing) or "-",
+        )
         for s in steps
     ]
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
@@ -124,8 +130,9 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _shown(path: Path, fingerprint: str, start_ns: int, end_ns: int, pressed: Sequence[int],
-           store: LabelStore, annotator: str) -> dict:
+def _shown(
+    path: Path, fingerprint: str, start_ns: int, end_ns: int, pressed: Sequence[int], store: LabelStore, annotator: str
+) -> dict:
     """The steps shown for a recording (the annotator's, else its ground truth's, with the trigger presses), for
     the store to adopt with the first change."""
     stored = store.recording(fingerprint, annotator=annotator)
@@ -135,8 +142,11 @@ def _shown(path: Path, fingerprint: str, start_ns: int, end_ns: int, pressed: Se
         truth = load_ground_truth(path)
         if truth is not None:
             labels, shown_by = ground_truth_labels(path, truth), GROUND_TRUTH_ACTOR
-    return {"shown": shown_steps(fingerprint, path, start_ns, end_ns, labels, pressed), "shown_by": shown_by,
-            "annotator": annotator}
+    return {
+        "shown": shown_steps(fingerprint, path, start_ns, end_ns, labels, pressed),
+        "shown_by": shown_by,
+        "annotator": annotator,
+    }
 
 
 def _change(args: argparse.Namespace, change) -> int:
@@ -164,6 +174,7 @@ def cmd_add_step(args: argparse.Namespace) -> int:
     def add(store: LabelStore, fingerprint: str, to_ns, shown: dict) -> str:
         step = store.insert_step(fingerprint, to_ns(args.at), ACTOR, args.name, **shown)
         return f"step {step.index + 1} added, triggered at {args.at:.3f} s"
+
     return _change(args, add)
 
 
@@ -173,6 +184,7 @@ def cmd_delete_step(args: argparse.Namespace) -> int:
         if not store.remove_step(fingerprint, index, ACTOR, **shown):
             raise LabelError(f"step {args.step} does not exist in {args.recording}")
         return f"step {args.step} deleted (later steps moved down one)"
+
     return _change(args, delete)
 
 
@@ -190,18 +202,25 @@ def cmd_set(args: argparse.Namespace) -> int:
             values["first_grasp"] = to_ns(args.first_grasp)
         store.set_step(fingerprint, _step_index(args.step), values, ACTOR, **shown)
         return f"step {args.step}: {', '.join(values)} saved"
+
     return _change(args, set_step)
 
 
 def format_agreement(result: Agreement, names: dict[str, str]) -> str:
     """Agreement as text: per step each annotator's target and times' differences, the status; then the totals."""
-    lines = [f"annotators: {', '.join(result.annotators) or '-'}"
-             + (f"   reviewer: {result.reviewer}" if result.reviewer else "")]
+    lines = [
+        f"annotators: {', '.join(result.annotators) or '-'}"
+        + (f"   reviewer: {result.reviewer}" if result.reviewer else "")
+    ]
     for fingerprint, step in result.steps:
-        targets = ", ".join(f"{who}: {(s.target.object_name or '?') if s.target else '-'}" for who, s in step.labels.items())
+        targets = ", ".join(
+            f"{who}: {(s.target.object_name or '?') if s.target else '-'}" for who, s in step.labels.items()
+        )
         diff = lambda d: "-" if d is None else f"{d:.3f} s"  # noqa: E731
-        lines.append(f"  {names.get(fingerprint, fingerprint)} step {step.index + 1}: {step.status}; targets {targets};"
-                     f" trigger differs {diff(step.trigger_diff_s)}, first grasp {diff(step.first_grasp_diff_s)}")
+        lines.append(
+            f"  {names.get(fingerprint, fingerprint)} step {step.index + 1}: {step.status}; targets {targets};"
+            f" trigger differs {diff(step.trigger_diff_s)}, first grasp {diff(step.first_grasp_diff_s)}"
+        )
     kappa = "n/a" if result.kappa is None else f"{result.kappa:.3f}"
     share = "n/a" if result.target_agreement is None else f"{result.target_agreement:.0%}"
     lines.append(f"target: same object in {share} of {result.target_steps} steps, {result.kappa_kind} kappa {kappa}")
@@ -241,11 +260,17 @@ def annotator_arg(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def add_annotator_option(parser: argparse.ArgumentParser, default: str | None = DEFAULT_ANNOTATOR,
-                         help: str | None = None) -> None:
+def add_annotator_option(
+    parser: argparse.ArgumentParser, default: str | None = DEFAULT_ANNOTATOR, help: str | None = None
+) -> None:
     """``--annotator NAME``: whose labels a command reads or writes."""
-    parser.add_argument("--annotator", type=annotator_arg, default=default, metavar="NAME",
-                        help=help or f"whose labels (default: {DEFAULT_ANNOTATOR!r})")
+    parser.add_argument(
+        "--annotator",
+        type=annotator_arg,
+        default=default,
+        metavar="NAME",
+        help=help or f"whose labels (default: {DEFAULT_ANNOTATOR!r})",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -259,16 +284,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     export.add_argument("recordings", nargs="*", type=Path, metavar="RECORDING", help="recordings or folders of them")
     export.add_argument("--db", type=Path, help=db_help + "; required when no recording is named")
     export.add_argument("--out", type=Path, required=True, help="JSON file to write (guider-viz-labels/1)")
-    export.add_argument("--events", action="store_true",
-                        help="write the Foxglove Event form instead (guider-viz-label-events/1; import reads both)")
+    export.add_argument(
+        "--events",
+        action="store_true",
+        help="write the Foxglove Event form instead (guider-viz-label-events/1; import reads both)",
+    )
     add_annotator_option(export)
     export.set_defaults(func=cmd_export)
 
     imp = sub.add_parser("import", help="merge a JSON labels file into the label database")
     imp.add_argument("file", type=Path, help="a guider-viz-labels/1 or guider-viz-label-events/1 JSON file")
     imp.add_argument("--db", type=Path, required=True, help="label database")
-    add_annotator_option(imp, None, "the annotator of every label of the file (default: each entry's own, else "
-                         f"{DEFAULT_ANNOTATOR!r})")
+    add_annotator_option(
+        imp, None, f"the annotator of every label of the file (default: each entry's own, else {DEFAULT_ANNOTATOR!r})"
+    )
     imp.set_defaults(func=cmd_import)
 
     truth = sub.add_parser("import-ground-truth", help="label simulated recordings from their ground_truth.json")
@@ -284,7 +313,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     add = sub.add_parser("add-step", help="add a step at a trigger time (numbered by time; later steps move up)")
     add.add_argument("recording", type=Path, help="a rosbag2 folder or .mcap file")
-    add.add_argument("--at", type=_seconds_arg, required=True, metavar="SECONDS", help="trigger, seconds since the start")
+    add.add_argument(
+        "--at", type=_seconds_arg, required=True, metavar="SECONDS", help="trigger, seconds since the start"
+    )
     add.add_argument("--name", help="the step's name")
     add.add_argument("--db", type=Path, help=db_help)
     add_annotator_option(add)
@@ -302,9 +333,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     change.add_argument("step", type=int, help="step number, from 1")
     change.add_argument("--name", help="the step's name")
     change.add_argument("--trigger", type=_seconds_arg, metavar="SECONDS", help="trigger, seconds since the start")
-    change.add_argument("--first-grasp", type=_seconds_arg, metavar="SECONDS", help="first grasp, seconds since the start")
-    change.add_argument("--clear", action="append", choices=("name", "trigger", "first_grasp", "target"),
-                        help="clear a label (repeat for several)")
+    change.add_argument(
+        "--first-grasp", type=_seconds_arg, metavar="SECONDS", help="first grasp, seconds since the start"
+    )
+    change.add_argument(
+        "--clear",
+        action="append",
+        choices=("name", "trigger", "first_grasp", "target"),
+        help="clear a label (repeat for several)",
+    )
     change.add_argument("--db", type=Path, help=db_help)
     add_annotator_option(change)
     change.set_defaults(func=cmd_set)
@@ -312,6 +349,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     agree = sub.add_parser("agreement", help="how far the annotators of recordings agree, step by step")
     agree.add_argument("recordings", nargs="+", type=Path, metavar="RECORDING", help="recordings or folders of them")
     agree.add_argument("--db", type=Path, help=db_help)
-    agree.add_argument("--reviewer", type=annotator_arg, metavar="NAME",
-                       help="the annotator whose label decides a step they labelled")
+    agree.add_argument(
+        "--reviewer", type=annotator_arg, metavar="NAME", help="the annotator whose label decides a step they labelled"
+    )
     agree.set_defaults(func=cmd_agreement)

@@ -60,8 +60,11 @@ def step_events(fingerprint: str, step: StepLabels) -> list[LabelEvent]:
     common = {"recording": fingerprint, "step": str(step.index)}
     if step.name is not None:
         common["step_name"] = step.name
-    out = [LabelEvent(name, t, t, common) for name, t in ((TRIGGER, step.trigger_ns), (FIRST_GRASP, step.first_grasp_ns))
-           if t is not None]
+    out = [
+        LabelEvent(name, t, t, common)
+        for name, t in ((TRIGGER, step.trigger_ns), (FIRST_GRASP, step.first_grasp_ns))
+        if t is not None
+    ]
     if step.target is not None:
         known = [t for t in (step.trigger_ns, step.first_grasp_ns) if t is not None]
         meta = {**common, "point_base": json.dumps([float(c) for c in step.target.point_base])}
@@ -89,16 +92,21 @@ def time_json(t_ns: int) -> dict[str, int]:
 
 def event_json(event: LabelEvent) -> dict[str, Any]:
     """One event in the Foxglove Event JSON shape, with its name."""
-    return {"name": event.name, "start_time": time_json(event.start_ns), "end_time": time_json(event.end_ns),
-            "metadata": [{"key": k, "value": v} for k, v in event.metadata.items()]}
+    return {
+        "name": event.name,
+        "start_time": time_json(event.start_ns),
+        "end_time": time_json(event.end_ns),
+        "metadata": [{"key": k, "value": v} for k, v in event.metadata.items()],
+    }
 
 
 def events_document(recordings: Sequence[RecordingLabels]) -> dict[str, Any]:
     """The ``guider-viz-label-events/1`` document of these recordings."""
     return {
         "format": EVENTS_FORMAT,
-        "recordings": [{"fingerprint": r.fingerprint, "path": r.path, "scenario": r.scenario, "trial": r.trial}
-                       for r in recordings],
+        "recordings": [
+            {"fingerprint": r.fingerprint, "path": r.path, "scenario": r.scenario, "trial": r.trial} for r in recordings
+        ],
         "events": [event_json(e) for r in recordings for e in recording_events(r)],
     }
 
@@ -167,8 +175,13 @@ def _apply(step: StepLabels, event: LabelEvent, where: str) -> StepLabels:
         if getattr(step, attribute) is not None:
             raise LabelError(f"{where}: step {step.index} has a second {event.name} event")
         value = _target(event, where) if event.name == TARGET else event.start_ns
-    fields: dict[str, Any] = {"index": step.index, "name": step.name if name is None else name, "trigger_ns": step.trigger_ns,
-              "first_grasp_ns": step.first_grasp_ns, "target": step.target}
+    fields: dict[str, Any] = {
+        "index": step.index,
+        "name": step.name if name is None else name,
+        "trigger_ns": step.trigger_ns,
+        "first_grasp_ns": step.first_grasp_ns,
+        "target": step.target,
+    }
     if attribute is not None:
         fields[attribute] = value
     return StepLabels(**fields)
@@ -198,5 +211,9 @@ def parse_label_events(document: Any) -> list[RecordingLabels]:
         index = _step_index(event, where)
         mine = steps[fingerprint]
         mine[index] = _apply(mine.get(index, StepLabels(index)), event, where)
-    return [RecordingLabels(fp, h["path"], h.get("scenario"), h.get("trial"), tuple(steps[fp][k] for k in sorted(steps[fp])))
-            for fp, h in headers.items()]
+    return [
+        RecordingLabels(
+            fp, h["path"], h.get("scenario"), h.get("trial"), tuple(steps[fp][k] for k in sorted(steps[fp]))
+        )
+        for fp, h in headers.items()
+    ]

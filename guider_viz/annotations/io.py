@@ -53,11 +53,16 @@ _TARGET_KEYS = {"point_base", "candidate_id", "object_name"}
 def _target_json(target: Target | None) -> dict[str, Any] | None:
     if target is None:
         return None
-    return {"point_base": list(target.point_base), "candidate_id": target.candidate_id, "object_name": target.object_name}
+    return {
+        "point_base": list(target.point_base),
+        "candidate_id": target.candidate_id,
+        "object_name": target.object_name,
+    }
 
 
-def export_data(store: LabelStore, fingerprints: Iterable[str] | None = None,
-                annotator: str = DEFAULT_ANNOTATOR) -> dict[str, Any]:
+def export_data(
+    store: LabelStore, fingerprints: Iterable[str] | None = None, annotator: str = DEFAULT_ANNOTATOR
+) -> dict[str, Any]:
     """``annotator``'s labels of all recordings (or of ``fingerprints``) as a ``guider-viz-labels/1`` document."""
     wanted = None if fingerprints is None else list(dict.fromkeys(fingerprints))
     recordings = store.recordings(wanted, annotator=annotator)
@@ -69,11 +74,19 @@ def export_data(store: LabelStore, fingerprints: Iterable[str] | None = None,
         "format": FORMAT,
         "recordings": [
             {
-                "fingerprint": r.fingerprint, "path": r.path, "scenario": r.scenario, "trial": r.trial,
+                "fingerprint": r.fingerprint,
+                "path": r.path,
+                "scenario": r.scenario,
+                "trial": r.trial,
                 **({} if annotator == DEFAULT_ANNOTATOR else {"annotator": annotator}),
                 "steps": [
-                    {"index": s.index, "name": s.name, "trigger_ns": s.trigger_ns, "first_grasp_ns": s.first_grasp_ns,
-                     "target": _target_json(s.target)}
+                    {
+                        "index": s.index,
+                        "name": s.name,
+                        "trigger_ns": s.trigger_ns,
+                        "first_grasp_ns": s.first_grasp_ns,
+                        "target": _target_json(s.target),
+                    }
                     for s in r.steps
                 ],
             }
@@ -82,8 +95,13 @@ def export_data(store: LabelStore, fingerprints: Iterable[str] | None = None,
     }
 
 
-def export_json(store: LabelStore, out: str | Path, fingerprints: Iterable[str] | None = None,
-                events: bool = False, annotator: str = DEFAULT_ANNOTATOR) -> Path:
+def export_json(
+    store: LabelStore,
+    out: str | Path,
+    fingerprints: Iterable[str] | None = None,
+    events: bool = False,
+    annotator: str = DEFAULT_ANNOTATOR,
+) -> Path:
     """Write :func:`export_data` to ``out`` atomically (a temporary file beside it, synced, then renamed);
     with ``events``, in the Foxglove Event form of :mod:`guider_viz.annotations.events` (which names no annotator)."""
     out = Path(out)
@@ -126,9 +144,19 @@ def parse_labels(document: Any) -> list[RecordingLabels]:
     for i, raw in enumerate(json_list(doc["recordings"], "recordings")):
         where = f"recordings[{i}]"
         r = json_object(raw, where, _RECORDING_KEYS, {"fingerprint", "path"})
-        steps = tuple(_step(s, f"{where}.steps[{j}]") for j, s in enumerate(json_list(r.get("steps", []), f"{where}.steps")))
-        recordings.append(RecordingLabels(r["fingerprint"], r["path"], r.get("scenario"), r.get("trial"), steps,
-                                          annotator=r.get("annotator", DEFAULT_ANNOTATOR)))
+        steps = tuple(
+            _step(s, f"{where}.steps[{j}]") for j, s in enumerate(json_list(r.get("steps", []), f"{where}.steps"))
+        )
+        recordings.append(
+            RecordingLabels(
+                r["fingerprint"],
+                r["path"],
+                r.get("scenario"),
+                r.get("trial"),
+                steps,
+                annotator=r.get("annotator", DEFAULT_ANNOTATOR),
+            )
+        )
     return recordings
 
 
@@ -167,14 +195,27 @@ def ground_truth_labels(recording_path: str | Path, truth: GroundTruth) -> Recor
                 f"{recording_path}: ground truth step {step.index} names object {step.target_object_id}, "
                 "which is not among its objects"
             ) from None
-        steps.append(StepLabels(step.index, step.name, step.trigger_ns, step.grasp_ns,
-                                Target(target.grasp_point_base, None, step.target_name)))
+        steps.append(
+            StepLabels(
+                step.index,
+                step.name,
+                step.trigger_ns,
+                step.grasp_ns,
+                Target(target.grasp_point_base, None, step.target_name),
+            )
+        )
     fingerprint = content_fingerprint(resolve_mcap_path(recording_path))
     return RecordingLabels(fingerprint, os.path.abspath(recording_path), truth.scenario, str(truth.trial), tuple(steps))
 
 
-def shown_steps(fingerprint: str, path: str | Path, start_ns: int, end_ns: int, labels: RecordingLabels | None,
-                pressed: Sequence[int]) -> RecordingLabels:
+def shown_steps(
+    fingerprint: str,
+    path: str | Path,
+    start_ns: int,
+    end_ns: int,
+    labels: RecordingLabels | None,
+    pressed: Sequence[int],
+) -> RecordingLabels:
     """A recording's steps as shown before anyone edits them, for :meth:`LabelStore.adopt`.
 
     ``labels`` are the ones shown (the store's, else the ground truth's); as many steps as they or the trigger
@@ -187,11 +228,19 @@ def shown_steps(fingerprint: str, path: str | Path, start_ns: int, end_ns: int, 
         if step.trigger_ns is None and i < len(pressed):
             step = replace(step, trigger_ns=int(pressed[i]))
         steps.append(step)
-    return RecordingLabels(fingerprint, os.path.abspath(path), labels.scenario if labels else None,
-                           labels.trial if labels else None, tuple(steps), int(start_ns), int(end_ns))
+    return RecordingLabels(
+        fingerprint,
+        os.path.abspath(path),
+        labels.scenario if labels else None,
+        labels.trial if labels else None,
+        tuple(steps),
+        int(start_ns),
+        int(end_ns),
+    )
 
 
-def import_ground_truth(store: LabelStore, recording_path: str | Path, truth: GroundTruth,
-                        actor: str = GROUND_TRUTH_ACTOR) -> int:
+def import_ground_truth(
+    store: LabelStore, recording_path: str | Path, truth: GroundTruth, actor: str = GROUND_TRUTH_ACTOR
+) -> int:
     """Write a recording's ground truth into the store (one transaction, path updated); returns audit rows written."""
     return store.merge([ground_truth_labels(recording_path, truth)], actor, update_paths=True)

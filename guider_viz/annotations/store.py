@@ -234,6 +234,7 @@ class ChangeSet:
 
 # -- validation: every value that reaches SQL passes one of these ------------------------------------------------
 
+
 def _text(what: str, value: object) -> str:
     if not isinstance(value, str) or not value.strip():
         raise LabelError(f"{what} must be a non-empty string, got {value!r}")
@@ -246,10 +247,17 @@ def _optional_text(what: str, value: object) -> str | None:
 
 def annotator_name(value: object) -> str:
     """An annotator's name, checked: printable text of 1 to 64 characters without surrounding blanks."""
-    if not isinstance(value, str) or not value.strip() or value != value.strip() or len(value) > _ANNOTATOR_MAX \
-            or not value.isprintable():
-        raise LabelError(f"annotator must be a name of 1 to {_ANNOTATOR_MAX} printable characters without leading or "
-                         f"trailing blanks, got {value!r}")
+    if (
+        not isinstance(value, str)
+        or not value.strip()
+        or value != value.strip()
+        or len(value) > _ANNOTATOR_MAX
+        or not value.isprintable()
+    ):
+        raise LabelError(
+            f"annotator must be a name of 1 to {_ANNOTATOR_MAX} printable characters without leading or "
+            f"trailing blanks, got {value!r}"
+        )
     return value
 
 
@@ -283,11 +291,15 @@ def _target(point_base: object, candidate_id: object, object_name: object) -> Ta
         coords = tuple(cast(Iterable[Any], point_base))
     except TypeError:
         coords = ()
-    if len(coords) != 3 or not all(isinstance(c, Real) and not isinstance(c, bool) and math.isfinite(c) for c in coords):
+    if len(coords) != 3 or not all(
+        isinstance(c, Real) and not isinstance(c, bool) and math.isfinite(c) for c in coords
+    ):
         raise LabelError(f"target point must be 3 finite numbers (x, y, z in the base frame), got {point_base!r}")
     if math.dist(coords, (0.0, 0.0, 0.0)) > WORKSPACE_RADIUS_M:
-        raise LabelError(f"target point {[round(float(c), 3) for c in coords]} m is outside the workspace "
-                         f"(more than {WORKSPACE_RADIUS_M} m from the robot base)")
+        raise LabelError(
+            f"target point {[round(float(c), 3) for c in coords]} m is outside the workspace "
+            f"(more than {WORKSPACE_RADIUS_M} m from the robot base)"
+        )
     if candidate_id is not None and (not isinstance(candidate_id, Integral) or isinstance(candidate_id, bool)):
         raise LabelError(f"target candidate id must be an integer or None, got {candidate_id!r}")
     return Target(
@@ -303,16 +315,26 @@ def _checked_step(step: StepLabels, start_ns: int | None = None) -> StepLabels:
         _optional_text("step name", step.name),
         None if step.trigger_ns is None else _time("trigger time", step.trigger_ns),
         None if step.first_grasp_ns is None else _time("first grasp time", step.first_grasp_ns),
-        None if step.target is None else _target(step.target.point_base, step.target.candidate_id, step.target.object_name),
+        None
+        if step.target is None
+        else _target(step.target.point_base, step.target.candidate_id, step.target.object_name),
     )
-    if checked.trigger_ns is not None and checked.first_grasp_ns is not None and checked.first_grasp_ns < checked.trigger_ns:
-        raise LabelError(f"first grasp at {_at(checked.first_grasp_ns, start_ns)} is before the trigger at "
-                         f"{_at(checked.trigger_ns, start_ns)}")
+    if (
+        checked.trigger_ns is not None
+        and checked.first_grasp_ns is not None
+        and checked.first_grasp_ns < checked.trigger_ns
+    ):
+        raise LabelError(
+            f"first grasp at {_at(checked.first_grasp_ns, start_ns)} is before the trigger at "
+            f"{_at(checked.trigger_ns, start_ns)}"
+        )
     return checked
 
 
 def _times(step: StepLabels) -> list[tuple[int, str]]:
-    return [(t, what) for t, what in ((step.trigger_ns, "trigger"), (step.first_grasp_ns, "first grasp")) if t is not None]
+    return [
+        (t, what) for t, what in ((step.trigger_ns, "trigger"), (step.first_grasp_ns, "first grasp")) if t is not None
+    ]
 
 
 def _check_placed(step: StepLabels, others: Iterable[StepLabels], start_ns: int | None, end_ns: int | None) -> None:
@@ -326,8 +348,9 @@ def _check_placed(step: StepLabels, others: Iterable[StepLabels], start_ns: int 
     name = step_name(step.index)
     for t, what in _times(step):
         if not start_ns <= t <= end_ns:
-            raise LabelError(f"{name}: {what} at {_at(t, start_ns)} is outside the recording "
-                             f"(0 to {_at(end_ns, start_ns)})")
+            raise LabelError(
+                f"{name}: {what} at {_at(t, start_ns)} is outside the recording (0 to {_at(end_ns, start_ns)})"
+            )
     for other in others:
         if other.index == step.index:
             continue
@@ -338,7 +361,8 @@ def _check_placed(step: StepLabels, others: Iterable[StepLabels], start_ns: int 
                     raise LabelError(
                         f"{step_name(later.index)}'s {what_b} at {_at(t_b, start_ns)} is not after "
                         f"{step_name(earlier.index)}'s {what_a} at {_at(t_a, start_ns)} "
-                        "(steps are in time order and do not overlap)")
+                        "(steps are in time order and do not overlap)"
+                    )
 
 
 def _checked_recording(rec: RecordingLabels) -> RecordingLabels:
@@ -354,11 +378,19 @@ def _checked_recording(rec: RecordingLabels) -> RecordingLabels:
         if len(set(indexes)) != len(indexes):
             raise LabelError(f"step indexes repeat: {sorted(indexes)}")
         if (rec.start_ns is None) != (rec.end_ns is None) or (
-                rec.start_ns is not None and _time("recording start", rec.start_ns) > _time("recording end", rec.end_ns)):
+            rec.start_ns is not None and _time("recording start", rec.start_ns) > _time("recording end", rec.end_ns)
+        ):
             raise LabelError(f"span {rec.start_ns!r} to {rec.end_ns!r} is not a recording's start and end")
-        return RecordingLabels(fingerprint, _text("recording path", rec.path), _optional_text("scenario", rec.scenario),
-                               _optional_text("trial", rec.trial), tuple(steps), rec.start_ns, rec.end_ns,
-                               annotator=annotator_name(rec.annotator))
+        return RecordingLabels(
+            fingerprint,
+            _text("recording path", rec.path),
+            _optional_text("scenario", rec.scenario),
+            _optional_text("trial", rec.trial),
+            tuple(steps),
+            rec.start_ns,
+            rec.end_ns,
+            annotator=annotator_name(rec.annotator),
+        )
     except LabelError as exc:
         raise LabelError(f"recording {fingerprint}: {exc}") from None
 
@@ -381,9 +413,14 @@ def _step_label(index: object) -> str:
 
 # -- values in the audit trail -------------------------------------------------------------------------------------
 
+
 def _dump(value: Any) -> str:
     if isinstance(value, Target):
-        value = {"point_base": list(value.point_base), "candidate_id": value.candidate_id, "object_name": value.object_name}
+        value = {
+            "point_base": list(value.point_base),
+            "candidate_id": value.candidate_id,
+            "object_name": value.object_name,
+        }
     return json.dumps(value)
 
 
@@ -403,9 +440,12 @@ def _step_from_row(row: Sequence[Any]) -> StepLabels:
 def _step_values(step: StepLabels) -> tuple[Any, ...]:
     t = step.target
     return (
-        step.name, step.trigger_ns, step.first_grasp_ns,
+        step.name,
+        step.trigger_ns,
+        step.first_grasp_ns,
         *(t.point_base if t else (None, None, None)),
-        t.candidate_id if t else None, t.object_name if t else None,
+        t.candidate_id if t else None,
+        t.object_name if t else None,
     )
 
 
@@ -419,8 +459,9 @@ class _Change:
         self.id: int | None = None
         self.rows = 0
 
-    def audit(self, fingerprint: str, step_index: int | None, field: str, old: Any, new: Any,
-              undoes: int | None = None) -> None:
+    def audit(
+        self, fingerprint: str, step_index: int | None, field: str, old: Any, new: Any, undoes: int | None = None
+    ) -> None:
         if self.id is None:
             cur = self.conn.execute("INSERT INTO changes (at_ns, actor) VALUES (?, ?)", (time.time_ns(), self.actor))
             self.id = cur.lastrowid
@@ -502,7 +543,9 @@ class LabelStore:
 
     def _check_process(self) -> None:
         if os.getpid() != self._pid:
-            raise LabelError(f"label store {self.path} was opened in another process; open a LabelStore in each process")
+            raise LabelError(
+                f"label store {self.path} was opened in another process; open a LabelStore in each process"
+            )
 
     @contextmanager
     def _transaction(self, actor: str | None, annotator: str = DEFAULT_ANNOTATOR) -> Iterator[_Change]:
@@ -564,8 +607,9 @@ class LabelStore:
 
     @staticmethod
     def _get_step_count(conn: sqlite3.Connection, fingerprint: str, annotator: str) -> int | None:
-        row = conn.execute("SELECT step_count FROM step_counts WHERE fingerprint = ? AND annotator = ?",
-                           (fingerprint, annotator)).fetchone()
+        row = conn.execute(
+            "SELECT step_count FROM step_counts WHERE fingerprint = ? AND annotator = ?", (fingerprint, annotator)
+        ).fetchone()
         return None if row is None else row[0]
 
     def _get_recording(self, conn: sqlite3.Connection, fingerprint: str, annotator: str) -> RecordingLabels | None:
@@ -576,8 +620,17 @@ class LabelStore:
         if row is None:
             return None
         fp, path, scenario, trial, start_ns, end_ns = row
-        return RecordingLabels(fp, path, scenario, trial, tuple(self._get_steps(conn, fingerprint, annotator)), start_ns,
-                               end_ns, self._get_step_count(conn, fingerprint, annotator), annotator)
+        return RecordingLabels(
+            fp,
+            path,
+            scenario,
+            trial,
+            tuple(self._get_steps(conn, fingerprint, annotator)),
+            start_ns,
+            end_ns,
+            self._get_step_count(conn, fingerprint, annotator),
+            annotator,
+        )
 
     def recording(self, fingerprint: str, *, annotator: str = DEFAULT_ANNOTATOR) -> RecordingLabels | None:
         """A recording with all of ``annotator``'s steps, or None when the store does not know it."""
@@ -585,8 +638,9 @@ class LabelStore:
         with self._read() as conn:
             return self._get_recording(conn, fingerprint, annotator)
 
-    def recordings(self, fingerprints: Iterable[str] | None = None, *,
-                   annotator: str = DEFAULT_ANNOTATOR) -> list[RecordingLabels]:
+    def recordings(
+        self, fingerprints: Iterable[str] | None = None, *, annotator: str = DEFAULT_ANNOTATOR
+    ) -> list[RecordingLabels]:
         """All recordings (or those of ``fingerprints`` the store knows), with ``annotator``'s steps, from one snapshot."""
         annotator = annotator_name(annotator)
         with self._read() as conn:
@@ -602,17 +656,24 @@ class LabelStore:
         """
         fingerprint = _text("fingerprint", fingerprint)
         with self._read() as conn:
-            names = [r[0] for r in conn.execute(
-                "SELECT annotator FROM steps WHERE fingerprint = ? UNION SELECT annotator FROM step_counts"
-                " WHERE fingerprint = ? ORDER BY 1", (fingerprint, fingerprint))]
+            names = [
+                r[0]
+                for r in conn.execute(
+                    "SELECT annotator FROM steps WHERE fingerprint = ? UNION SELECT annotator FROM step_counts"
+                    " WHERE fingerprint = ? ORDER BY 1",
+                    (fingerprint, fingerprint),
+                )
+            ]
             found = {name: self._get_recording(conn, fingerprint, name) for name in names}
         return {name: rec for name, rec in found.items() if rec is not None}
 
     def annotators(self) -> list[str]:
         """Everyone who holds labels in the store, sorted."""
         with self._read() as conn:
-            return [r[0] for r in conn.execute("SELECT annotator FROM steps UNION SELECT annotator FROM step_counts"
-                                               " ORDER BY 1")]
+            return [
+                r[0]
+                for r in conn.execute("SELECT annotator FROM steps UNION SELECT annotator FROM step_counts ORDER BY 1")
+            ]
 
     def steps(self, fingerprint: str, *, annotator: str = DEFAULT_ANNOTATOR) -> list[StepLabels]:
         """``annotator``'s steps of a recording by index (empty when there are none or it is unknown)."""
@@ -635,8 +696,10 @@ class LabelStore:
                 " FROM audit_trail WHERE fingerprint = ? AND annotator = ? AND step_index = ? ORDER BY id",
                 (fingerprint, annotator, index),
             ).fetchall()
-        return [AuditEntry(r[0], r[1], r[2], r[3], r[4], r[5], r[6], _load(r[6], r[7]), _load(r[6], r[8]), r[9], r[10])
-                for r in rows]
+        return [
+            AuditEntry(r[0], r[1], r[2], r[3], r[4], r[5], r[6], _load(r[6], r[7]), _load(r[6], r[8]), r[9], r[10])
+            for r in rows
+        ]
 
     def change_token(self) -> int:
         """A number that grows with every change anyone makes (0 for an empty store); reads leave it alone."""
@@ -664,8 +727,16 @@ class LabelStore:
 
     # -- writing -----------------------------------------------------------------------------------------------
 
-    def _put_recording(self, change: _Change, fingerprint: str, path: str | None, scenario: str | None,
-                       trial: str | None, start_ns: int | None = None, end_ns: int | None = None) -> None:
+    def _put_recording(
+        self,
+        change: _Change,
+        fingerprint: str,
+        path: str | None,
+        scenario: str | None,
+        trial: str | None,
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+    ) -> None:
         """Create a recording or update the fields given (None leaves a field as it is); the span is not audited."""
         row = change.conn.execute(
             "SELECT path, scenario, trial FROM recordings WHERE fingerprint = ?", (fingerprint,)
@@ -691,11 +762,18 @@ class LabelStore:
             if merged[f] != old[f]:
                 change.audit(fingerprint, None, f, old[f], merged[f])
         if start_ns is not None and end_ns is not None:
-            change.conn.execute("UPDATE recordings SET start_ns = ?, end_ns = ? WHERE fingerprint = ?",
-                                (start_ns, end_ns, fingerprint))
+            change.conn.execute(
+                "UPDATE recordings SET start_ns = ?, end_ns = ? WHERE fingerprint = ?", (start_ns, end_ns, fingerprint)
+            )
 
-    def _put_step(self, change: _Change, fingerprint: str, index: int, values: Mapping[str, Any],
-                  undoes: Mapping[str, int] | None = None) -> StepLabels | None:
+    def _put_step(
+        self,
+        change: _Change,
+        fingerprint: str,
+        index: int,
+        values: Mapping[str, Any],
+        undoes: Mapping[str, int] | None = None,
+    ) -> StepLabels | None:
         """Set fields of one step, validated together and audited one row per changed field.
 
         ``values`` maps fields of :data:`FIELDS` to their new value (None clears); ``"step": True`` makes sure the
@@ -705,8 +783,9 @@ class LabelStore:
         undoes = undoes or {}
         conn, annotator = change.conn, change.annotator
         old = self._get_step(conn, fingerprint, index, annotator)
-        recording = conn.execute("SELECT start_ns, end_ns FROM recordings WHERE fingerprint = ?",
-                                 (fingerprint,)).fetchone()
+        recording = conn.execute(
+            "SELECT start_ns, end_ns FROM recordings WHERE fingerprint = ?", (fingerprint,)
+        ).fetchone()
         start_ns, end_ns = recording if recording is not None else (None, None)
         step_count = self._get_step_count(conn, fingerprint, annotator)
         if old is None:
@@ -715,10 +794,14 @@ class LabelStore:
             if recording is None:
                 raise LabelError(f"unknown recording {fingerprint}: register it with upsert_recording first")
             if step_count is not None and index >= step_count:
-                raise LabelError(f"{step_name(index)} does not exist (the recording has {step_count} steps; "
-                                 "add a step at a trigger time to make one)")
-            conn.execute("INSERT INTO steps (fingerprint, annotator, step_index) VALUES (?, ?, ?)",
-                         (fingerprint, annotator, index))
+                raise LabelError(
+                    f"{step_name(index)} does not exist (the recording has {step_count} steps; "
+                    "add a step at a trigger time to make one)"
+                )
+            conn.execute(
+                "INSERT INTO steps (fingerprint, annotator, step_index) VALUES (?, ?, ?)",
+                (fingerprint, annotator, index),
+            )
             change.audit(fingerprint, index, _STEP, None, True, undoes.get(_STEP))
             old = StepLabels(index)
         remove = _STEP in values and values[_STEP] is None
@@ -740,26 +823,36 @@ class LabelStore:
                 if before != after:
                     change.audit(fingerprint, index, f, before, after, undoes.get(f))
         if remove:
-            conn.execute("DELETE FROM steps WHERE fingerprint = ? AND annotator = ? AND step_index = ?",
-                         (fingerprint, annotator, index))
+            conn.execute(
+                "DELETE FROM steps WHERE fingerprint = ? AND annotator = ? AND step_index = ?",
+                (fingerprint, annotator, index),
+            )
             change.audit(fingerprint, index, _STEP, True, None, undoes.get(_STEP))
             return None
         return new
 
-    def _set(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str,
-             annotator: str) -> StepLabels | None:
+    def _set(
+        self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str, annotator: str
+    ) -> StepLabels | None:
         fingerprint, index, actor = _text("fingerprint", fingerprint), _index(index), _text("actor", actor)
         with self._transaction(actor, annotator_name(annotator)) as change:
             return self._put_step(change, fingerprint, index, values)
 
-    def _label(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str,
-               annotator: str) -> StepLabels:
+    def _label(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str, annotator: str) -> StepLabels:
         # a value that is set (not None) always leaves the step in place
         return cast(StepLabels, self._set(fingerprint, index, values, actor, annotator))
 
-    def upsert_recording(self, fingerprint: str, path: str | Path, scenario: str | None = None,
-                         trial: str | None = None, *, actor: str = "api", start_ns: int | None = None,
-                         end_ns: int | None = None) -> bool:
+    def upsert_recording(
+        self,
+        fingerprint: str,
+        path: str | Path,
+        scenario: str | None = None,
+        trial: str | None = None,
+        *,
+        actor: str = "api",
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+    ) -> bool:
         """Register a recording or update its last path seen (and scenario, trial, span when given).
 
         Returns True if a label field changed (the span is a fact of the file, not a label: it is not audited).
@@ -795,21 +888,31 @@ class LabelStore:
         change = _Change(conn, actor, annotator)
         stored = self._get_recording(conn, rec.fingerprint, annotator)
         new = stored is None
-        self._put_recording(change, rec.fingerprint, rec.path if new else None, rec.scenario if new else None,
-                            rec.trial if new else None, rec.start_ns, rec.end_ns)
+        self._put_recording(
+            change,
+            rec.fingerprint,
+            rec.path if new else None,
+            rec.scenario if new else None,
+            rec.trial if new else None,
+            rec.start_ns,
+            rec.end_ns,
+        )
         if stored is not None and (stored.steps or stored.step_count is not None):
             return False
         for s in rec.steps:
-            values: dict[str, Any] = {f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS
-                                      if getattr(s, _ATTRIBUTES[f]) is not None}
+            values: dict[str, Any] = {
+                f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS if getattr(s, _ATTRIBUTES[f]) is not None
+            }
             self._put_step(change, rec.fingerprint, s.index, {_STEP: True, **values})
         self._set_step_count(change, rec.fingerprint, None, len(rec.steps))
         return True
 
     @staticmethod
     def _set_step_count(change: _Change, fingerprint: str, old: int | None, new: int) -> None:
-        change.conn.execute("INSERT OR REPLACE INTO step_counts (fingerprint, annotator, step_count) VALUES (?, ?, ?)",
-                            (fingerprint, change.annotator, new))
+        change.conn.execute(
+            "INSERT OR REPLACE INTO step_counts (fingerprint, annotator, step_count) VALUES (?, ?, ?)",
+            (fingerprint, change.annotator, new),
+        )
         change.audit(fingerprint, None, _STEP_COUNT, old, new)
 
     def _count(self, change: _Change, fingerprint: str) -> tuple[int | None, int]:
@@ -822,7 +925,8 @@ class LabelStore:
             return stored, stored
         (top,) = change.conn.execute(
             "SELECT COALESCE(MAX(step_index), -1) FROM steps WHERE fingerprint = ? AND annotator = ?",
-            (fingerprint, change.annotator)).fetchone()
+            (fingerprint, change.annotator),
+        ).fetchone()
         return None, top + 1
 
     @staticmethod
@@ -830,18 +934,35 @@ class LabelStore:
         """Move steps ``first``.. (and their audit rows, so a step keeps its history) by ``delta`` (+1 or -1)."""
         order = "DESC" if delta > 0 else "ASC"  # one row at a time, so no two steps ever share an index
         who = change.annotator
-        indexes = [r[0] for r in change.conn.execute(
-            "SELECT step_index FROM steps WHERE fingerprint = ? AND annotator = ? AND step_index >= ?"
-            f" ORDER BY step_index {order}", (fingerprint, who, first))]
+        indexes = [
+            r[0]
+            for r in change.conn.execute(
+                "SELECT step_index FROM steps WHERE fingerprint = ? AND annotator = ? AND step_index >= ?"
+                f" ORDER BY step_index {order}",
+                (fingerprint, who, first),
+            )
+        ]
         for i in indexes:
-            change.conn.execute("UPDATE steps SET step_index = ? WHERE fingerprint = ? AND annotator = ? AND step_index = ?",
-                                (i + delta, fingerprint, who, i))
-        change.conn.execute("UPDATE audit SET step_index = step_index + ? WHERE fingerprint = ? AND annotator = ?"
-                            " AND step_index >= ?", (delta, fingerprint, who, first))
+            change.conn.execute(
+                "UPDATE steps SET step_index = ? WHERE fingerprint = ? AND annotator = ? AND step_index = ?",
+                (i + delta, fingerprint, who, i),
+            )
+        change.conn.execute(
+            "UPDATE audit SET step_index = step_index + ? WHERE fingerprint = ? AND annotator = ? AND step_index >= ?",
+            (delta, fingerprint, who, first),
+        )
 
-    def insert_step(self, fingerprint: str, trigger_ns: int, actor: str, name: str | None = None, *,
-                    shown: RecordingLabels | None = None, shown_by: str | None = None,
-                    annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def insert_step(
+        self,
+        fingerprint: str,
+        trigger_ns: int,
+        actor: str,
+        name: str | None = None,
+        *,
+        shown: RecordingLabels | None = None,
+        shown_by: str | None = None,
+        annotator: str = DEFAULT_ANNOTATOR,
+    ) -> StepLabels:
         """Add a step with its trigger at ``trigger_ns``, numbered by time among the others (later ones move up).
 
         LabelError when the time is outside the recording or inside another step (between its trigger and its
@@ -862,16 +983,25 @@ class LabelStore:
             values = {_STEP: True, "trigger": trigger_ns, **({"name": name} if name else {})}
             return cast(StepLabels, self._put_step(change, fingerprint, index, values))
 
-    def add_step(self, fingerprint: str, index: int, actor: str, name: str | None = None, *,
-                 annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def add_step(
+        self, fingerprint: str, index: int, actor: str, name: str | None = None, *, annotator: str = DEFAULT_ANNOTATOR
+    ) -> StepLabels:
         """Make sure a step exists (optionally naming it) and return it."""
         values: dict[str, Any] = {_STEP: True}
         if name is not None:
             values["name"] = _text("step name", name)
         return self._label(fingerprint, index, values, actor, annotator)
 
-    def remove_step(self, fingerprint: str, index: int, actor: str, *, shown: RecordingLabels | None = None,
-                    shown_by: str | None = None, annotator: str = DEFAULT_ANNOTATOR) -> bool:
+    def remove_step(
+        self,
+        fingerprint: str,
+        index: int,
+        actor: str,
+        *,
+        shown: RecordingLabels | None = None,
+        shown_by: str | None = None,
+        annotator: str = DEFAULT_ANNOTATOR,
+    ) -> bool:
         """Delete a step and its labels; False when there was none.
 
         Once the store holds the recording's list of steps (its step count is set; ``shown`` adopts it first,
@@ -894,9 +1024,18 @@ class LabelStore:
             self._set_step_count(change, fingerprint, stored, stored - 1)
             return True
 
-    def set_step(self, fingerprint: str, index: int, values: Mapping[str, Any], actor: str, *,
-                 replace_all: bool = False, shown: RecordingLabels | None = None, shown_by: str | None = None,
-                 annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def set_step(
+        self,
+        fingerprint: str,
+        index: int,
+        values: Mapping[str, Any],
+        actor: str,
+        *,
+        replace_all: bool = False,
+        shown: RecordingLabels | None = None,
+        shown_by: str | None = None,
+        annotator: str = DEFAULT_ANNOTATOR,
+    ) -> StepLabels:
         """Set fields of :data:`FIELDS` of one existing step in one transaction (None clears a field).
 
         ``replace_all``: fields not in ``values`` are cleared (a PUT). The step must exist (or lie within the
@@ -916,40 +1055,56 @@ class LabelStore:
         with self._transaction(actor, annotator) as change:
             self._adopt(change.conn, shown, shown_by or actor, annotator)
             stored, count = self._count(change, fingerprint)
-            if self._get_step(change.conn, fingerprint, index, annotator) is None and (stored is None or index >= stored):
+            if self._get_step(change.conn, fingerprint, index, annotator) is None and (
+                stored is None or index >= stored
+            ):
                 raise LabelError(f"{step_name(index)} does not exist (the recording has {count} steps stored)")
             return cast(StepLabels, self._put_step(change, fingerprint, index, {_STEP: True, **values}))
 
-    def set_step_name(self, fingerprint: str, index: int, name: str, actor: str, *,
-                      annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def set_step_name(
+        self, fingerprint: str, index: int, name: str, actor: str, *, annotator: str = DEFAULT_ANNOTATOR
+    ) -> StepLabels:
         """Name a step (e.g. "tea bag"); returns the step."""
         return self._label(fingerprint, index, {"name": _text("step name", name)}, actor, annotator)
 
-    def set_trigger(self, fingerprint: str, index: int, t_ns: int, actor: str, *,
-                    annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def set_trigger(
+        self, fingerprint: str, index: int, t_ns: int, actor: str, *, annotator: str = DEFAULT_ANNOTATOR
+    ) -> StepLabels:
         """Set the trigger time t0 (ns); LabelError if it is after the step's first grasp."""
         return self._label(fingerprint, index, {"trigger": _time("trigger time", t_ns)}, actor, annotator)
 
-    def set_first_grasp(self, fingerprint: str, index: int, t_ns: int, actor: str, *,
-                        annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def set_first_grasp(
+        self, fingerprint: str, index: int, t_ns: int, actor: str, *, annotator: str = DEFAULT_ANNOTATOR
+    ) -> StepLabels:
         """Set the first grasp attempt time t_g (ns); LabelError if it is before the step's trigger."""
         return self._label(fingerprint, index, {"first_grasp": _time("first grasp time", t_ns)}, actor, annotator)
 
-    def set_target(self, fingerprint: str, index: int, point_base: Sequence[float], candidate_id: int | None,
-                   object_name: str | None, actor: str, *, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def set_target(
+        self,
+        fingerprint: str,
+        index: int,
+        point_base: Sequence[float],
+        candidate_id: int | None,
+        object_name: str | None,
+        actor: str,
+        *,
+        annotator: str = DEFAULT_ANNOTATOR,
+    ) -> StepLabels:
         """Set the true target: a base-frame point, the candidate id it was picked on, an object name."""
         target = _target(point_base, candidate_id, object_name)
         return self._label(fingerprint, index, {"target": target}, actor, annotator)
 
-    def clear(self, fingerprint: str, index: int, field: str | None, actor: str, *,
-              annotator: str = DEFAULT_ANNOTATOR) -> StepLabels | None:
+    def clear(
+        self, fingerprint: str, index: int, field: str | None, actor: str, *, annotator: str = DEFAULT_ANNOTATOR
+    ) -> StepLabels | None:
         """Clear one field of :data:`FIELDS` (None: all of them); the step stays. Returns it (None if it does not exist)."""
         if field is not None and field not in FIELDS:
             raise LabelError(f"unknown label field {field!r} (one of {', '.join(FIELDS)})")
         return self._set(fingerprint, index, dict.fromkeys([field] if field else FIELDS), actor, annotator)
 
-    def undo(self, fingerprint: str, index: int, actor: str | None = None, *,
-             annotator: str = DEFAULT_ANNOTATOR) -> bool:
+    def undo(
+        self, fingerprint: str, index: int, actor: str | None = None, *, annotator: str = DEFAULT_ANNOTATOR
+    ) -> bool:
         """Revert the latest change to a step that is not undone yet; False when nothing is left to undo.
 
         Repeated undos walk the step back change by change. The undo is audited under ``actor`` (by default the
@@ -997,14 +1152,16 @@ class LabelStore:
         with self._transaction(actor) as change:
             for rec in checked:
                 change.annotator = rec.annotator
-                known = change.conn.execute(
-                    "SELECT 1 FROM recordings WHERE fingerprint = ?", (rec.fingerprint,)
-                ).fetchone() is not None
+                known = (
+                    change.conn.execute("SELECT 1 FROM recordings WHERE fingerprint = ?", (rec.fingerprint,)).fetchone()
+                    is not None
+                )
                 path = rec.path if update_paths or not known else None
                 self._put_recording(change, rec.fingerprint, path, rec.scenario, rec.trial, rec.start_ns, rec.end_ns)
                 for s in rec.steps:
-                    values: dict[str, Any] = {f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS
-                                              if getattr(s, _ATTRIBUTES[f]) is not None}
+                    values: dict[str, Any] = {
+                        f: getattr(s, _ATTRIBUTES[f]) for f in FIELDS if getattr(s, _ATTRIBUTES[f]) is not None
+                    }
                     try:
                         self._put_step(change, rec.fingerprint, s.index, {_STEP: True, **values})
                     except LabelError as exc:

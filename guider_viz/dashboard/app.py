@@ -65,15 +65,23 @@ class DashboardOptions:
 def workspace_options(workspace: Workspace, host: str, port: int, token: str | None = None) -> DashboardOptions:
     """Options that show ``workspace``: its settings, label store and replay cache."""
     cache = workspace.cache
-    return DashboardOptions(host=host, port=port, evaluation=workspace.config, db_path=workspace.db_path,
-                            cache_dir=cache.root if cache.enabled else None, token=token)
+    return DashboardOptions(
+        host=host,
+        port=port,
+        evaluation=workspace.config,
+        db_path=workspace.db_path,
+        cache_dir=cache.root if cache.enabled else None,
+        token=token,
+    )
 
 
-def dashboard_options(paths: list[Path], host: str, port: int, config_path: Path | None, db_path: Path | None,
-                      cache_dir: Path | None) -> DashboardOptions:
+def dashboard_options(
+    paths: list[Path], host: str, port: int, config_path: Path | None, db_path: Path | None, cache_dir: Path | None
+) -> DashboardOptions:
     """Options for ``paths``: the config file given, else the guider-viz.toml beside the recordings."""
-    workspace = Workspace.open(paths, config_path, db_path, cache_dir, use_cache=cache_dir is not None,
-                               estimators=ESTIMATOR_NAMES)
+    workspace = Workspace.open(
+        paths, config_path, db_path, cache_dir, use_cache=cache_dir is not None, estimators=ESTIMATOR_NAMES
+    )
     return workspace_options(workspace, host, port)
 
 
@@ -164,8 +172,9 @@ class TrialPool:
 class TabView:
     """What one browser tab shows: a recording picker, then that recording's scene, timeline and step panel."""
 
-    def __init__(self, client: viser.ClientHandle, pool: TrialPool, options: DashboardOptions,
-                 keys: KeyChannel | None = None) -> None:
+    def __init__(
+        self, client: viser.ClientHandle, pool: TrialPool, options: DashboardOptions, keys: KeyChannel | None = None
+    ) -> None:
         """``keys``: the channel that brings this tab's keys, plot clicks and deep link (see dashboard.keyboard)."""
         self.client = client
         self.pool = pool
@@ -181,8 +190,9 @@ class TabView:
         names = [p.name for p in pool.paths]
         self.picker = client.gui.add_dropdown("recording", names, initial_value=names[0])
         self.annotator = DEFAULT_ANNOTATOR  # whose labels this tab shows and writes
-        self.annotator_field = client.gui.add_text("annotator", initial_value=DEFAULT_ANNOTATOR,
-                                                   hint="your name: the labels of this tab are yours")
+        self.annotator_field = client.gui.add_text(
+            "annotator", initial_value=DEFAULT_ANNOTATOR, hint="your name: the labels of this tab are yours"
+        )
         self.status = client.gui.add_markdown("")
         on_user_update(self.picker, self._picked)
         on_user_update(self.annotator_field, self._annotator_chosen)
@@ -249,16 +259,26 @@ class TabView:
         self.status.content = f"**{trial.session.name}** · {rec.duration_s:.1f} s · labels of {self.annotator}"
         try:
             frame_times_ns = rec.color.times_ns if rec.profile.topic("color") else trial.session.tcp.times_ns
-            timeline = self._timeline = Timeline(self.client, rec.start_ns, rec.end_ns, frame_times_ns,
-                                                 lambda: self.events(trial), self._moved)
-            self._panel = StepPanel(self.client, trial, f"dashboard:{self.client.client_id}", lambda: timeline.t_ns,
-                                    timeline.seek, self._project, lambda: (self.pool.paths, self._folder_report()),
-                                    lambda: self._scene.points if self._scene else np.zeros((0, 3)))
+            timeline = self._timeline = Timeline(
+                self.client, rec.start_ns, rec.end_ns, frame_times_ns, lambda: self.events(trial), self._moved
+            )
+            self._panel = StepPanel(
+                self.client,
+                trial,
+                f"dashboard:{self.client.client_id}",
+                lambda: timeline.t_ns,
+                timeline.seek,
+                self._project,
+                lambda: (self.pool.paths, self._folder_report()),
+                lambda: self._scene.points if self._scene else np.zeros((0, 3)),
+            )
             self._panel.redrawn.append(self._timeline.refresh_marks)  # the slider's event marks follow the labels
             send_now(self.client)  # the panel first: the browser shows it without waiting for a 3D frame
             self._scene = SceneView(self.client, trial.session, self.options.scene)
             windows = trial.windows()
-            self._timeline.seek(windows[step].trigger_ns if step is not None and 0 <= step < len(windows) else rec.start_ns)
+            self._timeline.seek(
+                windows[step].trigger_ns if step is not None and 0 <= step < len(windows) else rec.start_ns
+            )
         except GuiderVizError as exc:
             self.status.content = f"**Cannot show {path.name}:** {exc}"
         except Exception:  # a bug must not take the tab (or the server) down; it is logged in full

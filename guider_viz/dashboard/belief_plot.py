@@ -44,8 +44,9 @@ class BeliefPlot:
     ``title`` names the plot (it starts with "p_k(t)", which is how the page's script knows a belief plot).
     """
 
-    def __init__(self, gui: viser.GuiApi, folder: viser.GuiFolderHandle, title: str = _TITLE,
-                 order: float | None = None) -> None:
+    def __init__(
+        self, gui: viser.GuiApi, folder: viser.GuiFolderHandle, title: str = _TITLE, order: float | None = None
+    ) -> None:
         """Made inside ``folder``'s ``with`` block, where it takes its place; later plots replace it there."""
         self._gui = gui
         self._folder = folder
@@ -64,8 +65,14 @@ class BeliefPlot:
     def order(self) -> float:
         return self._order
 
-    def show(self, trace: BeliefTrace | None, start_ns: int, colors: np.ndarray, names: list[str],
-             markers: Mapping[str, int | None] | None = None) -> None:
+    def show(
+        self,
+        trace: BeliefTrace | None,
+        start_ns: int,
+        colors: np.ndarray,
+        names: list[str],
+        markers: Mapping[str, int | None] | None = None,
+    ) -> None:
         """Plot ``trace`` (None: an empty plot while it is computed); series colours and names per candidate.
 
         ``markers`` maps names of :data:`MARKERS` to times (ns; None or absent: not drawn).
@@ -91,7 +98,9 @@ class BeliefPlot:
         series = [uplot.Series(label="t − t_s (s)")]
         series += [uplot.Series(label=n, stroke=_hex(c), width=1.5) for n, c in zip(names, colors)]
         series.append(uplot.Series(label="now", stroke="#ff0000", width=1.0))
-        series += [uplot.Series(label=name, stroke=color, width=1.0, dash=(4.0, 3.0)) for name, color in MARKERS.items()]
+        series += [
+            uplot.Series(label=name, stroke=color, width=1.0, dash=(4.0, 3.0)) for name, color in MARKERS.items()
+        ]
         self._replace(self._data(self._times_s[0]), tuple(series), self.title, self._range_s)
 
     def time_at(self, fraction: float) -> int | None:
@@ -101,14 +110,26 @@ class BeliefPlot:
         low, high = self._range_s
         return self._start_ns + int(round((low + fraction * (high - low)) * 1e9))
 
-    def _add(self, data: tuple[np.ndarray, ...], series: tuple[uplot.Series, ...], title: str,
-             x_range: tuple[float, float] | None, order: float | None) -> viser.GuiUplotHandle:
+    def _add(
+        self,
+        data: tuple[np.ndarray, ...],
+        series: tuple[uplot.Series, ...],
+        title: str,
+        x_range: tuple[float, float] | None,
+        order: float | None,
+    ) -> viser.GuiUplotHandle:
         x = uplot.Scale(time=False) if x_range is None else uplot.Scale(time=False, auto=False, range=x_range)
-        return self._gui.add_uplot(data, series, title=title, scales={"x": x, "y": _Y}, aspect=_ASPECT,
-                                   cursor=_NO_DRAG, order=order)
+        return self._gui.add_uplot(
+            data, series, title=title, scales={"x": x, "y": _Y}, aspect=_ASPECT, cursor=_NO_DRAG, order=order
+        )
 
-    def _replace(self, data: tuple[np.ndarray, ...], series: tuple[uplot.Series, ...], title: str,
-                 x_range: tuple[float, float] | None) -> None:
+    def _replace(
+        self,
+        data: tuple[np.ndarray, ...],
+        series: tuple[uplot.Series, ...],
+        title: str,
+        x_range: tuple[float, float] | None,
+    ) -> None:
         """A new plot in the old one's place (series cannot change in place)."""
         self._plot.remove()
         with self._folder:
@@ -134,7 +155,7 @@ class BeliefPlot:
         verticals = np.full((len(lines), len(x)), np.nan)
         for k, value in enumerate(lines):
             if np.isfinite(value):
-                verticals[k, len(times) + 2 * k: len(times) + 2 * k + 2] = (0.0, 1.0)
+                verticals[k, len(times) + 2 * k : len(times) + 2 * k + 2] = (0.0, 1.0)
         order = np.argsort(x, kind="stable")
         return (x[order], *all_rows[order].T, *verticals[:, order])
 

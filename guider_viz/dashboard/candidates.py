@@ -40,19 +40,38 @@ class CandidateLayer:
         for k, c in enumerate(candidates):
             points = c.points_base[:: max(len(c.points_base) // _MAX_POINTS_PER_CANDIDATE, 1)].astype(np.float32)
             if len(points):
-                self._nodes.append(scene.add_point_cloud(f"/step/candidate_{c.candidate_id}/points", points, colors[k],
-                                                         point_size=0.004, point_shape="circle"))
+                self._nodes.append(
+                    scene.add_point_cloud(
+                        f"/step/candidate_{c.candidate_id}/points",
+                        points,
+                        colors[k],
+                        point_size=0.004,
+                        point_shape="circle",
+                    )
+                )
             r, g, b = (int(v) for v in colors[k])
-            handle = scene.add_icosphere(f"/step/candidate_{c.candidate_id}/handle", radius=0.012, color=(r, g, b),
-                                         position=tuple(c.anchor_base), opacity=0.8)
+            handle = scene.add_icosphere(
+                f"/step/candidate_{c.candidate_id}/handle",
+                radius=0.012,
+                color=(r, g, b),
+                position=tuple(c.anchor_base),
+                opacity=0.8,
+            )
             handle.on_click(self._picker(c))
-            label = scene.add_label(f"/step/candidate_{c.candidate_id}/label", f"#{c.candidate_id}",
-                                    position=tuple(c.anchor_base + np.array([0.0, 0.0, 0.04])))
+            label = scene.add_label(
+                f"/step/candidate_{c.candidate_id}/label",
+                f"#{c.candidate_id}",
+                position=tuple(c.anchor_base + np.array([0.0, 0.0, 0.04])),
+            )
             self._nodes += [handle, label]
             self._handles.append(handle)
             self._labels.append(label)
-        self._prediction = scene.add_icosphere("/step/prediction", radius=0.02, color=(255, 40, 40), opacity=0.35, visible=False)
-        self._target = scene.add_icosphere("/step/target", radius=0.025, color=(40, 220, 40), opacity=0.3, visible=False)
+        self._prediction = scene.add_icosphere(
+            "/step/prediction", radius=0.02, color=(255, 40, 40), opacity=0.35, visible=False
+        )
+        self._target = scene.add_icosphere(
+            "/step/target", radius=0.025, color=(40, 220, 40), opacity=0.3, visible=False
+        )
         self._nodes += [self._prediction, self._target]
 
     def _picker(self, candidate: Candidate) -> Callable[[object], None]:

@@ -105,8 +105,12 @@ def difference_markdown(sides: tuple[Side, Side], evaluations: list[StepEvaluati
 
     head = [f"{n}: {s.path.name} step {s.step} ({s.estimator})" for n, s in zip(NAMES, sides)]
     rows = ["| | " + " | ".join(head) + " | B − A |", "|---|---|---|---|"]
-    for what, label in (("tcp", "TCP (since t_s)"), ("stability", "stability"), ("within", "target within"),
-                        ("human", "human time")):
+    for what, label in (
+        ("tcp", "TCP (since t_s)"),
+        ("stability", "stability"),
+        ("within", "target within"),
+        ("human", "human time"),
+    ):
         rows.append(f"| {label} | {cell(0, what)} | {cell(1, what)} | {diff(what)} |")
     return "\n".join(rows)
 
@@ -114,8 +118,14 @@ def difference_markdown(sides: tuple[Side, Side], evaluations: list[StepEvaluati
 class CompareTab:
     """One browser tab of the comparison: the lock-step timeline, two scenes, two plots, the differences."""
 
-    def __init__(self, client: viser.ClientHandle, sides: tuple[Side, Side], trials: tuple[TrialState, TrialState],
-                 options: DashboardOptions, keys: KeyChannel) -> None:
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        sides: tuple[Side, Side],
+        trials: tuple[TrialState, TrialState],
+        options: DashboardOptions,
+        keys: KeyChannel,
+    ) -> None:
         self.client = client
         self.sides = sides
         self.trials = trials
@@ -123,21 +133,31 @@ class CompareTab:
         self._lock = threading.RLock()
         self.windows = [t.windows()[s.step - 1] for s, t in zip(sides, trials)]
         gui = client.gui
-        self.status = gui.add_markdown("**Comparing** " + " · ".join(
-            f"{n}: {s.path.name} step {s.step} ({s.estimator})" for n, s in zip(NAMES, sides)))
+        self.status = gui.add_markdown(
+            "**Comparing** "
+            + " · ".join(f"{n}: {s.path.name} step {s.step} ({s.estimator})" for n, s in zip(NAMES, sides))
+        )
         self.scenes = []
         for k, (name, trial) in enumerate(zip(NAMES, trials)):
             y = OFFSET_M * (1 if k == 0 else -1)
             client.scene.add_frame(f"/{name}", position=(0.0, y, 0.0), show_axes=False)
-            client.scene.add_label(f"/{name}/title", f"{name}: {trial.session.name} step {sides[k].step}",
-                                   position=(0.4, 0.0, 0.6))
+            client.scene.add_label(
+                f"/{name}/title", f"{name}: {trial.session.name} step {sides[k].step}", position=(0.4, 0.0, 0.6)
+            )
             self.scenes.append(SceneView(client, trial.session, options.scene, root=f"/{name}"))
         client.camera.position = (2.4, 0.0, 1.6)
         client.camera.look_at = (0.45, 0.0, 0.1)
         length_ns = max(w.end_ns - w.trigger_ns for w in self.windows)
-        frames = np.unique(np.concatenate([
-            t.session.recording.color.times_ns - w.trigger_ns if t.session.recording.profile.topic("color")
-            else t.session.tcp.times_ns - w.trigger_ns for t, w in zip(trials, self.windows)]))
+        frames = np.unique(
+            np.concatenate(
+                [
+                    t.session.recording.color.times_ns - w.trigger_ns
+                    if t.session.recording.profile.topic("color")
+                    else t.session.tcp.times_ns - w.trigger_ns
+                    for t, w in zip(trials, self.windows)
+                ]
+            )
+        )
         self.differences = gui.add_markdown(difference_markdown(sides, [None, None]))
         self.message = gui.add_markdown("")
         self.plots: list[BeliefPlot] = []
@@ -148,8 +168,9 @@ class CompareTab:
                 self.metrics.append(gui.add_markdown("*computing perception and belief…*"))
                 self.plots.append(BeliefPlot(gui, folder, f"p_k(t) · {name}"))
         # The playhead: seconds since the triggers (0 = both t0); the frames are both recordings'.
-        self.timeline: Timeline = Timeline(client, 0, length_ns, frames[(frames >= 0) & (frames <= length_ns)],
-                                           self._events, self._moved)
+        self.timeline: Timeline = Timeline(
+            client, 0, length_ns, frames[(frames >= 0) & (frames <= length_ns)], self._events, self._moved
+        )
         self._keys = keys
         self.tab_id, marker = keys.register(TabKeys(lambda: self.timeline, lambda: self, lambda n, s: self._refuse()))
         gui.add_html(marker)
@@ -205,10 +226,18 @@ class CompareTab:
                     ids = [c.candidate_id for c in view.replay.candidates]
                     colors = candidate_colors(max(ids, default=0) + 1)[ids] if ids else np.zeros((0, 3), np.uint8)
                     tcp = evaluation.metrics.tcp_ns if evaluation is not None else None
-                    plot.show(evaluation.trace if evaluation else None, view.replay.start_ns, colors, [f"#{i}" for i in ids],
-                              {"t0": view.window.trigger_ns, "t_s": view.replay.start_ns,
-                               "TCP": None if tcp is None else view.replay.start_ns + tcp,
-                               "t_g": view.labels.first_grasp_ns if view.labels is not None else None})
+                    plot.show(
+                        evaluation.trace if evaluation else None,
+                        view.replay.start_ns,
+                        colors,
+                        [f"#{i}" for i in ids],
+                        {
+                            "t0": view.window.trigger_ns,
+                            "t_s": view.replay.start_ns,
+                            "TCP": None if tcp is None else view.replay.start_ns + tcp,
+                            "t_g": view.labels.first_grasp_ns if view.labels is not None else None,
+                        },
+                    )
                 self.differences.content = difference_markdown(self.sides, evaluations)
                 self._moved(self.timeline.t_ns)
         except Exception:
@@ -248,7 +277,9 @@ class Compare(GuardedApp[CompareTab]):
         check_loopback(options.host)
         paths = list(dict.fromkeys(s.path for s in sides))
         estimators = tuple(dict.fromkeys(s.estimator for s in sides))
-        options = dataclasses.replace(options, evaluation=dataclasses.replace(options.evaluation, estimators=estimators))
+        options = dataclasses.replace(
+            options, evaluation=dataclasses.replace(options.evaluation, estimators=estimators)
+        )
         self.store = LabelStore(options.db_path or default_db_path(paths))
         self.pool = TrialPool(paths, self.store, options)
         try:
@@ -275,4 +306,3 @@ class Compare(GuardedApp[CompareTab]):
     def release(self) -> None:
         self.pool.close()
         self.store.close()
-

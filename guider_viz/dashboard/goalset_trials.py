@@ -66,8 +66,16 @@ class GoalSetTrial:
         return sorted(out)
 
 
-def open_goal_set_trial(path: Path, goals: GoalSet, labels: dict, labels_where: str, estimators: Sequence[str],
-                        intent: IntentConfig, time_unit: str = "s", length_unit: str = "m") -> GoalSetTrial:
+def open_goal_set_trial(
+    path: Path,
+    goals: GoalSet,
+    labels: dict,
+    labels_where: str,
+    estimators: Sequence[str],
+    intent: IntentConfig,
+    time_unit: str = "s",
+    length_unit: str = "m",
+) -> GoalSetTrial:
     """Read the trajectory at ``path`` and score each of its steps with every estimator in ``estimators``."""
     trajectory = load_trajectory(path, time_unit, length_unit)
     if len(trajectory.times_ns) < 2:
@@ -82,8 +90,17 @@ def open_goal_set_trial(path: Path, goals: GoalSet, labels: dict, labels_where: 
 class GoalSetPool:
     """Opens each trajectory once, for every tab; remembers failures as messages."""
 
-    def __init__(self, paths: Sequence[Path], goals: GoalSet, labels: dict, labels_where: str,
-                 estimators: Sequence[str], intent: IntentConfig, time_unit: str = "s", length_unit: str = "m") -> None:
+    def __init__(
+        self,
+        paths: Sequence[Path],
+        goals: GoalSet,
+        labels: dict,
+        labels_where: str,
+        estimators: Sequence[str],
+        intent: IntentConfig,
+        time_unit: str = "s",
+        length_unit: str = "m",
+    ) -> None:
         if not paths:
             raise GuiderVizError("no trajectories to show")
         self.paths = list(paths)

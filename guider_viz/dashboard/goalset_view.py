@@ -104,8 +104,10 @@ class GoalSetTab:
                 self.status.content = f"**Cannot open {path.name}:** {trial}"
                 return
             self.trial = trial
-            self.status.content = (f"**{trial.name}** · {(trial.end_ns - trial.start_ns) / 1e9:.1f} s · "
-                                   f"{len(trial.times_ns)} samples · {len(trial.steps)} steps")
+            self.status.content = (
+                f"**{trial.name}** · {(trial.end_ns - trial.start_ns) / 1e9:.1f} s · "
+                f"{len(trial.times_ns)} samples · {len(trial.steps)} steps"
+            )
             try:
                 self._build(trial)
                 first = trial.steps[0].trigger_ns if trial.steps else trial.start_ns
@@ -122,12 +124,16 @@ class GoalSetTab:
         self.client.camera.look_at = tuple(centre)
         self.client.camera.position = tuple(centre + np.array([0.8, -0.6, 0.6]))
         self._nodes = [
-            scene.add_grid("/grid", width=2.0, height=2.0, cell_size=0.1, position=(float(centre[0]), float(centre[1]), 0.0)),
-            scene.add_spline_catmull_rom("/path", _thinned(trial.positions, _PATH_POINTS), color=(190, 190, 190),
-                                         thickness=0.0015),
+            scene.add_grid(
+                "/grid", width=2.0, height=2.0, cell_size=0.1, position=(float(centre[0]), float(centre[1]), 0.0)
+            ),
+            scene.add_spline_catmull_rom(
+                "/path", _thinned(trial.positions, _PATH_POINTS), color=(190, 190, 190), thickness=0.0015
+            ),
         ]
-        self.trail = scene.add_spline_catmull_rom("/trail", _thinned(trial.positions[:2], 2), color=(255, 140, 0),
-                                                  thickness=0.003)
+        self.trail = scene.add_spline_catmull_rom(
+            "/trail", _thinned(trial.positions[:2], 2), color=(255, 140, 0), thickness=0.003
+        )
         self.marker = scene.add_icosphere("/eef", radius=0.008, color=(255, 140, 0), position=tuple(trial.positions[0]))
         self._nodes += [self.trail, self.marker]
         self.timeline = Timeline(self.client, trial.start_ns, trial.end_ns, trial.times_ns, trial.events, self._moved)
@@ -171,9 +177,16 @@ class GoalSetTab:
         names = [f"#{c.candidate_id} {trial.goal_names.get(c.object_id, '')}".strip() for c in step.candidates]
         for name, plot in self.plots.items():
             plot.show(by_name[name].trace, step.start_ns, colors, names)
-        target = ("unlabelled" if step.target_object_id is None else "target on no goal" if step.target_object_id == -1
-                  else f"target #{step.target_object_id} {trial.goal_names.get(step.target_object_id, '')}")
-        self.step_title.content = f"**step {index + 1} of {len(trial.steps)}: {step.step}** · {len(ids)} goals · {target}"
+        target = (
+            "unlabelled"
+            if step.target_object_id is None
+            else "target on no goal"
+            if step.target_object_id == -1
+            else f"target #{step.target_object_id} {trial.goal_names.get(step.target_object_id, '')}"
+        )
+        self.step_title.content = (
+            f"**step {index + 1} of {len(trial.steps)}: {step.step}** · {len(ids)} goals · {target}"
+        )
         self.metrics.content = "\n".join(_metrics_line(name, by_name[name]) for name in self.pool.estimators)
 
     def _moved(self, t_ns: int) -> None:
@@ -225,8 +238,10 @@ class GoalSetTab:
                 self._restyle_at(self.timeline.t_ns)
 
     def _picked(self, candidate: Candidate) -> None:
-        self.message.content = (f"goal #{candidate.candidate_id}: a goal-set step's target comes from the labels file "
-                                "(--labels); edit it there")
+        self.message.content = (
+            f"goal #{candidate.candidate_id}: a goal-set step's target comes from the labels file "
+            "(--labels); edit it there"
+        )
 
     def close(self) -> None:
         """Stop this tab's threads (its browser has gone: nothing is sent to it)."""

@@ -47,8 +47,12 @@ from guider_viz.web.security import COOKIE, is_loopback, same_secret
 #: The largest message a browser may send (viser's own limit).
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024
 #: Headers every answer carries: the dashboard is never framed by another page, and never leaks its address.
-SECURITY_HEADERS = {"X-Frame-Options": "DENY", "Content-Security-Policy": "frame-ancestors 'none'",
-                    "X-Content-Type-Options": "nosniff", "Referrer-Policy": "no-referrer"}
+SECURITY_HEADERS = {
+    "X-Frame-Options": "DENY",
+    "Content-Security-Policy": "frame-ancestors 'none'",
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "no-referrer",
+}
 _FORWARDED_HEADERS = ("Content-Type", "Content-Length", "Content-Encoding", "Cache-Control", "Last-Modified", "ETag")
 _PORT_ATTEMPTS = 100  # like viser: a busy port moves the dashboard to the next free one
 
@@ -87,8 +91,15 @@ class DashboardGuard:
     (after the same checks). ``stop()`` closes it.
     """
 
-    def __init__(self, upstream_port: int, host: str, port: int, token: str | None = None,
-                 public_name: str | None = None, extension: PageExtension | None = None) -> None:
+    def __init__(
+        self,
+        upstream_port: int,
+        host: str,
+        port: int,
+        token: str | None = None,
+        public_name: str | None = None,
+        extension: PageExtension | None = None,
+    ) -> None:
         if token is not None and not token.strip():
             raise ConfigError("the dashboard's access token must not be empty")
         self.upstream_port = upstream_port
@@ -125,9 +136,16 @@ class DashboardGuard:
         for attempt in range(port, port + _PORT_ATTEMPTS) if port else [0]:
             try:
                 server = await websockets.asyncio.server.serve(
-                    self._relay, self.host, attempt, process_request=self._admit, process_response=self._answered,
-                    select_subprotocol=self._subprotocol, max_size=MAX_MESSAGE_BYTES, compression=None,
-                    server_header=None)
+                    self._relay,
+                    self.host,
+                    attempt,
+                    process_request=self._admit,
+                    process_response=self._answered,
+                    select_subprotocol=self._subprotocol,
+                    max_size=MAX_MESSAGE_BYTES,
+                    compression=None,
+                    server_header=None,
+                )
             except OSError as exc:
                 error = exc
                 continue
@@ -164,8 +182,10 @@ class DashboardGuard:
             if not self._allowed_host(_host_name(netloc)) or netloc.lower() != host.lower():
                 return 403, f"requests from the page at {origin!r} are refused: the dashboard answers its own page only"
         if self.token is not None and not self._authenticated(request):
-            return 401, ("the dashboard needs its access token: open the address guider-viz serve printed "
-                         "(it ends in ?token=...)")
+            return 401, (
+                "the dashboard needs its access token: open the address guider-viz serve printed "
+                "(it ends in ?token=...)"
+            )
         return None
 
     def _offered_tokens(self, request: Request) -> list[str]:
@@ -199,11 +219,17 @@ class DashboardGuard:
             if self.extension is not None and path.startswith(self.extension.prefix):
                 return await asyncio.to_thread(self._extended, path, query, request.headers)
             return await asyncio.to_thread(self._forward, path, request.headers)
-        offered = [Subprotocol(p.strip()) for h in request.headers.get_all("Sec-WebSocket-Protocol") for p in h.split(",")]
+        offered = [
+            Subprotocol(p.strip()) for h in request.headers.get_all("Sec-WebSocket-Protocol") for p in h.split(",")
+        ]
         try:
             self._upstreams[connection] = await websockets.asyncio.client.connect(
-                f"ws://127.0.0.1:{self.upstream_port}{path}", subprotocols=offered or None,
-                max_size=None, compression=None, open_timeout=30)
+                f"ws://127.0.0.1:{self.upstream_port}{path}",
+                subprotocols=offered or None,
+                max_size=None,
+                compression=None,
+                open_timeout=30,
+            )
         except (OSError, TimeoutError, websockets.exceptions.WebSocketException) as exc:
             return self._response(502, f"the dashboard's viser server does not answer: {exc}")
         return None
@@ -240,8 +266,9 @@ class DashboardGuard:
     @staticmethod
     def _without_token(path: str) -> tuple[str, str]:
         parts = urlsplit(path)
-        return parts.path or "/", urlencode([(k, v) for k, v in parse_qsl(parts.query, keep_blank_values=True)
-                                             if k != "token"])
+        return parts.path or "/", urlencode(
+            [(k, v) for k, v in parse_qsl(parts.query, keep_blank_values=True) if k != "token"]
+        )
 
     @staticmethod
     def _response(status: int, message: str, headers: Headers | None = None, body: bytes | None = None) -> Response:

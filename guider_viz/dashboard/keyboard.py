@@ -74,10 +74,15 @@ class KeyChannel:
         self._handlers: dict[str, Callable[[Mapping[str, str]], str]] = {}
         self._lock = threading.Lock()
         help_rows = [{"keys": b.shown, "help": b.help} for b in BINDINGS]
-        self._script = SCRIPT_TEMPLATE.replace("__KEYS__", json.dumps(sorted(KEYS))).replace(
-            "__MOVES__", json.dumps(MOVES)).replace(
-            "__HELP__", json.dumps(help_rows)).replace("__ACTION__", json.dumps(ACTION_PATH)).replace(
-            "__HEADER__", json.dumps(HEADER)).replace("__ATTRIBUTE__", json.dumps(TAB_ATTRIBUTE)).encode()
+        self._script = (
+            SCRIPT_TEMPLATE.replace("__KEYS__", json.dumps(sorted(KEYS)))
+            .replace("__MOVES__", json.dumps(MOVES))
+            .replace("__HELP__", json.dumps(help_rows))
+            .replace("__ACTION__", json.dumps(ACTION_PATH))
+            .replace("__HEADER__", json.dumps(HEADER))
+            .replace("__ATTRIBUTE__", json.dumps(TAB_ATTRIBUTE))
+            .encode()
+        )
         self.head = f'<script src="{SCRIPT_PATH}" defer></script>'.encode()
 
     def register(self, handler: Callable[[Mapping[str, str]], str]) -> tuple[str, str]:
@@ -107,6 +112,7 @@ class KeyChannel:
 
 
 # -- what a tab does with them -----------------------------------------------------------------
+
 
 def plot_fraction(value: str | None) -> float | None:
     """A click's place across a plot, ``0`` (left) to ``1`` (right), or None when it is not such a number."""
@@ -160,8 +166,12 @@ class TabKeys:
     ``name`` at 1-based ``step`` and returns a message.
     """
 
-    def __init__(self, timeline: Callable[[], KeyTimeline | None], panel: Callable[[], KeyPanel | None],
-                 open_: Callable[[str, int | None], str]) -> None:
+    def __init__(
+        self,
+        timeline: Callable[[], KeyTimeline | None],
+        panel: Callable[[], KeyPanel | None],
+        open_: Callable[[str, int | None], str],
+    ) -> None:
         self._timeline = timeline
         self._panel = panel
         self._open = open_

@@ -49,8 +49,11 @@ MAX_FRAMES = 4000
 PLOT_EVERY_S = 0.5
 _SCALES = {"x": uplot.Scale(time=False), "n": uplot.Scale(auto=True), "p": uplot.Scale(auto=False, range=(0.0, 1.0))}
 _AXES = (uplot.Axis(), uplot.Axis(scale="n", label="candidates"), uplot.Axis(scale="p", side=1, label="target prior"))
-_SERIES = (uplot.Series(label="t − t0 (s)"), uplot.Series(label="candidates", scale="n", stroke="#1f77b4", width=1.5),
-           uplot.Series(label="target prior", scale="p", stroke="#2ca02c", width=1.5))
+_SERIES = (
+    uplot.Series(label="t − t0 (s)"),
+    uplot.Series(label="candidates", scale="n", stroke="#1f77b4", width=1.5),
+    uplot.Series(label="target prior", scale="p", stroke="#2ca02c", width=1.5),
+)
 
 
 @dataclass(frozen=True)
@@ -116,7 +119,7 @@ def step_frames(trial: TrialState, window: StepWindow) -> np.ndarray:
     times = trial.session.recording.color.times_ns
     first = frame_at_or_before(trial.session, window.trigger_ns)
     last = int(np.searchsorted(times, window.end_ns, side="left"))
-    return np.asarray(times[first:max(last, first + 1)], dtype=np.int64)
+    return np.asarray(times[first : max(last, first + 1)], dtype=np.int64)
 
 
 def target_prior(candidates: tuple[Candidate, ...], target: Target | None, radius_m: float) -> float:
@@ -130,7 +133,9 @@ def target_prior(candidates: tuple[Candidate, ...], target: Target | None, radiu
 class PerFrameView:
     """The checkbox, status line and plot in the step panel, the 3D layer, and the tab's background worker."""
 
-    def __init__(self, client: viser.ClientHandle, trial: TrialState, where: Callable[[], tuple[int, int | None]]) -> None:
+    def __init__(
+        self, client: viser.ClientHandle, trial: TrialState, where: Callable[[], tuple[int, int | None]]
+    ) -> None:
         """Made inside the step panel's folder's ``with`` block, where its widgets take their place; ``where()`` is
         the playhead and the index of the panel's step (None: no step)."""
         self.client = client
@@ -138,11 +143,21 @@ class PerFrameView:
         self._where = where
         self.cache = frame_cache(trial)
         gui = client.gui
-        self.enabled = gui.add_checkbox("F_static on every frame", initial_value=False,
-                                        hint="beyond the paper: perception on each camera frame of this step, in the background")
+        self.enabled = gui.add_checkbox(
+            "F_static on every frame",
+            initial_value=False,
+            hint="beyond the paper: perception on each camera frame of this step, in the background",
+        )
         self.status = gui.add_markdown("")
-        self.plot = gui.add_uplot((np.zeros(1), np.full(1, np.nan), np.full(1, np.nan)), _SERIES, title="candidates over the step",
-                                  scales=_SCALES, axes=_AXES, aspect=2.0, visible=False)
+        self.plot = gui.add_uplot(
+            (np.zeros(1), np.full(1, np.nan), np.full(1, np.nan)),
+            _SERIES,
+            title="candidates over the step",
+            scales=_SCALES,
+            axes=_AXES,
+            aspect=2.0,
+            visible=False,
+        )
         on_user_update(self.enabled, self._toggled)
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
@@ -168,7 +183,9 @@ class PerFrameView:
         if on:
             with self._lock:
                 if self.worker is None or not self.worker.is_alive():
-                    self.worker = threading.Thread(target=self._work, name=f"per-frame-{self.trial.session.name}", daemon=True)
+                    self.worker = threading.Thread(
+                        target=self._work, name=f"per-frame-{self.trial.session.name}", daemon=True
+                    )
                     self.worker.start()
                 self._wake.notify_all()
             self.follow(*self._where())
@@ -216,8 +233,10 @@ class PerFrameView:
         results = [self.cache.get(int(f)) for f in frames]
         done = [r for r in results if r is not None]
         seconds = np.median([r.seconds for r in done]) if done else None
-        self.status.content = (f"F_static on every frame: {len(done)}/{len(frames)} frames of step {window.index + 1}"
-                               + (f" · {seconds:.2f} s per frame" if seconds is not None else " · computing…"))
+        self.status.content = (
+            f"F_static on every frame: {len(done)}/{len(frames)} frames of step {window.index + 1}"
+            + (f" · {seconds:.2f} s per frame" if seconds is not None else " · computing…")
+        )
         now = time.monotonic()
         if force_plot or now - self._plotted_at >= PLOT_EVERY_S or len(done) == len(frames):
             self._plotted_at = now
@@ -248,13 +267,23 @@ class PerFrameView:
         for c in result.candidates:
             color = colors[objects.index(c.object_id) + 1]
             if len(c.points_base):
-                self._nodes.append(scene.add_point_cloud(f"/per_frame/candidate_{c.candidate_id}/points",
-                                                         c.points_base.astype(np.float32), color, point_size=0.003))
-            self._nodes.append(scene.add_icosphere(f"/per_frame/candidate_{c.candidate_id}/centre",
-                                                   radius=0.006 + 0.02 * float(c.probability),
-                                                   color=(int(color[0]), int(color[1]), int(color[2])),
-                                                   position=tuple(c.anchor_base),
-                                                   opacity=0.6))
+                self._nodes.append(
+                    scene.add_point_cloud(
+                        f"/per_frame/candidate_{c.candidate_id}/points",
+                        c.points_base.astype(np.float32),
+                        color,
+                        point_size=0.003,
+                    )
+                )
+            self._nodes.append(
+                scene.add_icosphere(
+                    f"/per_frame/candidate_{c.candidate_id}/centre",
+                    radius=0.006 + 0.02 * float(c.probability),
+                    color=(int(color[0]), int(color[1]), int(color[2])),
+                    position=tuple(c.anchor_base),
+                    opacity=0.6,
+                )
+            )
         self._drawn_frame = result.frame_ns
 
     def _clear_nodes(self) -> None:
@@ -279,7 +308,8 @@ class PerFrameView:
     def _work(self) -> None:
         try:
             pipeline = self._pipeline = self._pipeline or scenario_pipeline(
-                self.trial.config, recording_scenario(self.trial.session, self.trial.labels()))
+                self.trial.config, recording_scenario(self.trial.session, self.trial.labels())
+            )
             while True:
                 with self._lock:
                     if self._closed or self.enabled.value is not True:
@@ -293,8 +323,11 @@ class PerFrameView:
                 window, frame_ns = job
                 started = time.perf_counter()
                 stamp, result = perceive_at(self.trial.session, frame_ns, pipeline, self.trial.config.mode)
-                self.cache.put(FramePerception(stamp, tuple(_light(c) for c in result.candidates), result.reason,
-                                               time.perf_counter() - started))
+                self.cache.put(
+                    FramePerception(
+                        stamp, tuple(_light(c) for c in result.candidates), result.reason, time.perf_counter() - started
+                    )
+                )
                 self._redraw(force_plot=False)
         except GuiderVizError as exc:
             self.status.content = f"**F_static on every frame stopped:** {exc}"

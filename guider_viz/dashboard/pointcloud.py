@@ -20,8 +20,14 @@ def _pixel_rays(intrinsics: CameraIntrinsics, stride: int) -> tuple[np.ndarray, 
     return x, y, np.stack([v, u])
 
 
-def rgbd_to_points(rgb: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics, T_base_camera: np.ndarray,
-                   max_points: int, max_range_m: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+def rgbd_to_points(
+    rgb: np.ndarray,
+    depth_m: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    T_base_camera: np.ndarray,
+    max_points: int,
+    max_range_m: float = 2.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """Points (M, 3) float32 in the base frame and their colours (M, 3) uint8, M <= ``max_points``.
 
     Pixels are taken on a regular grid whose stride keeps the count within

@@ -48,13 +48,17 @@ def _vertex_colors(mesh: trimesh.Trimesh) -> np.ndarray:
 def _glb(mesh: trimesh.Trimesh, T_parent_child: np.ndarray, scale: float) -> bytes:
     import open3d as o3d  # heavy; the replays load it anyway
 
-    light = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(mesh.vertices, float)),
-                                      o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)))
+    light = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(np.asarray(mesh.vertices, float)),
+        o3d.utility.Vector3iVector(np.asarray(mesh.faces, np.int32)),
+    )
     light.vertex_colors = o3d.utility.Vector3dVector(_vertex_colors(mesh) / 255.0)
     faces = len(mesh.faces)
     light = light.simplify_quadric_decimation(max(int(faces * KEPT_FACES), min(faces, MIN_FACES)))
     colors = np.clip(np.asarray(light.vertex_colors) * 255.0, 0, 255).astype(np.uint8)
-    shown = trimesh.Trimesh(np.asarray(light.vertices), np.asarray(light.triangles), vertex_colors=colors, process=False)
+    shown = trimesh.Trimesh(
+        np.asarray(light.vertices), np.asarray(light.triangles), vertex_colors=colors, process=False
+    )
     shown.apply_scale(scale)
     shown.apply_transform(T_parent_child)
     with io.BytesIO() as buffer:
@@ -72,7 +76,7 @@ def visual_glbs(urdf: yourdfpy.URDF, scale: float = 1.0) -> dict[str, bytes]:
             weakref.finalize(urdf, _glbs.pop, id(urdf), None)
         scene = urdf.scene
         made = {}
-        for name, mesh in (scene.geometry.items() if scene is not None else ()):
+        for name, mesh in scene.geometry.items() if scene is not None else ():
             T = urdf.get_transform(name, scene.graph.transforms.parents[name], collision_geometry=False)
             made[name] = _glb(mesh, T, scale)
         _glbs[id(urdf)] = (scale, made)
@@ -96,10 +100,14 @@ class CachedUrdf(ViserUrdf):
         root = f"{root_node_name}/visual".replace("//", "/")
         root_frame = self._target.scene.add_frame(root, show_axes=False)
         for joint in self._urdf.joint_map.values():
-            self._joint_frames.append(self._target.scene.add_frame(
-                _viser_name_from_frame(scene, joint.child, root), show_axes=False))
+            self._joint_frames.append(
+                self._target.scene.add_frame(_viser_name_from_frame(scene, joint.child, root), show_axes=False)
+            )
         glbs = visual_glbs(self._urdf, self._scale)
         for link_name in scene.geometry:
-            self._meshes.append(self._target.scene.add_glb(_viser_name_from_frame(scene, link_name, root),
-                                                           glb_data=glbs[link_name], cast_shadow=False))
+            self._meshes.append(
+                self._target.scene.add_glb(
+                    _viser_name_from_frame(scene, link_name, root), glb_data=glbs[link_name], cast_shadow=False
+                )
+            )
         return root_frame

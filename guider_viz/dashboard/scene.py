@@ -61,18 +61,34 @@ class SceneView:
         self.robot_frame = scene.add_frame(f"{root}/robot", show_axes=False)
         robot = session.robot_with_meshes
         has_joints = session.recording.profile.topic("joint_states") is not None
-        self._urdf = (CachedUrdf(client, robot.urdf, root_node_name=f"{root}/robot")
-                      if has_joints and robot.urdf.scene is not None else None)
+        self._urdf = (
+            CachedUrdf(client, robot.urdf, root_node_name=f"{root}/robot")
+            if has_joints and robot.urdf.scene is not None
+            else None
+        )
         self._actuated = self._urdf.get_actuated_joint_names() if self._urdf else ()
         self._frustum = None
         if session.perception_unavailable is None:
             intr = session.recording.intrinsics
             fov = 2 * np.arctan2(intr.height / 2, intr.fy)
-            self._frustum = scene.add_camera_frustum(f"{root}/camera", fov=float(fov), aspect=intr.width / intr.height,
-                                                     scale=options.frustum_scale_m, color=(40, 120, 255))
-        self._cloud = scene.add_point_cloud(f"{root}/cloud", np.zeros((1, 3), np.float32), np.zeros((1, 3), np.uint8),
-                                            point_size=options.point_size_m, point_shape="square", point_shading="flat")
-        self._trail = scene.add_spline_catmull_rom(f"{root}/trail", np.zeros((2, 3)), color=(255, 140, 0), thickness=0.003)
+            self._frustum = scene.add_camera_frustum(
+                f"{root}/camera",
+                fov=float(fov),
+                aspect=intr.width / intr.height,
+                scale=options.frustum_scale_m,
+                color=(40, 120, 255),
+            )
+        self._cloud = scene.add_point_cloud(
+            f"{root}/cloud",
+            np.zeros((1, 3), np.float32),
+            np.zeros((1, 3), np.uint8),
+            point_size=options.point_size_m,
+            point_shape="square",
+            point_shading="flat",
+        )
+        self._trail = scene.add_spline_catmull_rom(
+            f"{root}/trail", np.zeros((2, 3)), color=(255, 140, 0), thickness=0.003
+        )
         self._tcp = scene.add_icosphere(f"{root}/tcp", radius=0.008, color=(255, 140, 0))
 
     def project(self, colors: np.ndarray | None, frame_ns: int | None, t_ns: int) -> None:
@@ -93,8 +109,14 @@ class SceneView:
             frame = rec.rgbd_at(int(rec.color.times_ns[frame_index]))
             T_base_camera = camera_pose(rec, session.robot, frame.stamp_ns)
             rgb = self._projection[0] if self._projection else frame.color.rgb
-            points, colors = rgbd_to_points(rgb, frame.depth.depth_m, rec.intrinsics, T_base_camera,
-                                            self.options.max_points, self.options.max_range_m)
+            points, colors = rgbd_to_points(
+                rgb,
+                frame.depth.depth_m,
+                rec.intrinsics,
+                T_base_camera,
+                self.options.max_points,
+                self.options.max_range_m,
+            )
             cloud = (points, colors, frame.color.rgb, T_base_camera)
         trail = session.tcp.between(t_ns - int(self.options.trail_s * 1e9), t_ns + 1)
         with self.client.atomic():
@@ -115,7 +137,9 @@ class SceneView:
             self._tcp.position = session.tcp.at(t_ns)
 
 
-def nearest_to_ray(points: np.ndarray, origin: np.ndarray, direction: np.ndarray, max_distance_m: float) -> np.ndarray | None:
+def nearest_to_ray(
+    points: np.ndarray, origin: np.ndarray, direction: np.ndarray, max_distance_m: float
+) -> np.ndarray | None:
     """The point (in front of the origin) closest to a ray, if it lies within ``max_distance_m`` of it."""
     if len(points) == 0:
         return None

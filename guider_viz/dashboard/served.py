@@ -24,8 +24,14 @@ TabT = TypeVar("TabT", bound=Tab)
 class GuardedApp(Generic[TabT]):
     """A viser server reached only through a :class:`DashboardGuard` on ``host:port``, one tab per browser."""
 
-    def __init__(self, host: str, port: int, token: str | None = None, public_name: str | None = None,
-                 extension: PageExtension | None = None) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        token: str | None = None,
+        public_name: str | None = None,
+        extension: PageExtension | None = None,
+    ) -> None:
         self.server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)  # reached only through the guard
         self.guard = DashboardGuard(self.server.get_port(), host, port, token, public_name, extension)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_share_button=False)

@@ -38,7 +38,9 @@ from guider_viz.report.agreement import add_to_report, recording_names, recordin
 from guider_viz.types import Candidate
 
 log = logging.getLogger(__name__)
-_POLL_S = 0.25  # how often a tab reads the store's change counter (one small SELECT): other writers' labels show within it
+_POLL_S = (
+    0.25  # how often a tab reads the store's change counter (one small SELECT): other writers' labels show within it
+)
 NONE = "(none)"
 LABELLED_POINT = "(labelled point)"
 FOLLOW = "under the playhead"
@@ -55,8 +57,10 @@ def metrics_markdown(evaluation: StepEvaluation | None, view: StepView) -> str:
     """The metrics panel of one step for one estimator."""
     if view.replay is None:
         return f"**cannot compute this step:** {view.failure}" if view.failure else "*computing perception and belief…*"
-    lines = [f"**F_static** {view.replay.runtime_s:.3f} s · {len(view.replay.candidates)} candidates"
-             + (f" · {view.replay.reason}" if view.replay.reason else "")]
+    lines = [
+        f"**F_static** {view.replay.runtime_s:.3f} s · {len(view.replay.candidates)} candidates"
+        + (f" · {view.replay.reason}" if view.replay.reason else "")
+    ]
     if evaluation is None:
         return "\n\n".join(lines)
     m = evaluation.metrics
@@ -64,8 +68,10 @@ def metrics_markdown(evaluation: StepEvaluation | None, view: StepView) -> str:
         lines.append("**unlabelled:** missing " + ", ".join(label.value.replace("_", " ") for label in m.missing))
     within = {None: "–", True: "yes", False: "**no**"}[m.target_within]
     stability = "–" if m.stability is None else f"{100 * m.stability:.1f} %"
-    lines.append(f"target within: {within} · TCP: {_s(m.tcp_ns)} · RTCP: {_s(m.rtcp_ns)} · stability: {stability} · "
-                 f"human time: {_s(m.human_time_ns)}")
+    lines.append(
+        f"target within: {within} · TCP: {_s(m.tcp_ns)} · RTCP: {_s(m.rtcp_ns)} · stability: {stability} · "
+        f"human time: {_s(m.human_time_ns)}"
+    )
     return "\n\n".join(lines)
 
 
@@ -89,19 +95,31 @@ def step_list_markdown(trial: TrialState | AnnotatorTrial, current: int | None) 
         if s is not None and s.target is not None:
             t = s.target
             target = t.object_name or (f"#{t.candidate_id}" if t.candidate_id is not None else "point")
-        rows.append(f"| {'▶' if w.index == current else ''} | {name} | {at(s.trigger_ns if s else None)} | "
-                    f"{at(s.first_grasp_ns if s else None)} | {target} |")
-    scenario = (labels.scenario if labels and labels.scenario else "?")
-    return (f"**{scenario}** · trial {labels.trial if labels and labels.trial else '?'} · labels: {SOURCES[trial.source()]}"
-            "\n\n" + "\n".join(rows))
+        rows.append(
+            f"| {'▶' if w.index == current else ''} | {name} | {at(s.trigger_ns if s else None)} | "
+            f"{at(s.first_grasp_ns if s else None)} | {target} |"
+        )
+    scenario = labels.scenario if labels and labels.scenario else "?"
+    return (
+        f"**{scenario}** · trial {labels.trial if labels and labels.trial else '?'} · labels: {SOURCES[trial.source()]}"
+        "\n\n" + "\n".join(rows)
+    )
 
 
 class StepPanel:
     """GUI and 3D layer of the step chosen (by default: under the playhead), for one tab."""
 
-    def __init__(self, client: viser.ClientHandle, trial: TrialState | AnnotatorTrial, actor: str, now: Callable[[], int],
-                 seek: Callable[[int], None], project: Callable[[np.ndarray | None, int | None], None],
-                 export_folder: Callable[[], tuple[list[Path], Path]], cloud_points: Callable[[], np.ndarray]) -> None:
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        trial: TrialState | AnnotatorTrial,
+        actor: str,
+        now: Callable[[], int],
+        seek: Callable[[int], None],
+        project: Callable[[np.ndarray | None, int | None], None],
+        export_folder: Callable[[], tuple[list[Path], Path]],
+        cloud_points: Callable[[], np.ndarray],
+    ) -> None:
         self.client = client
         self.trial = trial
         self.actor = actor
@@ -127,16 +145,21 @@ class StepPanel:
             self.steps = gui.add_markdown("")
             self.progress = gui.add_progress_bar(0.0, animated=False)
             self.step_choice = gui.add_dropdown("step", (FOLLOW,), initial_value=FOLLOW)
-            self.estimator = gui.add_dropdown("estimator", trial.config.estimators, initial_value=trial.config.estimators[0])
+            self.estimator = gui.add_dropdown(
+                "estimator", trial.config.estimators, initial_value=trial.config.estimators[0]
+            )
             self.label_buttons = gui.add_button_group("label", LABEL_ACTIONS)
-            self.suggested = SuggestedLabels(gui, trial, actor, lambda text: setattr(self.message, "content", text),
-                                             lambda: self.refresh(force=True))
+            self.suggested = SuggestedLabels(
+                gui, trial, actor, lambda text: setattr(self.message, "content", text), lambda: self.refresh(force=True)
+            )
             self.step_buttons = gui.add_button_group("steps", STEP_ACTIONS)
             self.target = gui.add_dropdown("true target", (NONE,), initial_value=NONE)
             self.pick_point = gui.add_checkbox("pick target point in 3D", initial_value=False)
             self.metrics = gui.add_markdown("")
             self.summary = gui.add_markdown("")
-            self.overlay = gui.add_dropdown("overlay", tuple(o.value for o in Overlay), initial_value=Overlay.GRASP.value)
+            self.overlay = gui.add_dropdown(
+                "overlay", tuple(o.value for o in Overlay), initial_value=Overlay.GRASP.value
+            )
             self.on_cloud = gui.add_checkbox("overlay on point cloud", initial_value=False)
             self.image = gui.add_image(np.zeros((48, 64, 3), np.uint8), label="trigger frame")
             self.every_belief = gui.add_checkbox("p_k(t) of every estimator", initial_value=False)
@@ -154,7 +177,9 @@ class StepPanel:
         self._other_plots: dict[str, BeliefPlot] = {}  # small multiples: the other estimators' beliefs
         on_user_update(self.overlay, self._draw_overlay)
         on_user_update(self.on_cloud, self._draw_overlay)
-        exports.on_click(lambda event: threading.Thread(target=self._export, args=(event.target.value,), daemon=True).start())
+        exports.on_click(
+            lambda event: threading.Thread(target=self._export, args=(event.target.value,), daemon=True).start()
+        )
         trial.on_change(lambda: self.refresh(force=True))
         threading.Thread(target=self._poll, daemon=True).start()
         for window in trial.windows():
@@ -241,17 +266,29 @@ class StepPanel:
             self.layer.show(candidates, colors)
         chosen_target = view.labels.target if view.labels else None
         options = (NONE,) + tuple(f"#{c.candidate_id} (object {c.object_id})" for c in candidates)
-        matching = next((o for o, c in zip(options[1:], candidates)
-                         if chosen_target and chosen_target.candidate_id == c.candidate_id), None)
+        matching = next(
+            (
+                o
+                for o, c in zip(options[1:], candidates)
+                if chosen_target and chosen_target.candidate_id == c.candidate_id
+            ),
+            None,
+        )
         if chosen_target is not None and matching is None:
             options += (LABELLED_POINT,)  # a target labelled as a point (e.g. ground truth), on no listed candidate id
         self._draw_targets(options, matching or (LABELLED_POINT if chosen_target is not None else NONE))
         names = [f"#{c.candidate_id}" for c in candidates]
         for plot, evaluation in [(self.plot, self._evaluation())] + [
-                (plot, next((e for e in view.evaluations if e.estimator == name), None))
-                for name, plot in self._other_plots.items()]:
-            plot.show(evaluation.trace if evaluation else None, view.replay.start_ns, colors, names,
-                      self._markers(view, evaluation))
+            (plot, next((e for e in view.evaluations if e.estimator == name), None))
+            for name, plot in self._other_plots.items()
+        ]:
+            plot.show(
+                evaluation.trace if evaluation else None,
+                view.replay.start_ns,
+                colors,
+                names,
+                self._markers(view, evaluation),
+            )
         if self._drawn is None or self._drawn[0] is not view.replay:
             self._draw_overlay()
 
@@ -260,9 +297,12 @@ class StepPanel:
         """The events drawn on a belief plot: trigger t0, evolving start t_s, TCP, first grasp t_g."""
         assert view.replay is not None
         tcp = evaluation.metrics.tcp_ns if evaluation is not None else None
-        return {"t0": view.window.trigger_ns, "t_s": view.replay.start_ns,
-                "TCP": None if tcp is None else view.replay.start_ns + tcp,
-                "t_g": view.labels.first_grasp_ns if view.labels is not None else None}
+        return {
+            "t0": view.window.trigger_ns,
+            "t_s": view.replay.start_ns,
+            "TCP": None if tcp is None else view.replay.start_ns + tcp,
+            "t_g": view.labels.first_grasp_ns if view.labels is not None else None,
+        }
 
     def _show_every_belief(self) -> None:
         """Small multiples below the plot: one p_k(t) per other estimator (on), or none (off)."""
@@ -274,8 +314,12 @@ class StepPanel:
                 others = [e for e in self.trial.config.estimators if e != chosen(self.estimator)]
                 with self.folder:
                     for k, name in enumerate(others, 1):
-                        self._other_plots[name] = BeliefPlot(self.client.gui, self.folder, f"p_k(t) · {name}",
-                                                             order=self.plot.order + k / (len(others) + 1))
+                        self._other_plots[name] = BeliefPlot(
+                            self.client.gui,
+                            self.folder,
+                            f"p_k(t) · {name}",
+                            order=self.plot.order + k / (len(others) + 1),
+                        )
         self.refresh(force=True)
 
     def time_in_plot(self, title: str, fraction: float) -> int | None:
@@ -288,9 +332,11 @@ class StepPanel:
         view = self._view
         candidates = view.replay.candidates if view is not None and view.replay is not None else ()
         if not 1 <= rank <= len(candidates):
-            self.message.content = (f"**target {rank} refused:** this step has {len(candidates)} candidates"
-                                    if view is not None and view.replay is not None else
-                                    f"**target {rank} refused:** the step's candidates are not computed yet")
+            self.message.content = (
+                f"**target {rank} refused:** this step has {len(candidates)} candidates"
+                if view is not None and view.replay is not None
+                else f"**target {rank} refused:** the step's candidates are not computed yet"
+            )
             return
         self._pick(candidates[rank - 1])
 
@@ -304,7 +350,8 @@ class StepPanel:
         if view is None:
             unavailable = self.trial.session.perception_unavailable
             return "no steps: add a step at the playhead" + (
-                f"\n\n**perception unavailable:** {unavailable}" if unavailable is not None else "")
+                f"\n\n**perception unavailable:** {unavailable}" if unavailable is not None else ""
+            )
         if view.replay is None and view.failure is None and view.window.index in self._metrics_of:
             return stale_markdown(self._metrics_of[view.window.index])
         text = metrics_markdown(self._evaluation(), view)
@@ -350,8 +397,10 @@ class StepPanel:
         a = aggregate(metrics, None, wanted)
         tcp = "–" if a.tcp_ns.mean is None else f"{a.tcp_ns.mean / 1e9:.2f} s"
         stability = "–" if a.stability.mean is None else f"{100 * a.stability.mean:.1f} %"
-        return (f"**trial ({a.steps} steps, {a.scored} scored):** within {a.target_within}/{a.steps} · mean TCP {tcp} · "
-                f"mean stability {stability} · 100 % stable {a.full_stability} · TCP ≤ 8 s {a.tcp_within}")
+        return (
+            f"**trial ({a.steps} steps, {a.scored} scored):** within {a.target_within}/{a.steps} · mean TCP {tcp} · "
+            f"mean stability {stability} · 100 % stable {a.full_stability} · TCP ≤ 8 s {a.tcp_within}"
+        )
 
     # -- labelling ------------------------------------------------------------------------
     def _since_start(self, t_ns: int) -> str:
@@ -433,7 +482,9 @@ class StepPanel:
         try:
             name = self._object_name(candidate)
             self.trial.set_target(self._index, candidate.anchor_base, candidate.candidate_id, name, self.actor)
-            self.message.content = f"step {self._index + 1}: true target #{candidate.candidate_id}" + (f" ({name})" if name else "")
+            self.message.content = f"step {self._index + 1}: true target #{candidate.candidate_id}" + (
+                f" ({name})" if name else ""
+            )
         except GuiderVizError as exc:
             self.message.content = f"**target refused:** {exc}"
         self._edited()
@@ -513,7 +564,10 @@ class StepPanel:
         self.message.content = f"*{which}: evaluating…*"
         try:
             if which == "export trial":
-                paths, out = [self.trial.session.path], self.trial.session.path.parent / "reports" / self.trial.session.name
+                paths, out = (
+                    [self.trial.session.path],
+                    self.trial.session.path.parent / "reports" / self.trial.session.name,
+                )
             else:
                 paths, out = self._export_folder()
             evaluations = evaluate(paths, self.trial.config, self.trial.store.path, self.trial.cache)

@@ -22,8 +22,9 @@ _SAME_NS = 1_000_000  # a suggestion within 1 ms of the label is the label
 class SuggestedLabels:
     """The suggestion line and button, for one step panel; :meth:`accept` writes what is suggested."""
 
-    def __init__(self, gui: Any, trial: Any, actor: str, report: Callable[[str], None],
-                 written: Callable[[], None]) -> None:
+    def __init__(
+        self, gui: Any, trial: Any, actor: str, report: Callable[[str], None], written: Callable[[], None]
+    ) -> None:
         self.trial = trial
         self.actor = actor
         self._report = report
@@ -45,8 +46,10 @@ class SuggestedLabels:
         key = (w, candidates is not None)
         with self._lock:
             if key not in self._cache:
-                found = (suggest_trigger(rec, w.trigger_ns, rec.start_ns, w.end_ns),
-                         suggest_first_grasp(rec, self.trial.session.tcp, w.trigger_ns, w.end_ns, candidates))
+                found = (
+                    suggest_trigger(rec, w.trigger_ns, rec.start_ns, w.end_ns),
+                    suggest_first_grasp(rec, self.trial.session.tcp, w.trigger_ns, w.end_ns, candidates),
+                )
                 self._cache[key] = tuple(s for s in found if s is not None)
             return self._cache[key]
 
@@ -58,16 +61,21 @@ class SuggestedLabels:
             self.button.disabled = True
             return
         labels = view.labels
-        current: dict[str, int | None] = {"trigger": view.window.trigger_ns if labels is None or labels.trigger_ns is None else labels.trigger_ns,
-                   "first_grasp": labels.first_grasp_ns if labels is not None else None}
+        current: dict[str, int | None] = {
+            "trigger": view.window.trigger_ns if labels is None or labels.trigger_ns is None else labels.trigger_ns,
+            "first_grasp": labels.first_grasp_ns if labels is not None else None,
+        }
         suggestions = self._suggestions(view)
         offer = {}
         for s in suggestions:
             label = current[s.field]
             if label is None or abs(label - s.t_ns) > _SAME_NS:
                 offer[s.field] = s.t_ns
-        parts = [f"{s.field.replace('_', ' ')} {self._since_start(s.t_ns)} ({s.source})"
-                 + ("" if s.field in offer else " = label") for s in suggestions]
+        parts = [
+            f"{s.field.replace('_', ' ')} {self._since_start(s.t_ns)} ({s.source})"
+            + ("" if s.field in offer else " = label")
+            for s in suggestions
+        ]
         self.text.content = "suggested: " + (" · ".join(parts) if parts else "-")
         self._offer = (index, offer) if offer else None
         self.button.disabled = not offer

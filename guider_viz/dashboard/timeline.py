@@ -23,8 +23,15 @@ _TICK_S = 1 / 30  # playback refresh period
 class Timeline:
     """A playhead over ``[start_ns, end_ns]`` whose moves call ``on_time(t_ns)``."""
 
-    def __init__(self, client: viser.ClientHandle, start_ns: int, end_ns: int, frame_times_ns: np.ndarray,
-                 events: Callable[[], list[tuple[int, str]]], on_time: Callable[[int], None]) -> None:
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        start_ns: int,
+        end_ns: int,
+        frame_times_ns: np.ndarray,
+        events: Callable[[], list[tuple[int, str]]],
+        on_time: Callable[[int], None],
+    ) -> None:
         self.start_ns = start_ns
         self.end_ns = end_ns
         self._frames = frame_times_ns
@@ -39,8 +46,9 @@ class Timeline:
         with self.folder:
             self.readout = gui.add_markdown("")
             self._marks = self._event_marks()
-            self.slider = gui.add_slider("time (s)", min=0.0, max=self._duration_s, step=0.01, initial_value=0.0,
-                                         marks=self._marks or None)
+            self.slider = gui.add_slider(
+                "time (s)", min=0.0, max=self._duration_s, step=0.01, initial_value=0.0, marks=self._marks or None
+            )
             self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1x")
             self.steps = gui.add_button_group("step", ("◀ frame", "frame ▶", "◀ event", "event ▶"))
@@ -51,8 +59,9 @@ class Timeline:
         self._thread.start()
 
     def _event_marks(self) -> tuple[float, ...]:
-        return tuple(round((t - self.start_ns) / 1e9, 2) for t, _ in sorted(self._events())
-                     if self.start_ns <= t <= self.end_ns)
+        return tuple(
+            round((t - self.start_ns) / 1e9, 2) for t, _ in sorted(self._events()) if self.start_ns <= t <= self.end_ns
+        )
 
     def refresh_marks(self) -> None:
         """Put the slider's marks on the events as they are now (after a label or a replay changed them)."""
@@ -76,7 +85,9 @@ class Timeline:
     def _dragged(self) -> None:
         value = finite_in(self.slider.value, 0.0, self._duration_s)
         if value is None:  # a client can send any number: refuse it and put the slider back
-            self.readout.content = f"**ignored a time of {self.slider.value!r} s:** outside 0 to {self._duration_s:.2f} s"
+            self.readout.content = (
+                f"**ignored a time of {self.slider.value!r} s:** outside 0 to {self._duration_s:.2f} s"
+            )
             set_value(self.slider, self._value_s)
             return
         self._value_s = value

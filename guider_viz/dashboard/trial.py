@@ -25,8 +25,16 @@ from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Targ
 from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, shown_steps
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR
 from guider_viz.cache import ResultCache
-from guider_viz.evaluation import (EvaluationConfig, StepEvaluation, recording_labels, recording_scenario, replay_cached,
-                                   scenario_pipeline, score_step, windows_for)
+from guider_viz.evaluation import (
+    EvaluationConfig,
+    StepEvaluation,
+    recording_labels,
+    recording_scenario,
+    replay_cached,
+    scenario_pipeline,
+    score_step,
+    windows_for,
+)
 from guider_viz.replay import StepReplay, StepWindow
 from guider_viz.errors import GuiderVizError
 from guider_viz.session import Session
@@ -74,7 +82,9 @@ class TrialState:
         with self._lock:
             self._listeners.append(listener)
 
-    def _current(self, annotator: str = DEFAULT_ANNOTATOR) -> tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]]:
+    def _current(
+        self, annotator: str = DEFAULT_ANNOTATOR
+    ) -> tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]]:
         """(store token, labels, their source, step windows) of ``annotator``, read again only after a change to
         the store."""
         token = self.store.change_token()
@@ -166,8 +176,9 @@ class TrialState:
         scores = self._scored(window, replay, step_labels, labels) if replay else ()
         return StepView(window, step_labels, replay, scores, None if replay else self.failure(window))
 
-    def _scored(self, window: StepWindow, replay: StepReplay, step_labels: StepLabels | None,
-                labels: RecordingLabels | None) -> tuple[StepEvaluation, ...]:
+    def _scored(
+        self, window: StepWindow, replay: StepReplay, step_labels: StepLabels | None, labels: RecordingLabels | None
+    ) -> tuple[StepEvaluation, ...]:
         """The step's scores, computed again only when its replay or labels change."""
         scenario = (labels.scenario if labels else None) or self.session.name
         trial = (labels.trial if labels else None) or self.session.name
@@ -177,7 +188,9 @@ class TrialState:
                 if len(self._scores) > _MAX_SCORES:
                     self._scores.clear()
                 try:
-                    self._scores[key] = tuple(score_step(self.session, replay, step_labels, scenario, trial, self.config))
+                    self._scores[key] = tuple(
+                        score_step(self.session, replay, step_labels, scenario, trial, self.config)
+                    )
                 except Exception:  # one step that cannot be scored must not stop the panel (logged once)
                     log.exception("scoring %s step %d failed", self.session.name, window.index + 1)
                     self._scores[key] = ()
@@ -188,17 +201,33 @@ class TrialState:
         """The steps shown now, for the store to adopt with the first edit (and the recording's span), and whose."""
         _, labels, source, _ = self._current(annotator)
         rec = self.session.recording
-        shown = shown_steps(self.fingerprint, self.session.path, rec.start_ns, rec.end_ns, labels,
-                            [int(t) for t in rec.trigger_times_ns()])
-        return {"shown": shown, "shown_by": GROUND_TRUTH_ACTOR if source == "ground_truth" else None,
-                "annotator": annotator}
+        shown = shown_steps(
+            self.fingerprint,
+            self.session.path,
+            rec.start_ns,
+            rec.end_ns,
+            labels,
+            [int(t) for t in rec.trigger_times_ns()],
+        )
+        return {
+            "shown": shown,
+            "shown_by": GROUND_TRUTH_ACTOR if source == "ground_truth" else None,
+            "annotator": annotator,
+        }
 
     def set_step(self, index: int, values: dict, actor: str, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Set fields (trigger, first_grasp, target, name; None clears) of step ``index``."""
         return self.store.set_step(self.fingerprint, index, values, actor, **self._shown(annotator))
 
-    def set_target(self, index: int, point_base: np.ndarray, candidate_id: int | None, object_name: str | None,
-                   actor: str, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def set_target(
+        self,
+        index: int,
+        point_base: np.ndarray,
+        candidate_id: int | None,
+        object_name: str | None,
+        actor: str,
+        annotator: str = DEFAULT_ANNOTATOR,
+    ) -> StepLabels:
         x, y, z = (float(v) for v in point_base)
         target = Target((x, y, z), candidate_id, object_name)
         return self.set_step(index, {"target": target}, actor, annotator)
@@ -253,8 +282,9 @@ class AnnotatorTrial:
     def set_step(self, index: int, values: dict, actor: str) -> StepLabels:
         return self.shared.set_step(index, values, actor, self.annotator)
 
-    def set_target(self, index: int, point_base: np.ndarray, candidate_id: int | None, object_name: str | None,
-                   actor: str) -> StepLabels:
+    def set_target(
+        self, index: int, point_base: np.ndarray, candidate_id: int | None, object_name: str | None, actor: str
+    ) -> StepLabels:
         return self.shared.set_target(index, point_base, candidate_id, object_name, actor, self.annotator)
 
     def add_step(self, t_ns: int, actor: str) -> StepLabels:

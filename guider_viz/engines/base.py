@@ -66,8 +66,9 @@ class LocalEngine(Engine):
         return results
 
 
-def make_engine(name: str, jobs: int = 1, address: str | None = None, cpus: int | None = None,
-                ray_tasks: str | None = None) -> Engine:
+def make_engine(
+    name: str, jobs: int = 1, address: str | None = None, cpus: int | None = None, ray_tasks: str | None = None
+) -> Engine:
     """The engine ``--engine name`` asks for: ``jobs`` local processes, or Ray (a local one, or the cluster at
     ``address``) with a task per ``ray_tasks`` ("step", the default, or "recording")."""
     if name == "local":

@@ -38,8 +38,13 @@ class RayEngine(Engine):
     TF and Joy once per worker: see guider_viz/engines/worker.py), or a task per recording.
     """
 
-    def __init__(self, address: str | None = None, num_cpus: int | None = None,
-                 object_store_bytes: int = LOCAL_OBJECT_STORE_BYTES, per_step: bool = True) -> None:
+    def __init__(
+        self,
+        address: str | None = None,
+        num_cpus: int | None = None,
+        object_store_bytes: int = LOCAL_OBJECT_STORE_BYTES,
+        per_step: bool = True,
+    ) -> None:
         self.splits_steps = per_step
         if address is not None and num_cpus is not None:
             raise ConfigError("--ray-cpus sizes a local Ray; a cluster joined with --address has its own")

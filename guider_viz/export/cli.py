@@ -25,8 +25,9 @@ def export_format(out: Path, chosen: str | None) -> str:
     return name
 
 
-def export_recording(path: Path, out: Path, chosen: str | None, config: EvaluationConfig, db_path: Path | None,
-                     cache: ResultCache) -> Path:
+def export_recording(
+    path: Path, out: Path, chosen: str | None, config: EvaluationConfig, db_path: Path | None, cache: ResultCache
+) -> Path:
     """Replay and score ``path`` as ``evaluate`` does and write it to ``out`` (MCAP or RRD); returns ``out``."""
     name = export_format(out, chosen)
     if name == "rerun":
@@ -35,6 +36,9 @@ def export_recording(path: Path, out: Path, chosen: str | None, config: Evaluati
         from guider_viz.export.to_mcap import write_mcap as write
     with collect_trial(path, config, db_path, cache) as trial:
         if trial.replay_missing:
-            print(f"guider-viz: warning: {path}: no step replayed ({'; '.join(trial.replay_missing)}); "
-                  "the recording and its labels are exported", file=sys.stderr)
+            print(
+                f"guider-viz: warning: {path}: no step replayed ({'; '.join(trial.replay_missing)}); "
+                "the recording and its labels are exported",
+                file=sys.stderr,
+            )
         return write(trial, out, progress=True)

@@ -98,5 +98,9 @@ def schema_text(type_name: str) -> str:
 def event_message(event: LabelEvent) -> Any:
     """A foxglove_msgs/msg/Event: the event's span, its name as the first metadata entry, then its metadata."""
     pairs = {"name": event.name, **event.metadata}
-    return make(EVENT, start_time=messages.ns_to_stamp(event.start_ns), end_time=messages.ns_to_stamp(event.end_ns),
-                metadata=[make("foxglove_msgs/msg/KeyValuePair", key=k, value=v) for k, v in pairs.items()])
+    return make(
+        EVENT,
+        start_time=messages.ns_to_stamp(event.start_ns),
+        end_time=messages.ns_to_stamp(event.end_ns),
+        metadata=[make("foxglove_msgs/msg/KeyValuePair", key=k, value=v) for k, v in pairs.items()],
+    )

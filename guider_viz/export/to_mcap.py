@@ -74,8 +74,11 @@ def _color(rgb: np.ndarray, alpha: float = 1.0) -> Any:
 
 def _pose(position: np.ndarray, R: np.ndarray | None = None) -> Any:
     q = matrix_to_quaternion(np.eye(3) if R is None else R)
-    return ros.make("geometry_msgs/msg/Pose", position=_point(position),
-                    orientation=ros.make("geometry_msgs/msg/Quaternion", x=q[0], y=q[1], z=q[2], w=q[3]))
+    return ros.make(
+        "geometry_msgs/msg/Pose",
+        position=_point(position),
+        orientation=ros.make("geometry_msgs/msg/Quaternion", x=q[0], y=q[1], z=q[2], w=q[3]),
+    )
 
 
 def _scale(x: float, y: float, z: float) -> Any:
@@ -83,8 +86,9 @@ def _scale(x: float, y: float, z: float) -> Any:
 
 
 def _marker(t_ns: int, frame: str, ns: str, marker_id: int, kind: int, **fields: Any) -> Any:
-    return ros.make(ros.MARKER, header=messages.make_header(t_ns, frame), ns=ns, id=int(marker_id), type=kind,
-                    action=_ADD, **fields)
+    return ros.make(
+        ros.MARKER, header=messages.make_header(t_ns, frame), ns=ns, id=int(marker_id), type=kind, action=_ADD, **fields
+    )
 
 
 def _rotation_to(direction: np.ndarray) -> np.ndarray:
@@ -108,15 +112,44 @@ def candidate_markers(step: ExportedStep, frame: str) -> Any:
     markers = [_delete_all(t, frame)]
     for k, c in enumerate(replay.candidates):
         points = c.points_base[:: max(1, -(-len(c.points_base) // MAX_MARKER_POINTS))]
-        markers.append(_marker(t, frame, "points", c.candidate_id, _POINTS, pose=_pose(np.zeros(3)),
-                               scale=_scale(0.004, 0.004, 0), color=_color(colors[k], 0.9),
-                               points=[_point(p) for p in points]))
-        markers.append(_marker(t, frame, "approach", c.candidate_id, _ARROW,
-                               pose=_pose(c.anchor_base - 0.08 * c.approach_base, _rotation_to(c.approach_base)),
-                               scale=_scale(0.08, 0.006, 0.006), color=_color(colors[k])))
-        markers.append(_marker(t, frame, "name", c.candidate_id, _TEXT, pose=_pose(c.anchor_base + [0, 0, 0.04]),
-                               scale=_scale(0, 0, 0.02), color=_color(colors[k]),
-                               text=f"c{c.candidate_id} (object {c.object_id}) p0={c.probability:.2f}"))
+        markers.append(
+            _marker(
+                t,
+                frame,
+                "points",
+                c.candidate_id,
+                _POINTS,
+                pose=_pose(np.zeros(3)),
+                scale=_scale(0.004, 0.004, 0),
+                color=_color(colors[k], 0.9),
+                points=[_point(p) for p in points],
+            )
+        )
+        markers.append(
+            _marker(
+                t,
+                frame,
+                "approach",
+                c.candidate_id,
+                _ARROW,
+                pose=_pose(c.anchor_base - 0.08 * c.approach_base, _rotation_to(c.approach_base)),
+                scale=_scale(0.08, 0.006, 0.006),
+                color=_color(colors[k]),
+            )
+        )
+        markers.append(
+            _marker(
+                t,
+                frame,
+                "name",
+                c.candidate_id,
+                _TEXT,
+                pose=_pose(c.anchor_base + [0, 0, 0.04]),
+                scale=_scale(0, 0, 0.02),
+                color=_color(colors[k]),
+                text=f"c{c.candidate_id} (object {c.object_id}) p0={c.probability:.2f}",
+            )
+        )
     return ros.make(ros.MARKER_ARRAY, markers=markers)
 
 
@@ -145,10 +178,31 @@ def _belief_marker_arrays(step: ExportedStep, estimator: str, frame: str) -> Ite
             k, c = by_id[candidate_id]
             p = float(trace.probabilities[i, j])
             size = 0.01 + 0.06 * p
-            markers.append(_marker(t, frame, "p", candidate_id, _SPHERE, pose=_pose(c.anchor_base),
-                                   scale=_scale(size, size, size), color=_color(colors[k], 0.35 + 0.6 * p)))
-            markers.append(_marker(t, frame, "p_text", candidate_id, _TEXT, pose=_pose(c.anchor_base + [0, 0, 0.07]),
-                                   scale=_scale(0, 0, 0.018), color=_color(colors[k]), text=f"{p:.2f}"))
+            markers.append(
+                _marker(
+                    t,
+                    frame,
+                    "p",
+                    candidate_id,
+                    _SPHERE,
+                    pose=_pose(c.anchor_base),
+                    scale=_scale(size, size, size),
+                    color=_color(colors[k], 0.35 + 0.6 * p),
+                )
+            )
+            markers.append(
+                _marker(
+                    t,
+                    frame,
+                    "p_text",
+                    candidate_id,
+                    _TEXT,
+                    pose=_pose(c.anchor_base + [0, 0, 0.07]),
+                    scale=_scale(0, 0, 0.018),
+                    color=_color(colors[k]),
+                    text=f"{p:.2f}",
+                )
+            )
         yield t, ros.make(ros.MARKER_ARRAY, markers=markers)
     yield replay.window.end_ns, ros.make(ros.MARKER_ARRAY, markers=[_delete_all(replay.window.end_ns, frame)])
 
@@ -173,8 +227,12 @@ def step_messages(trial: ExportedTrial, step: ExportedStep) -> Iterator[tuple[st
         if overlay is Overlay.NONE or replay.maps.saliency.shape != color.rgb.shape[:2]:
             continue
         picture = overlay_colors(color.rgb, replay.maps, overlay)
-        yield (overlay_topic(overlay), messages.COMPRESSED_IMAGE, replay.frame_ns,
-               images.encode_compressed_color(replay.frame_ns, color.frame_id, picture, "png"))
+        yield (
+            overlay_topic(overlay),
+            messages.COMPRESSED_IMAGE,
+            replay.frame_ns,
+            images.encode_compressed_color(replay.frame_ns, color.frame_id, picture, "png"),
+        )
 
 
 def write_mcap(trial: ExportedTrial, out: str | Path, *, progress: bool = False) -> Path:
@@ -193,6 +251,11 @@ def write_mcap(trial: ExportedTrial, out: str | Path, *, progress: bool = False)
             for event in trial_events(trial):
                 if event.metadata.get("untimed"):  # a label with no time has no place on a timeline
                     continue
-                writer.write_serialized(EVENTS_TOPIC, ros.EVENT, ros.serialize(ros.event_message(event), ros.EVENT),
-                                        event.start_ns, schema=ros.schema_text(ros.EVENT))
+                writer.write_serialized(
+                    EVENTS_TOPIC,
+                    ros.EVENT,
+                    ros.serialize(ros.event_message(event), ros.EVENT),
+                    event.start_ns,
+                    schema=ros.schema_text(ros.EVENT),
+                )
     return out

@@ -94,7 +94,9 @@ def _log_clouds(rr: ModuleType, rec, trial: ExportedTrial, progress: bool) -> No
         if frame.intrinsics is None:
             return
         T_base_camera = camera_pose(recording, trial.session.robot, frame.stamp_ns)
-        points, colors = rgbd_to_points(frame.color.rgb, frame.depth.depth_m, frame.intrinsics, T_base_camera, CLOUD_POINTS)
+        points, colors = rgbd_to_points(
+            frame.color.rgb, frame.depth.depth_m, frame.intrinsics, T_base_camera, CLOUD_POINTS
+        )
         rec.set_time(TIMELINE, timestamp=np.datetime64(frame.stamp_ns, "ns"))
         rec.log("cloud", rr.Points3D(points, colors=colors, radii=0.0015))
 
@@ -110,9 +112,15 @@ def _log_step(rr: ModuleType, rec, trial: ExportedTrial, step: ExportedStep) -> 
         entity = candidate_entity(step.number, c.candidate_id)
         rec.log(entity, rr.Points3D(c.points_base, colors=colors[k], radii=0.002))
         rec.log(entity, rr.AnyValues(object_id=c.object_id, kind=c.kind.value, prior=c.probability))
-        rec.log(f"{entity}/approach", rr.Arrows3D(origins=[c.anchor_base - 0.08 * c.approach_base],
-                                                  vectors=[0.08 * c.approach_base], colors=colors[k],
-                                                  labels=[f"c{c.candidate_id}"]))
+        rec.log(
+            f"{entity}/approach",
+            rr.Arrows3D(
+                origins=[c.anchor_base - 0.08 * c.approach_base],
+                vectors=[0.08 * c.approach_base],
+                colors=colors[k],
+                labels=[f"c{c.candidate_id}"],
+            ),
+        )
     stream = trial.session.recording.color
     color = stream.color_frame(stream.nearest(replay.frame_ns))
     if replay.maps.saliency.shape == color.rgb.shape[:2]:
@@ -120,12 +128,18 @@ def _log_step(rr: ModuleType, rec, trial: ExportedTrial, step: ExportedStep) -> 
             if overlay is not Overlay.NONE:
                 picture = cv2.cvtColor(overlay_colors(color.rgb, replay.maps, overlay), cv2.COLOR_RGB2BGR)
                 png = cv2.imencode(".png", picture)[1].tobytes()
-                rec.log(f"overlays/step_{step.number}/{slug(overlay.name)}", rr.EncodedImage(contents=png, media_type="image/png"))
+                rec.log(
+                    f"overlays/step_{step.number}/{slug(overlay.name)}",
+                    rr.EncodedImage(contents=png, media_type="image/png"),
+                )
     for estimator, trace in replay.traces.items():
         index = [rr.TimeColumn(TIMELINE, timestamp=_timestamps(trace.times_ns))]
         for j, candidate_id in enumerate(trace.candidate_ids):
-            rec.send_columns(belief_entity(estimator, step.number, candidate_id), indexes=index,
-                             columns=rr.Scalars.columns(scalars=trace.probabilities[:, j]))
+            rec.send_columns(
+                belief_entity(estimator, step.number, candidate_id),
+                indexes=index,
+                columns=rr.Scalars.columns(scalars=trace.probabilities[:, j]),
+            )
     rec.set_time(TIMELINE, timestamp=np.datetime64(replay.window.end_ns, "ns"))
     for c in replay.candidates:
         entity = candidate_entity(step.number, c.candidate_id)

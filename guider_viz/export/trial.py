@@ -15,8 +15,17 @@ from pathlib import Path
 from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels
 from guider_viz.annotations.events import LabelEvent, recording_events
 from guider_viz.cache import ResultCache
-from guider_viz.evaluation import (EvaluationConfig, StepEvaluation, recording_labels, recording_scenario, recording_trial,
-                                   replay_cached, scenario_pipeline, score_step, windows_for)
+from guider_viz.evaluation import (
+    EvaluationConfig,
+    StepEvaluation,
+    recording_labels,
+    recording_scenario,
+    recording_trial,
+    replay_cached,
+    scenario_pipeline,
+    score_step,
+    windows_for,
+)
 from guider_viz.replay import StepReplay
 from guider_viz.session import Session
 
@@ -102,20 +111,37 @@ def metric_events(step: ExportedStep, fingerprint: str) -> list[LabelEvent]:
     common = {"recording": fingerprint, "step": str(replay.window.index)}
     if step.evaluations:
         common["step_name"] = step.evaluations[0].step
-    window = {**common, "candidates": str(len(replay.candidates)), "frame_ns": str(replay.frame_ns),
-              "runtime_s": f"{replay.runtime_s:.4f}"}
+    window = {
+        **common,
+        "candidates": str(len(replay.candidates)),
+        "frame_ns": str(replay.frame_ns),
+        "runtime_s": f"{replay.runtime_s:.4f}",
+    }
     if replay.reason:
         window["no_candidates_because"] = replay.reason
-    out = [LabelEvent(STEP_WINDOW, replay.window.trigger_ns, replay.window.end_ns, window),
-           LabelEvent(EVOLVING_START, replay.start_ns, replay.start_ns, dict(common))]
+    out = [
+        LabelEvent(STEP_WINDOW, replay.window.trigger_ns, replay.window.end_ns, window),
+        LabelEvent(EVOLVING_START, replay.start_ns, replay.start_ns, dict(common)),
+    ]
     for e in step.evaluations:
         m = e.metrics
         if m.tcp_ns is None:
             continue
-        out.append(LabelEvent(CONFIDENT, e.start_ns, e.start_ns + m.tcp_ns, {
-            **common, "estimator": e.estimator, "tcp_s": _seconds(m.tcp_ns), "rtcp_s": _seconds(m.rtcp_ns),
-            "stability": "" if m.stability is None else f"{m.stability:.4f}", "status": m.status.value,
-        }))
+        out.append(
+            LabelEvent(
+                CONFIDENT,
+                e.start_ns,
+                e.start_ns + m.tcp_ns,
+                {
+                    **common,
+                    "estimator": e.estimator,
+                    "tcp_s": _seconds(m.tcp_ns),
+                    "rtcp_s": _seconds(m.rtcp_ns),
+                    "stability": "" if m.stability is None else f"{m.stability:.4f}",
+                    "status": m.status.value,
+                },
+            )
+        )
     return out
 
 

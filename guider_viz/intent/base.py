@@ -67,12 +67,32 @@ class MotionGate:
     drift: at most one step of evidence is lost per pause.
     """
 
-    __slots__ = ("_tau_ns", "_min_step2", "_min_speed", "_started", "_t", "_anchor_t", "_u0", "_u1", "_u2",
-                 "x", "y", "z", "_r0", "_r1", "_r2", "dx", "dy", "dz", "step_length", "step_ns")
+    __slots__ = (
+        "_tau_ns",
+        "_min_step2",
+        "_min_speed",
+        "_started",
+        "_t",
+        "_anchor_t",
+        "_u0",
+        "_u1",
+        "_u2",
+        "x",
+        "y",
+        "z",
+        "_r0",
+        "_r1",
+        "_r2",
+        "dx",
+        "dy",
+        "dz",
+        "step_length",
+        "step_ns",
+    )
 
     def __init__(self, config: MotionConfig) -> None:
         self._tau_ns = config.smoothing_s * 1e9
-        self._min_step2 = config.min_step_m ** 2
+        self._min_step2 = config.min_step_m**2
         self._min_speed = config.min_speed_mps * 1e-9  # metres per nanosecond
         self.dx = self.dy = self.dz = self.step_length = 0.0
         self.step_ns = 0
@@ -221,8 +241,14 @@ class GatedEstimator(Estimator):
         """Score the step the gate holds; return the new belief (a fresh array)."""
 
 
-def belief_trace(estimator: Estimator, candidates: Sequence[Candidate], prior: np.ndarray | None, start_ns: int,
-                 times_ns: np.ndarray, positions: np.ndarray) -> BeliefTrace:
+def belief_trace(
+    estimator: Estimator,
+    candidates: Sequence[Candidate],
+    prior: np.ndarray | None,
+    start_ns: int,
+    times_ns: np.ndarray,
+    positions: np.ndarray,
+) -> BeliefTrace:
     """Run ``estimator`` over a step: reset at ``start_ns``, then one row per sample after it.
 
     Row 0 is the belief at ``start_ns`` (the prior); samples at or before ``start_ns`` are skipped.
@@ -235,5 +261,6 @@ def belief_trace(estimator: Estimator, candidates: Sequence[Candidate], prior: n
     rows[0] = estimator.probabilities
     for i, k in enumerate(keep, start=1):
         rows[i] = estimator.update(int(times[k]), xs[k])
-    return BeliefTrace(tuple(c.candidate_id for c in candidates),
-                       np.concatenate([[start_ns], times[keep]]).astype(np.int64), rows)
+    return BeliefTrace(
+        tuple(c.candidate_id for c in candidates), np.concatenate([[start_ns], times[keep]]).astype(np.int64), rows
+    )

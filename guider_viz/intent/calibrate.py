@@ -43,18 +43,32 @@ class Parameter:
 
 
 #: Config section of each estimator.
-SECTIONS = {"guider": "guider", "guider-uniform": "guider", "dragan": "dragan", "javdani": "javdani", "vosa": "vosa",
-            "velocity-angle": "velocity_angle"}
+SECTIONS = {
+    "guider": "guider",
+    "guider-uniform": "guider",
+    "dragan": "dragan",
+    "javdani": "javdani",
+    "vosa": "vosa",
+    "velocity-angle": "velocity_angle",
+}
 
 #: The free parameters of each estimator's published rule (and guider's filter), with the ranges searched.
 SPACES: dict[str, tuple[Parameter, ...]] = {
-    "guider": (Parameter("beta", 0.5, 200.0), Parameter("distance_offset_m", 0.003, 0.3),
-               Parameter("transition_rate_per_s", 0.001, 2.0), Parameter("max_evidence_per_m", 10.0, 2000.0),
-               Parameter("motion.smoothing_s", 0.005, 0.5), Parameter("lateral_scale", 1.0, 6.0)),
+    "guider": (
+        Parameter("beta", 0.5, 200.0),
+        Parameter("distance_offset_m", 0.003, 0.3),
+        Parameter("transition_rate_per_s", 0.001, 2.0),
+        Parameter("max_evidence_per_m", 10.0, 2000.0),
+        Parameter("motion.smoothing_s", 0.005, 0.5),
+        Parameter("lateral_scale", 1.0, 6.0),
+    ),
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
     "javdani": (Parameter("huber_delta_m", 0.005, 0.3), Parameter("cost_per_m", 2.0, 400.0)),
-    "vosa": (Parameter("direction_weight", 0.01, 3.0), Parameter("proximity_scale_m", 0.02, 2.0),
-             Parameter("temperature", 0.01, 2.0)),
+    "vosa": (
+        Parameter("direction_weight", 0.01, 3.0),
+        Parameter("proximity_scale_m", 0.02, 2.0),
+        Parameter("temperature", 0.01, 2.0),
+    ),
     "velocity-angle": (Parameter("max_angle_deg", 10.0, 89.0, log=False), Parameter("switch_probability", 1e-4, 0.3)),
 }
 
@@ -86,11 +100,17 @@ def parameter_vectors(estimator: str, base: IntentConfig, count: int, seed: int 
     space = SPACES["guider" if estimator == "guider-uniform" else estimator]
     out = [{p.name: _get(base, estimator, p.name) for p in space}]
     if count > 1:
-        unit = qmc.Sobol(len(space), scramble=True, seed=seed).random_base2(math.ceil(math.log2(count - 1)))[:count - 1]
+        unit = qmc.Sobol(len(space), scramble=True, seed=seed).random_base2(math.ceil(math.log2(count - 1)))[
+            : count - 1
+        ]
         for row in unit:
             values = {}
             for u, p in zip(row, space):
-                v = math.exp(math.log(p.low) + u * (math.log(p.high) - math.log(p.low))) if p.log else p.low + u * (p.high - p.low)
+                v = (
+                    math.exp(math.log(p.low) + u * (math.log(p.high) - math.log(p.low)))
+                    if p.log
+                    else p.low + u * (p.high - p.low)
+                )
                 values[p.name] = float(f"{v:.4g}")
             out.append(values)
     return out
@@ -106,8 +126,14 @@ class StepScores:
     metrics: list[list[StepMetrics]] = field(repr=False)
 
 
-def score_steps(steps: Sequence, estimator: str, base: IntentConfig, vectors: Sequence[dict[str, float]],
-                progress: Callable[[], None] | None = None, only: Sequence[int] | None = None) -> StepScores:
+def score_steps(
+    steps: Sequence,
+    estimator: str,
+    base: IntentConfig,
+    vectors: Sequence[dict[str, float]],
+    progress: Callable[[], None] | None = None,
+    only: Sequence[int] | None = None,
+) -> StepScores:
     """Run ``estimator`` with every parameter vector (or the indices ``only``; the rest stay NaN) over every step
     (labelled steps only: see ``LabelledStep.labelled``)."""
     from guider_viz.labelled_steps import run_estimator
@@ -115,18 +141,29 @@ def score_steps(steps: Sequence, estimator: str, base: IntentConfig, vectors: Se
     m, s = len(vectors), len(steps)
     logp, tcp, stab = np.full((m, s), np.nan), np.full((m, s), np.nan), np.full((m, s), np.nan)
     metrics: list[list[StepMetrics]] = [[] for _ in range(m)]
-    for i in (range(m) if only is None else only):
+    for i in range(m) if only is None else only:
         values = vectors[i]
         intent = with_parameters(base, estimator, values)
         row = []
         for j, step in enumerate(steps):
             trace = run_estimator(_until_grasp(step), estimator, intent)
-            mt = step_metrics(trace, step.candidates, start_ns=step.start_ns, grasp_ns=step.grasp_ns,
-                              target_object_id=step.target_object_id, eef_times_ns=step.times_ns,
-                              eef_positions=step.positions, target_point=step.target_point, scenario=step.scenario,
-                              step=step.step, estimator=estimator)
+            mt = step_metrics(
+                trace,
+                step.candidates,
+                start_ns=step.start_ns,
+                grasp_ns=step.grasp_ns,
+                target_object_id=step.target_object_id,
+                eef_times_ns=step.times_ns,
+                eef_positions=step.positions,
+                target_point=step.target_point,
+                scenario=step.scenario,
+                step=step.step,
+                estimator=estimator,
+            )
             row.append(mt)
-            logp[i, j] = target_log_probability(trace, step.candidates, step.target_object_id, step.start_ns, step.grasp_ns)
+            logp[i, j] = target_log_probability(
+                trace, step.candidates, step.target_object_id, step.start_ns, step.grasp_ns
+            )
             elapsed_ns = mt.tcp_ns if mt.tcp_ns is not None else mt.human_time_ns
             tcp[i, j] = np.nan if elapsed_ns is None else elapsed_ns / 1e9
             if mt.stability is not None:
@@ -149,7 +186,11 @@ def objective_values(scores: StepScores, columns: np.ndarray, objective: str, mi
         return scores.log_probability[:, columns].mean(axis=1)
     tcp = scores.tcp_s[:, columns].mean(axis=1)
     with np.errstate(invalid="ignore"):
-        stability = np.nan_to_num(np.nanmean(scores.stability[:, columns], axis=1), nan=0.0) if len(columns) else np.zeros(len(tcp))
+        stability = (
+            np.nan_to_num(np.nanmean(scores.stability[:, columns], axis=1), nan=0.0)
+            if len(columns)
+            else np.zeros(len(tcp))
+        )
     feasible = stability >= min_stability
     if not feasible.any():
         return stability
@@ -160,9 +201,11 @@ def figures(scores: StepScores, picks: np.ndarray) -> dict[str, float]:
     """Mean log-probability, TCP (s, never-confident as human time) and stability when step j uses vector ``picks[j]``."""
     columns = np.arange(len(picks))
     stability = scores.stability[picks, columns]
-    return {"logprob": float(scores.log_probability[picks, columns].mean()),
-            "tcp_s": float(scores.tcp_s[picks, columns].mean()),
-            "stability": float(np.nanmean(stability)) if np.isfinite(stability).any() else float("nan")}
+    return {
+        "logprob": float(scores.log_probability[picks, columns].mean()),
+        "tcp_s": float(scores.tcp_s[picks, columns].mean()),
+        "stability": float(np.nanmean(stability)) if np.isfinite(stability).any() else float("nan"),
+    }
 
 
 @dataclass(frozen=True)
@@ -190,9 +233,18 @@ class Calibration:
         return [self.scores.metrics[k][j] for j, k in enumerate(self.picks)]
 
 
-def calibrate_estimator(steps: Sequence, groups: Sequence[str], estimator: str, base: IntentConfig, objective: str = "logprob",
-                        min_stability: float = 0.9, count: int = 48, seed: int = 0,
-                        progress: Callable[[], None] | None = None, follow: Calibration | None = None) -> Calibration:
+def calibrate_estimator(
+    steps: Sequence,
+    groups: Sequence[str],
+    estimator: str,
+    base: IntentConfig,
+    objective: str = "logprob",
+    min_stability: float = 0.9,
+    count: int = 48,
+    seed: int = 0,
+    progress: Callable[[], None] | None = None,
+    follow: Calibration | None = None,
+) -> Calibration:
     """Fit ``estimator`` on ``steps`` (all labelled); ``groups`` names each step's trial for leave-one-trial-out.
 
     With ``follow`` (guider's calibration, for guider-uniform: one config section) the vectors, the
@@ -211,13 +263,22 @@ def calibrate_estimator(steps: Sequence, groups: Sequence[str], estimator: str, 
         scores = score_steps(steps, estimator, base, vectors, progress)
         chosen, picks = cross_validated_choice(scores, groups, objective, min_stability)
     return Calibration(
-        estimator=estimator, objective=objective, vectors=vectors, scores=scores, chosen=chosen, picks=picks,
-        default=figures(scores, np.zeros(len(steps), dtype=int)), train=figures(scores, np.full(len(steps), chosen)),
-        held_out=figures(scores, picks), groups=tuple(groups))
+        estimator=estimator,
+        objective=objective,
+        vectors=vectors,
+        scores=scores,
+        chosen=chosen,
+        picks=picks,
+        default=figures(scores, np.zeros(len(steps), dtype=int)),
+        train=figures(scores, np.full(len(steps), chosen)),
+        held_out=figures(scores, picks),
+        groups=tuple(groups),
+    )
 
 
-def cross_validated_choice(scores: StepScores, groups: Sequence[str], objective: str,
-                           min_stability: float) -> tuple[int, np.ndarray]:
+def cross_validated_choice(
+    scores: StepScores, groups: Sequence[str], objective: str, min_stability: float
+) -> tuple[int, np.ndarray]:
     """The vector fitted on every step, and per step the vector fitted without the step's trial."""
     trials = np.asarray(groups)
     steps = scores.tcp_s.shape[1]
@@ -247,22 +308,34 @@ def equal_stability_rows(reference: Calibration, others: Sequence[Calibration]) 
         if other.estimator == reference.estimator or not math.isfinite(bound):
             continue
         figs = at_stability(reference, bound)
-        rows.append({"baseline": other.estimator, "baseline_tcp_s": other.held_out["tcp_s"], "stability_bound": bound,
-                     "tcp_s": figs["tcp_s"], "stability": figs["stability"],
-                     "faster": figs["tcp_s"] < other.held_out["tcp_s"] and figs["stability"] >= bound - 1e-9})
+        rows.append(
+            {
+                "baseline": other.estimator,
+                "baseline_tcp_s": other.held_out["tcp_s"],
+                "stability_bound": bound,
+                "tcp_s": figs["tcp_s"],
+                "stability": figs["stability"],
+                "faster": figs["tcp_s"] < other.held_out["tcp_s"] and figs["stability"] >= bound - 1e-9,
+            }
+        )
     return rows
 
 
 def equal_stability_markdown(reference: Calibration, rows: Sequence[dict[str, Any]]) -> str:
     """:func:`equal_stability_rows` as a markdown table."""
     name = reference.estimator
-    lines = [f"{name} at each baseline's held-out stability (leave-one-trial-out; TCP counts a never-confident step as "
-             "its human time)", "",
-             f"| baseline | baseline TCP s | baseline stability | {name} TCP s | {name} stability | {name} faster at >= stability |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        f"{name} at each baseline's held-out stability (leave-one-trial-out; TCP counts a never-confident step as "
+        "its human time)",
+        "",
+        f"| baseline | baseline TCP s | baseline stability | {name} TCP s | {name} stability | {name} faster at >= stability |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in rows:
-        lines.append(f"| {r['baseline']} | {r['baseline_tcp_s']:.2f} | {100 * r['stability_bound']:.1f} % | {r['tcp_s']:.2f} | "
-                     f"{100 * r['stability']:.1f} % | {'yes' if r['faster'] else 'no'} |")
+        lines.append(
+            f"| {r['baseline']} | {r['baseline_tcp_s']:.2f} | {100 * r['stability_bound']:.1f} % | {r['tcp_s']:.2f} | "
+            f"{100 * r['stability']:.1f} % | {'yes' if r['faster'] else 'no'} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -283,16 +356,22 @@ def _fmt(figs: dict[str, float]) -> str:
 
 def toml_fragment(calibrations: Sequence[Calibration], note: str = "") -> str:
     """``[intent.<section>]`` tables with the chosen parameters (what ``--config`` of evaluate, view and serve read)."""
-    lines = [f"# guider-viz calibrate{': ' + note if note else ''}",
-             f"# objective: {calibrations[0].objective if calibrations else '-'}", ""]
+    lines = [
+        f"# guider-viz calibrate{': ' + note if note else ''}",
+        f"# objective: {calibrations[0].objective if calibrations else '-'}",
+        "",
+    ]
     done = set()
     for c in calibrations:
         section = SECTIONS[c.estimator]
         if section in done:
             continue
         done.add(section)
-        lines += [f"# {c.estimator} default:   {_fmt(c.default)}", f"# {c.estimator} train:     {_fmt(c.train)}",
-                  f"# {c.estimator} held-out:  {_fmt(c.held_out)} (leave-one-trial-out)"]
+        lines += [
+            f"# {c.estimator} default:   {_fmt(c.default)}",
+            f"# {c.estimator} train:     {_fmt(c.train)}",
+            f"# {c.estimator} held-out:  {_fmt(c.held_out)} (leave-one-trial-out)",
+        ]
         plain = {k: v for k, v in c.parameters.items() if not k.startswith("motion.")}
         motion = {k.split(".", 1)[1]: v for k, v in c.parameters.items() if k.startswith("motion.")}
         lines.append(f"[intent.{section}]")

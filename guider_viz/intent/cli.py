@@ -36,9 +36,15 @@ def estimator_names(text: str) -> tuple[str, ...]:
 
 def add_goal_set_options(parser: argparse.ArgumentParser) -> None:
     """--goals, --labels and the CSV units: the paths are then trajectory folders instead of recordings."""
-    parser.add_argument("--goals", type=Path, help="goal file (JSON/TOML): candidates from known goals instead of F_static; "
-                                                   "the paths are then folders of t,x,y,z CSV files (or recordings)")
-    parser.add_argument("--labels", type=Path, help="with --goals: the steps' labels (JSON, see guider_viz.labelled_steps)")
+    parser.add_argument(
+        "--goals",
+        type=Path,
+        help="goal file (JSON/TOML): candidates from known goals instead of F_static; "
+        "the paths are then folders of t,x,y,z CSV files (or recordings)",
+    )
+    parser.add_argument(
+        "--labels", type=Path, help="with --goals: the steps' labels (JSON, see guider_viz.labelled_steps)"
+    )
     parser.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), default="s", help="with --goals: CSV time unit")
     parser.add_argument("--length-unit", choices=("m", "cm", "mm"), default="m", help="with --goals: CSV length unit")
 
@@ -90,11 +96,21 @@ def view_goal_set(args: argparse.Namespace) -> int:
     check_loopback(args.host)  # before anything is loaded
     args.paths = [args.path]
     goals, labels = load_goal_set(args.goals), load_goal_labels(args.labels)
-    pool = GoalSetPool(find_trajectories(args.path), goals, labels, str(args.labels or "labels"), ESTIMATOR_NAMES,
-                       _intent_config(args), args.time_unit, args.length_unit)
+    pool = GoalSetPool(
+        find_trajectories(args.path),
+        goals,
+        labels,
+        str(args.labels or "labels"),
+        ESTIMATOR_NAMES,
+        _intent_config(args),
+        args.time_unit,
+        args.length_unit,
+    )
     dashboard = GoalSetDashboard(pool, GoalSetViewOptions(args.host, args.port))
-    print(f"guider-viz goal-set dashboard on {dashboard.url} ({len(pool.paths)} trajectories, goals from {args.goals}); "
-          "Ctrl+C stops it")
+    print(
+        f"guider-viz goal-set dashboard on {dashboard.url} ({len(pool.paths)} trajectories, goals from {args.goals}); "
+        "Ctrl+C stops it"
+    )
     try:
         while True:
             time.sleep(3600)
@@ -103,8 +119,14 @@ def view_goal_set(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from guider_viz.intent.calibrate import (Calibration, calibrate_estimator, equal_stability_markdown,
-                                             equal_stability_rows, summary_rows, toml_fragment)
+    from guider_viz.intent.calibrate import (
+        Calibration,
+        calibrate_estimator,
+        equal_stability_markdown,
+        equal_stability_rows,
+        summary_rows,
+        toml_fragment,
+    )
     from guider_viz.report.comparison import comparison_rows, markdown
 
     names = estimator_names(args.estimator)
@@ -126,7 +148,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         base = config.intent
     labelled = [s for s in steps if s.labelled]
     if not labelled:
-        raise ConfigError(f"no labelled steps in {', '.join(map(str, args.paths))} (each needs a first grasp and a target)")
+        raise ConfigError(
+            f"no labelled steps in {', '.join(map(str, args.paths))} (each needs a first grasp and a target)"
+        )
     groups = [f"{s.scenario}/{s.trial}" for s in labelled]
     if len(set(groups)) < 2:
         print("guider-viz: warning: one trial only: the held-out figures equal the defaults", file=sys.stderr)
@@ -135,21 +159,37 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         follow = next((c for c in calibrations if c.estimator == "guider"), None) if name == "guider-uniform" else None
         count = args.samples  # one budget for every estimator: a fair comparison
         with tqdm(total=count, desc=f"calibrating {name}", unit="vector") as bar:
-            calibrations.append(calibrate_estimator(labelled, groups, name, base, args.objective, args.min_stability,
-                                                    count, args.seed, progress=bar.update, follow=follow))
+            calibrations.append(
+                calibrate_estimator(
+                    labelled,
+                    groups,
+                    name,
+                    base,
+                    args.objective,
+                    args.min_stability,
+                    count,
+                    args.seed,
+                    progress=bar.update,
+                    follow=follow,
+                )
+            )
     note = f"{len(labelled)} labelled steps in {len(set(groups))} trials from {', '.join(map(str, args.paths))}"
     Path(args.out).write_text(toml_fragment(calibrations, note))
     print(f"objective {args.objective}; figures: mean log P(target) | mean TCP | mean stability ({note})")
     rows = summary_rows(calibrations)
     width = max(len(r["estimator"]) for r in rows)
-    print(f"{'estimator':<{width}}  {'default':^32}  {'train (fitted on all)':^32}  {'held-out (leave-one-trial-out)':^32}")
+    print(
+        f"{'estimator':<{width}}  {'default':^32}  {'train (fitted on all)':^32}  {'held-out (leave-one-trial-out)':^32}"
+    )
     for r in rows:
         print(f"{r['estimator']:<{width}}  {r['default']:^32}  {r['train']:^32}  {r['held-out']:^32}")
         print(f"{'':<{width}}  {r['parameters']}")
-    table = markdown({
-        "default": comparison_rows([m for c in calibrations for m in c.scores.metrics[0]]),
-        "calibrated (held-out)": comparison_rows([m for c in calibrations for m in c.cross_validated]),
-    })
+    table = markdown(
+        {
+            "default": comparison_rows([m for c in calibrations for m in c.scores.metrics[0]]),
+            "calibrated (held-out)": comparison_rows([m for c in calibrations for m in c.cross_validated]),
+        }
+    )
     guider = next((c for c in calibrations if c.estimator == "guider"), None)
     baselines = [c for c in calibrations if c.estimator not in ("guider", "guider-uniform")]
     if guider is not None and baselines:  # equal stability: guider refitted to each baseline's held-out stability
@@ -180,28 +220,43 @@ def register(sub: argparse._SubParsersAction) -> None:
     from guider_viz.cli import _add_replay_options
     from guider_viz.intent.calibrate import OBJECTIVES
 
-    calibrate = sub.add_parser("calibrate", help="fit each estimator's parameters on labelled steps (leave-one-trial-out "
-                                                 "cross-validated); write an [intent.*] TOML fragment")
+    calibrate = sub.add_parser(
+        "calibrate",
+        help="fit each estimator's parameters on labelled steps (leave-one-trial-out "
+        "cross-validated); write an [intent.*] TOML fragment",
+    )
     calibrate.add_argument("paths", type=Path, nargs="+", help="recordings, or with --goals folders of trajectories")
     calibrate.add_argument("--out", type=Path, required=True, help="TOML fragment to write")
-    calibrate.add_argument("--objective", choices=OBJECTIVES, default="logprob",
-                           help="logprob: maximise the log-probability of the target over the approach (default); "
-                                "tcp: minimise mean TCP subject to mean stability >= --min-stability")
+    calibrate.add_argument(
+        "--objective",
+        choices=OBJECTIVES,
+        default="logprob",
+        help="logprob: maximise the log-probability of the target over the approach (default); "
+        "tcp: minimise mean TCP subject to mean stability >= --min-stability",
+    )
     calibrate.add_argument("--min-stability", type=float, default=0.9, help="with --objective tcp (default 0.9)")
-    calibrate.add_argument("--samples", type=int, default=48, help="parameter vectors searched per estimator (the same for every one)")
+    calibrate.add_argument(
+        "--samples", type=int, default=48, help="parameter vectors searched per estimator (the same for every one)"
+    )
     calibrate.add_argument("--seed", type=int, default=0, help="of the Sobol sample")
     calibrate.add_argument("--comparison", type=Path, help="also write the default-vs-calibrated table (markdown) here")
     _add_replay_options(calibrate)
     add_goal_set_options(calibrate)
     calibrate.set_defaults(func=cmd_calibrate, estimator="all")
 
-    simulate = sub.add_parser("simulate-goals", help="goal-set datasets of the simulated operator styles (CSV + goals + labels)")
+    simulate = sub.add_parser(
+        "simulate-goals", help="goal-set datasets of the simulated operator styles (CSV + goals + labels)"
+    )
     simulate.add_argument("out", type=Path, help="folder; one sub-folder per style")
     simulate.add_argument("--style", default="all", help="comma-separated styles or all")
     simulate.add_argument("--trials", type=int, default=6)
     simulate.add_argument("--steps", type=int, default=2, help="steps per trial")
     simulate.add_argument("--seed", type=int, default=0)
-    simulate.add_argument("--prior", choices=("none", "footprint"), default="none",
-                          help="goal priors: none (default) or footprint (each goal's share of the objects' top-view "
-                               "area, perception-like and target-agnostic)")
+    simulate.add_argument(
+        "--prior",
+        choices=("none", "footprint"),
+        default="none",
+        help="goal priors: none (default) or footprint (each goal's share of the objects' top-view "
+        "area, perception-like and target-agnostic)",
+    )
     simulate.set_defaults(func=cmd_simulate_goals)

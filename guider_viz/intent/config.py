@@ -79,17 +79,25 @@ class GuiderConfig:
 
     def __post_init__(self) -> None:
         _check(math.isfinite(self.beta) and self.beta > 0, "guider beta must be > 0")
-        _check(math.isfinite(self.transition_rate_per_s) and self.transition_rate_per_s >= 0,
-               "guider transition_rate_per_s must be >= 0")
-        _check(math.isfinite(self.max_transition_gap_s) and self.max_transition_gap_s > 0,
-               "guider max_transition_gap_s must be > 0")
+        _check(
+            math.isfinite(self.transition_rate_per_s) and self.transition_rate_per_s >= 0,
+            "guider transition_rate_per_s must be >= 0",
+        )
+        _check(
+            math.isfinite(self.max_transition_gap_s) and self.max_transition_gap_s > 0,
+            "guider max_transition_gap_s must be > 0",
+        )
         _check(0 <= self.min_probability < 0.5, "guider min_probability must be in [0, 0.5)")
         # >= 0.1 mm keeps epsilon^2 far above the rounding error of the quadratic-form distance
-        _check(math.isfinite(self.distance_offset_m) and self.distance_offset_m >= 1e-4,
-               "guider distance_offset_m must be >= 0.0001")
+        _check(
+            math.isfinite(self.distance_offset_m) and self.distance_offset_m >= 1e-4,
+            "guider distance_offset_m must be >= 0.0001",
+        )
         _check(math.isfinite(self.lateral_scale) and self.lateral_scale >= 1, "guider lateral_scale must be >= 1")
-        _check(math.isfinite(self.max_evidence_per_m) and self.max_evidence_per_m > 0,
-               "guider max_evidence_per_m must be > 0")
+        _check(
+            math.isfinite(self.max_evidence_per_m) and self.max_evidence_per_m > 0,
+            "guider max_evidence_per_m must be > 0",
+        )
 
 
 @dataclass(frozen=True)
@@ -132,7 +140,9 @@ class VosaConfig:
 
     def __post_init__(self) -> None:
         _check(self.direction_weight >= 0 and self.proximity_weight >= 0, "vosa weights must be >= 0")
-        _check(math.isfinite(self.proximity_scale_m) and self.proximity_scale_m > 0, "vosa proximity_scale_m must be > 0")
+        _check(
+            math.isfinite(self.proximity_scale_m) and self.proximity_scale_m > 0, "vosa proximity_scale_m must be > 0"
+        )
         _check(math.isfinite(self.temperature) and self.temperature > 0, "vosa temperature must be > 0")
 
 
@@ -167,8 +177,13 @@ class IntentConfig:
         _check(len(self.estimators) > 0, "[intent] estimators must name at least one estimator")
 
 
-_SECTIONS: dict[str, type] = {"guider": GuiderConfig, "dragan": DraganConfig, "javdani": JavdaniConfig,
-                              "vosa": VosaConfig, "velocity_angle": VelocityAngleConfig}
+_SECTIONS: dict[str, type] = {
+    "guider": GuiderConfig,
+    "dragan": DraganConfig,
+    "javdani": JavdaniConfig,
+    "vosa": VosaConfig,
+    "velocity_angle": VelocityAngleConfig,
+}
 _FLOATS = (int, float)
 
 
@@ -189,7 +204,9 @@ def _coerce(cls: type, values: dict[str, Any], where: str) -> Any:
             try:
                 out[name] = type(default)(value)
             except ValueError:
-                raise ConfigError(f"{where}.{name}: {value!r} is not one of {[e.value for e in type(default)]}") from None
+                raise ConfigError(
+                    f"{where}.{name}: {value!r} is not one of {[e.value for e in type(default)]}"
+                ) from None
         elif isinstance(default, bool):
             if not isinstance(value, bool):
                 raise ConfigError(f"{where}.{name} must be true or false")

@@ -81,13 +81,21 @@ def approach_axes(candidates: Sequence[Candidate], axis: ApproachAxis) -> np.nda
 
 def potential_coefficients(anchors: np.ndarray, axes: np.ndarray, lateral_scale: float, offset_m: float) -> np.ndarray:
     """Coefficients F (N, 10) with ``F @ phi(x) = epsilon^2 + ||M_k (x - c_k)||^2`` (see :func:`features`)."""
-    s2 = lateral_scale ** 2
+    s2 = lateral_scale**2
     G = s2 * np.eye(3)[None] + (1.0 - s2) * axes[:, :, None] * axes[:, None, :]  # M_k^T M_k, (N, 3, 3)
     Gc = np.einsum("kij,kj->ki", G, anchors)
-    return np.column_stack([
-        G[:, 0, 0], G[:, 1, 1], G[:, 2, 2], 2 * G[:, 0, 1], 2 * G[:, 0, 2], 2 * G[:, 1, 2],
-        -2 * Gc, np.einsum("ki,ki->k", anchors, Gc) + offset_m ** 2,
-    ])
+    return np.column_stack(
+        [
+            G[:, 0, 0],
+            G[:, 1, 1],
+            G[:, 2, 2],
+            2 * G[:, 0, 1],
+            2 * G[:, 0, 2],
+            2 * G[:, 1, 2],
+            -2 * Gc,
+            np.einsum("ki,ki->k", anchors, Gc) + offset_m**2,
+        ]
+    )
 
 
 def features(x: float, y: float, z: float) -> np.ndarray:
@@ -102,7 +110,9 @@ class GuiderEstimator(GatedEstimator):
         super().__init__(config.motion, config.use_prior)
         self.config = config
         self._half_beta = config.beta / 2
-        self._ratio_log_bound = 2 * config.max_evidence_per_m / config.beta  # |e_k| <= E L as a bound on ln(ratio) per metre
+        self._ratio_log_bound = (
+            2 * config.max_evidence_per_m / config.beta
+        )  # |e_k| <= E L as a bound on ln(ratio) per metre
         self._rate_per_ns = config.transition_rate_per_s * 1e-9
         self._gap_ns = config.max_transition_gap_s * 1e9
         self._resolution = config.motion.min_step_m  # the saturation acts on pieces of at most this length

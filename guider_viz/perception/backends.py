@@ -29,7 +29,9 @@ class ImageEvidence:
 
     rgb: np.ndarray = field(repr=False)  # HxWx3 uint8
     depth_m: np.ndarray = field(repr=False)  # HxW float32, 0 = no data (already truncated to the workspace)
-    plane_distance_m: np.ndarray = field(repr=False)  # HxW float32 signed distance to the support plane, NaN without depth
+    plane_distance_m: np.ndarray = field(
+        repr=False
+    )  # HxW float32 signed distance to the support plane, NaN without depth
     clearance_mask: np.ndarray = field(repr=False)  # HxW bool, M_pi: at least tau above the plane
 
 

@@ -60,7 +60,7 @@ def _within_reach(state: PipelineState, geometry: GeometryConfig) -> np.ndarray:
     T = state.input.T_base_camera
     offset = cloud.points_camera + (T[:3, :3].T @ T[:3, 3]).astype(np.float32)  # the base origin is at -R^T t
     with np.errstate(invalid="ignore"):
-        return np.einsum("hwc,hwc->hw", offset, offset) <= np.float32(geometry.workspace_radius_m ** 2)
+        return np.einsum("hwc,hwc->hw", offset, offset) <= np.float32(geometry.workspace_radius_m**2)
 
 
 def _regions(state: PipelineState, config: CandidateConfig, geometry: GeometryConfig) -> list[_Region]:
@@ -83,7 +83,7 @@ def _regions(state: PipelineState, config: CandidateConfig, geometry: GeometryCo
             surface = float(area[piece].sum())
             if surface >= config.min_region_m2 and reach[box][piece].any():
                 mean = float((probability[piece] * area[piece]).sum()) / surface
-                regions.append(_Region(object_id, box, piece, mean * surface ** config.area_exponent))
+                regions.append(_Region(object_id, box, piece, mean * surface**config.area_exponent))
         regions.sort(key=lambda r: -r.mass)
         out.extend(regions[: config.max_regions_per_object] if state.mode is PerceptionMode.GRASP else regions)
     return out
@@ -110,8 +110,14 @@ def _anchor_rectangle(region: _Region, rectangles: list[GraspRectangle], weights
     v, u = np.nonzero(region.local)
     m = weights[v, u]
     u, v = u + cols.start, v + rows.start
-    centroid = (float((u * m).sum() / m.sum()), float((v * m).sum() / m.sum())) if m.sum() > 0 else (float(u.mean()), float(v.mean()))
-    return min(held, key=lambda r: ((r.center_uv[0] - centroid[0]) ** 2 + (r.center_uv[1] - centroid[1]) ** 2, -r.score))
+    centroid = (
+        (float((u * m).sum() / m.sum()), float((v * m).sum() / m.sum()))
+        if m.sum() > 0
+        else (float(u.mean()), float(v.mean()))
+    )
+    return min(
+        held, key=lambda r: ((r.center_uv[0] - centroid[0]) ** 2 + (r.center_uv[1] - centroid[1]) ** 2, -r.score)
+    )
 
 
 def _point_near(points_camera: np.ndarray, mask: np.ndarray, uv: tuple[float, float]) -> np.ndarray | None:
@@ -140,7 +146,9 @@ def _zero_reason(state: PipelineState) -> str:
     return "no candidate region large enough"
 
 
-def extract_candidates(state: PipelineState, config: CandidateConfig, geometry: GeometryConfig = GeometryConfig()) -> CandidateSet:
+def extract_candidates(
+    state: PipelineState, config: CandidateConfig, geometry: GeometryConfig = GeometryConfig()
+) -> CandidateSet:
     """Stage 11: the candidate set of the frame."""
     cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
     refined, advanced = need(state.refined, "the refined map"), need(state.advanced, "the grasp rectangles")
@@ -172,17 +180,19 @@ def extract_candidates(state: PipelineState, config: CandidateConfig, geometry: 
         elif rectangles:
             width = max(rectangles, key=lambda r: r.score).part_width_m
         labels[region.box][region.local] = cid
-        candidates.append(Candidate(
-            candidate_id=cid,
-            kind=CandidateKind.GRASP_REGION if state.mode is PerceptionMode.GRASP else CandidateKind.OBJECT,
-            object_id=region.object_id,
-            mask=mask,
-            points_base=_to_base(state.input, points),
-            anchor_base=_to_base(state.input, anchor[None, :])[0],
-            approach_base=approach / np.linalg.norm(approach),
-            grasp_width_m=float(width),
-            probability=region.mass / total,
-        ))
+        candidates.append(
+            Candidate(
+                candidate_id=cid,
+                kind=CandidateKind.GRASP_REGION if state.mode is PerceptionMode.GRASP else CandidateKind.OBJECT,
+                object_id=region.object_id,
+                mask=mask,
+                points_base=_to_base(state.input, points),
+                anchor_base=_to_base(state.input, anchor[None, :])[0],
+                approach_base=approach / np.linalg.norm(approach),
+                grasp_width_m=float(width),
+                probability=region.mass / total,
+            )
+        )
     return CandidateSet(tuple(candidates), labels, None)
 
 

@@ -120,9 +120,14 @@ def read_camera_pose(path: Path) -> np.ndarray:
         raise GuiderVizError(f"{path}: cannot read a 4x4 camera pose: {exc}") from None
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise GuiderVizError(f"{path}: the camera pose must be a finite 4x4 matrix, got shape {T.shape}")
-    if not (np.allclose(T[3], [0, 0, 0, 1]) and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4)
-            and np.linalg.det(T[:3, :3]) > 0):
-        raise GuiderVizError(f"{path}: the camera pose is not a rigid transform (rotation and translation, last row 0 0 0 1)")
+    if not (
+        np.allclose(T[3], [0, 0, 0, 1])
+        and np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4)
+        and np.linalg.det(T[:3, :3]) > 0
+    ):
+        raise GuiderVizError(
+            f"{path}: the camera pose is not a rigid transform (rotation and translation, last row 0 0 0 1)"
+        )
     return T
 
 
@@ -132,8 +137,9 @@ def read_joints(path: Path) -> dict[str, float]:
         value = json.loads(_small_file(path, "joint state"))
     except (ValueError, UnicodeDecodeError) as exc:
         raise GuiderVizError(f"{path}: invalid JSON: {exc}") from None
-    if not isinstance(value, dict) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
-                                              for v in value.values()):
+    if not isinstance(value, dict) or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in value.values()
+    ):
         raise GuiderVizError(f"{path}: the joint state must be a JSON object of joint name -> finite number")
     return {str(k): float(v) for k, v in value.items()}
 
@@ -152,7 +158,9 @@ def _input_from_images(args: argparse.Namespace) -> tuple[PerceptionInput, dict]
         return PerceptionInput(rgb, depth, intrinsics), {**source, "frame": "camera (T_base_camera = identity)"}
     mount = CameraMount(args.camera_mount or "static")
     joints = read_joints(args.joints) if args.joints is not None else None
-    inp = PerceptionInput(rgb, depth, intrinsics, read_camera_pose(args.camera_pose), camera_mount=mount, joint_positions=joints)
+    inp = PerceptionInput(
+        rgb, depth, intrinsics, read_camera_pose(args.camera_pose), camera_mount=mount, joint_positions=joints
+    )
     return inp, {**source, "camera_pose": str(args.camera_pose), "camera_mount": mount.value, "frame": "base"}
 
 
@@ -185,12 +193,17 @@ def _input_from_recording(args: argparse.Namespace, recording: RecordingConfig) 
         if args.step is not None:
             triggers = rec.trigger_times_ns()
             if not 1 <= args.step <= len(triggers):
-                raise RecordingError(args.recording, f"--step {args.step}: the recording has {len(triggers)} trigger{'' if len(triggers) == 1 else 's'}")
+                raise RecordingError(
+                    args.recording,
+                    f"--step {args.step}: the recording has {len(triggers)} trigger{'' if len(triggers) == 1 else 's'}",
+                )
             t_ns = int(triggers[args.step - 1])
         else:
             t_ns = rec.start_ns + int(round(args.at * 1e9))
             if not rec.start_ns <= t_ns <= rec.end_ns:
-                raise RecordingError(args.recording, f"--at {args.at:g} s is outside the recording (0 to {rec.duration_s:.2f} s)")
+                raise RecordingError(
+                    args.recording, f"--at {args.at:g} s is outside the recording (0 to {rec.duration_s:.2f} s)"
+                )
         frame = rec.rgbd_at(t_ns)
         intrinsics = frame.intrinsics
         if args.intrinsics is not None:
@@ -207,8 +220,13 @@ def _input_from_recording(args: argparse.Namespace, recording: RecordingConfig) 
         except TfLookupError as exc:
             print(f"guider-viz: warning: {exc}; candidates are in the camera frame {camera}", file=sys.stderr)
             T, where, mount = np.eye(4), camera, CameraMount.UNPOSED
-        source = {"recording": str(args.recording), "stamp_ns": frame.stamp_ns,
-                  "time_s": (frame.stamp_ns - rec.start_ns) / 1e9, "frame": where, "camera_mount": mount.value}
+        source = {
+            "recording": str(args.recording),
+            "stamp_ns": frame.stamp_ns,
+            "time_s": (frame.stamp_ns - rec.start_ns) / 1e9,
+            "frame": where,
+            "camera_mount": mount.value,
+        }
         inp = PerceptionInput(frame.color.rgb, frame.depth.depth_m, intrinsics, T, frame.stamp_ns, mount, joints)
         return inp, source
 
@@ -249,7 +267,9 @@ def candidates_document(result: PerceptionResult, source: dict) -> dict:
         "source": source,
         "mode": result.mode.value,
         "reason": result.reason,
-        "plane": None if plane is None else {
+        "plane": None
+        if plane is None
+        else {
             "normal_camera": [round(float(v), 6) for v in plane.normal],
             "offset_m": round(plane.offset_m, 6),
             "inlier_count": plane.inlier_count,
@@ -275,10 +295,15 @@ def candidates_document(result: PerceptionResult, source: dict) -> dict:
 
 
 def timing_document(result: PerceptionResult) -> dict:
-    return {"stages": [{"name": t.name, "seconds": t.seconds} for t in result.timings], "total_seconds": result.total_seconds}
+    return {
+        "stages": [{"name": t.name, "seconds": t.seconds} for t in result.timings],
+        "total_seconds": result.total_seconds,
+    }
 
 
-def write_outputs(result: PerceptionResult, source: dict, out: Path, overlays: tuple[str, ...] = OVERLAY_NAMES) -> list[Path]:
+def write_outputs(
+    result: PerceptionResult, source: dict, out: Path, overlays: tuple[str, ...] = OVERLAY_NAMES
+) -> list[Path]:
     """candidates.json, timing.json and the ``overlays`` PNGs in ``out`` (created); the paths written."""
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -309,7 +334,9 @@ def _overlay_names(text: str | None) -> tuple[str, ...]:
     names = tuple(n.strip() for n in text.split(",") if n.strip())
     unknown = [n for n in names if n not in OVERLAY_NAMES]
     if unknown:
-        raise GuiderVizError(f"--overlays: unknown {', '.join(unknown)}; choose from all, none, {', '.join(OVERLAY_NAMES)}")
+        raise GuiderVizError(
+            f"--overlays: unknown {', '.join(unknown)}; choose from all, none, {', '.join(OVERLAY_NAMES)}"
+        )
     return names
 
 
@@ -332,8 +359,9 @@ def run_perceive(args: argparse.Namespace) -> int:
     if args.recording is not None:
         args = _recording_defaults(args, settings)
     config = _config(args, settings)
-    inp, source = (_input_from_recording(args, settings.recording) if args.recording is not None
-                   else _input_from_images(args))
+    inp, source = (
+        _input_from_recording(args, settings.recording) if args.recording is not None else _input_from_images(args)
+    )
     clock.append(("read the input", time.perf_counter(), time.process_time()))
     from guider_viz.perception.pipeline import Pipeline  # open3d and scikit-learn: only when perceiving
 
@@ -342,21 +370,33 @@ def run_perceive(args: argparse.Namespace) -> int:
         pipeline.robot()
     clock.append(("load the pipeline (open3d, scikit-learn, robot model)", time.perf_counter(), time.process_time()))
     result = pipeline.run(inp, PerceptionMode(args.mode))
-    clock.append((f"F_static ({inp.shape[1]}x{inp.shape[0]} -> {result.input.shape[1]}x{result.input.shape[0]})", time.perf_counter(), time.process_time()))
+    clock.append(
+        (
+            f"F_static ({inp.shape[1]}x{inp.shape[0]} -> {result.input.shape[1]}x{result.input.shape[0]})",
+            time.perf_counter(),
+            time.process_time(),
+        )
+    )
     write_outputs(result, source, args.out, overlays)
     clock.append((f"write the outputs ({len(overlays)} overlays)", time.perf_counter(), time.process_time()))
-    print(f"{len(result.candidates)} candidates ({result.mode.value} mode) in {result.total_seconds:.3f} s -> {args.out}")
+    print(
+        f"{len(result.candidates)} candidates ({result.mode.value} mode) in {result.total_seconds:.3f} s -> {args.out}"
+    )
     if result.reason:
         print(f"  no candidates: {result.reason}")
     for c in result.candidates:
         x, y, z = c.anchor_base
-        print(f"  {c.candidate_id:>3}  object {c.object_id:>2}  p={c.probability:.3f}  anchor ({x:+.3f}, {y:+.3f}, {z:+.3f}) m"
-              f"  width {c.grasp_width_m * 1000:.0f} mm")
+        print(
+            f"  {c.candidate_id:>3}  object {c.object_id:>2}  p={c.probability:.3f}  anchor ({x:+.3f}, {y:+.3f}, {z:+.3f}) m"
+            f"  width {c.grasp_width_m * 1000:.0f} mm"
+        )
     if args.profile:  # wall and CPU seconds: on a busy machine the wall time is mostly waiting for a core
         age = _process_age_s()
         if age is not None:
-            print(f"time: {age - (time.perf_counter() - clock[0][1]):7.3f} s wall {clock[0][2]:7.3f} s CPU  "
-                  "start-up (interpreter, imports, arguments)")
+            print(
+                f"time: {age - (time.perf_counter() - clock[0][1]):7.3f} s wall {clock[0][2]:7.3f} s CPU  "
+                "start-up (interpreter, imports, arguments)"
+            )
         for (_, wall0, cpu0), (what, wall1, cpu1) in zip(clock[:-1], clock[1:]):
             print(f"time: {wall1 - wall0:7.3f} s wall {cpu1 - cpu0:7.3f} s CPU  {what}")
         for t in result.timings:
@@ -366,35 +406,91 @@ def run_perceive(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add the ``perceive`` subcommand to a ``guider-viz`` parser's subparsers."""
-    p = subparsers.add_parser("perceive", help="run the static perception pipeline on one RGB-D frame",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "perceive",
+        help="run the static perception pipeline on one RGB-D frame",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("recording", nargs="?", type=Path, help="a rosbag2 folder or .mcap file (or use --color/--depth)")
-    p.add_argument("--at", type=float, metavar="SECONDS", help="recording: the frame nearest this many seconds after its start")
+    p.add_argument(
+        "--at", type=float, metavar="SECONDS", help="recording: the frame nearest this many seconds after its start"
+    )
     p.add_argument("--step", type=int, metavar="N", help="recording: the frame at its N-th trigger (from 1)")
     p.add_argument("--color", type=Path, metavar="IMAGE", help="colour image (PNG, JPEG, ...)")
-    p.add_argument("--depth", type=Path, metavar="PNG|NPY", help="depth aligned to the colour image: 16-bit PNG or .npy")
-    p.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="fx,fy,cx,cy in pixels (required with --color; overrides camera_info)")
-    p.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
-                   help="metres per unit of integer depth (default 0.001: millimetres; TUM RGB-D: 0.0002); float .npy depth is metres")
-    p.add_argument("--mode", choices=[m.value for m in PerceptionMode], default=PerceptionMode.GRASP.value,
-                   help="grasp: feasible grasp regions (default); object: whole objects")
-    p.add_argument("--camera-pose", type=Path, metavar="JSON|NPY",
-                   help="image pair: 4x4 T_base_camera (robot base <- optical camera frame); the camera is then static")
-    p.add_argument("--camera-mount", choices=["static", "wrist"], help="image pair with --camera-pose: where the camera is (default static)")
-    p.add_argument("--joints", type=Path, metavar="JSON", help="image pair with --camera-pose: joint positions {name: value} at the frame, "
-                   "to mask the robot out")
-    p.add_argument("--workspace-radius", type=float, metavar="M",
-                   help="workspace truncation in the robot base frame: keep points within M of the base "
-                        "(geometry.workspace_radius_m, default 1.0: the Panda's reach)")
-    p.add_argument("--camera-range", "--max-range", dest="camera_range", type=float, metavar="M",
-                   help="the paper's camera-distance limit, for a wrist camera or an image pair without a pose "
-                        "(geometry.camera_range_m, default 1.0; never applied to a static camera)")
-    p.add_argument("--overlays", metavar="NAMES", help=f"overlay PNGs to write: all, none (default) or some of {','.join(OVERLAY_NAMES)}")
+    p.add_argument(
+        "--depth", type=Path, metavar="PNG|NPY", help="depth aligned to the colour image: 16-bit PNG or .npy"
+    )
+    p.add_argument(
+        "--intrinsics",
+        metavar="FX,FY,CX,CY",
+        help="fx,fy,cx,cy in pixels (required with --color; overrides camera_info)",
+    )
+    p.add_argument(
+        "--depth-scale",
+        type=float,
+        default=0.001,
+        metavar="M",
+        help="metres per unit of integer depth (default 0.001: millimetres; TUM RGB-D: 0.0002); float .npy depth is metres",
+    )
+    p.add_argument(
+        "--mode",
+        choices=[m.value for m in PerceptionMode],
+        default=PerceptionMode.GRASP.value,
+        help="grasp: feasible grasp regions (default); object: whole objects",
+    )
+    p.add_argument(
+        "--camera-pose",
+        type=Path,
+        metavar="JSON|NPY",
+        help="image pair: 4x4 T_base_camera (robot base <- optical camera frame); the camera is then static",
+    )
+    p.add_argument(
+        "--camera-mount",
+        choices=["static", "wrist"],
+        help="image pair with --camera-pose: where the camera is (default static)",
+    )
+    p.add_argument(
+        "--joints",
+        type=Path,
+        metavar="JSON",
+        help="image pair with --camera-pose: joint positions {name: value} at the frame, to mask the robot out",
+    )
+    p.add_argument(
+        "--workspace-radius",
+        type=float,
+        metavar="M",
+        help="workspace truncation in the robot base frame: keep points within M of the base "
+        "(geometry.workspace_radius_m, default 1.0: the Panda's reach)",
+    )
+    p.add_argument(
+        "--camera-range",
+        "--max-range",
+        dest="camera_range",
+        type=float,
+        metavar="M",
+        help="the paper's camera-distance limit, for a wrist camera or an image pair without a pose "
+        "(geometry.camera_range_m, default 1.0; never applied to a static camera)",
+    )
+    p.add_argument(
+        "--overlays",
+        metavar="NAMES",
+        help=f"overlay PNGs to write: all, none (default) or some of {','.join(OVERLAY_NAMES)}",
+    )
     p.add_argument("--profile", action="store_true", help="print where the time went")
-    p.add_argument("--config", type=Path, metavar="TOML", help="TOML with [perception] (and [topics]/[recording] for recordings)")
+    p.add_argument(
+        "--config", type=Path, metavar="TOML", help="TOML with [perception] (and [topics]/[recording] for recordings)"
+    )
     p.add_argument("--scenario", metavar="NAME", help="apply the config's [perception.scenarios.NAME] overrides")
-    p.add_argument("--base-frame", default="panda_link0", metavar="FRAME", help="recording: TF frame of the robot base (default panda_link0)")
-    p.add_argument("--out", type=Path, default=Path("perception"), metavar="DIR", help="output folder (default ./perception)")
+    p.add_argument(
+        "--base-frame",
+        default="panda_link0",
+        metavar="FRAME",
+        help="recording: TF frame of the robot base (default panda_link0)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("perception"), metavar="DIR", help="output folder (default ./perception)"
+    )
     p.set_defaults(func=run_perceive)
     return p
 

@@ -95,16 +95,23 @@ class GeometryConfig:
         _check(0 <= self.support_tilt_deg < 90, "geometry.support_tilt_deg must be in [0, 90)")
         _check(self.support_min_area_m2 >= 0, "geometry.support_min_area_m2 must be >= 0")
         _check(self.plane_distance_m > 0, "geometry.plane_distance_m must be > 0")
-        _check(self.plane_iterations >= 1 and self.plane_sample_points >= 3, "geometry.plane_iterations must be >= 1 and plane_sample_points >= 3")
+        _check(
+            self.plane_iterations >= 1 and self.plane_sample_points >= 3,
+            "geometry.plane_iterations must be >= 1 and plane_sample_points >= 3",
+        )
         _check(self.plane_candidates >= 1, "geometry.plane_candidates must be >= 1")
-        _check(0 < self.plane_min_share < 1 and 0 < self.extra_support_min_share < 1,
-               "geometry.plane_min_share and extra_support_min_share must be in (0, 1)")
+        _check(
+            0 < self.plane_min_share < 1 and 0 < self.extra_support_min_share < 1,
+            "geometry.plane_min_share and extra_support_min_share must be in (0, 1)",
+        )
         _check(0 < self.support_relative_share <= 1, "geometry.support_relative_share must be in (0, 1]")
         _check(0 <= self.parallel_tolerance_deg < 90, "geometry.parallel_tolerance_deg must be in [0, 90)")
         _check(self.support_margin_m >= 0, "geometry.support_margin_m must be >= 0")
         _check(0 < self.clearance_m < 0.5, f"geometry.clearance_m must be in (0, 0.5) m, not {self.clearance_m}")
-        _check(self.depth_noise_m >= 0 and self.depth_noise_per_m2 >= 0 and self.noise_sigmas >= 0,
-               "geometry noise model values must be >= 0")
+        _check(
+            self.depth_noise_m >= 0 and self.depth_noise_per_m2 >= 0 and self.noise_sigmas >= 0,
+            "geometry noise model values must be >= 0",
+        )
         _check(self.min_points >= 3, "geometry.min_points must be >= 3")
 
     def noise_std_m(self, z_m: Any) -> Any:
@@ -127,7 +134,9 @@ class ResolutionConfig:
     working_width_px: int = 640  # frames wider than this are scaled down to it (0: always full resolution)
 
     def __post_init__(self) -> None:
-        _check(self.working_width_px == 0 or self.working_width_px >= 64, "resolution.working_width_px must be 0 or >= 64")
+        _check(
+            self.working_width_px == 0 or self.working_width_px >= 64, "resolution.working_width_px must be 0 or >= 64"
+        )
 
 
 @dataclass(frozen=True)
@@ -140,7 +149,10 @@ class RobotFilterConfig:
     margin_px: int = 3  # the robot's silhouette is grown by this many working-resolution pixels
 
     def __post_init__(self) -> None:
-        _check(self.mesh_kind in ("collision", "visual"), f"robot_filter.mesh_kind must be collision or visual, not {self.mesh_kind!r}")
+        _check(
+            self.mesh_kind in ("collision", "visual"),
+            f"robot_filter.mesh_kind must be collision or visual, not {self.mesh_kind!r}",
+        )
         _check(self.margin_m >= 0 and self.margin_px >= 0, "robot_filter margins must be >= 0")
 
 
@@ -156,7 +168,10 @@ class ClusterConfig:
     def __post_init__(self) -> None:
         _check(0 < self.voxel_m < 0.5, "clustering.voxel_m must be in (0, 0.5) m")
         _check(self.max_voxels >= 10, "clustering.max_voxels must be >= 10")
-        _check(self.min_cluster_size >= 2 and self.min_samples >= 1, "clustering.min_cluster_size must be >= 2 and min_samples >= 1")
+        _check(
+            self.min_cluster_size >= 2 and self.min_samples >= 1,
+            "clustering.min_cluster_size must be >= 2 and min_samples >= 1",
+        )
 
 
 @dataclass(frozen=True)
@@ -224,14 +239,32 @@ class GripperConfig:
 
     def __post_init__(self) -> None:
         _check(0 < self.max_opening_m <= 0.5, "gripper.max_opening_m must be in (0, 0.5] m")
-        for name in ("finger_width_m", "finger_thickness_m", "finger_depth_m", "min_part_width_m", "hole_fill_m", "rectangle_spacing_m"):
+        for name in (
+            "finger_width_m",
+            "finger_thickness_m",
+            "finger_depth_m",
+            "min_part_width_m",
+            "hole_fill_m",
+            "rectangle_spacing_m",
+        ):
             _check(getattr(self, name) > 0, f"gripper.{name} must be > 0")
-        _check(0 <= self.opening_margin_m < self.max_opening_m - self.min_part_width_m,
-               "gripper.opening_margin_m must leave room for min_part_width_m inside max_opening_m")
-        _check(self.min_pinch_depth_m >= 0 and self.jaw_tolerance_m >= 0, "gripper.min_pinch_depth_m and jaw_tolerance_m must be >= 0")
+        _check(
+            0 <= self.opening_margin_m < self.max_opening_m - self.min_part_width_m,
+            "gripper.opening_margin_m must leave room for min_part_width_m inside max_opening_m",
+        )
+        _check(
+            self.min_pinch_depth_m >= 0 and self.jaw_tolerance_m >= 0,
+            "gripper.min_pinch_depth_m and jaw_tolerance_m must be >= 0",
+        )
         _check(self.grasp_resolution_m > 0, "gripper.grasp_resolution_m must be > 0")
-        _check(self.depth_smoothing_m >= 0 and self.contact_band_m >= 0, "gripper.depth_smoothing_m and contact_band_m must be >= 0")
-        _check(self.surface_jump_m > 0 and self.surface_jump_per_m >= 0, "gripper.surface_jump_m must be > 0 and surface_jump_per_m >= 0")
+        _check(
+            self.depth_smoothing_m >= 0 and self.contact_band_m >= 0,
+            "gripper.depth_smoothing_m and contact_band_m must be >= 0",
+        )
+        _check(
+            self.surface_jump_m > 0 and self.surface_jump_per_m >= 0,
+            "gripper.surface_jump_m must be > 0 and surface_jump_per_m >= 0",
+        )
         _check(0 < self.friction_cone_deg < 90, "gripper.friction_cone_deg must be in (0, 90)")
         _check(0 < self.min_contact_share <= 1, "gripper.min_contact_share must be in (0, 1]")
         _check(1 <= self.angles <= 64, "gripper.angles must be in 1..64")
@@ -256,7 +289,18 @@ class CandidateConfig:
 
 
 #: The tables of ``[perception]``, one per PerceptionConfig field, in pipeline order (plus ``scenarios``).
-SECTIONS = ("resolution", "robot_filter", "geometry", "clustering", "saliency", "segmentation", "filtering", "fusion", "gripper", "candidates")
+SECTIONS = (
+    "resolution",
+    "robot_filter",
+    "geometry",
+    "clustering",
+    "saliency",
+    "segmentation",
+    "filtering",
+    "fusion",
+    "gripper",
+    "candidates",
+)
 
 
 @dataclass(frozen=True)
@@ -276,7 +320,9 @@ class PerceptionConfig:
     scenarios: Mapping[str, Mapping[str, Mapping[str, Any]]] = field(default_factory=dict)  # name -> section -> values
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "scenarios", MappingProxyType({k: MappingProxyType(dict(v)) for k, v in self.scenarios.items()}))
+        object.__setattr__(
+            self, "scenarios", MappingProxyType({k: MappingProxyType(dict(v)) for k, v in self.scenarios.items()})
+        )
         if self.scenarios:
             base = replace(self, scenarios={})
             for name, overrides in self.scenarios.items():

@@ -27,13 +27,22 @@ from guider_viz.perception.products import (
 )
 
 
-def fuse(saliency: SaliencyMaps, objects: ObjectMasks, clusters_labels: np.ndarray, clearance: np.ndarray,
-         config: FusionConfig) -> FusedMap:
+def fuse(
+    saliency: SaliencyMaps,
+    objects: ObjectMasks,
+    clusters_labels: np.ndarray,
+    clearance: np.ndarray,
+    config: FusionConfig,
+) -> FusedMap:
     """P = M * (w_s S' + w_f F' + w_c [on a cluster]) / (w_s + w_f + w_c)."""
     scores = np.concatenate([[0.0], objects.object_scores]).astype(np.float32)
     mask_term = scores[objects.labels]
     cluster_term = (clusters_labels > 0).astype(np.float32)
-    total = config.saliency_weight * saliency.cleared + config.mask_weight * mask_term + config.cluster_weight * cluster_term
+    total = (
+        config.saliency_weight * saliency.cleared
+        + config.mask_weight * mask_term
+        + config.cluster_weight * cluster_term
+    )
     total /= config.saliency_weight + config.mask_weight + config.cluster_weight
     return FusedMap(np.clip(total * clearance, 0.0, 1.0).astype(np.float32))
 
@@ -59,8 +68,16 @@ def _closing_px(cloud: PointCloud, objects: ObjectMasks, fx: float, size_m: floa
     return max(3, int(round(size_m * fx / z)) | 1)
 
 
-def refine(fused: FusedMap, objects: ObjectMasks, advanced: AdvancedGraspability, cloud: PointCloud, fx: float,
-           mode: PerceptionMode, fusion: FusionConfig, gripper: GripperConfig) -> RefinedMap:
+def refine(
+    fused: FusedMap,
+    objects: ObjectMasks,
+    advanced: AdvancedGraspability,
+    cloud: PointCloud,
+    fx: float,
+    mode: PerceptionMode,
+    fusion: FusionConfig,
+    gripper: GripperConfig,
+) -> RefinedMap:
     """G = closing(A_rect); P_grasp = P * G (Grasping Mode) or P weighted by graspability (Object Mode)."""
     size = _closing_px(cloud, objects, fx, gripper.finger_width_m)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
@@ -87,5 +104,7 @@ class RefinedCombinationStage:
     def run(self, state: PipelineState) -> PipelineState:
         fused, objects = need(state.fused, "the fused map"), need(state.objects, "the object masks")
         advanced, cloud = need(state.advanced, "the grasp rectangles"), need(state.cloud, "the point cloud")
-        refined = refine(fused, objects, advanced, cloud, state.input.intrinsics.fx, state.mode, self.fusion, self.gripper)
+        refined = refine(
+            fused, objects, advanced, cloud, state.input.intrinsics.fx, state.mode, self.fusion, self.gripper
+        )
         return replace(state, refined=refined)

@@ -30,7 +30,15 @@ import cv2
 import numpy as np
 
 from guider_viz.perception.config import ClusterConfig, GeometryConfig, RobotFilterConfig
-from guider_viz.perception.products import CameraMount, Clusters, PipelineState, PlaneFit, PointCloud, SupportPlane, need
+from guider_viz.perception.products import (
+    CameraMount,
+    Clusters,
+    PipelineState,
+    PlaneFit,
+    PointCloud,
+    SupportPlane,
+    need,
+)
 from guider_viz.types import CameraIntrinsics
 
 if TYPE_CHECKING:
@@ -56,20 +64,29 @@ def _rays(intrinsics: CameraIntrinsics) -> np.ndarray:
     return rays
 
 
-def workspace_limits(config: GeometryConfig, T_base_camera: np.ndarray, mount: CameraMount) -> tuple[np.ndarray | None, float | None, str]:
+def workspace_limits(
+    config: GeometryConfig, T_base_camera: np.ndarray, mount: CameraMount
+) -> tuple[np.ndarray | None, float | None, str]:
     """The workspace for a camera: (base origin in the camera frame, reach radius) or None for an
     unposed camera, the camera-distance limit or None for a static camera, and the limits in words."""
     use_base = mount is not CameraMount.UNPOSED
     use_camera = mount is not CameraMount.STATIC
     origin = -T_base_camera[:3, :3].T @ T_base_camera[:3, 3] if use_base else None
-    words = " and ".join(([f"{config.workspace_radius_m:g} m of the robot base"] if use_base else [])
-                         + ([f"{config.camera_range_m:g} m of the camera"] if use_camera else []))
+    words = " and ".join(
+        ([f"{config.workspace_radius_m:g} m of the robot base"] if use_base else [])
+        + ([f"{config.camera_range_m:g} m of the camera"] if use_camera else [])
+    )
     return origin, (config.camera_range_m if use_camera else None), f"within {words}"
 
 
-def reconstruct(depth_m: np.ndarray, intrinsics: CameraIntrinsics, config: GeometryConfig,
-                T_base_camera: np.ndarray | None = None, mount: CameraMount = CameraMount.UNPOSED,
-                robot: np.ndarray | None = None) -> PointCloud:
+def reconstruct(
+    depth_m: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    config: GeometryConfig,
+    T_base_camera: np.ndarray | None = None,
+    mount: CameraMount = CameraMount.UNPOSED,
+    robot: np.ndarray | None = None,
+) -> PointCloud:
     """X(u, v) = ((u - cx) D / fx, (v - cy) D / fy, D) for D > 0, kept inside the workspace (the reach
     grown by its margin) and off ``robot``."""
     rays = _rays(intrinsics)
@@ -83,11 +100,15 @@ def reconstruct(depth_m: np.ndarray, intrinsics: CameraIntrinsics, config: Geome
         kept &= np.einsum("hwc,hwc->hw", points, points) <= np.float32(camera_range * camera_range)
     if origin is not None:
         offset = points - origin.astype(np.float32)
-        kept &= np.einsum("hwc,hwc->hw", offset, offset) <= np.float32((config.workspace_radius_m + config.workspace_margin_m) ** 2)
+        kept &= np.einsum("hwc,hwc->hw", offset, offset) <= np.float32(
+            (config.workspace_radius_m + config.workspace_margin_m) ** 2
+        )
     robot = np.zeros(depth_m.shape, bool) if robot is None else robot
     kept &= ~robot
     points[~kept] = np.nan
-    return PointCloud(points, kept, np.where(kept, depth_m, np.float32(0)), words, robot, 1.0 / (intrinsics.fx * intrinsics.fy))
+    return PointCloud(
+        points, kept, np.where(kept, depth_m, np.float32(0)), words, robot, 1.0 / (intrinsics.fx * intrinsics.fy)
+    )
 
 
 class ReconstructionStage:
@@ -95,7 +116,9 @@ class ReconstructionStage:
 
     name = "2D->3D point cloud reconstruction"
 
-    def __init__(self, config: GeometryConfig, robot_filter: RobotFilterConfig, robot: Callable[[], RobotModel | None]) -> None:
+    def __init__(
+        self, config: GeometryConfig, robot_filter: RobotFilterConfig, robot: Callable[[], RobotModel | None]
+    ) -> None:
         self.config = config
         self.robot_filter = robot_filter
         self.robot = robot  # called only for frames with joint positions (loading the model takes a while)
@@ -103,13 +126,21 @@ class ReconstructionStage:
     def run(self, state: PipelineState) -> PipelineState:
         inp = state.input
         mask = None
-        if self.robot_filter.enabled and inp.joint_positions is not None and inp.camera_mount is not CameraMount.UNPOSED:
+        if (
+            self.robot_filter.enabled
+            and inp.joint_positions is not None
+            and inp.camera_mount is not CameraMount.UNPOSED
+        ):
             model = state.robot if state.robot is not None else self.robot()
             if model is not None:
                 from guider_viz.perception.robot_mask import robot_pixels
 
-                mask = robot_pixels(model, inp.joint_positions, inp.T_base_camera, inp.intrinsics, inp.depth_m, self.robot_filter)
-        return replace(state, cloud=reconstruct(inp.depth_m, inp.intrinsics, self.config, inp.T_base_camera, inp.mount, mask))
+                mask = robot_pixels(
+                    model, inp.joint_positions, inp.T_base_camera, inp.intrinsics, inp.depth_m, self.robot_filter
+                )
+        return replace(
+            state, cloud=reconstruct(inp.depth_m, inp.intrinsics, self.config, inp.T_base_camera, inp.mount, mask)
+        )
 
 
 def _oriented(model: np.ndarray) -> tuple[np.ndarray, float]:
@@ -136,18 +167,22 @@ def _segment_plane(points: np.ndarray, distance_m: float, iterations: int, seed:
     normals = (normals[proper] / length[proper, None]).astype(np.float32)
     offsets = -np.einsum("ij,ij->i", normals, picks[proper, 0])
     counts = np.zeros(len(normals), np.int64)
-    x, y, z = (points[:, i:i + 1] for i in range(3))
+    x, y, z = (points[:, i : i + 1] for i in range(3))
     for start in range(0, len(normals), _RANSAC_BLOCK):
-        n, d = normals[start:start + _RANSAC_BLOCK], offsets[start:start + _RANSAC_BLOCK]
-        counts[start:start + _RANSAC_BLOCK] = np.count_nonzero(np.abs(x * n[:, 0] + y * n[:, 1] + z * n[:, 2] + d) <= distance_m, axis=0)
+        n, d = normals[start : start + _RANSAC_BLOCK], offsets[start : start + _RANSAC_BLOCK]
+        counts[start : start + _RANSAC_BLOCK] = np.count_nonzero(
+            np.abs(x * n[:, 0] + y * n[:, 1] + z * n[:, 2] + d) <= distance_m, axis=0
+        )
         share = min(float(counts.max()) / len(points), 1.0 - 1e-9)
-        if share > 0 and start + _RANSAC_BLOCK >= math.log(1.0 - _RANSAC_CONFIDENCE) / math.log(1.0 - share ** 3):
+        if share > 0 and start + _RANSAC_BLOCK >= math.log(1.0 - _RANSAC_CONFIDENCE) / math.log(1.0 - share**3):
             break
     best = int(np.argmax(counts))
     return np.append(normals[best], offsets[best])
 
 
-def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float) -> list[tuple[np.ndarray, float, int]]:
+def _ransac_planes(
+    sample: np.ndarray, config: GeometryConfig, distance_m: float
+) -> list[tuple[np.ndarray, float, int]]:
     """Planes (normal, offset, inliers in the sample) found one after another, largest first (RANSAC
     scores its hypotheses on at most _RANSAC_POINTS of the remaining points; a plane takes all of them
     within the distance)."""
@@ -157,8 +192,14 @@ def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float
     for k in range(config.plane_candidates):
         if len(remaining) < min_inliers:
             break
-        n, d = _oriented(_segment_plane(remaining[:: max(1, len(remaining) // _RANSAC_POINTS)], distance_m,
-                                        config.plane_iterations, config.seed + k))
+        n, d = _oriented(
+            _segment_plane(
+                remaining[:: max(1, len(remaining) // _RANSAC_POINTS)],
+                distance_m,
+                config.plane_iterations,
+                config.seed + k,
+            )
+        )
         near = np.abs(remaining @ n + d) <= distance_m
         if np.count_nonzero(near) < min_inliers:
             break
@@ -167,7 +208,9 @@ def _ransac_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float
     return planes
 
 
-def _horizontal_planes(sample: np.ndarray, config: GeometryConfig, distance_m: float, up: np.ndarray) -> list[tuple[np.ndarray, float, int]]:
+def _horizontal_planes(
+    sample: np.ndarray, config: GeometryConfig, distance_m: float, up: np.ndarray
+) -> list[tuple[np.ndarray, float, int]]:
     """Posed camera: the first horizontal plane RANSAC finds (walls and the like are set aside), and every
     plane parallel to it, found as a peak of the sample's heights along its normal (a second table, a
     shelf); largest first. One RANSAC instead of one per plane: tables in a room are level."""
@@ -177,8 +220,14 @@ def _horizontal_planes(sample: np.ndarray, config: GeometryConfig, distance_m: f
     for k in range(config.plane_candidates):
         if len(remaining) < min_inliers:
             break
-        n, d = _oriented(_segment_plane(remaining[:: max(1, len(remaining) // _RANSAC_POINTS)], distance_m,
-                                        config.plane_iterations, config.seed + k))
+        n, d = _oriented(
+            _segment_plane(
+                remaining[:: max(1, len(remaining) // _RANSAC_POINTS)],
+                distance_m,
+                config.plane_iterations,
+                config.seed + k,
+            )
+        )
         if float(n @ up) >= config.support_tilt_cos:
             first = (n, d)
             break
@@ -192,7 +241,7 @@ def _horizontal_planes(sample: np.ndarray, config: GeometryConfig, distance_m: f
     window = np.convolve(counts, np.ones(3), mode="same")  # points within about one distance of a bin
     planes = []
     for b in np.flatnonzero(window >= min_inliers):
-        if window[b] < window[max(0, b - 2): b + 3].max():
+        if window[b] < window[max(0, b - 2) : b + 3].max():
             continue  # not the highest bin around: the same plane
         centre = low + (b + 0.5) * distance_m
         near = np.abs(heights - centre) <= distance_m
@@ -207,7 +256,11 @@ def _choose_support(planes: list[tuple[np.ndarray, float, int]], config: Geometr
     n0, d0, count0 = planes[0]
     best = 0
     for k, (n, d, count) in enumerate(planes[1:], start=1):
-        if float(n @ n0) >= config.parallel_cos and d < planes[best][1] and count >= config.support_relative_share * count0:
+        if (
+            float(n @ n0) >= config.parallel_cos
+            and d < planes[best][1]
+            and count >= config.support_relative_share * count0
+        ):
             best = k
     return best
 
@@ -257,8 +310,15 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
     Each pixel's delta is its height over the highest support under it.
     """
     shape = cloud.kept.shape
-    empty = PlaneFit(None, (), np.full(shape, np.nan, np.float32), np.zeros(shape, bool), np.zeros(shape, bool),
-                     np.zeros(shape, np.int8), config.clearance_m)
+    empty = PlaneFit(
+        None,
+        (),
+        np.full(shape, np.nan, np.float32),
+        np.zeros(shape, bool),
+        np.zeros(shape, bool),
+        np.zeros(shape, np.int8),
+        config.clearance_m,
+    )
     kept = cloud.count
     if kept < config.min_points:
         return empty
@@ -277,15 +337,23 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
     with np.errstate(invalid="ignore"):
         for k in order:
             n, d = _refit(sample, planes[k][0], planes[k][1], distance_m)
-            delta = SupportPlane(n, d, 0, 0.0, distance_m).distance(cloud.points_camera).astype(np.float32)  # NaN where not kept
+            delta = (
+                SupportPlane(n, d, 0, 0.0, distance_m).distance(cloud.points_camera).astype(np.float32)
+            )  # NaN where not kept
             inliers = np.abs(delta) <= np.float32(distance_m)
             count = int(np.count_nonzero(inliers))
             plane = SupportPlane(n.astype(np.float64), float(d), count, count / kept, distance_m)
             patch = _largest_patch(inliers)
-            if supports and (_patch_area_m2(cloud, plane, patch) < config.support_min_area_m2
-                             or any(float(np.nanmedian(np.abs(other[inliers]))) < config.clearance_m for _, other, _ in supports)):
+            if supports and (
+                _patch_area_m2(cloud, plane, patch) < config.support_min_area_m2
+                or any(float(np.nanmedian(np.abs(other[inliers]))) < config.clearance_m for _, other, _ in supports)
+            ):
                 continue  # an object's top, or the same surface again
-            over = _over_support(cloud, plane, patch, config.support_margin_m) if config.restrict_to_support else cloud.kept
+            over = (
+                _over_support(cloud, plane, patch, config.support_margin_m)
+                if config.restrict_to_support
+                else cloud.kept
+            )
             supports.append((plane, delta, over))
         height = supports[0][1].copy()
         labels = np.zeros(shape, np.int8)
@@ -295,13 +363,19 @@ def fit_support_plane(cloud: PointCloud, config: GeometryConfig, T_base_camera: 
             best[take] = delta[take]
             labels[take] = k
         height[labels > 0] = best[labels > 0]
-        floor = np.maximum(np.float32(config.clearance_m), np.float32(config.noise_sigmas) * config.noise_std_m(cloud.depth_m))
+        floor = np.maximum(
+            np.float32(config.clearance_m), np.float32(config.noise_sigmas) * config.noise_std_m(cloud.depth_m)
+        )
         smooth = cv2.medianBlur(np.nan_to_num(height, nan=-1.0).astype(np.float32), 5)  # depth noise, not object edges
-        clearance = (np.maximum(height, smooth) >= floor) & (labels > 0) & (height >= np.float32(config.clearance_m) / 2)
+        clearance = (
+            (np.maximum(height, smooth) >= floor) & (labels > 0) & (height >= np.float32(config.clearance_m) / 2)
+        )
         inliers = np.zeros(shape, bool)
         for _, delta, _ in supports:
             inliers |= np.abs(delta) <= np.float32(distance_m)
-    return PlaneFit(supports[0][0], tuple(s[0] for s in supports), height, clearance, inliers, labels, config.clearance_m)
+    return PlaneFit(
+        supports[0][0], tuple(s[0] for s in supports), height, clearance, inliers, labels, config.clearance_m
+    )
 
 
 def _largest_patch(inliers: np.ndarray) -> np.ndarray:
@@ -350,7 +424,9 @@ class PlaneFittingStage:
 
     def run(self, state: PipelineState) -> PipelineState:
         posed = state.input.camera_mount is not CameraMount.UNPOSED
-        plane = fit_support_plane(need(state.cloud, "the point cloud"), self.config, state.input.T_base_camera if posed else None)
+        plane = fit_support_plane(
+            need(state.cloud, "the point cloud"), self.config, state.input.T_base_camera if posed else None
+        )
         return replace(state, plane=plane)
 
 
@@ -395,8 +471,12 @@ def _hdbscan_class() -> type:
 
 def _hdbscan(centres: np.ndarray, config: ClusterConfig, single: bool) -> np.ndarray:
     """HDBSCAN labels of the voxel centres, from 1 (0 = noise)."""
-    hdbscan = _hdbscan_class()(min_cluster_size=config.min_cluster_size, min_samples=config.min_samples,
-                      allow_single_cluster=single, copy=False)
+    hdbscan = _hdbscan_class()(
+        min_cluster_size=config.min_cluster_size,
+        min_samples=config.min_samples,
+        allow_single_cluster=single,
+        copy=False,
+    )
     return (hdbscan.fit_predict(centres) + 1).astype(np.int32)
 
 

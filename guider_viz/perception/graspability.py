@@ -66,8 +66,9 @@ def _robust_extents(flat: np.ndarray) -> tuple[float, float]:
     return float(sides[best, 0]), float(sides[best, 1])
 
 
-def _smoothed(cloud: PointCloud, plane: PlaneFit, mask: np.ndarray, box: Box, ppm: float,
-              config: GripperConfig) -> tuple[np.ndarray, np.ndarray]:
+def _smoothed(
+    cloud: PointCloud, plane: PlaneFit, mask: np.ndarray, box: Box, ppm: float, config: GripperConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """The points and heights over the support inside ``box``, with the depth of ``mask``'s pixels averaged
     over ``depth_smoothing_m`` among ``mask``'s pixels (each point stays on its pixel's ray; others unchanged).
 
@@ -94,7 +95,9 @@ def _smoothed(cloud: PointCloud, plane: PlaneFit, mask: np.ndarray, box: Box, pp
     return points, delta
 
 
-def check_gripper(cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, fx: float, config: GripperConfig) -> tuple[GripperCheck, ...]:
+def check_gripper(
+    cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, fx: float, config: GripperConfig
+) -> tuple[GripperCheck, ...]:
     """Stage 7: extents of each object on the plane and whether the open hand encloses it."""
     if plane.plane is None:
         return ()
@@ -103,14 +106,20 @@ def check_gripper(cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, fx: 
         box = objects.object_box(object_id)
         mask = (objects.labels[box] == object_id) & cloud.kept[box]
         depth = cloud.depth_m[box][mask]
-        points = _smoothed(cloud, plane, mask, box, fx / float(np.median(depth)), config)[0][mask] if len(depth) else depth
+        points = (
+            _smoothed(cloud, plane, mask, box, fx / float(np.median(depth)), config)[0][mask] if len(depth) else depth
+        )
         if len(points) < 3:
             checks.append(GripperCheck(object_id, 0.0, 0.0, 0.0, False))
             continue
         a, b = _robust_extents(plane.plane.in_plane(points[:: max(1, len(points) // _RECT_POINTS)]))
         height = float(np.percentile(plane.distance_m[box][mask], 95))
         width = float(min(a, b))
-        checks.append(GripperCheck(object_id, float(max(a, b)), width, height, width <= config.max_opening_m - config.opening_margin_m))
+        checks.append(
+            GripperCheck(
+                object_id, float(max(a, b)), width, height, width <= config.max_opening_m - config.opening_margin_m
+            )
+        )
     return tuple(checks)
 
 
@@ -133,7 +142,9 @@ def _disc(diameter_px: float) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
 
 
-def _part_views(cloud: PointCloud, objects: ObjectMasks, fx: float, pad_m: float) -> Iterator[tuple[int, int, Box, float]]:
+def _part_views(
+    cloud: PointCloud, objects: ObjectMasks, fx: float, pad_m: float
+) -> Iterator[tuple[int, int, Box, float]]:
     """Each part's index, object, box grown by ``pad_m`` (and the far band) and pixels per metre (fx / median z)."""
     for j, (box, object_id) in enumerate(zip(objects.part_boxes, objects.part_objects)):
         depth = cloud.depth_m[box][objects.parts[j][box] & cloud.kept[box]]
@@ -144,7 +155,10 @@ def _part_views(cloud: PointCloud, objects: ObjectMasks, fx: float, pad_m: float
 
 
 def _open(mask: np.ndarray, kernel: np.ndarray) -> np.ndarray:
-    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+    return (
+        cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        > 0
+    )
 
 
 @dataclass(frozen=True)
@@ -161,12 +175,20 @@ class _Scale:
     def of(cls, image_ppm: float, config: GripperConfig) -> _Scale:
         zoom = min(1.0, 1.0 / (config.grasp_resolution_m * image_ppm))
         ppm = image_ppm * zoom
-        return cls(ppm, zoom, max(1, round(config.finger_thickness_m * ppm)), max(1, round(config.finger_width_m * ppm)),
-                   max(1, round(config.rectangle_spacing_m * ppm)))
+        return cls(
+            ppm,
+            zoom,
+            max(1, round(config.finger_thickness_m * ppm)),
+            max(1, round(config.finger_width_m * ppm)),
+            max(1, round(config.rectangle_spacing_m * ppm)),
+        )
 
 
 def _close(mask: np.ndarray, kernel: np.ndarray) -> np.ndarray:
-    return cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
+    return (
+        cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        > 0
+    )
 
 
 def _surface(part: np.ndarray, depth: np.ndarray, ppm: float, config: GripperConfig) -> np.ndarray:
@@ -177,15 +199,18 @@ def _surface(part: np.ndarray, depth: np.ndarray, ppm: float, config: GripperCon
     where they really join; holes narrower than ``hole_fill_m`` (depth noise near tau) are closed.
     """
     z = np.where(depth > 0, depth, np.float32(np.inf))
-    nearest = cv2.erode(z, np.ones((2 * _FAR_BAND_PX + 1, 2 * _FAR_BAND_PX + 1), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    nearest = cv2.erode(
+        z, np.ones((2 * _FAR_BAND_PX + 1, 2 * _FAR_BAND_PX + 1), np.uint8), borderType=cv2.BORDER_REPLICATE
+    )
     with np.errstate(invalid="ignore"):
         far = depth - nearest > np.float32(config.surface_jump_m) + np.float32(config.surface_jump_per_m) * depth
     surface = part & ~far
     return (_close(surface, _disc(config.hole_fill_m * ppm)) | surface) & ~far
 
 
-def morphological_graspability(cloud: PointCloud, objects: ObjectMasks, checks: tuple[GripperCheck, ...], fx: float,
-                               config: GripperConfig) -> MorphGraspability:
+def morphological_graspability(
+    cloud: PointCloud, objects: ObjectMasks, checks: tuple[GripperCheck, ...], fx: float, config: GripperConfig
+) -> MorphGraspability:
     """Stage 8: the pinchable pixels of every part at the fingers' scale."""
     out = np.zeros(cloud.kept.shape, bool)
     usable = config.max_opening_m - config.opening_margin_m
@@ -250,8 +275,17 @@ def _run_maxima(mask: np.ndarray, start: np.ndarray, values: np.ndarray) -> np.n
     return out
 
 
-def _edge(delta: np.ndarray, points: np.ndarray, normal: np.ndarray, rows: np.ndarray, ends: np.ndarray,
-          others: np.ndarray, step: int, scale: _Scale, config: GripperConfig) -> np.ndarray:
+def _edge(
+    delta: np.ndarray,
+    points: np.ndarray,
+    normal: np.ndarray,
+    rows: np.ndarray,
+    ends: np.ndarray,
+    others: np.ndarray,
+    step: int,
+    scale: _Scale,
+    config: GripperConfig,
+) -> np.ndarray:
     """The part's height at each run end (``ends``; the run's other end ``others``, outward ``step``): the
     highest of the end pixel, the one inward of it and the run's surface within ``contact_band_m`` of the
     end's point horizontally — a side face seen at a slant (a box's near side from an oblique camera)
@@ -264,7 +298,7 @@ def _edge(delta: np.ndarray, points: np.ndarray, normal: np.ndarray, rows: np.nd
     offset = points[rows[:, None], cols] - points[rows, ends][:, None, :]
     offset -= np.einsum("klc,c->kl", offset, normal)[..., None] * normal
     with np.errstate(invalid="ignore"):
-        near = np.einsum("klc,klc->kl", offset, offset) <= np.float32(config.contact_band_m ** 2)
+        near = np.einsum("klc,klc->kl", offset, offset) <= np.float32(config.contact_band_m**2)
     near[:, :2] = True
     values = np.where(in_run & near, delta[rows[:, None], cols], np.float32(np.nan))
     values[:, 0] = delta[rows, ends]
@@ -276,8 +310,16 @@ def _tip(edge: np.ndarray, config: GripperConfig) -> np.ndarray:
     return edge - np.minimum(np.float32(config.min_pinch_depth_m), 0.5 * edge)
 
 
-def _jaws_clear(delta: np.ndarray, inside: np.ndarray, rows: np.ndarray, ends: np.ndarray, edge: np.ndarray, step: int,
-                scale: _Scale, config: GripperConfig) -> np.ndarray:
+def _jaws_clear(
+    delta: np.ndarray,
+    inside: np.ndarray,
+    rows: np.ndarray,
+    ends: np.ndarray,
+    edge: np.ndarray,
+    step: int,
+    scale: _Scale,
+    config: GripperConfig,
+) -> np.ndarray:
     """Whether the jaw beside each run end (``rows``, ``ends``; outward by ``step`` = -1 or +1) reaches down.
 
     Walking outward over the finger thickness, the surface may first fall (the part's own side
@@ -299,9 +341,16 @@ def _jaws_clear(delta: np.ndarray, inside: np.ndarray, rows: np.ndarray, ends: n
     return (in_row & inside[rows[:, None], cols]).all(axis=1) & dipped[:, -1] & ~blocked
 
 
-def _grasps_along_rows(part: np.ndarray, pinchable: np.ndarray, delta: np.ndarray, points: np.ndarray,
-                       inside: np.ndarray, normal: np.ndarray, scale: _Scale,
-                       config: GripperConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _grasps_along_rows(
+    part: np.ndarray,
+    pinchable: np.ndarray,
+    delta: np.ndarray,
+    points: np.ndarray,
+    inside: np.ndarray,
+    normal: np.ndarray,
+    scale: _Scale,
+    config: GripperConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """In a rotated frame: feasible centre pixels, their run starts and ends, and the part widths (m).
 
     The run through a pinchable pixel must be between the minimum part width and the usable
@@ -339,16 +388,26 @@ def _grasps_along_rows(part: np.ndarray, pinchable: np.ndarray, delta: np.ndarra
     feasible = np.zeros((h, w), bool)
     feasible[rows[ok], cols[ok]] = True
     if scale.pad_px > 1:  # enough of the finger pad's width (the rows around) must find the pinch too
-        share = cv2.boxFilter(feasible.astype(np.float32), -1, (1, scale.pad_px), normalize=True, borderType=cv2.BORDER_CONSTANT)
+        share = cv2.boxFilter(
+            feasible.astype(np.float32), -1, (1, scale.pad_px), normalize=True, borderType=cv2.BORDER_CONSTANT
+        )
         feasible &= share >= np.float32(config.min_contact_share)
     widths = np.zeros((h, w), np.float32)
     widths[rows, cols] = width
     return feasible, start, end, widths
 
 
-def _part_grasps(object_id: int, part: np.ndarray, pinchable: np.ndarray, delta: np.ndarray, points: np.ndarray,
-                 origin: tuple[int, int], normal: np.ndarray, image_ppm: float,
-                 config: GripperConfig) -> tuple[np.ndarray, list[GraspRectangle]]:
+def _part_grasps(
+    object_id: int,
+    part: np.ndarray,
+    pinchable: np.ndarray,
+    delta: np.ndarray,
+    points: np.ndarray,
+    origin: tuple[int, int],
+    normal: np.ndarray,
+    image_ppm: float,
+    config: GripperConfig,
+) -> tuple[np.ndarray, list[GraspRectangle]]:
     """A_rect of one part (ROI-sized) and its rectangles at every closing direction."""
     scale = _Scale.of(image_ppm, config)
     h, w = part.shape
@@ -366,7 +425,8 @@ def _part_grasps(object_id: int, part: np.ndarray, pinchable: np.ndarray, delta:
         part_r = masks[..., 0]
         geometry = _warp(heights_points, A, size, math.nan)
         feasible, start, end, width = _grasps_along_rows(
-            part_r, masks[..., 1], geometry[..., 0], geometry[..., 1:], masks[..., 2], normal, scale, config)
+            part_r, masks[..., 1], geometry[..., 0], geometry[..., 1:], masks[..., 2], normal, scale, config
+        )
         if not feasible.any():
             continue
         band = _runs_through(part_r, start, feasible)  # the spans between the jaws, spread over the pad's width
@@ -379,9 +439,17 @@ def _part_grasps(object_id: int, part: np.ndarray, pinchable: np.ndarray, delta:
         for row, col in zip(rows[first], cols[first]):
             u, v = inverse @ np.array([(start[row, col] + end[row, col]) / 2.0, float(row), 1.0])
             part_width = float(width[row, col])
-            rectangles.append(GraspRectangle(object_id, (float(u + origin[1]), float(v + origin[0])), angle,
-                                             config.max_opening_m * image_ppm, config.finger_width_m * image_ppm,
-                                             part_width, float(1.0 - part_width / config.max_opening_m)))
+            rectangles.append(
+                GraspRectangle(
+                    object_id,
+                    (float(u + origin[1]), float(v + origin[0])),
+                    angle,
+                    config.max_opening_m * image_ppm,
+                    config.finger_width_m * image_ppm,
+                    part_width,
+                    float(1.0 - part_width / config.max_opening_m),
+                )
+            )
     return rect & part, rectangles
 
 
@@ -396,8 +464,9 @@ def _spaced(rectangles: list[GraspRectangle], spacing_px: float, limit: int) -> 
     return kept
 
 
-def advanced_graspability(cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, morph: MorphGraspability,
-                          fx: float, config: GripperConfig) -> AdvancedGraspability:
+def advanced_graspability(
+    cloud: PointCloud, plane: PlaneFit, objects: ObjectMasks, morph: MorphGraspability, fx: float, config: GripperConfig
+) -> AdvancedGraspability:
     """Stage 9: the rectangle mask A_rect and the kept grasp rectangles."""
     rect_mask = np.zeros(cloud.kept.shape, bool)
     by_object: dict[int, list[GraspRectangle]] = {}
@@ -411,8 +480,9 @@ def advanced_graspability(cloud: PointCloud, plane: PlaneFit, objects: ObjectMas
             continue
         surface = _surface(part, cloud.depth_m[box], ppm, config)
         points, delta = _smoothed(cloud, plane, surface, box, ppm, config)
-        rect, rectangles = _part_grasps(object_id, surface, pinchable, delta, points, (box[0].start, box[1].start),
-                                        plane.plane.normal, ppm, config)
+        rect, rectangles = _part_grasps(
+            object_id, surface, pinchable, delta, points, (box[0].start, box[1].start), plane.plane.normal, ppm, config
+        )
         rect_mask[box] |= rect
         by_object.setdefault(object_id, []).extend(rectangles)
         spacing[object_id] = max(spacing.get(object_id, 0.0), config.rectangle_spacing_m * ppm)

@@ -72,8 +72,11 @@ def plane_overlay(result: PerceptionResult) -> np.ndarray:
         return _caption(out, "no support plane")
     n = fit.plane.normal
     more = f" + {len(fit.supports) - 1} more supports" if len(fit.supports) > 1 else ""
-    return _caption(out, f"plane n=({n[0]:+.2f},{n[1]:+.2f},{n[2]:+.2f}) d={fit.plane.offset_m:.3f} m "
-                         f"inliers {fit.plane.inlier_share:.0%}{more}, tau={fit.clearance_m:g} m")
+    return _caption(
+        out,
+        f"plane n=({n[0]:+.2f},{n[1]:+.2f},{n[2]:+.2f}) d={fit.plane.offset_m:.3f} m "
+        f"inliers {fit.plane.inlier_share:.0%}{more}, tau={fit.clearance_m:g} m",
+    )
 
 
 def masks_overlay(result: PerceptionResult) -> np.ndarray:
@@ -88,13 +91,17 @@ def masks_overlay(result: PerceptionResult) -> np.ndarray:
         v, u = np.nonzero(result.objects.labels == object_id)
         if len(u):
             _text(right, str(object_id), (int(u.mean()), int(v.mean())))
-    return np.hstack([left, _caption(right, f"F' = F * M: {len(result.objects.parts)} parts, {result.objects.count} objects")])
+    return np.hstack(
+        [left, _caption(right, f"F' = F * M: {len(result.objects.parts)} parts, {result.objects.count} objects")]
+    )
 
 
 def clusters_overlay(result: PerceptionResult) -> np.ndarray:
     """HDBSCAN clusters on the pixels."""
-    return _caption(_labelled(result.clusters.labels, _dimmed(result, 0.6)),
-                    f"{result.clusters.count} clusters (voxel {result.clusters.voxel_m * 1000:.0f} mm)")
+    return _caption(
+        _labelled(result.clusters.labels, _dimmed(result, 0.6)),
+        f"{result.clusters.count} clusters (voxel {result.clusters.voxel_m * 1000:.0f} mm)",
+    )
 
 
 def fused_overlay(result: PerceptionResult) -> np.ndarray:
@@ -103,7 +110,9 @@ def fused_overlay(result: PerceptionResult) -> np.ndarray:
     refined = result.refined.probability
     peak = float(refined.max()) or 1.0
     left = _caption(_heat(result.fused.probability, base), "P")
-    right = _caption(_heat(refined / peak, base), "P * G" if result.mode is PerceptionMode.GRASP else "P by graspability")
+    right = _caption(
+        _heat(refined / peak, base), "P * G" if result.mode is PerceptionMode.GRASP else "P by graspability"
+    )
     return np.hstack([left, right])
 
 
@@ -125,7 +134,11 @@ def candidates_overlay(result: PerceptionResult) -> np.ndarray:
     for c in result.candidates:
         v, u = np.nonzero(result.candidate_set.region_labels == c.candidate_id)
         _text(out, f"{c.candidate_id}:{c.probability:.2f}", (int(u.mean()) - 12, int(v.mean())))
-    title = f"{result.mode.value} mode: {len(result.candidates)} candidates" if result.candidates else f"no candidates: {result.reason}"
+    title = (
+        f"{result.mode.value} mode: {len(result.candidates)} candidates"
+        if result.candidates
+        else f"no candidates: {result.reason}"
+    )
     return _caption(out, title)
 
 
@@ -137,8 +150,12 @@ def robot_overlay(result: PerceptionResult) -> np.ndarray:
     out[outside] = (out[outside] * 0.3).astype(np.uint8)
     out[cloud.robot] = (out[cloud.robot] * 0.35 + np.array([255, 0, 200]) * 0.65).astype(np.uint8)
     share = float(cloud.robot.mean())
-    return _caption(out, f"robot: {share:.1%} of the pixels removed; kept {cloud.workspace}" if cloud.robot.any()
-                    else f"robot: none in view (or no joint state); kept {cloud.workspace}")
+    return _caption(
+        out,
+        f"robot: {share:.1%} of the pixels removed; kept {cloud.workspace}"
+        if cloud.robot.any()
+        else f"robot: none in view (or no joint state); kept {cloud.workspace}",
+    )
 
 
 #: Overlay name -> drawing function, in pipeline order.

@@ -79,8 +79,9 @@ class Pipeline:
 
         return self._robot
 
-    def run(self, inp: PerceptionInput, mode: PerceptionMode = PerceptionMode.GRASP,
-            robot: RobotModel | None = None) -> PerceptionResult:
+    def run(
+        self, inp: PerceptionInput, mode: PerceptionMode = PerceptionMode.GRASP, robot: RobotModel | None = None
+    ) -> PerceptionResult:
         """Run every stage on one frame; the result holds every product and a StageTiming per stage.
 
         ``robot``: the model whose joint positions the frame carries (a recording's own robot) for
@@ -98,13 +99,21 @@ class Pipeline:
         if working is inp:
             return result
         start = time.perf_counter()
-        mapped = replace(result.candidate_set, candidates=_full_resolution(result.candidates, inp, self.config.geometry))
+        mapped = replace(
+            result.candidate_set, candidates=_full_resolution(result.candidates, inp, self.config.geometry)
+        )
         *stages, last = result.timings  # mapping back is part of the candidates' stage
-        return replace(result, source=inp, candidate_set=mapped,
-                       timings=(*stages, StageTiming(last.name, last.seconds + time.perf_counter() - start)))
+        return replace(
+            result,
+            source=inp,
+            candidate_set=mapped,
+            timings=(*stages, StageTiming(last.name, last.seconds + time.perf_counter() - start)),
+        )
 
 
-def _full_resolution(candidates: tuple[Candidate, ...], inp: PerceptionInput, geometry: GeometryConfig) -> tuple[Candidate, ...]:
+def _full_resolution(
+    candidates: tuple[Candidate, ...], inp: PerceptionInput, geometry: GeometryConfig
+) -> tuple[Candidate, ...]:
     """The working-resolution candidates on the input's pixels: each mask upsampled, its points the
     input's points with depth under it inside the workspace (the anchor, a 3D point, stays)."""
     h, w = inp.shape
@@ -128,15 +137,22 @@ def _full_resolution(candidates: tuple[Candidate, ...], inp: PerceptionInput, ge
         z = inp.depth_m[v, u].astype(np.float64)
         points = np.column_stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z])
         if origin is not None:
-            points = points[np.einsum("ij,ij->i", points - origin, points - origin) <= (geometry.workspace_radius_m + geometry.workspace_margin_m) ** 2]
+            points = points[
+                np.einsum("ij,ij->i", points - origin, points - origin)
+                <= (geometry.workspace_radius_m + geometry.workspace_margin_m) ** 2
+            ]
         if camera_range is not None:
-            points = points[np.einsum("ij,ij->i", points, points) <= camera_range ** 2]
+            points = points[np.einsum("ij,ij->i", points, points) <= camera_range**2]
         points_base = np.einsum("ij,kj->ik", points, R) + t if len(points) else c.points_base
         out.append(replace(c, mask=mask, points_base=points_base))
     return tuple(out)
 
 
-def run_pipeline(inp: PerceptionInput, config: PerceptionConfig | None = None,
-                 mode: PerceptionMode = PerceptionMode.GRASP, robot: RobotModel | None = None) -> PerceptionResult:
+def run_pipeline(
+    inp: PerceptionInput,
+    config: PerceptionConfig | None = None,
+    mode: PerceptionMode = PerceptionMode.GRASP,
+    robot: RobotModel | None = None,
+) -> PerceptionResult:
     """F_static on one frame (builds the stages each call; keep a :class:`Pipeline` for many frames)."""
     return Pipeline(config, robot).run(inp, mode)

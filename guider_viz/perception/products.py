@@ -78,12 +78,16 @@ class PerceptionInput:
         if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.number):
             raise PerceptionInputError(f"depth must be an HxW numeric image, got shape {depth.shape} {depth.dtype}")
         if rgb.shape[:2] != depth.shape:
-            raise PerceptionInputError(f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth {depth.shape[1]}x{depth.shape[0]} sizes differ")
+            raise PerceptionInputError(
+                f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth {depth.shape[1]}x{depth.shape[0]} sizes differ"
+            )
         if rgb.shape[0] < 8 or rgb.shape[1] < 8:
             raise PerceptionInputError(f"image {rgb.shape[1]}x{rgb.shape[0]} is too small (at least 8x8)")
         k = self.intrinsics
         if (k.width, k.height) != (rgb.shape[1], rgb.shape[0]):
-            raise PerceptionInputError(f"intrinsics are for {k.width}x{k.height} but the images are {rgb.shape[1]}x{rgb.shape[0]}")
+            raise PerceptionInputError(
+                f"intrinsics are for {k.width}x{k.height} but the images are {rgb.shape[1]}x{rgb.shape[0]}"
+            )
         if not (np.isfinite([k.fx, k.fy, k.cx, k.cy]).all() and k.fx > 0 and k.fy > 0):
             raise PerceptionInputError(f"intrinsics need finite fx, fy > 0 (got fx={k.fx}, fy={k.fy})")
         T = np.asarray(self.T_base_camera, dtype=float)
@@ -94,12 +98,17 @@ class PerceptionInput:
         if not isinstance(self.stamp_ns, (int, np.integer)) or isinstance(self.stamp_ns, bool):
             raise PerceptionInputError(f"stamp_ns must be integer nanoseconds, not {self.stamp_ns!r}")
         if self.camera_mount is None:
-            object.__setattr__(self, "camera_mount", CameraMount.UNPOSED if np.array_equal(T, np.eye(4)) else CameraMount.WRIST)
+            object.__setattr__(
+                self, "camera_mount", CameraMount.UNPOSED if np.array_equal(T, np.eye(4)) else CameraMount.WRIST
+            )
         elif not isinstance(self.camera_mount, CameraMount):
             raise PerceptionInputError(f"camera_mount must be a CameraMount, not {self.camera_mount!r}")
         if self.joint_positions is not None:
             joints = dict(self.joint_positions)
-            if not all(isinstance(k, str) and isinstance(v, (int, float, np.number)) and np.isfinite(v) for k, v in joints.items()):
+            if not all(
+                isinstance(k, str) and isinstance(v, (int, float, np.number)) and np.isfinite(v)
+                for k, v in joints.items()
+            ):
                 raise PerceptionInputError("joint_positions must map joint names to finite numbers")
             object.__setattr__(self, "joint_positions", MappingProxyType({k: float(v) for k, v in joints.items()}))
         clean = depth.astype(np.float32, copy=True)
@@ -127,7 +136,9 @@ class PerceptionInput:
         height = max(8, int(round(h * width / w)))
         sx, sy = width / w, height / h
         k = self.intrinsics
-        intrinsics = CameraIntrinsics(width, height, k.fx * sx, k.fy * sy, (k.cx + 0.5) * sx - 0.5, (k.cy + 0.5) * sy - 0.5)
+        intrinsics = CameraIntrinsics(
+            width, height, k.fx * sx, k.fy * sy, (k.cx + 0.5) * sx - 0.5, (k.cy + 0.5) * sy - 0.5
+        )
         rgb = cv2.resize(self.rgb, (width, height), interpolation=cv2.INTER_AREA)
         depth = cv2.resize(self.depth_m, (width, height), interpolation=cv2.INTER_NEAREST)
         return replace(self, rgb=rgb, depth_m=depth, intrinsics=intrinsics)
@@ -238,8 +249,10 @@ def bounding_box(mask: np.ndarray) -> Box | None:
 
 def grow_box(box: Box, pad: int, shape: tuple[int, ...]) -> Box:
     """``box`` grown by ``pad`` pixels on every side, clipped to an image of ``shape``."""
-    return (slice(max(0, box[0].start - pad), min(shape[0], box[0].stop + pad)),
-            slice(max(0, box[1].start - pad), min(shape[1], box[1].stop + pad)))
+    return (
+        slice(max(0, box[0].start - pad), min(shape[0], box[0].stop + pad)),
+        slice(max(0, box[1].start - pad), min(shape[1], box[1].stop + pad)),
+    )
 
 
 @dataclass(frozen=True)
@@ -270,8 +283,10 @@ class ObjectMasks:
     def object_box(self, object_id: int) -> Box:
         """A box holding every part of object ``object_id``."""
         boxes = [b for b, o in zip(self.part_boxes, self.part_objects) if o == object_id]
-        return (slice(min(b[0].start for b in boxes), max(b[0].stop for b in boxes)),
-                slice(min(b[1].start for b in boxes), max(b[1].stop for b in boxes)))
+        return (
+            slice(min(b[0].start for b in boxes), max(b[0].stop for b in boxes)),
+            slice(min(b[1].start for b in boxes), max(b[1].stop for b in boxes)),
+        )
 
 
 @dataclass(frozen=True)
@@ -316,7 +331,9 @@ class GraspRectangle:
         c, s = np.cos(self.angle_rad), np.sin(self.angle_rad)
         along, across = np.array([c, s]) * self.opening_px / 2, np.array([-s, c]) * self.finger_px / 2
         centre = np.asarray(self.center_uv)
-        return np.array([centre - along - across, centre + along - across, centre + along + across, centre - along + across])
+        return np.array(
+            [centre - along - across, centre + along - across, centre + along + across, centre - along + across]
+        )
 
 
 @dataclass(frozen=True)

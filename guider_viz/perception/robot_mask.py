@@ -24,8 +24,13 @@ from guider_viz.types import CameraIntrinsics
 _NEAR_M = 1e-3  # a mesh vertex this close to the camera plane, or behind it: rays are cast over the whole image
 
 
-def robot_depth(robot: RobotModel, joint_positions: Mapping[str, float], T_base_camera: np.ndarray,
-                intrinsics: CameraIntrinsics, mesh_kind: str = "collision") -> np.ndarray:
+def robot_depth(
+    robot: RobotModel,
+    joint_positions: Mapping[str, float],
+    T_base_camera: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    mesh_kind: str = "collision",
+) -> np.ndarray:
     """HxW float32 depth (camera z) of the robot's meshes as the camera sees them; inf where none."""
     scene = o3d.t.geometry.RaycastingScene()
     T_camera_base = np.linalg.inv(T_base_camera)
@@ -34,8 +39,10 @@ def robot_depth(robot: RobotModel, joint_positions: Mapping[str, float], T_base_
     for vertices, faces in posed_meshes(robot, joint_positions, mesh_kind):
         camera_vertices = vertices @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
         cpu = o3d.core.Device("CPU:0")
-        scene.add_triangles(o3d.core.Tensor(camera_vertices.astype(np.float32), o3d.core.float32, cpu),
-                            o3d.core.Tensor(faces.astype(np.uint32), o3d.core.uint32, cpu))
+        scene.add_triangles(
+            o3d.core.Tensor(camera_vertices.astype(np.float32), o3d.core.float32, cpu),
+            o3d.core.Tensor(faces.astype(np.uint32), o3d.core.uint32, cpu),
+        )
         z = camera_vertices[:, 2]
         if (z <= _NEAR_M).any():  # a triangle crossing the image plane can cover any pixel
             u0, v0, u1, v1 = 0, 0, w, h
@@ -55,13 +62,20 @@ def robot_depth(robot: RobotModel, joint_positions: Mapping[str, float], T_base_
     return depth
 
 
-def robot_pixels(robot: RobotModel, joint_positions: Mapping[str, float], T_base_camera: np.ndarray,
-                 intrinsics: CameraIntrinsics, depth_m: np.ndarray, config: RobotFilterConfig) -> np.ndarray:
+def robot_pixels(
+    robot: RobotModel,
+    joint_positions: Mapping[str, float],
+    T_base_camera: np.ndarray,
+    intrinsics: CameraIntrinsics,
+    depth_m: np.ndarray,
+    config: RobotFilterConfig,
+) -> np.ndarray:
     """HxW bool: the pixels showing the robot (see the module docstring)."""
     z_robot = robot_depth(robot, joint_positions, T_base_camera, intrinsics, config.mesh_kind)
     if config.margin_px > 0:  # grow the silhouette, each grown pixel taking its nearest robot depth
         size = 2 * config.margin_px + 1
-        z_robot = cv2.erode(z_robot, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)),
-                             borderType=cv2.BORDER_REPLICATE)
+        z_robot = cv2.erode(
+            z_robot, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)), borderType=cv2.BORDER_REPLICATE
+        )
     in_front = (depth_m > 0) & (depth_m < z_robot - np.float32(config.margin_m))
     return np.isfinite(z_robot) & ~in_front

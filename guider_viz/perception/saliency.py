@@ -72,7 +72,10 @@ class ColorGeometrySaliency:
         colour = sum(spectral_residual(np.ascontiguousarray(lab[..., c]), p.blur_sigma_px) for c in range(3)) / 3.0
         with np.errstate(invalid="ignore"):
             on_surface = np.abs(evidence.plane_distance_m) < np.float32(p.surface_band_m)  # NaN (no depth): not
-        surface = cv2.resize((on_surface & ~evidence.clearance_mask).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+        surface = (
+            cv2.resize((on_surface & ~evidence.clearance_mask).astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+            > 0
+        )
         delta = np.nan_to_num(evidence.plane_distance_m, nan=0.0)
         if np.count_nonzero(surface) >= 16:
             reference = np.median(lab[surface], axis=0)
@@ -87,7 +90,13 @@ class ColorGeometrySaliency:
         """Depth discontinuities (steps above edge_relative_jump of the depth), slightly spread, in [0, 1]."""
         valid = depth > 0
         filled = np.where(valid, depth, np.float32(depth[valid].max() if valid.any() else 0.0))
-        step = np.maximum(np.abs(cv2.Sobel(filled, cv2.CV_32F, 1, 0, ksize=3)), np.abs(cv2.Sobel(filled, cv2.CV_32F, 0, 1, ksize=3))) / 4.0
+        step = (
+            np.maximum(
+                np.abs(cv2.Sobel(filled, cv2.CV_32F, 1, 0, ksize=3)),
+                np.abs(cv2.Sobel(filled, cv2.CV_32F, 0, 1, ksize=3)),
+            )
+            / 4.0
+        )
         edges = (step > self.params.edge_relative_jump * np.maximum(filled, 1e-3)).astype(np.float32)
         return np.clip(cv2.GaussianBlur(edges, (0, 0), 1.0) * 2.0, 0.0, 1.0)
 
@@ -104,6 +113,8 @@ class SaliencyStage:
         cloud, plane = need(state.cloud, "the point cloud"), need(state.plane, "the plane fit")
         s = np.asarray(self.backend.saliency(make_evidence(state.input, cloud, plane)), dtype=np.float32)
         if s.shape != cloud.kept.shape:
-            raise GuiderVizError(f"saliency backend {self.backend.name!r} returned shape {s.shape}, expected {cloud.kept.shape}")
+            raise GuiderVizError(
+                f"saliency backend {self.backend.name!r} returned shape {s.shape}, expected {cloud.kept.shape}"
+            )
         s = np.clip(np.nan_to_num(s, nan=0.0), 0.0, 1.0)
         return replace(state, saliency=SaliencyMaps(s, s * plane.clearance_mask, self.backend.name))

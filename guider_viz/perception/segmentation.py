@@ -68,7 +68,10 @@ def _hue_edges(lab: np.ndarray, threshold: int) -> np.ndarray:
     a, b = (lab[..., c].astype(np.float32) for c in (1, 2))
     step = np.zeros(a.shape, np.float32)
     for dx, dy in ((1, 0), (0, 1)):
-        step = np.maximum(step, (np.abs(cv2.Sobel(a, cv2.CV_32F, dx, dy, ksize=3)) + np.abs(cv2.Sobel(b, cv2.CV_32F, dx, dy, ksize=3))) / 4)
+        step = np.maximum(
+            step,
+            (np.abs(cv2.Sobel(a, cv2.CV_32F, dx, dy, ksize=3)) + np.abs(cv2.Sobel(b, cv2.CV_32F, dx, dy, ksize=3))) / 4,
+        )
     return step * 2 > threshold  # a 3x3 Sobel / 4 is half the difference across its three pixels
 
 
@@ -132,8 +135,9 @@ def _groups(members: list[int], touching: set[tuple[int, int]]) -> list[list[int
     return sorted(groups)
 
 
-def _pieces(cleared: np.ndarray, labels: np.ndarray, hist: np.ndarray, clusters: Clusters,
-            config: FilterConfig) -> list[tuple[np.ndarray, list[int]]]:
+def _pieces(
+    cleared: np.ndarray, labels: np.ndarray, hist: np.ndarray, clusters: Clusters, config: FilterConfig
+) -> list[tuple[np.ndarray, list[int]]]:
     """A kept mask split where it spans clusters apart in 3D; each piece with its clusters.
 
     The mask's clusters are grouped by touching voxels (HDBSCAN may cut one surface in two);
@@ -156,8 +160,9 @@ def _pieces(cleared: np.ndarray, labels: np.ndarray, hist: np.ndarray, clusters:
     return out
 
 
-def _objects_of(parts: list[tuple[np.ndarray, list[int], float, Box]], merge: bool, chroma: np.ndarray,
-                max_chroma: float) -> list[int]:
+def _objects_of(
+    parts: list[tuple[np.ndarray, list[int], float, Box]], merge: bool, chroma: np.ndarray, max_chroma: float
+) -> list[int]:
     """Object id of each part: when ``merge``, parts sharing a cluster form one object, directly or
     through others, unless the colours of two of its parts would differ by more than ``max_chroma``
     (two touching objects are one 3D cluster; a different hue says they are two, even where parts of
@@ -173,8 +178,12 @@ def _objects_of(parts: list[tuple[np.ndarray, list[int], float, Box]], merge: bo
 
     if merge:  # most similar pairs first; two groups join only if no pair of their parts differs in hue
         differ = np.abs(chroma[:, None, :] - chroma[None, :, :]).sum(axis=-1) > max_chroma
-        pairs = sorted((float(np.abs(chroma[i] - chroma[j]).sum()), i, j) for i in range(len(parts))
-                       for j in range(i + 1, len(parts)) if set(parts[i][1]) & set(parts[j][1]))
+        pairs = sorted(
+            (float(np.abs(chroma[i] - chroma[j]).sum()), i, j)
+            for i in range(len(parts))
+            for j in range(i + 1, len(parts))
+            if set(parts[i][1]) & set(parts[j][1])
+        )
         members = {i: [i] for i in range(len(parts))}
         for _, i, j in pairs:
             a, b = root(i), root(j)
@@ -202,8 +211,15 @@ def _chroma(rgb: np.ndarray, mask: np.ndarray, box: Box) -> np.ndarray:
     return np.median(lab[mask[box]][:, 1:].astype(np.float32), axis=0)
 
 
-def filter_instances(raw: InstanceMasks, plane: PlaneFit, clusters: Clusters, cloud: PointCloud,
-                     intrinsics: CameraIntrinsics, config: FilterConfig, rgb: np.ndarray) -> ObjectMasks:
+def filter_instances(
+    raw: InstanceMasks,
+    plane: PlaneFit,
+    clusters: Clusters,
+    cloud: PointCloud,
+    intrinsics: CameraIntrinsics,
+    config: FilterConfig,
+    rgb: np.ndarray,
+) -> ObjectMasks:
     """Keep the object-like masks (F' = F * M), split them by cluster and group them into objects."""
     h, w = plane.clearance_mask.shape
     area_m2 = footprint_m2(cloud.depth_m, intrinsics)
@@ -234,8 +250,10 @@ def filter_instances(raw: InstanceMasks, plane: PlaneFit, clusters: Clusters, cl
     chroma = np.array([_chroma(rgb, m, b) for m, _, _, b in parts], np.float32).reshape(len(parts), 2)
     part_objects = _objects_of(parts, config.merge_by_cluster, chroma, config.merge_max_chroma)
     count = max(part_objects, default=0)
-    object_clusters = [min((c for (_, g, _, _), o in zip(parts, part_objects) if o == k for c in g), default=0)
-                       for k in range(1, count + 1)]
+    object_clusters = [
+        min((c for (_, g, _, _), o in zip(parts, part_objects) if o == k for c in g), default=0)
+        for k in range(1, count + 1)
+    ]
     object_scores = [max(s for (_, _, s, _), o in zip(parts, part_objects) if o == k) for k in range(1, count + 1)]
     stack = np.array([p[0] for p in parts], bool).reshape(len(parts), h, w)
     part_labels = np.zeros((h, w), np.int32)
@@ -243,8 +261,16 @@ def filter_instances(raw: InstanceMasks, plane: PlaneFit, clusters: Clusters, cl
     for j in np.argsort([-int(np.count_nonzero(m)) for m in stack], kind="stable"):  # larger first: smaller on top
         part_labels[stack[j]] = j + 1
         labels[stack[j]] = part_objects[j]
-    return ObjectMasks(raw, stack, np.array(part_objects, np.int32), part_labels, labels,
-                       np.array(object_clusters, np.int32), np.array(object_scores, np.float32), tuple(p[3] for p in parts))
+    return ObjectMasks(
+        raw,
+        stack,
+        np.array(part_objects, np.int32),
+        part_labels,
+        labels,
+        np.array(object_clusters, np.int32),
+        np.array(object_scores, np.float32),
+        tuple(p[3] for p in parts),
+    )
 
 
 class FilteringStage:
@@ -262,5 +288,10 @@ class FilteringStage:
         raw = self.backend.segment(make_evidence(state.input, cloud, plane))
         shape = (len(raw),) + cloud.kept.shape
         if raw.masks.shape != shape or raw.scores.shape != (len(raw),):
-            raise GuiderVizError(f"segmentation backend {self.backend.name!r} returned masks {raw.masks.shape}, expected {shape}")
-        return replace(state, objects=filter_instances(raw, plane, clusters, cloud, state.input.intrinsics, self.config, state.input.rgb))
+            raise GuiderVizError(
+                f"segmentation backend {self.backend.name!r} returned masks {raw.masks.shape}, expected {shape}"
+            )
+        return replace(
+            state,
+            objects=filter_instances(raw, plane, clusters, cloud, state.input.intrinsics, self.config, state.input.rgb),
+        )

@@ -15,7 +15,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "import",
         help="convert a recording (ROS 1 bag, rosbag2 mcap/sqlite3, .mcap) into a guider-viz recording",
         description="Re-encode every message as CDR with standard schemas, keeping its timestamps, and write "
-                    "the chosen topic roles as a profile (TOML, usable as --config) beside the recording.",
+        "the chosen topic roles as a profile (TOML, usable as --config) beside the recording.",
     )
     parser.add_argument("source", type=Path, metavar="SRC", help="a .bag, .db3 or .mcap file, or a rosbag2 folder")
     parser.add_argument("dest", type=Path, metavar="DST", help="a new rosbag2 folder, or a path ending in .mcap")
@@ -28,8 +28,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_import(args: argparse.Namespace) -> int:
     config = load_recording_config(args.config)
-    result = import_recording(args.source, args.dest, config, compression=args.compression,
-                              overwrite=args.force, progress=not args.no_progress)
+    result = import_recording(
+        args.source,
+        args.dest,
+        config,
+        compression=args.compression,
+        overwrite=args.force,
+        progress=not args.no_progress,
+    )
     print(f"imported {result.source} ({result.format_name}) -> {result.output}: {result.messages_written} messages")
     for topic, count in sorted(result.skipped.items()):
         print(f"  skipped:  {count} messages of {topic}")

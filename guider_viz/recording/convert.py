@@ -64,8 +64,15 @@ def profile_path_for(output: Path) -> Path:
     return output.with_name(output.stem + "." + PROFILE_NAME) if output.suffix == ".mcap" else output / PROFILE_NAME
 
 
-def import_recording(source: str | Path, output: str | Path, config: RecordingConfig | None = None, *,
-                     compression: str = "zstd", overwrite: bool = False, progress: bool = True) -> ImportResult:
+def import_recording(
+    source: str | Path,
+    output: str | Path,
+    config: RecordingConfig | None = None,
+    *,
+    compression: str = "zstd",
+    overwrite: bool = False,
+    progress: bool = True,
+) -> ImportResult:
     """Convert the recording at ``source`` into ``output`` (a folder, or a path ending in .mcap)."""
     source, output = Path(source), Path(output)
     if output.exists() and not overwrite:
@@ -88,8 +95,16 @@ def import_recording(source: str | Path, output: str | Path, config: RecordingCo
         finally:
             if staging is not None:
                 shutil.rmtree(staging, ignore_errors=True)
-        return ImportResult(source, output, profile_path_for(output), rec.format_name, written, skipped, rec.profile,
-                            tuple(rec.warnings))
+        return ImportResult(
+            source,
+            output,
+            profile_path_for(output),
+            rec.format_name,
+            written,
+            skipped,
+            rec.profile,
+            tuple(rec.warnings),
+        )
 
 
 def _replace(staging: Path, output: Path) -> None:
@@ -143,14 +158,18 @@ def copy_messages(rec: Recording, writer: RecordingWriter, progress: bool = Fals
     depth_topic = rec.profile.topic("depth")
     depth_unit = rec.depth_unit_m if depth_topic else DEFAULT_DEPTH_UNIT_M
     written = 0
-    with tqdm(total=len(order), unit="msg", desc=f"copy {rec.source_path.name}", disable=not progress, leave=False) as bar:
+    with tqdm(
+        total=len(order), unit="msg", desc=f"copy {rec.source_path.name}", disable=not progress, leave=False
+    ) as bar:
         for topic in topics:
             writer.declare_topic(topic.channel.topic, topic.type_name, topic.schema)
         for log_time, k, position in order:
             topic = topics[int(k)]
             ch = topic.channel
             try:
-                msg = decode_message(rec.index, ch, topic.type_name, rec.index.read_message(ch.channel_id, int(position)))
+                msg = decode_message(
+                    rec.index, ch, topic.type_name, rec.index.read_message(ch.channel_id, int(position))
+                )
                 if ch.topic == depth_topic and topic.type_name == messages.IMAGE:
                     msg = _canonical_depth(msg, depth_unit)
                 data = rec.index.types.serialize(msg, topic.type_name)

@@ -52,8 +52,10 @@ def check_size(codec: str, compressed_size: int, size: int) -> None:
     if codec not in CODECS:
         raise DecompressError(f"unknown compression {codec!r} (supported: zstd, lz4, bz2, none)")
     if size < 0 or size > size_bound(compressed_size):
-        raise DecompressError(f"declared uncompressed size {size} is implausible for {compressed_size} compressed bytes "
-                              f"(at most {size_bound(compressed_size)})")
+        raise DecompressError(
+            f"declared uncompressed size {size} is implausible for {compressed_size} compressed bytes "
+            f"(at most {size_bound(compressed_size)})"
+        )
 
 
 def decompress(codec: str, data: bytes | memoryview, size: int) -> bytearray:
@@ -145,8 +147,10 @@ class ScanBudget:
 
     def _charge(self, cost: int) -> None:
         if self.used + cost > self.limit:
-            raise BudgetExceeded(f"its chunks would decompress and parse to more than {self.limit} bytes "
-                                 f"({MAX_SCAN_RATIO} times the file's size, {RECORD_COST} bytes a record)")
+            raise BudgetExceeded(
+                f"its chunks would decompress and parse to more than {self.limit} bytes "
+                f"({MAX_SCAN_RATIO} times the file's size, {RECORD_COST} bytes a record)"
+            )
         self.used += cost
 
 
@@ -165,8 +169,13 @@ class ChunkCache:
         self._bytes = 0
         self._bad: dict[int, str] = {}
 
-    def get(self, number: int, load: Callable[[], bytes | bytearray], failures: tuple[type[BaseException], ...],
-            on_failure: Callable[[str], None]) -> bytes | bytearray:
+    def get(
+        self,
+        number: int,
+        load: Callable[[], bytes | bytearray],
+        failures: tuple[type[BaseException], ...],
+        on_failure: Callable[[str], None],
+    ) -> bytes | bytearray:
         """Chunk ``number``: from the cache, else ``load()``. A load raising one of ``failures`` is reported
         once through ``on_failure``; then and on every later call, UnreadableChunk."""
         data = self._data.get(number)

@@ -55,11 +55,14 @@ class ImageLimits:
         if width <= 0 or height <= 0:
             raise ImageDecodeError(f"zero-sized {what} ({width}x{height})")
         if self.width and self.height and (width > self.width or height > self.height):
-            raise ImageDecodeError(f"{what} claims {width}x{height} pixels, larger than the camera info's "
-                                   f"{self.width}x{self.height}")
+            raise ImageDecodeError(
+                f"{what} claims {width}x{height} pixels, larger than the camera info's {self.width}x{self.height}"
+            )
         if width * height > self.max_pixels:
-            raise ImageDecodeError(f"{what} claims {width}x{height} pixels, more than the limit of {self.max_pixels} "
-                                   "(max_image_pixels in [recording])")
+            raise ImageDecodeError(
+                f"{what} claims {width}x{height} pixels, more than the limit of {self.max_pixels} "
+                "(max_image_pixels in [recording])"
+            )
 
 
 def compressed_size(data: bytes) -> tuple[str, int, int]:
@@ -115,7 +118,9 @@ def decode_color(msg: Any, limits: ImageLimits = ImageLimits()) -> np.ndarray:
     """RGB uint8 HxWx3 from a raw sensor_msgs/Image."""
     encoding = msg.encoding.lower()
     if encoding not in _CHANNELS:
-        raise ImageDecodeError(f"unsupported colour encoding {msg.encoding!r} (supported: {', '.join(COLOR_ENCODINGS)})")
+        raise ImageDecodeError(
+            f"unsupported colour encoding {msg.encoding!r} (supported: {', '.join(COLOR_ENCODINGS)})"
+        )
     px = _pixels(msg, np.uint8, _CHANNELS[encoding], limits)
     if encoding == "rgb8":
         return px

@@ -58,10 +58,18 @@ _HEADER_BYTES = len(_CDR_LE) + _STAMP.size
 MAX_FRAMES = 10_000_000
 MAX_VIDEO_PIXELS = 8192 * 8192
 #: A Franka state of this many values: the arm's joints, then the gripper (one width, or both fingers).
-FRANKA_NAMES = {7: PANDA_JOINTS, 8: (*PANDA_JOINTS, "gripper"),
-                9: (*PANDA_JOINTS, "panda_finger_joint1", "panda_finger_joint2")}
+FRANKA_NAMES = {
+    7: PANDA_JOINTS,
+    8: (*PANDA_JOINTS, "gripper"),
+    9: (*PANDA_JOINTS, "panda_finger_joint1", "panda_finger_joint2"),
+}
 _JOINT_STATE_COLUMNS = ("observation.state", "observation.joint_state", "observation.joints", "state")
-_EE_COLUMNS = ("observation.ee_pose", "observation.eef_pose", "observation.end_effector", "observation.cartesian_position")
+_EE_COLUMNS = (
+    "observation.ee_pose",
+    "observation.eef_pose",
+    "observation.end_effector",
+    "observation.cartesian_position",
+)
 
 
 def _libraries() -> tuple[ModuleType, ModuleType, ModuleType]:
@@ -110,7 +118,9 @@ class LeRobotColumns:
             raise ConfigError(f"{path}: [lerobot] must be a table")
         unknown = sorted(set(table) - {"joint_state", "joint_names", "end_effector"})
         if unknown:
-            raise ConfigError(f"{path}: [lerobot] knows joint_state, joint_names, end_effector; not {', '.join(unknown)}")
+            raise ConfigError(
+                f"{path}: [lerobot] knows joint_state, joint_names, end_effector; not {', '.join(unknown)}"
+            )
         names = table.get("joint_names")
         if names is not None and not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
             raise ConfigError(f"{path}: [lerobot] joint_names must be a list of strings")
@@ -145,7 +155,9 @@ class LeRobotDataset:
             raise RecordingError(self.info_path, "not a JSON object")
         self.version = str(self.info.get("codebase_version", ""))
         if self.version not in VERSIONS:
-            raise RecordingError(self.info_path, f"codebase_version {self.version!r} is not supported ({', '.join(VERSIONS)})")
+            raise RecordingError(
+                self.info_path, f"codebase_version {self.version!r} is not supported ({', '.join(VERSIONS)})"
+            )
         try:
             self.fps = float(self.info["fps"])
             self.features: dict[str, dict[str, Any]] = dict(self.info["features"])
@@ -153,7 +165,9 @@ class LeRobotDataset:
             self.video_path = self.info.get("video_path")
             self.chunks_size = int(self.info.get("chunks_size", 1000))
         except (KeyError, TypeError, ValueError) as exc:
-            raise RecordingError(self.info_path, f"lacks or mistypes {exc}: fps, features and data_path are required") from None
+            raise RecordingError(
+                self.info_path, f"lacks or mistypes {exc}: fps, features and data_path are required"
+            ) from None
         if not self.fps > 0:
             raise RecordingError(self.info_path, f"fps must be > 0, not {self.fps}")
         self.warnings: list[str] = []
@@ -177,7 +191,9 @@ class LeRobotDataset:
                 try:
                     rows.append(json.loads(line))
                 except json.JSONDecodeError:
-                    self.warnings.append(f"{listing}: line {n + 1} is not JSON (a truncated file?); its episode is left out")
+                    self.warnings.append(
+                        f"{listing}: line {n + 1} is not JSON (a truncated file?); its episode is left out"
+                    )
         else:
             self.warnings.append(f"{listing}: missing; episodes are taken from the data files")
             for path in sorted((self.root / "data").glob("chunk-*/episode_*.parquet")):
@@ -188,14 +204,24 @@ class LeRobotDataset:
                 index = int(row["episode_index"])
                 chunk = index // self.chunks_size
                 data = self.root / self.data_path.format(episode_chunk=chunk, episode_index=index)
-                videos = {key: (self.root / str(self.video_path).format(episode_chunk=chunk, video_key=key,
-                                                                         episode_index=index), 0.0)
-                          for key in self.video_keys} if self.video_path else {}
+                videos = (
+                    {
+                        key: (
+                            self.root
+                            / str(self.video_path).format(episode_chunk=chunk, video_key=key, episode_index=index),
+                            0.0,
+                        )
+                        for key in self.video_keys
+                    }
+                    if self.video_path
+                    else {}
+                )
                 tasks = tuple(str(t) for t in row.get("tasks") or [])
                 out[index] = Episode(index, int(row.get("length") or 0), tasks, data, videos)
             except (KeyError, TypeError, ValueError, AttributeError) as exc:
-                self.warnings.append(f"{listing}: an entry lacks or mistypes {exc} (or info.json's path templates do); "
-                                     "it is left out")
+                self.warnings.append(
+                    f"{listing}: an entry lacks or mistypes {exc} (or info.json's path templates do); it is left out"
+                )
         return out
 
     def _episodes_v3(self) -> dict[int, Episode]:
@@ -213,15 +239,27 @@ class LeRobotDataset:
             for row in table:
                 try:
                     index = int(row["episode_index"])
-                    data = self.root / self.data_path.format(chunk_index=row["data/chunk_index"], file_index=row["data/file_index"])
-                    videos = {key: (self.root / str(self.video_path).format(
-                        video_key=key, chunk_index=row[f"videos/{key}/chunk_index"], file_index=row[f"videos/{key}/file_index"]),
-                        float(row[f"videos/{key}/from_timestamp"])) for key in self.video_keys}
+                    data = self.root / self.data_path.format(
+                        chunk_index=row["data/chunk_index"], file_index=row["data/file_index"]
+                    )
+                    videos = {
+                        key: (
+                            self.root
+                            / str(self.video_path).format(
+                                video_key=key,
+                                chunk_index=row[f"videos/{key}/chunk_index"],
+                                file_index=row[f"videos/{key}/file_index"],
+                            ),
+                            float(row[f"videos/{key}/from_timestamp"]),
+                        )
+                        for key in self.video_keys
+                    }
                 except (KeyError, TypeError, ValueError) as exc:
                     self.warnings.append(f"{path}: an episode lacks {exc}; it is left out")
                     continue
-                out[index] = Episode(index, int(row.get("length") or 0), tuple(str(t) for t in row.get("tasks") or []),
-                                     data, videos)
+                out[index] = Episode(
+                    index, int(row.get("length") or 0), tuple(str(t) for t in row.get("tasks") or []), data, videos
+                )
         return out
 
     @cached_property
@@ -291,13 +329,20 @@ class _Video:
         """The RGB frame shown at ``t_s`` seconds (the first whose time is within half a period of it)."""
         with self._lock:
             try:
-                if self._frames is None or self._last is None or t_s < self._last[0] - 1e-6 or t_s > self._last[0] + 2.0:
+                if (
+                    self._frames is None
+                    or self._last is None
+                    or t_s < self._last[0] - 1e-6
+                    or t_s > self._last[0] + 2.0
+                ):
                     self._frames = self._restart(t_s)
                 if self._last is not None and abs(self._last[0] - t_s) < self.period_s / 2:
                     return self._last[1]
                 for frame in self._frames:
                     if frame.width * frame.height > MAX_VIDEO_PIXELS:
-                        raise RecordingError(self.path, f"frames of {frame.width}x{frame.height} are larger than we decode")
+                        raise RecordingError(
+                            self.path, f"frames of {frame.width}x{frame.height} are larger than we decode"
+                        )
                     when = float(frame.pts * frame.time_base) if frame.pts is not None else float(frame.time)
                     self._last = (when, frame.to_ndarray(format="rgb24"))
                     if when >= t_s - self.period_s / 2:
@@ -354,7 +399,9 @@ class LeRobotEpisodeSource(MessageSource):
         if table.num_rows == 0:
             raise RecordingError(data, f"holds no rows of episode {self.episode.index}")
         if table.num_rows > MAX_FRAMES:
-            raise RecordingError(data, f"episode {self.episode.index} has {table.num_rows} frames, more than {MAX_FRAMES}")
+            raise RecordingError(
+                data, f"episode {self.episode.index} has {table.num_rows} frames, more than {MAX_FRAMES}"
+            )
         return table
 
     def _timestamps(self, table: Any) -> np.ndarray:
@@ -362,10 +409,14 @@ class LeRobotEpisodeSource(MessageSource):
             seconds = np.asarray(table["timestamp"].to_numpy(zero_copy_only=False), dtype=np.float64)
         else:
             self.warn("no timestamp column: frame times are frame_index / fps")
-            frames = table["frame_index"].to_numpy() if "frame_index" in table.column_names else np.arange(table.num_rows)
+            frames = (
+                table["frame_index"].to_numpy() if "frame_index" in table.column_names else np.arange(table.num_rows)
+            )
             seconds = np.asarray(frames, dtype=np.float64) / self.dataset.fps
         if not np.isfinite(seconds).all() or (seconds < 0).any():
-            raise RecordingError(self.episode.data_file, f"episode {self.episode.index} has timestamps that are not finite and >= 0")
+            raise RecordingError(
+                self.episode.data_file, f"episode {self.episode.index} has timestamps that are not finite and >= 0"
+            )
         self.seconds = seconds
         return np.round(seconds * 1e6).astype(np.int64) * 1000  # float32 seconds: to the microsecond
 
@@ -387,10 +438,12 @@ class LeRobotEpisodeSource(MessageSource):
     def _channel(self, topic: str, type_name: str, payloads: list[bytes] | None, count: int) -> int:
         """A channel whose ``count`` messages are at the first ``count`` frame times (``payloads``, or video frames)."""
         channel_id = len(self.channels) + 1
-        self.channels[channel_id] = ChannelInfo(channel_id, topic, type_name, "ros2msg",
-                                                messages.schema_text(type_name).encode(), "cdr", {})
-        self._index[channel_id] = ChannelIndex(self.times_ns[:count].copy(), np.zeros(count, np.int64),
-                                               np.arange(count, dtype=np.int64))
+        self.channels[channel_id] = ChannelInfo(
+            channel_id, topic, type_name, "ros2msg", messages.schema_text(type_name).encode(), "cdr", {}
+        )
+        self._index[channel_id] = ChannelIndex(
+            self.times_ns[:count].copy(), np.zeros(count, np.int64), np.arange(count, dtype=np.int64)
+        )
         if payloads is not None:
             self._messages[channel_id] = payloads
         return channel_id
@@ -398,8 +451,10 @@ class LeRobotEpisodeSource(MessageSource):
     def _joint_names(self, column: str, width: int) -> tuple[str, ...] | None:
         if self.columns.joint_names is not None:
             if len(self.columns.joint_names) != width:
-                raise ConfigError(f"{self.dataset.root / CONFIG_FILE_NAME}: [lerobot] joint_names has "
-                                  f"{len(self.columns.joint_names)} names, {column} has {width} values")
+                raise ConfigError(
+                    f"{self.dataset.root / CONFIG_FILE_NAME}: [lerobot] joint_names has "
+                    f"{len(self.columns.joint_names)} names, {column} has {width} values"
+                )
             return self.columns.joint_names
         if width in FRANKA_NAMES:
             return FRANKA_NAMES[width]
@@ -413,8 +468,10 @@ class LeRobotEpisodeSource(MessageSource):
     def _pick(self, table: Any, configured: str | None, common: tuple[str, ...], what: str) -> str | None:
         if configured is not None:
             if configured not in table.column_names:
-                raise RecordingError(self.episode.data_file, f"[lerobot] {what} names column {configured!r}, which is not "
-                                     f"among {', '.join(table.column_names)}")
+                raise RecordingError(
+                    self.episode.data_file,
+                    f"[lerobot] {what} names column {configured!r}, which is not among {', '.join(table.column_names)}",
+                )
             return configured
         return next((c for c in common if c in table.column_names), None)
 
@@ -426,26 +483,53 @@ class LeRobotEpisodeSource(MessageSource):
         names = self._joint_names(joint_column, joints.shape[1]) if joint_column and joints is not None else None
         if joints is not None and names is not None:
             empty = np.zeros(0)
-            self._channel("/lerobot/joint_states", messages.JOINT_STATE, [messages.serialize(types[messages.JOINT_STATE](
-                header=types["std_msgs/msg/Header"](stamp=s, frame_id=""), name=list(names), position=q, velocity=empty,
-                effort=empty), messages.JOINT_STATE) for s, q in zip(stamps, joints)], len(stamps))
+            self._channel(
+                "/lerobot/joint_states",
+                messages.JOINT_STATE,
+                [
+                    messages.serialize(
+                        types[messages.JOINT_STATE](
+                            header=types["std_msgs/msg/Header"](stamp=s, frame_id=""),
+                            name=list(names),
+                            position=q,
+                            velocity=empty,
+                            effort=empty,
+                        ),
+                        messages.JOINT_STATE,
+                    )
+                    for s, q in zip(stamps, joints)
+                ],
+                len(stamps),
+            )
         ee_column = self._pick(table, self.columns.end_effector, _EE_COLUMNS, "end_effector")
         poses = self._vectors(table, ee_column) if ee_column else None
         if poses is not None and poses.shape[1] == 7:
-            self._channel("/lerobot/end_effector", messages.POSE_STAMPED, [messages.serialize(_pose(types, s, p), messages.POSE_STAMPED)
-                                                                         for s, p in zip(stamps, poses)], len(stamps))
+            self._channel(
+                "/lerobot/end_effector",
+                messages.POSE_STAMPED,
+                [messages.serialize(_pose(types, s, p), messages.POSE_STAMPED) for s, p in zip(stamps, poses)],
+                len(stamps),
+            )
         elif poses is not None:
             self.warn(f"{ee_column} has {poses.shape[1]} values, not x y z qx qy qz qw: no end-effector poses")
         actions = self._vectors(table, "action") if "action" in table.column_names else None
         if actions is not None:
             array = types["std_msgs/msg/Float64MultiArray"]
             layout = types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
-            self._channel("/lerobot/action", "std_msgs/msg/Float64MultiArray",
-                          [messages.serialize(array(layout=layout, data=a), "std_msgs/msg/Float64MultiArray") for a in actions],
-                          len(stamps))
+            self._channel(
+                "/lerobot/action",
+                "std_msgs/msg/Float64MultiArray",
+                [messages.serialize(array(layout=layout, data=a), "std_msgs/msg/Float64MultiArray") for a in actions],
+                len(stamps),
+            )
         tasks = "; ".join(self.episode.tasks)
         if tasks:
-            self._channel("/lerobot/task", messages.STRING, [messages.serialize(types[messages.STRING](data=tasks), messages.STRING)], 1)
+            self._channel(
+                "/lerobot/task",
+                messages.STRING,
+                [messages.serialize(types[messages.STRING](data=tasks), messages.STRING)],
+                1,
+            )
         for key, (path, offset_s) in self.episode.videos.items():
             try:
                 video = _Video(av, path, 1.0 / self.dataset.fps)
@@ -468,7 +552,9 @@ class LeRobotEpisodeSource(MessageSource):
         else:
             video, offset_s = self._videos[channel_id]
             rgb = video.frame(offset_s + float(self.seconds[position]))
-            data = messages.serialize(images.encode_color(int(self.times_ns[position]), "camera", rgb, "rgb8"), messages.IMAGE)
+            data = messages.serialize(
+                images.encode_color(int(self.times_ns[position]), "camera", rgb, "rgb8"), messages.IMAGE
+            )
         return data if limit is None else data[:limit]
 
     def close(self) -> None:
@@ -480,4 +566,6 @@ def _pose(types: Any, stamp: Any, p: np.ndarray) -> Any:
     header = types["std_msgs/msg/Header"](stamp=stamp, frame_id="")
     point = types["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2])
     q = types["geometry_msgs/msg/Quaternion"](x=p[3], y=p[4], z=p[5], w=p[6])
-    return types[messages.POSE_STAMPED](header=header, pose=types["geometry_msgs/msg/Pose"](position=point, orientation=q))
+    return types[messages.POSE_STAMPED](
+        header=header, pose=types["geometry_msgs/msg/Pose"](position=point, orientation=q)
+    )

@@ -48,7 +48,9 @@ def resolve_source_path(path: str | Path) -> Path:
         if storage not in _STORAGE_SUFFIX:
             raise RecordingError(path, f"unknown rosbag2 storage {storage!r} (expected mcap or sqlite3)")
         if compression:
-            raise RecordingError(path, f"rosbag2 file compression {compression!r} is not supported (MCAP chunk compression is)")
+            raise RecordingError(
+                path, f"rosbag2 file compression {compression!r} is not supported (MCAP chunk compression is)"
+            )
         if len(files) != 1:
             raise RecordingError(path, f"split bags ({len(files)} files) are not supported yet")
         data = path / str(files[0])

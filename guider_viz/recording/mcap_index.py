@@ -178,9 +178,13 @@ class McapIndex(MessageSource):
         for ci in summary.chunk_indexes:
             offsets = [ci.chunk_start_offset, *ci.message_index_offsets.values()]
             if ci.compression not in ("", "zstd", "lz4") or not all(len(MAGIC) <= o < self.file_size for o in offsets):
-                self.warn(f"chunk index for byte {ci.chunk_start_offset} is implausible: index rebuilt by a linear scan")
+                self.warn(
+                    f"chunk index for byte {ci.chunk_start_offset} is implausible: index rebuilt by a linear scan"
+                )
                 return False
-        self.channels = {cid: self._channel_info(ch, summary.schemas.get(ch.schema_id)) for cid, ch in summary.channels.items()}
+        self.channels = {
+            cid: self._channel_info(ch, summary.schemas.get(ch.schema_id)) for cid, ch in summary.channels.items()
+        }
         ordered = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
         self._chunks = [_ChunkLocation(ci.chunk_start_offset, dict(ci.message_index_offsets)) for ci in ordered]
         self._chunk_sizes = {n: ci.uncompressed_size for n, ci in enumerate(ordered)}
@@ -233,7 +237,9 @@ class McapIndex(MessageSource):
                     raw_channels[c.id] = c
                 elif opcode == Opcode.MESSAGE and length >= _MESSAGE_HEADER.size:
                     channel_id, _, log_time, _ = _MESSAGE_HEADER.unpack_from(body)
-                    found.setdefault(channel_id, []).append((log_time, chunk_number, p if chunk_number != UNCHUNKED else base + p))
+                    found.setdefault(channel_id, []).append(
+                        (log_time, chunk_number, p if chunk_number != UNCHUNKED else base + p)
+                    )
             for channel_id, found_rows in found.items():
                 rows.setdefault(channel_id, []).extend(found_rows)
 
@@ -287,8 +293,12 @@ class McapIndex(MessageSource):
         """The decompressed records of chunk ``number`` (cached); RecordingError once it proved unreadable."""
         start = self._chunks[number].start_offset
         try:
-            return self._chunk_cache.get(number, lambda: self._load_chunk(start), (_Corrupt, DecompressError, *_PARSE_ERRORS),
-                                         lambda why: self.warn(f"chunk at byte {start} skipped: {why}"))
+            return self._chunk_cache.get(
+                number,
+                lambda: self._load_chunk(start),
+                (_Corrupt, DecompressError, *_PARSE_ERRORS),
+                lambda why: self.warn(f"chunk at byte {start} skipped: {why}"),
+            )
         except UnreadableChunk as exc:
             raise self.error(f"chunk at byte {start} is unreadable: {exc}") from None
 
@@ -315,7 +325,8 @@ class McapIndex(MessageSource):
             return [
                 (_MESSAGE_HEADER.unpack_from(data, p + 9)[2], number, p)
                 for opcode, p, length in self._scan_budget.counted(_records(data))
-                if opcode == Opcode.MESSAGE and length >= _MESSAGE_HEADER.size
+                if opcode == Opcode.MESSAGE
+                and length >= _MESSAGE_HEADER.size
                 and _MESSAGE_HEADER.unpack_from(data, p + 9)[0] == channel_id
             ]
         except (_Corrupt, DecompressError, *_PARSE_ERRORS) as exc:

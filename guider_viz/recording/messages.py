@@ -119,8 +119,22 @@ def _closure(names: tuple[str, ...]) -> frozenset[str]:
 
 #: Always decoded with the built-in definition: the header and time types (rosbags converts ROS 1's
 #: ``Header.seq`` away) and the types the replay reads field by field (their field names must be ours).
-_ALWAYS_BUILTIN = _closure(("std_msgs/msg/Header", "builtin_interfaces/msg/Time", "builtin_interfaces/msg/Duration",
-                            IMAGE, COMPRESSED_IMAGE, CAMERA_INFO, JOINT_STATE, JOY, TF_MESSAGE, STRING, FLOAT32, POSE_STAMPED))
+_ALWAYS_BUILTIN = _closure(
+    (
+        "std_msgs/msg/Header",
+        "builtin_interfaces/msg/Time",
+        "builtin_interfaces/msg/Duration",
+        IMAGE,
+        COMPRESSED_IMAGE,
+        CAMERA_INFO,
+        JOINT_STATE,
+        JOY,
+        TF_MESSAGE,
+        STRING,
+        FLOAT32,
+        POSE_STAMPED,
+    )
+)
 
 
 def _is_builtin_wire(name: str, found: dict[str, Any]) -> bool:
@@ -132,7 +146,9 @@ def _is_builtin_wire(name: str, found: dict[str, Any]) -> bool:
     if name in _ALWAYS_BUILTIN or name not in found:
         return True
     mine = found[name]
-    return [d for _, d in mine[1]] == [d for _, d in builtin[1]] and all(_is_builtin_wire(r, found) for r in _references(mine))
+    return [d for _, d in mine[1]] == [d for _, d in builtin[1]] and all(
+        _is_builtin_wire(r, found) for r in _references(mine)
+    )
 
 
 class TypeRegistry:
@@ -154,13 +170,19 @@ class TypeRegistry:
     def ensure(self, type_name: str, message_encoding: str, schema_encoding: str, schema_data: bytes) -> None:
         """Make ``type_name`` decodable; RecordingError says why it is not."""
         if message_encoding not in ENCODINGS:
-            raise RecordingError(self.source, f"message encoding {message_encoding!r} of {type_name} is not supported (only {', '.join(ENCODINGS)})")
+            raise RecordingError(
+                self.source,
+                f"message encoding {message_encoding!r} of {type_name} is not supported (only {', '.join(ENCODINGS)})",
+            )
         if type_name in self._own_names or (message_encoding == "cdr" and type_name in _builtin.types):
             return
         if schema_encoding not in ENCODINGS[message_encoding] or not schema_data:
             if type_name in _builtin.types:
                 return
-            raise RecordingError(self.source, f"message type {type_name} is not built in and its schema is {schema_encoding or 'missing'}")
+            raise RecordingError(
+                self.source,
+                f"message type {type_name} is not built in and its schema is {schema_encoding or 'missing'}",
+            )
         try:
             found = _parse_schema(type_name, schema_encoding, schema_data.decode("utf-8", errors="replace"))
         except Exception as exc:  # noqa: BLE001 - rosbags raises several parser errors
@@ -169,7 +191,10 @@ class TypeRegistry:
             raise RecordingError(self.source, f"cannot parse the schema of {type_name}: {exc}") from None
         if type_name not in found and type_name not in _builtin.types:
             raise RecordingError(self.source, f"the schema of {type_name} does not define it")
-        def is_own(name: str) -> bool:  # a ROS 2 type of a built-in name is the built-in; a ROS 1 one only if wired alike
+
+        def is_own(
+            name: str,
+        ) -> bool:  # a ROS 2 type of a built-in name is the built-in; a ROS 1 one only if wired alike
             return name not in _builtin.fielddefs if message_encoding == "cdr" else not _is_builtin_wire(name, found)
 
         own = {name: d for name, d in found.items() if is_own(name)}

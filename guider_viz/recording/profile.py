@@ -64,9 +64,11 @@ REQUIRED_ROLES = {
 }
 _LAYOUT_HINTS = {
     "realsense": {"joint_states": "a RealSense SDK bag holds only the camera; the robot must be recorded too"},
-    "lerobot": {"depth": "a LeRobot dataset holds no depth, so perception (F_static) is unavailable; its episodes "
-                         "can still be viewed and labelled",
-                "camera_info": "a LeRobot dataset holds no camera calibration"},
+    "lerobot": {
+        "depth": "a LeRobot dataset holds no depth, so perception (F_static) is unavailable; its episodes "
+        "can still be viewed and labelled",
+        "camera_info": "a LeRobot dataset holds no camera calibration",
+    },
 }
 _EE_WORDS = frozenset({"ee", "eef", "tcp", "effector"})
 #: Topics of a LeRobot episode (guider_viz.recording.lerobot.TOPIC_PREFIX).
@@ -136,8 +138,9 @@ def _layout_candidates(role: str, topic_types: dict[str, str], chosen: dict[str,
     return []
 
 
-def _assign(role: str, topic_types: dict[str, str], config: RecordingConfig, layout: str,
-            chosen: dict[str, str | None]) -> RoleAssignment:
+def _assign(
+    role: str, topic_types: dict[str, str], config: RecordingConfig, layout: str, chosen: dict[str, str | None]
+) -> RoleAssignment:
     explicit = config.topics.get(role)
     if explicit is not None:
         if explicit in topic_types:
@@ -169,17 +172,23 @@ def _assign(role: str, topic_types: dict[str, str], config: RecordingConfig, lay
     return RoleAssignment(role, None, "no topic of a fitting type")
 
 
-def _notes(chosen: dict[str, str | None], topic_types: dict[str, str], layout: str, depth_unit_topic: str | None) -> tuple[str, ...]:
+def _notes(
+    chosen: dict[str, str | None], topic_types: dict[str, str], layout: str, depth_unit_topic: str | None
+) -> tuple[str, ...]:
     notes = []
     depth = chosen.get("depth")
     if layout == "realsense" and depth:
-        notes.append(f"depth ({depth}) is the RealSense sensor's own stream, not aligned to colour: the same pixel of "
-                     "colour and depth is not the same point, and the intrinsics are the colour camera's")
+        notes.append(
+            f"depth ({depth}) is the RealSense sensor's own stream, not aligned to colour: the same pixel of "
+            "colour and depth is not the same point, and the intrinsics are the colour camera's"
+        )
         if depth_unit_topic is None:
             notes.append("the bag records no Depth Units option: 16-bit depth is read as millimetres")
     elif depth and "aligned" not in depth.lower():
-        notes.append(f"depth topic {depth} does not look aligned to colour (no 'aligned' in its name): the same pixel "
-                     "of colour and depth may not be the same point")
+        notes.append(
+            f"depth topic {depth} does not look aligned to colour (no 'aligned' in its name): the same pixel "
+            "of colour and depth may not be the same point"
+        )
     joints = chosen.get("joint_states")
     if joints and topic_types.get(joints) == messages.FRANKA_STATE:
         notes.append(f"joint states are the q of {joints} (franka_msgs/FrankaState), named panda_joint1..7")
@@ -199,6 +208,10 @@ def detect_profile(topic_types: dict[str, str], config: RecordingConfig) -> Topi
         assignments.append(assignment)
     depth_unit_topic = None
     if layout == "realsense" and chosen.get("depth"):
-        depth_unit_topic = next((t for t in realsense.depth_units_topics(chosen["depth"] or "")
-                                 if topic_types.get(t) == messages.FLOAT32), None)
-    return TopicProfile(tuple(assignments), layout, depth_unit_topic, _notes(chosen, topic_types, layout, depth_unit_topic))
+        depth_unit_topic = next(
+            (t for t in realsense.depth_units_topics(chosen["depth"] or "") if topic_types.get(t) == messages.FLOAT32),
+            None,
+        )
+    return TopicProfile(
+        tuple(assignments), layout, depth_unit_topic, _notes(chosen, topic_types, layout, depth_unit_topic)
+    )

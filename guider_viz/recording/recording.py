@@ -148,8 +148,10 @@ class Recording:
         gap_ns = max(int(a[0]) - int(b[-1]), int(b[0]) - int(a[-1]), 0)
         if gap_ns <= self.config.pair_tolerance_ns:
             return []
-        return [f"colour and depth were recorded {gap_ns / 1e6:.0f} ms apart and never overlap: no RGB-D pair lies within "
-                f"the pair tolerance of {self.config.pair_tolerance_s * 1000:.0f} ms ([recording] pair_tolerance_s)"]
+        return [
+            f"colour and depth were recorded {gap_ns / 1e6:.0f} ms apart and never overlap: no RGB-D pair lies within "
+            f"the pair tolerance of {self.config.pair_tolerance_s * 1000:.0f} ms ([recording] pair_tolerance_s)"
+        ]
 
     @property
     def start_ns(self) -> int:
@@ -197,7 +199,9 @@ class Recording:
 
     @cached_property
     def _stamps(self) -> dict[int, StreamTimes]:
-        channels = {c.channel_id: c for c in (self._channel(r) for r in _STAMPED_ROLES) if c}  # a topic may play two roles
+        channels = {
+            c.channel_id: c for c in (self._channel(r) for r in _STAMPED_ROLES) if c
+        }  # a topic may play two roles
         return read_stamps(self.index, list(channels.values()), self.config.time_source == "header")
 
     def _stream(self, role: str) -> MessageStream:
@@ -211,8 +215,16 @@ class Recording:
     def _image_stream(self, role: str) -> ImageStream:
         channel = self._require(role)
         times = self._stamps[channel.channel_id]
-        return ImageStream(self.index, channel, times.times_ns, role, self.config.frame_cache_size,
-                           times.positions, self.depth_unit_m, self._image_limits(role))
+        return ImageStream(
+            self.index,
+            channel,
+            times.times_ns,
+            role,
+            self.config.frame_cache_size,
+            times.positions,
+            self.depth_unit_m,
+            self._image_limits(role),
+        )
 
     def _image_limits(self, role: str) -> ImageLimits:
         """The pixel limit, and for colour frames the CameraInfo's size when it is readable."""
@@ -267,7 +279,9 @@ class Recording:
         try:
             return build(times, msgs)
         except (AttributeError, TypeError, ValueError, IndexError) as exc:
-            raise RecordingError(self.path, f"{stream.topic} ({stream.type_name}) lacks what the replay reads: {exc}") from None
+            raise RecordingError(
+                self.path, f"{stream.topic} ({stream.type_name}) lacks what the replay reads: {exc}"
+            ) from None
 
     @cached_property
     def joint_states(self) -> JointStateSeries:
@@ -283,7 +297,9 @@ class Recording:
     def end_effector(self) -> PoseSeries:
         """``T_base_ee`` over time from franka_msgs/FrankaState (O_T_EE) or geometry_msgs/PoseStamped, without FK."""
         stream = self._stream("end_effector")
-        series, dropped = self._series(stream, lambda times, msgs: PoseSeries.from_messages(times, msgs, stream.type_name))
+        series, dropped = self._series(
+            stream, lambda times, msgs: PoseSeries.from_messages(times, msgs, stream.type_name)
+        )
         if dropped:
             self.index.warn(f"{dropped} poses of {stream.topic} are not rigid transforms and were skipped")
         if len(series) == 0:
@@ -333,13 +349,19 @@ class Recording:
         j = nearest_index(self.depth.times_ns, t_color)
         gap_ns = abs(int(self.depth.times_ns[j]) - t_color)
         if gap_ns > self.config.pair_tolerance_ns:
-            raise RecordingError(self.path, f"no depth frame within {self.config.pair_tolerance_s * 1000:.0f} ms of the colour "
-                                 f"frame at {t_color} ns (the nearest is {gap_ns / 1e6:.0f} ms away; [recording] "
-                                 "pair_tolerance_s sets the limit)")
+            raise RecordingError(
+                self.path,
+                f"no depth frame within {self.config.pair_tolerance_s * 1000:.0f} ms of the colour "
+                f"frame at {t_color} ns (the nearest is {gap_ns / 1e6:.0f} ms away; [recording] "
+                "pair_tolerance_s sets the limit)",
+            )
         color = self.color.color_frame(i)
         depth = self.depth.depth_frame(j)
         if color.rgb.shape[:2] != depth.depth_m.shape:
-            raise RecordingError(self.path, f"colour {color.rgb.shape[1]}x{color.rgb.shape[0]} and depth {depth.depth_m.shape[1]}x{depth.depth_m.shape[0]} sizes differ (is depth aligned to colour?)")
+            raise RecordingError(
+                self.path,
+                f"colour {color.rgb.shape[1]}x{color.rgb.shape[0]} and depth {depth.depth_m.shape[1]}x{depth.depth_m.shape[0]} sizes differ (is depth aligned to colour?)",
+            )
         intrinsics = self.intrinsics if self._channel("camera_info") else None
         return RGBDFrame(color, depth, intrinsics)
 

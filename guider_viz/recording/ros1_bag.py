@@ -177,13 +177,19 @@ class Ros1BagIndex(MessageSource):
         magic = self._file.read(len(MAGIC))
         if magic != MAGIC:
             if magic.startswith(b"#ROSBAG V"):
-                raise self.error(f"ROS 1 bag version {magic[9:].strip().decode(errors='replace')} is not supported (only 2.0)")
+                raise self.error(
+                    f"ROS 1 bag version {magic[9:].strip().decode(errors='replace')} is not supported (only 2.0)"
+                )
             raise self.error("not a ROS 1 bag (bad magic bytes)")
         try:
             header, start, length = self._record_header(len(MAGIC))
             if _op(header) != _OP_BAG_HEADER:
                 raise _Corrupt("the first record is not the bag header")
-            index_pos, conn_count, chunk_count = _u64(header, "index_pos"), _u32(header, "conn_count"), _u32(header, "chunk_count")
+            index_pos, conn_count, chunk_count = (
+                _u64(header, "index_pos"),
+                _u32(header, "conn_count"),
+                _u32(header, "chunk_count"),
+            )
         except (_Corrupt, *_PARSE_ERRORS) as exc:
             raise self.error(f"corrupt ROS 1 bag header: {exc}") from None
         if header.get("encryptor"):
@@ -205,7 +211,9 @@ class Ros1BagIndex(MessageSource):
             raise self.error("no connections found (file empty, truncated or corrupt before any data)")
         self._make_channels(rows)
 
-    def _read_index(self, index_pos: int, conn_count: int, chunk_count: int, rows: dict[int, list[tuple[int, int, int]]]) -> None:
+    def _read_index(
+        self, index_pos: int, conn_count: int, chunk_count: int, rows: dict[int, list[tuple[int, int, int]]]
+    ) -> None:
         """Connections, chunk infos and every chunk's IndexData records."""
         pos = index_pos
         infos: list[tuple[int, int]] = []  # chunk position, number of connections in it
@@ -235,7 +243,8 @@ class Ros1BagIndex(MessageSource):
                 conn = _u32(header, "conn")
                 entries = self._read_exact(start, length)
                 rows.setdefault(conn, []).extend(
-                    (sec * 1_000_000_000 + nsec, number, offset) for sec, nsec, offset in _INDEX_ENTRY.iter_unpack(entries)
+                    (sec * 1_000_000_000 + nsec, number, offset)
+                    for sec, nsec, offset in _INDEX_ENTRY.iter_unpack(entries)
                 )
                 pos = start + length
         unknown = set(rows) - set(self._connections)
@@ -243,7 +252,9 @@ class Ros1BagIndex(MessageSource):
             raise _Corrupt(f"index data names unknown connections {sorted(unknown)}")
 
     def _chunk(self, header: dict[str, bytes], start: int, length: int) -> _Chunk:
-        return _Chunk(start, length, header.get("compression", b"").decode("utf-8", errors="replace"), _u32(header, "size"))
+        return _Chunk(
+            start, length, header.get("compression", b"").decode("utf-8", errors="replace"), _u32(header, "size")
+        )
 
     def _add_connection(self, header: dict[str, bytes], data: bytes | bytearray) -> None:
         if _op(header) != _OP_CONNECTION:
@@ -254,10 +265,18 @@ class Ros1BagIndex(MessageSource):
             raise _Corrupt("connection record has no type")
         conn = _u32(header, "conn")
         topic = header.get("topic", fields.get("topic", b"")).decode("utf-8", errors="replace")
-        self._connections.setdefault(conn, _Connection(
-            conn, topic, normalize_type_name(text["type"]), text.get("md5sum", ""),
-            fields.get("message_definition", b""), text.get("callerid", ""), text.get("latching", ""),
-        ))
+        self._connections.setdefault(
+            conn,
+            _Connection(
+                conn,
+                topic,
+                normalize_type_name(text["type"]),
+                text.get("md5sum", ""),
+                fields.get("message_definition", b""),
+                text.get("callerid", ""),
+                text.get("latching", ""),
+            ),
+        )
 
     def _scan(self, pos: int, rows: dict[int, list[tuple[int, int, int]]]) -> None:
         """Walk the records from ``pos``: chunks (decompressed one at a time, within a budget) and connections."""
@@ -289,8 +308,9 @@ class Ros1BagIndex(MessageSource):
                 self.warn(f"{'chunk' if op == _OP_CHUNK else 'record'} at byte {pos} skipped: {exc}")
             pos = start + length
 
-    def _scan_chunk(self, number: int, data: bytes | bytearray, rows: dict[int, list[tuple[int, int, int]]],
-                    budget: ScanBudget) -> None:
+    def _scan_chunk(
+        self, number: int, data: bytes | bytearray, rows: dict[int, list[tuple[int, int, int]]], budget: ScanBudget
+    ) -> None:
         """Add the connections and messages of a chunk's ``data``, its records paid for from ``budget``."""
         pos = count = 0
         while pos < len(data):
@@ -315,7 +335,12 @@ class Ros1BagIndex(MessageSource):
             merged.setdefault(channel_id, []).extend(rows.get(conn.conn, []))
             if channel_id == conn.conn:
                 self.channels[channel_id] = ChannelInfo(
-                    channel_id, conn.topic, conn.type_name, "ros1msg", conn.msgdef, "ros1",
+                    channel_id,
+                    conn.topic,
+                    conn.type_name,
+                    "ros1msg",
+                    conn.msgdef,
+                    "ros1",
                     {"md5sum": conn.md5sum, "callerid": conn.callerid, "latching": conn.latching},
                 )
         for channel_id, channel_rows in merged.items():
@@ -330,8 +355,12 @@ class Ros1BagIndex(MessageSource):
     def _chunk_data(self, number: int) -> bytes | bytearray:
         chunk = self._chunks[number]
         try:
-            return self._chunk_cache.get(number, lambda: self._decompress(chunk), (_Corrupt, DecompressError),
-                                         lambda why: self.warn(f"chunk with data at byte {chunk.data_offset} skipped: {why}"))
+            return self._chunk_cache.get(
+                number,
+                lambda: self._decompress(chunk),
+                (_Corrupt, DecompressError),
+                lambda why: self.warn(f"chunk with data at byte {chunk.data_offset} skipped: {why}"),
+            )
         except UnreadableChunk as exc:
             raise self.error(f"chunk with data at byte {chunk.data_offset} is unreadable: {exc}") from None
 

@@ -94,7 +94,9 @@ class MessageSource(ABC):
         arr = np.array(good, dtype=np.int64).reshape(-1, 3)
         backwards = int(np.count_nonzero(np.diff(arr[:, 0]) < 0))
         if backwards:
-            self.warn(f"log time of {topic} goes backwards {backwards} times in file order; its messages are sorted by time")
+            self.warn(
+                f"log time of {topic} goes backwards {backwards} times in file order; its messages are sorted by time"
+            )
         arr = arr[np.argsort(arr[:, 0], kind="stable")]
         return ChannelIndex(arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy())
 

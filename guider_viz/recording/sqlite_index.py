@@ -27,7 +27,9 @@ class Sqlite3Index(MessageSource):
         self._lock = threading.Lock()
         self._indexes: dict[int, ChannelIndex] = {}
         try:
-            self._db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro&immutable=1", uri=True, check_same_thread=False)
+            self._db = sqlite3.connect(
+                f"{self.path.resolve().as_uri()}?mode=ro&immutable=1", uri=True, check_same_thread=False
+            )
         except sqlite3.Error as exc:
             raise self.error(f"cannot open sqlite3 database: {exc}") from None
         self._db.text_factory = lambda raw: raw.decode("utf-8", errors="replace")
@@ -50,9 +52,13 @@ class Sqlite3Index(MessageSource):
                 "SELECT topic_type, encoding, encoded_message_definition FROM message_definitions"
             ):
                 definitions[type_name] = (encoding, text)
-        for topic_id, name, type_name, fmt in self._db.execute("SELECT id, name, type, serialization_format FROM topics"):
+        for topic_id, name, type_name, fmt in self._db.execute(
+            "SELECT id, name, type, serialization_format FROM topics"
+        ):
             encoding, text = definitions.get(type_name, ("", ""))
-            self.channels[int(topic_id)] = ChannelInfo(int(topic_id), str(name), str(type_name), encoding, str(text).encode(), str(fmt), {})
+            self.channels[int(topic_id)] = ChannelInfo(
+                int(topic_id), str(name), str(type_name), encoding, str(text).encode(), str(fmt), {}
+            )
         if not self.channels:
             raise self.error("rosbag2 database lists no topics")
         first, last = self._db.execute("SELECT min(timestamp), max(timestamp) FROM messages").fetchone()
@@ -64,7 +70,9 @@ class Sqlite3Index(MessageSource):
             if cached is not None:
                 return cached
             try:
-                rows = self._db.execute("SELECT timestamp, id FROM messages WHERE topic_id = ? ORDER BY id", (channel_id,)).fetchall()
+                rows = self._db.execute(
+                    "SELECT timestamp, id FROM messages WHERE topic_id = ? ORDER BY id", (channel_id,)
+                ).fetchall()
                 rows = [(int(t), 0, int(i)) for t, i in rows]
             except (sqlite3.Error, ValueError, TypeError) as exc:
                 raise self.error(f"cannot index {self.channels[channel_id].topic}: {exc}") from None
@@ -73,13 +81,19 @@ class Sqlite3Index(MessageSource):
 
     def read_message(self, channel_id: int, position: int, limit: int | None = None) -> bytes:
         row_id = int(self.channel_index(channel_id).offset[position])
-        query = "SELECT data FROM messages WHERE id = ?" if limit is None else "SELECT substr(data, 1, ?) FROM messages WHERE id = ?"
+        query = (
+            "SELECT data FROM messages WHERE id = ?"
+            if limit is None
+            else "SELECT substr(data, 1, ?) FROM messages WHERE id = ?"
+        )
         args = (row_id,) if limit is None else (int(limit), row_id)
         with self._lock:
             try:
                 row = self._db.execute(query, args).fetchone()
             except sqlite3.Error as exc:
-                raise self.error(f"cannot read message {position} of {self.channels[channel_id].topic}: {exc}") from None
+                raise self.error(
+                    f"cannot read message {position} of {self.channels[channel_id].topic}: {exc}"
+                ) from None
         if row is None or not isinstance(row[0], bytes):
             raise self.error(f"message {position} of {self.channels[channel_id].topic} is missing or not binary")
         return row[0]

@@ -94,8 +94,9 @@ class MessageStream:
     ``positions`` are the messages' places in the channel index (all of them when not given).
     """
 
-    def __init__(self, index: MessageSource, channel: ChannelInfo, stamps_ns: np.ndarray,
-                 positions: np.ndarray | None = None) -> None:
+    def __init__(
+        self, index: MessageSource, channel: ChannelInfo, stamps_ns: np.ndarray, positions: np.ndarray | None = None
+    ) -> None:
         self.index = index
         self.channel = channel
         self.topic = channel.topic
@@ -132,7 +133,9 @@ class MessageStream:
                 continue
             keep.append(i)
         if len(keep) < len(self):
-            self.index.warn(f"{len(self) - len(keep)} of {len(self)} messages of {self.topic} cannot be decoded and were skipped")
+            self.index.warn(
+                f"{len(self) - len(keep)} of {len(self)} messages of {self.topic} cannot be decoded and were skipped"
+            )
         return self.times_ns[keep], decoded
 
 
@@ -147,9 +150,17 @@ class ImageStream(MessageStream):
     each frame's size before it is decoded.
     """
 
-    def __init__(self, index: MessageSource, channel: ChannelInfo, stamps_ns: np.ndarray, kind: str, cache_size: int,
-                 positions: np.ndarray | None = None, depth_unit_m: float = 0.001,
-                 limits: images.ImageLimits = images.ImageLimits()) -> None:
+    def __init__(
+        self,
+        index: MessageSource,
+        channel: ChannelInfo,
+        stamps_ns: np.ndarray,
+        kind: str,
+        cache_size: int,
+        positions: np.ndarray | None = None,
+        depth_unit_m: float = 0.001,
+        limits: images.ImageLimits = images.ImageLimits(),
+    ) -> None:
         super().__init__(index, channel, stamps_ns, positions)
         if kind not in ("color", "depth"):
             raise ValueError(kind)
@@ -179,7 +190,9 @@ class ImageStream(MessageStream):
             if i not in self._cache:
                 self._cache[i] = frame
                 self._cache_bytes += _frame_bytes(frame)
-            while len(self._cache) > self._cache_size or (self._cache_bytes > FRAME_CACHE_BYTES and len(self._cache) > 1):
+            while len(self._cache) > self._cache_size or (
+                self._cache_bytes > FRAME_CACHE_BYTES and len(self._cache) > 1
+            ):
                 self._cache_bytes -= _frame_bytes(self._cache.popitem(last=False)[1])
         return frame
 
@@ -370,4 +383,3 @@ def transforms_of(msgs: list[Any], fallback_times_ns: np.ndarray) -> list[Stampe
             stamp = messages.stamp_to_ns(tf.header.stamp) or int(t_msg)
             out.append(StampedTransform(stamp, tf.header.frame_id.lstrip("/"), tf.child_frame_id.lstrip("/"), T))
     return out
-

@@ -97,7 +97,9 @@ class RecordingWriter:
         )
         self._topics[topic] = _TopicStats(type_name, channel_id, qos)
 
-    def write_serialized(self, topic: str, type_name: str, data: bytes, log_time_ns: int, schema: str | None = None) -> None:
+    def write_serialized(
+        self, topic: str, type_name: str, data: bytes, log_time_ns: int, schema: str | None = None
+    ) -> None:
         """Write one CDR-serialized message on ``topic`` (declared on first use, see :meth:`declare_topic`)."""
         self.declare_topic(topic, type_name, schema)
         stats = self._topics[topic]
@@ -154,8 +156,9 @@ class RecordingWriter:
         )
         self.write(topic, messages.CAMERA_INFO, msg, t_ns)
 
-    def write_joint_state(self, topic: str, t_ns: int, names: Sequence[str], positions: np.ndarray,
-                          velocities: np.ndarray | None = None) -> None:
+    def write_joint_state(
+        self, topic: str, t_ns: int, names: Sequence[str], positions: np.ndarray, velocities: np.ndarray | None = None
+    ) -> None:
         """A sensor_msgs/JointState (efforts left empty)."""
         JointStateMsg = messages.types()[messages.JOINT_STATE]
         msg = JointStateMsg(

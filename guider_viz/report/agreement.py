@@ -54,11 +54,15 @@ def _target(step: StepAgreement, who: str) -> str:
 def step_rows(result: Agreement, names: Mapping[str, str]) -> list[dict[str, str]]:
     """One row per recording step: its annotators' targets, the time differences (s) and the status."""
     return [
-        {"recording": names.get(fp, fp), "step": str(step.index + 1),
-         **{f"target ({who})": _target(step, who) for who in result.annotators},
-         "same object": "-" if step.same_target is None else ("yes" if step.same_target else "no"),
-         "trigger diff (s)": _seconds(step.trigger_diff_s), "first grasp diff (s)": _seconds(step.first_grasp_diff_s),
-         "status": step.status}
+        {
+            "recording": names.get(fp, fp),
+            "step": str(step.index + 1),
+            **{f"target ({who})": _target(step, who) for who in result.annotators},
+            "same object": "-" if step.same_target is None else ("yes" if step.same_target else "no"),
+            "trigger diff (s)": _seconds(step.trigger_diff_s),
+            "first grasp diff (s)": _seconds(step.first_grasp_diff_s),
+            "status": step.status,
+        }
         for fp, step in result.steps
     ]
 
@@ -67,19 +71,35 @@ def summary_rows(result: Agreement) -> list[dict[str, str]]:
     """The totals: one row per compared label."""
     kappa = "n/a" if result.kappa is None else f"{result.kappa:.3f}"
     share = "n/a" if result.target_agreement is None else f"{result.target_agreement:.0%}"
-    rows = [{"label": "target", "steps compared": str(result.target_steps), "agreement": f"same object {share}",
-             "kappa / mean diff (s)": f"{result.kappa_kind} kappa {kappa}", "max diff (s)": "-"}]
+    rows = [
+        {
+            "label": "target",
+            "steps compared": str(result.target_steps),
+            "agreement": f"same object {share}",
+            "kappa / mean diff (s)": f"{result.kappa_kind} kappa {kappa}",
+            "max diff (s)": "-",
+        }
+    ]
     for what, t in (("trigger", result.trigger), ("first grasp", result.first_grasp)):
-        rows.append({"label": what, "steps compared": str(t.steps), "agreement": "absolute difference",
-                     "kappa / mean diff (s)": _seconds(t.mean_s), "max diff (s)": _seconds(t.max_s)})
+        rows.append(
+            {
+                "label": what,
+                "steps compared": str(t.steps),
+                "agreement": "absolute difference",
+                "kappa / mean diff (s)": _seconds(t.mean_s),
+                "max diff (s)": _seconds(t.max_s),
+            }
+        )
     return rows
 
 
 def _description(result: Agreement) -> str:
     who = ", ".join(result.annotators) or "none"
     reviewer = f"; reviewer {result.reviewer}" if result.reviewer else ""
-    return (f"Annotators: {who}{reviewer}. The metrics use each step's adjudicated label (the reviewer's, else the "
-            f"annotators' common one, else none: {result.flagged} flagged steps are scored as unlabelled).")
+    return (
+        f"Annotators: {who}{reviewer}. The metrics use each step's adjudicated label (the reviewer's, else the "
+        f"annotators' common one, else none: {result.flagged} flagged steps are scored as unlabelled)."
+    )
 
 
 def _markdown_table(rows: list[dict[str, str]]) -> str:
@@ -90,30 +110,54 @@ def _markdown_table(rows: list[dict[str, str]]) -> str:
 
 
 def markdown(result: Agreement, names: Mapping[str, str]) -> str:
-    return (f"# Annotators' agreement\n\n{_description(result)}\n\n{_markdown_table(summary_rows(result))}\n"
-            f"## Steps\n\n{_markdown_table(step_rows(result, names))}")
+    return (
+        f"# Annotators' agreement\n\n{_description(result)}\n\n{_markdown_table(summary_rows(result))}\n"
+        f"## Steps\n\n{_markdown_table(step_rows(result, names))}"
+    )
 
 
 def _labels_json(step: StepAgreement) -> dict[str, Any]:
     """Each annotator's labels of a step (times as decimal-string ns, as the REST API sends them)."""
     ns = lambda t: None if t is None else str(t)  # noqa: E731
-    return {who: {"name": s.name, "trigger_ns": ns(s.trigger_ns), "first_grasp_ns": ns(s.first_grasp_ns),
-                  "target": None if s.target is None else {"point_base": list(s.target.point_base),
-                                                           "candidate_id": s.target.candidate_id,
-                                                           "object_name": s.target.object_name}}
-            for who, s in step.labels.items()}
+    return {
+        who: {
+            "name": s.name,
+            "trigger_ns": ns(s.trigger_ns),
+            "first_grasp_ns": ns(s.first_grasp_ns),
+            "target": None
+            if s.target is None
+            else {
+                "point_base": list(s.target.point_base),
+                "candidate_id": s.target.candidate_id,
+                "object_name": s.target.object_name,
+            },
+        }
+        for who, s in step.labels.items()
+    }
 
 
 def data(result: Agreement, names: Mapping[str, str]) -> dict[str, Any]:
     """The agreement as JSON: totals, and per step the table's row with every annotator's labels."""
-    return {"annotators": list(result.annotators), "reviewer": result.reviewer, "flagged": result.flagged,
-            "target": {"steps": result.target_steps, "same_object": result.target_agreement,
-                       "kappa": result.kappa, "kappa_kind": result.kappa_kind},
-            "trigger_s": {"steps": result.trigger.steps, "mean": result.trigger.mean_s, "max": result.trigger.max_s},
-            "first_grasp_s": {"steps": result.first_grasp.steps, "mean": result.first_grasp.mean_s,
-                              "max": result.first_grasp.max_s},
-            "steps": [{**row, "labels": _labels_json(step)}
-                      for row, (_, step) in zip(step_rows(result, names), result.steps)]}
+    return {
+        "annotators": list(result.annotators),
+        "reviewer": result.reviewer,
+        "flagged": result.flagged,
+        "target": {
+            "steps": result.target_steps,
+            "same_object": result.target_agreement,
+            "kappa": result.kappa,
+            "kappa_kind": result.kappa_kind,
+        },
+        "trigger_s": {"steps": result.trigger.steps, "mean": result.trigger.mean_s, "max": result.trigger.max_s},
+        "first_grasp_s": {
+            "steps": result.first_grasp.steps,
+            "mean": result.first_grasp.mean_s,
+            "max": result.first_grasp.max_s,
+        },
+        "steps": [
+            {**row, "labels": _labels_json(step)} for row, (_, step) in zip(step_rows(result, names), result.steps)
+        ],
+    }
 
 
 def _html_table(rows: list[dict[str, str]]) -> str:
@@ -125,9 +169,11 @@ def _html_table(rows: list[dict[str, str]]) -> str:
 
 
 def html_section(result: Agreement, names: Mapping[str, str]) -> str:
-    return (f'<section id="agreement"><h2>Annotators\' agreement</h2><p>{html.escape(_description(result))}</p>'
-            f"{_html_table(summary_rows(result))}<h3>Agreement per step</h3>{_html_table(step_rows(result, names))}"
-            "</section>")
+    return (
+        f'<section id="agreement"><h2>Annotators\' agreement</h2><p>{html.escape(_description(result))}</p>'
+        f"{_html_table(summary_rows(result))}<h3>Agreement per step</h3>{_html_table(step_rows(result, names))}"
+        "</section>"
+    )
 
 
 def _write(path: Path, text: str) -> None:
@@ -143,5 +189,7 @@ def add_to_report(out: Path, result: Agreement, names: Mapping[str, str]) -> Non
     page_path = out / "report.html"
     page = page_path.read_text()
     section = html_section(result, names)
-    page = page.replace(_ANCHOR, section + _ANCHOR, 1) if _ANCHOR in page else page.replace("</body>", section + "</body>")
+    page = (
+        page.replace(_ANCHOR, section + _ANCHOR, 1) if _ANCHOR in page else page.replace("</body>", section + "</body>")
+    )
     _write(page_path, page)

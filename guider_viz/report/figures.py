@@ -18,7 +18,11 @@ from matplotlib.typing import RcKeyType  # noqa: E402
 from guider_viz.evaluation import StepEvaluation  # noqa: E402
 from guider_viz.report.tables import PAPER_STAGE_SECONDS, stage_medians  # noqa: E402
 
-_STYLE: dict[RcKeyType, Any] = {"svg.hashsalt": "guider-viz", "font.size": 9, "figure.dpi": 100}  # fixed ids: same inputs, same SVG bytes
+_STYLE: dict[RcKeyType, Any] = {
+    "svg.hashsalt": "guider-viz",
+    "font.size": 9,
+    "figure.dpi": 100,
+}  # fixed ids: same inputs, same SVG bytes
 _METADATA = {"png": {"Software": None}, "svg": {"Date": None, "Creator": None}}
 
 
@@ -43,14 +47,22 @@ def _no_data(ax: plt.Axes, what: str) -> None:
 def belief_figure(evaluations: Sequence[StepEvaluation]) -> plt.Figure:
     """p_k(t) of one step, one panel per estimator: target-object candidates solid, others dashed;
     t_s, t_s + TCP and t_g marked."""
-    figure, axes = plt.subplots(len(evaluations), 1, figsize=(6.4, 1.7 * len(evaluations) + 0.6), sharex=True, squeeze=False)
+    figure, axes = plt.subplots(
+        len(evaluations), 1, figsize=(6.4, 1.7 * len(evaluations) + 0.6), sharex=True, squeeze=False
+    )
     for ax, e in zip(axes[:, 0], evaluations):
         t = (np.asarray(e.trace.times_ns) - e.start_ns) / 1e9
         end_s = ((e.grasp_ns - e.start_ns) / 1e9) if e.grasp_ns is not None else (t[-1] if len(t) else 0.0)
         for k, object_id in enumerate(e.candidate_object_ids):
             is_target = object_id == e.target_object_id
-            ax.step(t, e.trace.probabilities[:, k], where="post", lw=1.6 if is_target else 0.9, ls="-" if is_target else "--",
-                    label=f"#{e.trace.candidate_ids[k]} (object {object_id})" + (" target" if is_target else ""))
+            ax.step(
+                t,
+                e.trace.probabilities[:, k],
+                where="post",
+                lw=1.6 if is_target else 0.9,
+                ls="-" if is_target else "--",
+                label=f"#{e.trace.candidate_ids[k]} (object {object_id})" + (" target" if is_target else ""),
+            )
         ax.axvline(0.0, color="k", lw=0.8)
         if e.metrics.tcp_ns is not None:
             ax.axvline(e.metrics.tcp_ns / 1e9, color="tab:green", lw=1.0)

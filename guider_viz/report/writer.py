@@ -1,13 +1,13 @@
 """Write a whole evaluation report into one folder.
 
-    steps.csv      one row per step and estimator
-    summary.json   the settings that produced it (with the guider-viz version), aggregates per scenario, per
-                   estimator and overall, stage runtimes, the paper's figures
-    summary.md     the same as Markdown tables
-    tables.tex     booktabs tables shaped like the paper's Tables I and II
-    comparison.md  per estimator: accuracy at 25/50/75/90 % of the approach, mean TCP and stability
-    figures/       belief over time per step (a panel per estimator), distance figure, runtime per stage (PNG + SVG)
-    report.html    the tables and figures on one page, and the settings
+steps.csv      one row per step and estimator
+summary.json   the settings that produced it (with the guider-viz version), aggregates per scenario, per
+               estimator and overall, stage runtimes, the paper's figures
+summary.md     the same as Markdown tables
+tables.tex     booktabs tables shaped like the paper's Tables I and II
+comparison.md  per estimator: accuracy at 25/50/75/90 % of the approach, mean TCP and stability
+figures/       belief over time per step (a panel per estimator), distance figure, runtime per stage (PNG + SVG)
+report.html    the tables and figures on one page, and the settings
 """
 
 from __future__ import annotations
@@ -89,10 +89,15 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path, settings: Set
         stem = figure_dir / f"belief_{_slug(recording)}_step{index + 1}"
         figures.save(figures.belief_figure(mine), stem)
         belief_images.append((mine[0], stem.with_suffix(".svg").relative_to(out)))
-    distance = [figures.save(figures.distance_figure(evaluations, name), figure_dir / f"distance_{_slug(name)}")[1]
-                for name in estimators]
-    runtime = (figures.save(figures.runtime_figure(evaluations), figure_dir / "runtime_per_stage")[1]
-               if tables.stage_medians(evaluations) else None)
+    distance = [
+        figures.save(figures.distance_figure(evaluations, name), figure_dir / f"distance_{_slug(name)}")[1]
+        for name in estimators
+    ]
+    runtime = (
+        figures.save(figures.runtime_figure(evaluations), figure_dir / "runtime_per_stage")[1]
+        if tables.stage_medians(evaluations)
+        else None
+    )
     sections = [
         f"<p><strong>{html.escape(tables.NO_STEPS)}</strong></p>" if not evaluations else "",
         "<h2>Comparison</h2><p>Cells are mean / median over the scored steps.</p>",
@@ -100,14 +105,18 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path, settings: Set
         "<h2>Accuracy over normalised time</h2><p>Share of scored steps predicted correctly at 25 / 50 / 75 / 90 % "
         "of the approach [t_s, t_g]; means over the scored steps.</p>",
         _html_table(comparison.formatted_rows(accuracy)),
-        "<h2>Steps</h2>", _html_table([{k: str(v) for k, v in r.items()} for r in tables.step_rows(evaluations)]),
+        "<h2>Steps</h2>",
+        _html_table([{k: str(v) for k, v in r.items()} for r in tables.step_rows(evaluations)]),
         "<h2>Runtime per stage</h2>",
         f'<img src="{runtime.relative_to(out)}" alt="runtime per stage">' if runtime else "<p>No stage timings.</p>",
         "<h2>Distance and normalised probability (Fig. 5)</h2>",
         "".join(f'<img src="{p.relative_to(out)}" alt="distance figure">' for p in distance),
         "<h2>Belief over time, per step (one panel per estimator)</h2>",
-        "".join(f'<figure><img src="{src}" alt="belief"><figcaption>{html.escape(e.recording)} · '
-                f'{html.escape(e.step)}</figcaption></figure>' for e, src in belief_images),
+        "".join(
+            f'<figure><img src="{src}" alt="belief"><figcaption>{html.escape(e.recording)} · '
+            f"{html.escape(e.step)}</figcaption></figure>"
+            for e, src in belief_images
+        ),
         "<h2>Settings</h2><p>What produced this report (also in summary.json).</p>",
         f'<div id="settings">{_html_table(_settings_rows(document))}</div>',
     ]

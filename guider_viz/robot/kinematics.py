@@ -91,9 +91,7 @@ class KinematicChain:
         T = T @ self.T_last_tip
         return T if T_tip_point is None else T @ T_tip_point
 
-    def pose_and_jacobian(
-        self, q: np.ndarray, T_tip_point: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def pose_and_jacobian(self, q: np.ndarray, T_tip_point: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``T_base_point`` and its ``(6, n)`` geometric Jacobian in the base frame.
 
         The point is the tip, or ``T_tip_point`` relative to it. Rows 0-2 map joint

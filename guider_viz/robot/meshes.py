@@ -81,7 +81,9 @@ def link_meshes(robot: RobotModel, kind: str = "collision") -> tuple[LinkMesh, .
     return cache[kind]
 
 
-def posed_meshes(robot: RobotModel, joint_positions: Mapping[str, float], kind: str = "collision") -> list[tuple[np.ndarray, np.ndarray]]:
+def posed_meshes(
+    robot: RobotModel, joint_positions: Mapping[str, float], kind: str = "collision"
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """(vertices in the base frame, faces) of every link mesh at ``joint_positions`` (others: defaults)."""
     poses = robot.link_poses(joint_positions)
     return [(m.vertices @ poses[m.link][:3, :3].T + poses[m.link][:3, 3], m.faces) for m in link_meshes(robot, kind)]

@@ -209,9 +209,7 @@ class RobotModel:
         return cls.from_urdf_path(panda_urdf_path(), load_meshes=load_meshes)
 
     @classmethod
-    def from_urdf_path(
-        cls, path: str | Path, *, load_meshes: bool = True, hand_link: str | None = None
-    ) -> RobotModel:
+    def from_urdf_path(cls, path: str | Path, *, load_meshes: bool = True, hand_link: str | None = None) -> RobotModel:
         """Load a URDF file; meshes are resolved around the file's folder."""
         path = Path(path)
         if not path.is_file():

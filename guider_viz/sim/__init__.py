@@ -7,8 +7,23 @@ import importlib
 
 _EXPORTS = {
     **dict.fromkeys(("RenderedFrame", "SceneRenderer", "depth_noise_std"), "guider_viz.sim.render"),
-    **dict.fromkeys(("Box", "Cylinder", "ObjectSpec", "Part", "Ring", "ScenarioSpec", "Scene", "SceneObject", "Table",
-                     "build_scene", "list_scenarios", "load_scenario"), "guider_viz.sim.scene"),
+    **dict.fromkeys(
+        (
+            "Box",
+            "Cylinder",
+            "ObjectSpec",
+            "Part",
+            "Ring",
+            "ScenarioSpec",
+            "Scene",
+            "SceneObject",
+            "Table",
+            "build_scene",
+            "list_scenarios",
+            "load_scenario",
+        ),
+        "guider_viz.sim.scene",
+    ),
 }
 
 __all__ = sorted(_EXPORTS)

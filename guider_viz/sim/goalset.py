@@ -46,16 +46,19 @@ def footprint_prior(objects) -> np.ndarray:
 
 
 def _objects_goals(objects, prior: str) -> list[dict]:
-    goals = [{"id": o.object_id, "name": o.name, "position": [round(float(v), 6) for v in o.grasp_point_base]}
-             for o in objects]
+    goals = [
+        {"id": o.object_id, "name": o.name, "position": [round(float(v), 6) for v in o.grasp_point_base]}
+        for o in objects
+    ]
     if prior == "footprint":
         for goal, p in zip(goals, footprint_prior(objects)):
             goal["prior"] = round(float(p), 6)
     return goals
 
 
-def simulate_goal_set(style: OperatorStyle | str, out: Path, trials: int = 6, steps_per_trial: int = 2,
-                      seed: int = 0, prior: str = "none") -> Path:
+def simulate_goal_set(
+    style: OperatorStyle | str, out: Path, trials: int = 6, steps_per_trial: int = 2, seed: int = 0, prior: str = "none"
+) -> Path:
     """Write one style's dataset into ``out/<style>`` (goals with the ``prior`` of :data:`PRIORS`); returns that folder."""
     if prior not in PRIORS:
         raise ValueError(f"unknown goal-set prior {prior!r}; valid: {', '.join(PRIORS)}")
@@ -84,16 +87,33 @@ def simulate_goal_set(style: OperatorStyle | str, out: Path, trials: int = 6, st
         name = f"{style.value}_{scenario}_{i + 1}"
         write_trajectory_csv(folder / "trajectories" / f"{name}.csv", times_ns, positions)
         goals[name] = _objects_goals(scene.objects, prior)
-        labels[name] = {"scenario": scenario, "trial": name, "steps": [
-            {"name": t.name, "trigger_s": s.trigger_ns / 1e9, "start_s": s.trigger_ns / 1e9 + LATENCY_S,
-             "grasp_s": s.grasp_ns / 1e9, "target": t.object_id, "goals": ids}
-            for t, s, ids in zip(targets, trace.steps, step_present)]}
+        labels[name] = {
+            "scenario": scenario,
+            "trial": name,
+            "steps": [
+                {
+                    "name": t.name,
+                    "trigger_s": s.trigger_ns / 1e9,
+                    "start_s": s.trigger_ns / 1e9 + LATENCY_S,
+                    "grasp_s": s.grasp_ns / 1e9,
+                    "target": t.object_id,
+                    "goals": ids,
+                }
+                for t, s, ids in zip(targets, trace.steps, step_present)
+            ],
+        }
     (folder / "goals.json").write_text(json.dumps({"units": "m", "trajectories": goals}, indent=1))
     (folder / "labels.json").write_text(json.dumps({"trajectories": labels}, indent=1))
     return folder
 
 
-def simulate_goal_sets(styles: Sequence[OperatorStyle | str], out: Path, trials: int = 6, steps_per_trial: int = 2,
-                       seed: int = 0, prior: str = "none") -> list[Path]:
+def simulate_goal_sets(
+    styles: Sequence[OperatorStyle | str],
+    out: Path,
+    trials: int = 6,
+    steps_per_trial: int = 2,
+    seed: int = 0,
+    prior: str = "none",
+) -> list[Path]:
     """:func:`simulate_goal_set` for every style in ``styles``."""
     return [simulate_goal_set(s, out, trials, steps_per_trial, seed, prior) for s in styles]

@@ -51,8 +51,10 @@ FIT_MARGIN_M = 0.006  # GripperConfig.opening_margin_m's default
 def graspable(obj: SceneObject) -> bool:
     """Whether a top grasp of the Panda hand fits some part: a ring's wall, or a part whose narrower
     horizontal side is at most the opening less the margin."""
-    return any(isinstance(p, Ring) or min(np.subtract(*p.bounds()[::-1])[:2]) <= PANDA_MAX_OPENING_M - FIT_MARGIN_M
-               for p in obj.parts)
+    return any(
+        isinstance(p, Ring) or min(np.subtract(*p.bounds()[::-1])[:2]) <= PANDA_MAX_OPENING_M - FIT_MARGIN_M
+        for p in obj.parts
+    )
 
 
 def lab_scenarios() -> tuple[str, ...]:
@@ -92,8 +94,13 @@ class LabFrame:
     def visible_objects(self) -> tuple[SceneObject, ...]:
         """The objects within reach with at least MIN_VISIBLE_PX pixels in view."""
         counts = np.bincount(np.clip(self.object_ids, 0, None).ravel().astype(np.int64))
-        return tuple(o for o in self.scene.objects if o.object_id < len(counts) and counts[o.object_id] >= MIN_VISIBLE_PX
-                     and np.linalg.norm(o.grasp_point_base) <= REACH_M)
+        return tuple(
+            o
+            for o in self.scene.objects
+            if o.object_id < len(counts)
+            and counts[o.object_id] >= MIN_VISIBLE_PX
+            and np.linalg.norm(o.grasp_point_base) <= REACH_M
+        )
 
 
 def render_lab_frame(scenario: str, seed: int, view: int, intrinsics: CameraIntrinsics = D435_1280x720) -> LabFrame:
@@ -104,8 +111,15 @@ def render_lab_frame(scenario: str, seed: int, view: int, intrinsics: CameraIntr
     eye, target = LAB_CAMERAS[view]
     T = look_at(np.array(eye), np.array(target), np.array([0.0, 0.0, 1.0]))  # upright
     frame = SceneRenderer(scene, meshes, D435).render(T, intrinsics, np.random.default_rng(seed * 7919 + view))
-    return LabFrame(scene, frame.rgb, frame.depth_mm.astype(np.float32) / 1000.0, np.asarray(frame.object_ids),
-                    intrinsics, T, joints)
+    return LabFrame(
+        scene,
+        frame.rgb,
+        frame.depth_mm.astype(np.float32) / 1000.0,
+        np.asarray(frame.object_ids),
+        intrinsics,
+        T,
+        joints,
+    )
 
 
 def _on_object(point_base: np.ndarray, obj: SceneObject) -> bool:
@@ -120,8 +134,9 @@ def found_objects(frame: LabFrame, candidates: tuple[Candidate, ...]) -> dict[st
     for obj in frame.visible_objects():
         pixels = frame.object_ids == obj.object_id
         n = int(np.count_nonzero(pixels))
-        out[obj.name] = any(np.count_nonzero(c.mask & pixels) >= COVER_SHARE * n or _on_object(c.anchor_base, obj)
-                            for c in candidates)
+        out[obj.name] = any(
+            np.count_nonzero(c.mask & pixels) >= COVER_SHARE * n or _on_object(c.anchor_base, obj) for c in candidates
+        )
     return out
 
 

@@ -55,7 +55,9 @@ class OperatorParams:
     return_speed_mps: float = 0.08
     pace: tuple[float, float] = (0.35, 1.1)  # per step, scales every speed (a careful or a brisk attempt)
     human_time_s: tuple[float, float] = (20.0, 95.0)  # a step outside this is drawn again
-    interface: str = "joystick"  # "joystick": piecewise-constant axis commands; "velocity": continuous (SpaceMouse, a hand)
+    interface: str = (
+        "joystick"  # "joystick": piecewise-constant axis commands; "velocity": continuous (SpaceMouse, a hand)
+    )
     direct: bool = False  # the coarse move goes straight at the pre-grasp pose in 3D (no separate descent)
     velocity_gain_per_s: float = 2.0  # velocity interface: commanded speed = min(speed, gain * remaining distance)
     velocity_noise: float = 0.0  # velocity interface: wobble of the command (Ornstein-Uhlenbeck, share of the speed)
@@ -111,7 +113,9 @@ class _Servo:
     def t_s(self) -> float:
         return len(self.samples) * self.dt
 
-    def run(self, duration_s: float, velocity=(0.0, 0.0, 0.0), yaw_rate: float = 0.0, opening_to: float | None = None) -> None:
+    def run(
+        self, duration_s: float, velocity=(0.0, 0.0, 0.0), yaw_rate: float = 0.0, opening_to: float | None = None
+    ) -> None:
         steps = max(int(round(duration_s / self.dt)), 1)
         alpha = self.dt / (self.p.servo_lag_s + self.dt)
         target_v = np.asarray(velocity, dtype=float)
@@ -133,7 +137,9 @@ def _u(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
     return float(rng.uniform(*bounds))
 
 
-def _joystick_direction(rng: np.random.Generator, delta: np.ndarray, axes: tuple[int, ...], single_p: float) -> np.ndarray:
+def _joystick_direction(
+    rng: np.random.Generator, delta: np.ndarray, axes: tuple[int, ...], single_p: float
+) -> np.ndarray:
     """A unit command along one joystick axis (the dominant one) or two at once (a diagonal)."""
     d = np.zeros(3)
     magnitudes = np.abs(delta[list(axes)])
@@ -146,8 +152,15 @@ def _joystick_direction(rng: np.random.Generator, delta: np.ndarray, axes: tuple
     return d / np.linalg.norm(d)
 
 
-def _drive_velocity(servo: _Servo, rng: np.random.Generator, goal: np.ndarray, axes: tuple[int, ...],
-                    speed: tuple[float, float], tolerance_m: float, pauses: bool) -> None:
+def _drive_velocity(
+    servo: _Servo,
+    rng: np.random.Generator,
+    goal: np.ndarray,
+    axes: tuple[int, ...],
+    speed: tuple[float, float],
+    tolerance_m: float,
+    pauses: bool,
+) -> None:
     """A continuous velocity command along ``axes``, proportional to the remaining offset, with a wobble."""
     p = servo.p
     v_max = _u(rng, speed)
@@ -160,7 +173,7 @@ def _drive_velocity(servo: _Servo, rng: np.random.Generator, goal: np.ndarray, a
         if distance <= tolerance_m:
             break
         if p.velocity_noise > 0:
-            wobble = keep * wobble + p.velocity_noise * np.sqrt(1 - keep ** 2) * rng.normal(size=3)
+            wobble = keep * wobble + p.velocity_noise * np.sqrt(1 - keep**2) * rng.normal(size=3)
         v = min(v_max, p.velocity_gain_per_s * distance)
         servo.run(servo.dt, velocity=delta / distance * v + wobble * v)
     servo.still(_u(rng, p.gap_s))
@@ -168,8 +181,16 @@ def _drive_velocity(servo: _Servo, rng: np.random.Generator, goal: np.ndarray, a
         servo.still(_u(rng, p.pause_s))
 
 
-def _drive(servo: _Servo, rng: np.random.Generator, goal: np.ndarray, axes: tuple[int, ...],
-           speed: tuple[float, float], tolerance_m: float, max_commands: int, pauses: bool) -> None:
+def _drive(
+    servo: _Servo,
+    rng: np.random.Generator,
+    goal: np.ndarray,
+    axes: tuple[int, ...],
+    speed: tuple[float, float],
+    tolerance_m: float,
+    max_commands: int,
+    pauses: bool,
+) -> None:
     """Issue joystick commands along ``axes`` until the TCP is within ``tolerance_m`` of ``goal`` there."""
     p = servo.p
     if p.interface == "velocity":
@@ -231,8 +252,14 @@ def _approach(servo: _Servo, rng: np.random.Generator, goal: StepGoal) -> None:
     servo.still(_u(rng, (0.3, 1.5)))
 
 
-def simulate_operator(rng: np.random.Generator, hold_position: np.ndarray, hold_yaw: float,
-                      goals: list[StepGoal], params: OperatorParams = OperatorParams(), max_redraws: int = 20) -> OperatorTrace:
+def simulate_operator(
+    rng: np.random.Generator,
+    hold_position: np.ndarray,
+    hold_yaw: float,
+    goals: list[StepGoal],
+    params: OperatorParams = OperatorParams(),
+    max_redraws: int = 20,
+) -> OperatorTrace:
     """Simulate every step of a trial; a step whose human time falls outside the range is drawn again."""
     servo = _Servo(hold_position, hold_yaw, params)
     timings: list[StepTiming] = []
@@ -240,14 +267,27 @@ def simulate_operator(rng: np.random.Generator, hold_position: np.ndarray, hold_
     for goal in goals:
         servo.still(_u(rng, params.hold_s))
         trigger_ns = len(servo.samples) * dt_ns
-        state = (servo.position.copy(), servo.velocity.copy(), servo.yaw, servo.yaw_velocity, servo.opening, len(servo.samples))
+        state = (
+            servo.position.copy(),
+            servo.velocity.copy(),
+            servo.yaw,
+            servo.yaw_velocity,
+            servo.opening,
+            len(servo.samples),
+        )
         for _ in range(max_redraws):
             _approach(servo, rng, goal)
             human_s = (len(servo.samples) * dt_ns - trigger_ns) / 1e9
             if params.human_time_s[0] <= human_s <= params.human_time_s[1]:
                 break
             servo.position, servo.velocity, servo.yaw, servo.yaw_velocity, servo.opening, n = (
-                state[0].copy(), state[1].copy(), state[2], state[3], state[4], state[5])
+                state[0].copy(),
+                state[1].copy(),
+                state[2],
+                state[3],
+                state[4],
+                state[5],
+            )
             del servo.samples[n:]
         grasp_ns = len(servo.samples) * dt_ns
         servo.run(0.8, opening_to=min(goal.grasp_width_m, PANDA_MAX_OPENING_M))
@@ -299,23 +339,59 @@ def style_params(style: OperatorStyle | str, rate_hz: float = 50.0) -> tuple[Ope
     if style is OperatorStyle.JOYSTICK:
         return base, Tracking((rate_hz, rate_hz))
     if style is OperatorStyle.FAST:
-        return replace(base, **continuous, speed_mps=(0.15, 0.35), fine_speed_mps=(0.02, 0.05),
-                       descent_speed_mps=(0.03, 0.08), pace=(0.8, 1.2), reaction_s=(0.2, 0.6), gap_s=(0.02, 0.1),
-                       pause_probability=0.0, hesitation_s=(0.1, 0.3), detour_probability=0.1, yaw_rate_rps=(1.0, 2.0),
-                       human_time_s=(1.5, 30.0)), Tracking((rate_hz, rate_hz))
+        return replace(
+            base,
+            **continuous,
+            speed_mps=(0.15, 0.35),
+            fine_speed_mps=(0.02, 0.05),
+            descent_speed_mps=(0.03, 0.08),
+            pace=(0.8, 1.2),
+            reaction_s=(0.2, 0.6),
+            gap_s=(0.02, 0.1),
+            pause_probability=0.0,
+            hesitation_s=(0.1, 0.3),
+            detour_probability=0.1,
+            yaw_rate_rps=(1.0, 2.0),
+            human_time_s=(1.5, 30.0),
+        ), Tracking((rate_hz, rate_hz))
     if style is OperatorStyle.HESITANT:
-        return replace(base, pace=(0.3, 0.7), pause_probability=0.5, pause_s=(2.0, 6.0), hesitation_s=(3.0, 8.0),
-                       detour_probability=0.5, human_time_s=(20.0, 150.0)), Tracking((rate_hz, rate_hz))
+        return replace(
+            base,
+            pace=(0.3, 0.7),
+            pause_probability=0.5,
+            pause_s=(2.0, 6.0),
+            hesitation_s=(3.0, 8.0),
+            detour_probability=0.5,
+            human_time_s=(20.0, 150.0),
+        ), Tracking((rate_hz, rate_hz))
     if style is OperatorStyle.LATE_DISTRACTOR:
-        return replace(base, detour_probability=1.0, detour_fraction=(0.95, 1.0), detour_descent_m=0.05,
-                       human_time_s=(20.0, 150.0)), Tracking((rate_hz, rate_hz))
+        return replace(
+            base, detour_probability=1.0, detour_fraction=(0.95, 1.0), detour_descent_m=0.05, human_time_s=(20.0, 150.0)
+        ), Tracking((rate_hz, rate_hz))
     if style is OperatorStyle.NOISY_HAND:
-        return replace(base, **continuous, speed_mps=(0.08, 0.25), fine_speed_mps=(0.01, 0.03),
-                       descent_speed_mps=(0.02, 0.05), velocity_noise=0.3, pace=(0.7, 1.2), reaction_s=(0.3, 1.0),
-                       pause_probability=0.05, hesitation_s=(0.3, 1.5), yaw_rate_rps=(0.6, 1.2),
-                       human_time_s=(2.0, 40.0)), Tracking((20.0, 30.0), 0.004)
-    return replace(base, **continuous, speed_mps=(0.03, 0.1), velocity_noise=0.2, pause_probability=0.15,
-                   hesitation_s=(0.5, 2.5), human_time_s=(5.0, 80.0)), Tracking((rate_hz, rate_hz))
+        return replace(
+            base,
+            **continuous,
+            speed_mps=(0.08, 0.25),
+            fine_speed_mps=(0.01, 0.03),
+            descent_speed_mps=(0.02, 0.05),
+            velocity_noise=0.3,
+            pace=(0.7, 1.2),
+            reaction_s=(0.3, 1.0),
+            pause_probability=0.05,
+            hesitation_s=(0.3, 1.5),
+            yaw_rate_rps=(0.6, 1.2),
+            human_time_s=(2.0, 40.0),
+        ), Tracking((20.0, 30.0), 0.004)
+    return replace(
+        base,
+        **continuous,
+        speed_mps=(0.03, 0.1),
+        velocity_noise=0.2,
+        pause_probability=0.15,
+        hesitation_s=(0.5, 2.5),
+        human_time_s=(5.0, 80.0),
+    ), Tracking((rate_hz, rate_hz))
 
 
 def observe(trace: OperatorTrace, tracking: Tracking, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

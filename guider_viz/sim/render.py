@@ -233,7 +233,9 @@ def _surfaces(scene: Scene, robot_meshes: tuple[Mesh, ...]) -> list[_Surface]:
     for obj in scene.objects:
         for part, mesh in zip(obj.parts, obj.part_meshes()):
             smooth = not isinstance(part, Box)
-            surfaces.append(_Surface(mesh, obj.object_id, obj.part_color(part), obj.accent, obj.texture, smooth, finish=obj.finish))
+            surfaces.append(
+                _Surface(mesh, obj.object_id, obj.part_color(part), obj.accent, obj.texture, smooth, finish=obj.finish)
+            )
     surfaces += [_Surface(t.mesh(), 0, t.color, t.color, "plain", False, plain=True) for t in scene.side_tables]
     surfaces += [_Surface(m, ROBOT_ID, ROBOT_COLOR, ROBOT_COLOR, "plain", True, plain=True) for m in robot_meshes]
     return surfaces
@@ -313,7 +315,10 @@ class SceneRenderer:
         albedo[on_object] = self._object_albedo(np.take(points, on_object, axis=0), gids[on_object])
         plain = np.flatnonzero(self._plain[geometry])
         if len(plain):
-            albedo[plain] = np.take(self._color, gids[plain], axis=0) * (1.0 + GRAIN * _grain(np.take(points, plain, axis=0), 0.0015))[:, None]
+            albedo[plain] = (
+                np.take(self._color, gids[plain], axis=0)
+                * (1.0 + GRAIN * _grain(np.take(points, plain, axis=0), 0.0015))[:, None]
+            )
         holes = self._finish_holes(geometry, points, normals, rays[:, 3:]).reshape(h, w)
         radiance = albedo * self._light(points, normals, h, w)[:, None]
         radiance[np.flatnonzero(~valid)] = BACKGROUND
@@ -327,7 +332,9 @@ class SceneRenderer:
         std = (self.sensor.noise_base_m + self.sensor.noise_per_m2 * np.square(depth)).astype(np.float32)
         return _Trace(radiance, depth, std, second_band & ~holes, object_ids)
 
-    def _finish_holes(self, geometry: np.ndarray, points: np.ndarray, normals: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    def _finish_holes(
+        self, geometry: np.ndarray, points: np.ndarray, normals: np.ndarray, directions: np.ndarray
+    ) -> np.ndarray:
         """Pixels without depth because of the surface: blotches on dark parts, mirror glints on shiny ones."""
         holes = np.zeros(len(geometry), bool)
         dark = np.flatnonzero(self._dark[geometry])

@@ -38,7 +38,9 @@ def load_trials(path: Path) -> tuple[SimSettings, tuple[TrialSpec, ...]]:
             steps = tuple(StepSpec(str(s["name"]), str(s["target"])) for s in t["steps"])
             trials.append(TrialSpec(str(t["scenario"]), int(t["trial"]), int(t["seed"]), steps))
         except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(f"{path}: trial {i + 1} is malformed ({exc!r}); it needs scenario, trial, seed and steps") from None
+            raise ConfigError(
+                f"{path}: trial {i + 1} is malformed ({exc!r}); it needs scenario, trial, seed and steps"
+            ) from None
     if not trials:
         raise ConfigError(f"{path}: no [[trial]] entries")
     names = [t.recording_name for t in trials]
@@ -75,7 +77,10 @@ def generate_sample_data(spec_path: Path, out_dir: Path, *, force: bool = False,
     todo.sort(key=lambda item: -len(item[0].steps))  # longest first, so the last worker does not finish alone
     workers = min(len(todo), jobs or os.cpu_count() or 1)
     if todo:
-        with ProcessPoolExecutor(max_workers=max(workers, 1)) as pool, tqdm(total=len(todo), desc="simulating trials", unit="trial") as bar:
+        with (
+            ProcessPoolExecutor(max_workers=max(workers, 1)) as pool,
+            tqdm(total=len(todo), desc="simulating trials", unit="trial") as bar,
+        ):
             futures = {}
             for spec, folder, start in todo:
                 for stale in folder.glob("*") if folder.exists() else ():

@@ -526,7 +526,9 @@ def _parse_scenario(raw: dict[str, Any], path: Path) -> ScenarioSpec:
     name = _take(raw, "name", "scenario", str)
     description = _take(raw, "description", "scenario", str, "")
     table = _parse_table(_take(raw, "table", "scenario", dict))
-    side_tables = tuple(_parse_table(t, f"side_tables[{k}]") for k, t in enumerate(_take(raw, "side_tables", "scenario", list, [])))
+    side_tables = tuple(
+        _parse_table(t, f"side_tables[{k}]") for k, t in enumerate(_take(raw, "side_tables", "scenario", list, []))
+    )
     raw_objects = _take(raw, "objects", "scenario", list)
     if not raw_objects:
         raise _SpecProblem("scenario: 'objects' must not be empty")
@@ -612,8 +614,9 @@ def _place(spec: ScenarioSpec, rng: np.random.Generator) -> list[np.ndarray] | N
             if host is None:
                 T = _pose_transform(pose, table)
             else:
-                T = poses[host] @ make_transform(rotation_about_axis(np.array([0.0, 0.0, 1.0]), pose[2]),
-                                                 np.array([pose[0], pose[1], obj.lift]))
+                T = poses[host] @ make_transform(
+                    rotation_about_axis(np.array([0.0, 0.0, 1.0]), pose[2]), np.array([pose[0], pose[1], obj.lift])
+                )
             fp = _footprint(obj, T)
             free = not any(_overlap(fp, other) for k, other in enumerate(footprints) if k not in group)
             if (host is not None or table.contains(fp, _TABLE_MARGIN)) and free:
@@ -641,5 +644,7 @@ def build_scene(spec: ScenarioSpec, seed: int) -> Scene:
         lo, hi = _parts_bounds(obj.parts)
         sx, sy, sz = (round(float(x), 9) for x in hi - lo)
         size = (sx, sy, sz)
-        objects.append(SceneObject(obj.object_id, obj.name, obj.parts, T, obj.color, obj.accent, obj.texture, size, obj.finish))
+        objects.append(
+            SceneObject(obj.object_id, obj.name, obj.parts, T, obj.color, obj.accent, obj.texture, size, obj.finish)
+        )
     return Scene(spec.name, seed, spec.table, tuple(objects), spec.side_tables)

@@ -19,7 +19,14 @@ import numpy as np
 from guider_viz.errors import ConfigError
 from guider_viz.geometry import make_transform, rotation_about_axis
 from guider_viz.recording import RecordingWriter
-from guider_viz.robot import DEFAULT_T_HAND_CAMERA, PANDA_MAX_OPENING_M, PANDA_READY_POSE, RobotModel, panda_urdf_path, solve_ik
+from guider_viz.robot import (
+    DEFAULT_T_HAND_CAMERA,
+    PANDA_MAX_OPENING_M,
+    PANDA_READY_POSE,
+    RobotModel,
+    panda_urdf_path,
+    solve_ik,
+)
 from guider_viz.annotations.ground_truth import GroundTruth, GroundTruthObject, GroundTruthStep
 from guider_viz.sim.operator import OperatorParams, OperatorTrace, StepGoal, simulate_operator
 from guider_viz.sim.render import SceneRenderer
@@ -129,7 +136,9 @@ def _joint_trajectory(robot: RobotModel, trace: OperatorTrace, source: str) -> n
         T = make_transform(rotation_about_axis(np.array([0.0, 0.0, 1.0]), yaw - yaw_ready) @ R_ready, p)
         result = solve_ik(robot, T, q, q_rest=np.array(PANDA_READY_POSE))
         if not result.converged and result.position_error_m > 2e-3:
-            raise ConfigError(f"{source}: the simulated TCP left the Panda's reach at {trace.times_ns[k] / 1e9:.2f} s ({p.round(3).tolist()})")
+            raise ConfigError(
+                f"{source}: the simulated TCP left the Panda's reach at {trace.times_ns[k] / 1e9:.2f} s ({p.round(3).tolist()})"
+            )
         q = result.q
         out[k] = q
     return out
@@ -140,15 +149,22 @@ def _start_yaw(robot: RobotModel) -> float:
     return float(np.arctan2(closing[1], closing[0]))
 
 
-def simulate_trial(spec: TrialSpec, out_path: Path, settings: SimSettings = SimSettings(),
-                   robot: RobotModel | None = None, start_ns: int | None = None) -> GroundTruth:
+def simulate_trial(
+    spec: TrialSpec,
+    out_path: Path,
+    settings: SimSettings = SimSettings(),
+    robot: RobotModel | None = None,
+    start_ns: int | None = None,
+) -> GroundTruth:
     """Simulate ``spec`` and write its recording (rosbag2 folder) and ground truth to ``out_path``."""
     robot = robot or RobotModel.panda(load_meshes=False)
     scene = build_scene(load_scenario(spec.scenario), spec.seed)
     names = {o.name: o for o in scene.objects}
     missing = [s.target for s in spec.steps if s.target not in names]
     if missing:
-        raise ConfigError(f"trial {spec.recording_name}: no object named {', '.join(missing)} in scenario {spec.scenario}")
+        raise ConfigError(
+            f"trial {spec.recording_name}: no object named {', '.join(missing)} in scenario {spec.scenario}"
+        )
     rng = np.random.default_rng(spec.seed)
     present = list(scene.objects)
     goals = []
@@ -167,14 +183,25 @@ def simulate_trial(spec: TrialSpec, out_path: Path, settings: SimSettings = SimS
         seed=spec.seed,
         spec_hash=spec_hash(spec, settings),
         steps=tuple(
-            GroundTruthStep(i, s.name, t0 + int(st.trigger_ns), t0 + int(st.grasp_ns), t0 + int(st.removed_ns),
-                            st.target_id, names[s.target].name)
+            GroundTruthStep(
+                i,
+                s.name,
+                t0 + int(st.trigger_ns),
+                t0 + int(st.grasp_ns),
+                t0 + int(st.removed_ns),
+                st.target_id,
+                names[s.target].name,
+            )
             for i, (s, st) in enumerate(zip(spec.steps, trace.steps))
         ),
         objects=tuple(
             GroundTruthObject(
-                o.object_id, o.name, tuple(map(tuple, o.T_base_object.tolist())), _vec3(o.size),
-                _vec3(o.center_base), _vec3(o.grasp_point_base),
+                o.object_id,
+                o.name,
+                tuple(map(tuple, o.T_base_object.tolist())),
+                _vec3(o.size),
+                _vec3(o.center_base),
+                _vec3(o.grasp_point_base),
             )
             for o in scene.objects
         ),
@@ -191,15 +218,25 @@ def _scene_at(scene: Scene, removed: list[tuple[int, int]], t_rel_ns: int) -> Sc
     return replace(scene, objects=tuple(o for o in scene.objects if o.object_id not in gone))
 
 
-def _write_recording(out_path: Path, scene: Scene, robot: RobotModel, trace: OperatorTrace, q_arm: np.ndarray,
-                     settings: SimSettings, t0: int, rng: np.random.Generator) -> None:
+def _write_recording(
+    out_path: Path,
+    scene: Scene,
+    robot: RobotModel,
+    trace: OperatorTrace,
+    q_arm: np.ndarray,
+    settings: SimSettings,
+    t0: int,
+    rng: np.random.Generator,
+) -> None:
     arm_names = robot.arm_joint_names
     finger_names = robot.finger_joint_names
     removed = [(int(s.removed_ns), s.target_id) for s in trace.steps]
     renderers: dict[frozenset[int], SceneRenderer] = {}
     camera_every = max(int(round(settings.joint_rate_hz / settings.camera_rate_hz)), 1)
     joy_every = max(int(round(settings.joint_rate_hz / settings.joy_rate_hz)), 1)
-    presses = [(int(s.trigger_ns), TRIGGER_BUTTON) for s in trace.steps] + [(int(s.grasp_ns), GRIPPER_BUTTON) for s in trace.steps]
+    presses = [(int(s.trigger_ns), TRIGGER_BUTTON) for s in trace.steps] + [
+        (int(s.grasp_ns), GRIPPER_BUTTON) for s in trace.steps
+    ]
     velocities = np.gradient(trace.positions, axis=0) * settings.joint_rate_hz
     T_hand_camera = DEFAULT_T_HAND_CAMERA
     with RecordingWriter(out_path) as w:
@@ -227,6 +264,18 @@ def _write_recording(out_path: Path, scene: Scene, robot: RobotModel, trace: Ope
                 frame = renderer.render(T_base_hand @ T_hand_camera, settings.intrinsics, rng)
                 w.write_camera_info(CAMERA_INFO_TOPIC, t, CAMERA_FRAME, settings.intrinsics)
                 compressed_color = settings.color_format in ("jpeg", "png")
-                w.write_color(COLOR_TOPIC + ("/compressed" if compressed_color else ""), t, CAMERA_FRAME, frame.rgb, settings.color_format)
+                w.write_color(
+                    COLOR_TOPIC + ("/compressed" if compressed_color else ""),
+                    t,
+                    CAMERA_FRAME,
+                    frame.rgb,
+                    settings.color_format,
+                )
                 compressed_depth = settings.depth_format == "compressedDepth"
-                w.write_depth(DEPTH_TOPIC + ("/compressedDepth" if compressed_depth else ""), t, CAMERA_FRAME, frame.depth_mm, settings.depth_format)
+                w.write_depth(
+                    DEPTH_TOPIC + ("/compressedDepth" if compressed_depth else ""),
+                    t,
+                    CAMERA_FRAME,
+                    frame.depth_mm,
+                    settings.depth_format,
+                )

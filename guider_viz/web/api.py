@@ -73,9 +73,12 @@ router = APIRouter(prefix="/api", tags=["api"], responses=_errors(400, 401, 403,
 RecordingIdPath = Path(description="an opaque recording id from GET /api/recordings", max_length=64)
 StepPath = Path(ge=0, le=MAX_STEP_INDEX, description="step index, from 0")
 JobIdPath = Path(description="an evaluation id from POST /api/evaluations", max_length=64)
-SVG: dict[int | str, dict[str, Any]] = {200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}}, "description": "an SVG figure"}}
-AnnotatorHeader = Header(None, alias="X-Annotator", max_length=64,
-                         description=f"whose labels (default: {DEFAULT_ANNOTATOR!r})")
+SVG: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}}, "description": "an SVG figure"}
+}
+AnnotatorHeader = Header(
+    None, alias="X-Annotator", max_length=64, description=f"whose labels (default: {DEFAULT_ANNOTATOR!r})"
+)
 
 
 def _annotator(value: str | None) -> str:
@@ -102,27 +105,46 @@ def _step_values(body: LabelsIn, fields: set[str]) -> dict[str, Any]:
 
 # -- routes --------------------------------------------------------------------------------------------------------
 
+
 @router.get("/recordings", response_model=list[RecordingSummary], summary="List the recordings of the folder")
-def list_recordings(request: Request, scenario: list[Annotated[str, Query(min_length=1, max_length=200)]] | None = Query(
-        None, max_length=100, description="only recordings of these scenarios (repeat the parameter for several)")):
+def list_recordings(
+    request: Request,
+    scenario: list[Annotated[str, Query(min_length=1, max_length=200)]] | None = Query(
+        None, max_length=100, description="only recordings of these scenarios (repeat the parameter for several)"
+    ),
+):
     web = _web(request)
     summaries = [summary_of(web, e) for e in web.catalog.entries()]
     return [s for s in summaries if not scenario or s.scenario in scenario]
 
 
-@router.get("/recordings/{rid}", response_model=RecordingDetail, responses=_errors(404),
-            summary="A recording: topics, steps with labels, metrics and links")
+@router.get(
+    "/recordings/{rid}",
+    response_model=RecordingDetail,
+    responses=_errors(404),
+    summary="A recording: topics, steps with labels, metrics and links",
+)
 def get_recording(request: Request, rid: str = RecordingIdPath):
     web = _web(request)
     return detail_of(web, web.catalog.get(rid))
 
 
-@router.get("/recordings/{rid}/steps/{index}/thumbnails/{event}", response_class=Response,
-            responses={**_errors(404, 409), 200: {"content": {"image/jpeg": {"schema": {"type": "string"}}},
-                                                  "description": "a JPEG of the colour frame"}},
-            summary="The colour frame at a step's trigger or first grasp, as a JPEG thumbnail")
-def get_thumbnail(request: Request, event: ThumbnailEvent, rid: str = RecordingIdPath, index: int = StepPath,
-                  annotator: str | None = AnnotatorHeader):
+@router.get(
+    "/recordings/{rid}/steps/{index}/thumbnails/{event}",
+    response_class=Response,
+    responses={
+        **_errors(404, 409),
+        200: {"content": {"image/jpeg": {"schema": {"type": "string"}}}, "description": "a JPEG of the colour frame"},
+    },
+    summary="The colour frame at a step's trigger or first grasp, as a JPEG thumbnail",
+)
+def get_thumbnail(
+    request: Request,
+    event: ThumbnailEvent,
+    rid: str = RecordingIdPath,
+    index: int = StepPath,
+    annotator: str | None = AnnotatorHeader,
+):
     web = _web(request)
     entry = web.catalog.get(rid)
     view = labels_view(entry, web.store, _annotator(annotator))
@@ -132,16 +154,26 @@ def get_thumbnail(request: Request, event: ThumbnailEvent, rid: str = RecordingI
     return Response(web.catalog.thumbnail(entry, t_ns), media_type="image/jpeg")
 
 
-@router.get("/recordings/{rid}/steps/{index}/belief.svg", response_class=Response,
-            responses={**_errors(404, 409), **SVG},
-            summary="Belief over time of a step, a panel per estimator, from its latest evaluation")
-def get_belief_figure(request: Request, rid: str = RecordingIdPath, index: int = StepPath,
-                      estimator: list[Estimator] | None = Query(None, description="only these estimators' panels")):
+@router.get(
+    "/recordings/{rid}/steps/{index}/belief.svg",
+    response_class=Response,
+    responses={**_errors(404, 409), **SVG},
+    summary="Belief over time of a step, a panel per estimator, from its latest evaluation",
+)
+def get_belief_figure(
+    request: Request,
+    rid: str = RecordingIdPath,
+    index: int = StepPath,
+    estimator: list[Estimator] | None = Query(None, description="only these estimators' panels"),
+):
     web = _web(request)
     entry = web.catalog.get(rid)
     job = web.jobs.latest_for(entry.id)
-    found = [e for e in (job.results[entry.id] if job else ())
-             if e.step_index == index and (not estimator or e.estimator in estimator)]
+    found = [
+        e
+        for e in (job.results[entry.id] if job else ())
+        if e.step_index == index and (not estimator or e.estimator in estimator)
+    ]
     if not found or job is None:
         wanted = f" of {', '.join(estimator)}" if estimator else ""
         raise NotFound(f"step {index} of {entry.name} has no evaluation{wanted}; start one with POST /api/evaluations")
@@ -149,24 +181,38 @@ def get_belief_figure(request: Request, rid: str = RecordingIdPath, index: int =
     return Response(web.reports.figure(key, lambda: figures.belief_figure(found)), media_type="image/svg+xml")
 
 
-@router.get("/recordings/{rid}/steps/{index}/labels", response_model=LabelsOut, responses=_errors(404, 409),
-            summary="A step's labels")
-def get_labels(request: Request, rid: str = RecordingIdPath, index: int = StepPath,
-               annotator: str | None = AnnotatorHeader):
+@router.get(
+    "/recordings/{rid}/steps/{index}/labels",
+    response_model=LabelsOut,
+    responses=_errors(404, 409),
+    summary="A step's labels",
+)
+def get_labels(
+    request: Request, rid: str = RecordingIdPath, index: int = StepPath, annotator: str | None = AnnotatorHeader
+):
     web = _web(request)
     entry = web.catalog.get(rid)
     return labels_out(entry, labels_view(entry, web.store, _annotator(annotator)), index)
 
 
-@router.get("/recordings/{rid}/agreement", response_model=AgreementOut, responses=_errors(404, 409),
-            summary="How far the annotators of a recording agree, step by step (kappa, time differences)")
-def get_agreement(request: Request, rid: str = RecordingIdPath,
-                  reviewer: str | None = Query(None, max_length=64, description="whose label decides a step")):
+@router.get(
+    "/recordings/{rid}/agreement",
+    response_model=AgreementOut,
+    responses=_errors(404, 409),
+    summary="How far the annotators of a recording agree, step by step (kappa, time differences)",
+)
+def get_agreement(
+    request: Request,
+    rid: str = RecordingIdPath,
+    reviewer: str | None = Query(None, max_length=64, description="whose label decides a step"),
+):
     web = _web(request)
     entry = web.catalog.get(rid)
     info = opened(entry)
-    result = agreement({info.fingerprint: web.store.annotations(info.fingerprint)},
-                       None if reviewer is None else annotator_name(reviewer))
+    result = agreement(
+        {info.fingerprint: web.store.annotations(info.fingerprint)},
+        None if reviewer is None else annotator_name(reviewer),
+    )
     return agreement_report.data(result, {info.fingerprint: entry.name})
 
 
@@ -178,22 +224,45 @@ def _write(request: Request, rid: str, index: int, values: dict[str, Any], annot
     return labels_out(entry, labels_view(entry, web.store, who), index)
 
 
-@router.put("/recordings/{rid}/steps/{index}/labels", response_model=LabelsOut, responses=_errors(404, 409),
-            summary="Replace a step's labels (fields left out are cleared)")
-def put_labels(request: Request, body: LabelsIn, rid: str = RecordingIdPath, index: int = StepPath,
-               annotator: str | None = AnnotatorHeader):
+@router.put(
+    "/recordings/{rid}/steps/{index}/labels",
+    response_model=LabelsOut,
+    responses=_errors(404, 409),
+    summary="Replace a step's labels (fields left out are cleared)",
+)
+def put_labels(
+    request: Request,
+    body: LabelsIn,
+    rid: str = RecordingIdPath,
+    index: int = StepPath,
+    annotator: str | None = AnnotatorHeader,
+):
     return _write(request, rid, index, _step_values(body, set(LabelsIn.model_fields)), annotator)
 
 
-@router.patch("/recordings/{rid}/steps/{index}/labels", response_model=LabelsOut, responses=_errors(404, 409),
-              summary="Change some of a step's labels (null clears a field)")
-def patch_labels(request: Request, body: LabelsIn, rid: str = RecordingIdPath, index: int = StepPath,
-                 annotator: str | None = AnnotatorHeader):
+@router.patch(
+    "/recordings/{rid}/steps/{index}/labels",
+    response_model=LabelsOut,
+    responses=_errors(404, 409),
+    summary="Change some of a step's labels (null clears a field)",
+)
+def patch_labels(
+    request: Request,
+    body: LabelsIn,
+    rid: str = RecordingIdPath,
+    index: int = StepPath,
+    annotator: str | None = AnnotatorHeader,
+):
     return _write(request, rid, index, _step_values(body, body.model_fields_set), annotator)
 
 
-@router.post("/recordings/{rid}/steps", response_model=LabelsOut, status_code=201, responses=_errors(404, 409),
-             summary="Add a step at a trigger time (numbered by time among the others)")
+@router.post(
+    "/recordings/{rid}/steps",
+    response_model=LabelsOut,
+    status_code=201,
+    responses=_errors(404, 409),
+    summary="Add a step at a trigger time (numbered by time among the others)",
+)
 def add_step(request: Request, body: StepIn, rid: str = RecordingIdPath, annotator: str | None = AnnotatorHeader):
     web = _web(request)
     entry = web.catalog.get(rid)
@@ -202,10 +271,15 @@ def add_step(request: Request, body: StepIn, rid: str = RecordingIdPath, annotat
     return labels_out(entry, labels_view(entry, web.store, who), step.index)
 
 
-@router.delete("/recordings/{rid}/steps/{index}", response_model=StepDeletedOut, responses=_errors(404, 409),
-               summary="Delete a step and its labels (later steps move down one)")
-def delete_step(request: Request, rid: str = RecordingIdPath, index: int = StepPath,
-                annotator: str | None = AnnotatorHeader):
+@router.delete(
+    "/recordings/{rid}/steps/{index}",
+    response_model=StepDeletedOut,
+    responses=_errors(404, 409),
+    summary="Delete a step and its labels (later steps move down one)",
+)
+def delete_step(
+    request: Request, rid: str = RecordingIdPath, index: int = StepPath, annotator: str | None = AnnotatorHeader
+):
     web = _web(request)
     entry = web.catalog.get(rid)
     who = _annotator(annotator)
@@ -213,8 +287,13 @@ def delete_step(request: Request, rid: str = RecordingIdPath, index: int = StepP
     return StepDeletedOut(recording_id=entry.id, index=index, step_count=labels_view(entry, web.store, who).step_count)
 
 
-@router.post("/evaluations", response_model=JobOut, status_code=202, responses=_errors(429),
-             summary="Start evaluating recordings in the background")
+@router.post(
+    "/evaluations",
+    response_model=JobOut,
+    status_code=202,
+    responses=_errors(429),
+    summary="Start evaluating recordings in the background",
+)
 def start_evaluation(request: Request, body: EvaluationIn):
     web = _web(request)
     if body.recordings is None:
@@ -227,9 +306,14 @@ def start_evaluation(request: Request, body: EvaluationIn):
         entries = [known[r] for r in dict.fromkeys(body.recordings)]
     if not entries:
         raise Invalid("there are no recordings to evaluate")
-    config = replace(web.settings.evaluation, estimators=tuple(dict.fromkeys(body.estimators)), mode=PerceptionMode(body.mode))
-    config = replace(config, annotator=None if body.annotator is None else annotator_name(body.annotator),
-                     reviewer=None if body.reviewer is None else annotator_name(body.reviewer))
+    config = replace(
+        web.settings.evaluation, estimators=tuple(dict.fromkeys(body.estimators)), mode=PerceptionMode(body.mode)
+    )
+    config = replace(
+        config,
+        annotator=None if body.annotator is None else annotator_name(body.annotator),
+        reviewer=None if body.reviewer is None else annotator_name(body.reviewer),
+    )
     return job_out(web.jobs.submit(entries, config))
 
 
@@ -238,48 +322,80 @@ def list_evaluations(request: Request):
     return [job_out(j) for j in _web(request).jobs.jobs()]
 
 
-@router.get("/evaluations/{job_id}", response_model=JobOut, responses=_errors(404),
-            summary="An evaluation's state, progress and errors")
+@router.get(
+    "/evaluations/{job_id}",
+    response_model=JobOut,
+    responses=_errors(404),
+    summary="An evaluation's state, progress and errors",
+)
 def get_evaluation(request: Request, job_id: str = JobIdPath):
     return job_out(_web(request).jobs.get(job_id))
 
 
-@router.get("/reports/{job_id}/{fmt}", response_class=Response, summary="Download a finished evaluation's report",
-            responses={**_errors(404, 409), 200: {"description": "the report file", "content": {
-                "text/csv": {"schema": {"type": "string"}}, "application/json": {"schema": {"type": "object"}},
-                "text/markdown": {"schema": {"type": "string"}}, "application/x-tex": {"schema": {"type": "string"}},
-                "text/html": {"schema": {"type": "string"}}}}})
+@router.get(
+    "/reports/{job_id}/{fmt}",
+    response_class=Response,
+    summary="Download a finished evaluation's report",
+    responses={
+        **_errors(404, 409),
+        200: {
+            "description": "the report file",
+            "content": {
+                "text/csv": {"schema": {"type": "string"}},
+                "application/json": {"schema": {"type": "object"}},
+                "text/markdown": {"schema": {"type": "string"}},
+                "application/x-tex": {"schema": {"type": "string"}},
+                "text/html": {"schema": {"type": "string"}},
+            },
+        },
+    },
+)
 def get_report(request: Request, fmt: ReportFormat, job_id: str = JobIdPath):
     web = _web(request)
     document = web.reports.document(web.jobs.finished(job_id), fmt)
     disposition = "inline" if fmt == "html" else "attachment"  # the HTML report opens in the browser
-    return Response(document.content, media_type=document.media_type,
-                    headers={"Content-Disposition": f'{disposition}; filename="{document.filename}"'})
+    return Response(
+        document.content,
+        media_type=document.media_type,
+        headers={"Content-Disposition": f'{disposition}; filename="{document.filename}"'},
+    )
 
 
-@router.get("/reports/{job_id}/figures/runtime.svg", response_class=Response, responses={**_errors(404, 409), **SVG},
-            summary="Static pipeline runtime per stage beside the paper's")
+@router.get(
+    "/reports/{job_id}/figures/runtime.svg",
+    response_class=Response,
+    responses={**_errors(404, 409), **SVG},
+    summary="Static pipeline runtime per stage beside the paper's",
+)
 def get_runtime_figure(request: Request, job_id: str = JobIdPath):
     web = _web(request)
     job = web.jobs.finished(job_id)
-    return Response(web.reports.figure(figure_key("runtime", job.id), lambda: figures.runtime_figure(job.evaluations)),
-                    media_type="image/svg+xml")
+    return Response(
+        web.reports.figure(figure_key("runtime", job.id), lambda: figures.runtime_figure(job.evaluations)),
+        media_type="image/svg+xml",
+    )
 
 
-@router.get("/reports/{job_id}/figures/distance/{estimator}.svg", response_class=Response,
-            responses={**_errors(404, 409), **SVG}, summary="Distance and normalised probability (the paper's Fig. 5)")
+@router.get(
+    "/reports/{job_id}/figures/distance/{estimator}.svg",
+    response_class=Response,
+    responses={**_errors(404, 409), **SVG},
+    summary="Distance and normalised probability (the paper's Fig. 5)",
+)
 def get_distance_figure(request: Request, estimator: Estimator, job_id: str = JobIdPath):
     web = _web(request)
     job = web.jobs.finished(job_id)
     if estimator not in job.config.estimators:
         raise NotFound(f"evaluation {job.id} did not run {estimator}")
-    svg = web.reports.figure(figure_key("distance", job.id, estimator),
-                             lambda: figures.distance_figure(job.evaluations, estimator))
+    svg = web.reports.figure(
+        figure_key("distance", job.id, estimator), lambda: figures.distance_figure(job.evaluations, estimator)
+    )
     return Response(svg, media_type="image/svg+xml")
 
 
 def document_token(app: FastAPI) -> None:
     """Declare the bearer token in the app's OpenAPI schema (every operation needs it)."""
+
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
             schema = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)

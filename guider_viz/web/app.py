@@ -62,9 +62,16 @@ class WebState:
         store = workspace.open_store()
         report_dir = tempfile.TemporaryDirectory(prefix="guider-viz-reports-")
         reports = Reports(Path(report_dir.name), workspace.settings.source)
-        return cls(Catalog(folder, workspace.settings.recording), store, LabelWriter(store),
-                   JobManager(store, workspace.cache, prepare=reports.prepare), reports, dashboard_url, report_dir,
-                   workspace.settings)
+        return cls(
+            Catalog(folder, workspace.settings.recording),
+            store,
+            LabelWriter(store),
+            JobManager(store, workspace.cache, prepare=reports.prepare),
+            reports,
+            dashboard_url,
+            report_dir,
+            workspace.settings,
+        )
 
     def close(self) -> None:
         """Stop the evaluations (after the recording being evaluated), close recordings and store, drop reports."""
@@ -75,8 +82,10 @@ class WebState:
 
 
 def _validation_detail(exc: RequestValidationError) -> list[dict[str, Any]]:
-    return [{"loc": [str(p) for p in e.get("loc", ())], "msg": e.get("msg", ""), "type": e.get("type", "")}
-            for e in exc.errors()]
+    return [
+        {"loc": [str(p) for p in e.get("loc", ())], "msg": e.get("msg", ""), "type": e.get("type", "")}
+        for e in exc.errors()
+    ]
 
 
 def _allowed_methods(request: Request) -> list[str]:
@@ -124,9 +133,15 @@ def _install_error_handlers(app: FastAPI) -> None:
         return error_response(request, 500, "internal error", "the server log has the details")
 
 
-def create_app(folder: str | Path, db_path: str | Path | None = None, token: str | None = None,
-               cache: ResultCache | None = None, dashboard_url: str | None = None, tls: bool = False,
-               workspace: Workspace | None = None) -> FastAPI:
+def create_app(
+    folder: str | Path,
+    db_path: str | Path | None = None,
+    token: str | None = None,
+    cache: ResultCache | None = None,
+    dashboard_url: str | None = None,
+    tls: bool = False,
+    workspace: Workspace | None = None,
+) -> FastAPI:
     """The web app over the recordings in ``folder`` and the label database ``db_path``.
 
     Its state (open recordings, the label store, evaluation jobs) lives from startup to shutdown of the
@@ -142,8 +157,12 @@ def create_app(folder: str | Path, db_path: str | Path | None = None, token: str
             from guider_viz.cache import default_cache_dir
 
             cache = ResultCache(default_cache_dir())
-        workspace = Workspace((folder,), Settings.load(find_config([folder])),
-                              Path(db_path) if db_path is not None else default_db_path([folder]), cache)
+        workspace = Workspace(
+            (folder,),
+            Settings.load(find_config([folder])),
+            Path(db_path) if db_path is not None else default_db_path([folder]),
+            cache,
+        )
     workspace.open_store().close()  # a database that cannot be opened fails here, not at the first request
     dashboard_url = dashboard_url.rstrip("/") if dashboard_url else None
 
@@ -157,9 +176,13 @@ def create_app(folder: str | Path, db_path: str | Path | None = None, token: str
             state.close()
 
     app = FastAPI(
-        title="guider-viz", version=__version__, lifespan=lifespan,
+        title="guider-viz",
+        version=__version__,
+        lifespan=lifespan,
         description=__doc__.split("\n\n")[0] + "\n\n" + api.__doc__,
-        openapi_url="/api/openapi.json", docs_url=None, redoc_url=None,
+        openapi_url="/api/openapi.json",
+        docs_url=None,
+        redoc_url=None,
     )
     _install_error_handlers(app)
     app.add_middleware(Guard, token=token, secure_cookie=tls)

@@ -69,7 +69,10 @@ def _open(path: Path, recording: RecordingConfig) -> tuple[Session, RecordingInf
         rec = session.recording
         truth = session.ground_truth
         info = RecordingInfo(
-            rec.fingerprint, rec.start_ns, rec.end_ns, tuple(rec.topics()),
+            rec.fingerprint,
+            rec.start_ns,
+            rec.end_ns,
+            tuple(rec.topics()),
             tuple(int(t) for t in rec.trigger_times_ns()),
             ground_truth_labels(path, truth) if truth is not None else None,
         )
@@ -113,7 +116,9 @@ class Catalog:
             return CatalogEntry(rid, path.name, path, None, str(exc).replace(f"{self.folder}/", ""))
         except Exception:  # a bug in a reader must not take the listing down; it is logged in full
             log.exception("opening %s failed", path)
-            return CatalogEntry(rid, path.name, path, None, f"{path.name}: cannot be opened (internal error, see the server log)")
+            return CatalogEntry(
+                rid, path.name, path, None, f"{path.name}: cannot be opened (internal error, see the server log)"
+            )
         self._sessions[rid] = session
         self._locks[rid] = threading.Lock()
         return CatalogEntry(rid, path.name, path, info, None)

@@ -26,9 +26,17 @@ def _url(host: str, port: int, token: str | None = None, scheme: str = "http") -
     return f"{scheme}://{name}:{port}/" + (f"?token={quote(token)}" if token else "")
 
 
-def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int = 8080, token: str | None = None,
-          db: Path | None = None, ssl_certfile: Path | None = None, ssl_keyfile: Path | None = None,
-          config: Path | None = None) -> int:
+def serve(
+    folder: Path,
+    host: str = LOOPBACK,
+    port: int = 8000,
+    viser_port: int = 8080,
+    token: str | None = None,
+    db: Path | None = None,
+    ssl_certfile: Path | None = None,
+    ssl_keyfile: Path | None = None,
+    config: Path | None = None,
+) -> int:
     """Start the 3D dashboard (in the background) and the web app (until interrupted) over one workspace
     (settings from ``config``, else the guider-viz.toml in ``folder``); returns the exit code."""
     import uvicorn
@@ -58,41 +66,65 @@ def serve(folder: Path, host: str = LOOPBACK, port: int = 8000, viser_port: int 
     dashboard_host = host if is_loopback(host) else LOOPBACK
     dashboard = Dashboard(paths, workspace_options(workspace, dashboard_host, viser_port, token))
     try:
-        app = create_app(folder, token=token, dashboard_url=dashboard.url, tls=ssl_certfile is not None,
-                         workspace=workspace)
+        app = create_app(
+            folder, token=token, dashboard_url=dashboard.url, tls=ssl_certfile is not None, workspace=workspace
+        )
         print(f"{len(paths)} recordings in {folder}; labels in {db}")
         print(f"web app:      {_url(host, port, token, 'https' if ssl_certfile else 'http')}")
         dashboard_port = urlsplit(dashboard.url).port or viser_port
         print(f"3D dashboard: {_url(dashboard_host, dashboard_port, token)}")
         if not is_loopback(host):
-            print(f"  the 3D dashboard stays on {LOOPBACK}; from another machine: "
-                  f"ssh -L {dashboard_port}:{LOOPBACK}:{dashboard_port} <this host>")
+            print(
+                f"  the 3D dashboard stays on {LOOPBACK}; from another machine: "
+                f"ssh -L {dashboard_port}:{LOOPBACK}:{dashboard_port} <this host>"
+            )
         if not is_loopback(host) and ssl_certfile is None:
-            print("  no TLS: the token crosses the network in clear; give --ssl-certfile/--ssl-keyfile, or serve behind "
-                  "a reverse proxy with TLS that marks the guider_viz_token cookie Secure")
-        uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", ssl_certfile=ssl_certfile,
-                                      ssl_keyfile=ssl_keyfile)).run()
+            print(
+                "  no TLS: the token crosses the network in clear; give --ssl-certfile/--ssl-keyfile, or serve behind "
+                "a reverse proxy with TLS that marks the guider_viz_token cookie Secure"
+            )
+        uvicorn.Server(
+            uvicorn.Config(
+                app, host=host, port=port, log_level="warning", ssl_certfile=ssl_certfile, ssl_keyfile=ssl_keyfile
+            )
+        ).run()
     finally:
         dashboard.stop()
     return 0
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    return serve(args.folder, args.host, args.port, args.viser_port, args.token, args.db, args.ssl_certfile,
-                 args.ssl_keyfile, args.config)
+    return serve(
+        args.folder,
+        args.host,
+        args.port,
+        args.viser_port,
+        args.token,
+        args.db,
+        args.ssl_certfile,
+        args.ssl_keyfile,
+        args.config,
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``serve`` command to a parser's subcommands."""
-    p = subparsers.add_parser("serve", help="browse trials, labels, metrics and reports in a web app, with the 3D dashboard")
+    p = subparsers.add_parser(
+        "serve", help="browse trials, labels, metrics and reports in a web app, with the 3D dashboard"
+    )
     p.add_argument("folder", type=Path, metavar="DIR", help="folder of recordings")
-    p.add_argument("--host", default=LOOPBACK, help="address of the web app (default 127.0.0.1; any other needs a token)")
+    p.add_argument(
+        "--host", default=LOOPBACK, help="address of the web app (default 127.0.0.1; any other needs a token)"
+    )
     p.add_argument("--port", type=int, default=8000, help="port of the web app (default 8000)")
     p.add_argument("--viser-port", type=int, default=8080, help="port of the 3D dashboard (default 8080)")
     p.add_argument("--token", help="access token (default: none on loopback, else a random one, printed)")
     p.add_argument("--db", type=Path, help="label database (default: labels.sqlite in DIR)")
-    p.add_argument("--config", type=Path, help="TOML with [topics], [recording], [perception], [intent] sections "
-                                               "(default: guider-viz.toml in DIR)")
+    p.add_argument(
+        "--config",
+        type=Path,
+        help="TOML with [topics], [recording], [perception], [intent] sections (default: guider-viz.toml in DIR)",
+    )
     p.add_argument("--ssl-certfile", type=Path, help="serve the web app over HTTPS with this certificate (PEM)")
     p.add_argument("--ssl-keyfile", type=Path, help="the certificate's private key (PEM)")
     p.set_defaults(func=cmd_serve)

@@ -45,10 +45,12 @@ def is_api(path: str) -> bool:
     return path == "/api" or path.startswith("/api/")
 
 
-def error_response(request: Request, status: int, message: str, detail: Any = None,
-                   headers: Mapping[str, str] | None = None) -> Response:
+def error_response(
+    request: Request, status: int, message: str, detail: Any = None, headers: Mapping[str, str] | None = None
+) -> Response:
     """The error as JSON for API paths, else as the HTML error page."""
     if is_api(request.url.path):
         return JSONResponse({"error": message, "detail": detail}, status, headers=dict(headers or {}))
-    return templates.TemplateResponse(request, "error.html", {"status": status, "message": message},
-                                      status_code=status, headers=dict(headers or {}))
+    return templates.TemplateResponse(
+        request, "error.html", {"status": status, "message": message}, status_code=status, headers=dict(headers or {})
+    )

@@ -84,8 +84,14 @@ class Job:
 class JobManager:
     """Runs evaluation jobs over recordings of the catalog with the shared label database and result cache."""
 
-    def __init__(self, store: LabelStore, cache: ResultCache, max_pending: int = MAX_PENDING,
-                 keep: int = KEEP_FINISHED, prepare: Callable[[Job], None] | None = None) -> None:
+    def __init__(
+        self,
+        store: LabelStore,
+        cache: ResultCache,
+        max_pending: int = MAX_PENDING,
+        keep: int = KEEP_FINISHED,
+        prepare: Callable[[Job], None] | None = None,
+    ) -> None:
         self.store = store
         self.cache = cache
         self.prepare = prepare  # runs on the worker with each job that has results, before it is marked done
@@ -110,7 +116,7 @@ class JobManager:
 
     def _forget_old(self) -> None:
         finished = sorted((j for j in self._jobs.values() if j.finished), key=lambda j: j.created_ns)
-        for job in finished[:max(0, len(finished) - self.keep)]:
+        for job in finished[: max(0, len(finished) - self.keep)]:
             del self._jobs[job.id]
 
     def _update(self, job_id: str, **changes: Any) -> Job:
@@ -136,21 +142,36 @@ class JobManager:
                 log.exception("evaluating %s failed", entry.path)
                 error = "internal error while evaluating (see the server log)"
             else:
-                self._update(job_id, results={**job.results, entry.id: result},
-                             label_versions={**job.label_versions, entry.id: version})
+                self._update(
+                    job_id,
+                    results={**job.results, entry.id: result},
+                    label_versions={**job.label_versions, entry.id: version},
+                )
                 continue
             self._update(job_id, errors=job.errors + (JobError(entry.id, entry.name, error),))
-        job = self._update(job_id, agreement=agreement(
-            {e.info.fingerprint: self.store.annotations(e.info.fingerprint) for e in job.entries if e.info is not None},
-            job.config.reviewer))
+        job = self._update(
+            job_id,
+            agreement=agreement(
+                {
+                    e.info.fingerprint: self.store.annotations(e.info.fingerprint)
+                    for e in job.entries
+                    if e.info is not None
+                },
+                job.config.reviewer,
+            ),
+        )
         if job.results and self.prepare is not None and not self._closing.is_set():
             job = self._update(job_id, current="report")
             try:
                 self.prepare(job)
             except Exception:  # the report is drawn again on request; the evaluation itself is fine
                 log.exception("preparing the report of evaluation %s failed", job_id)
-        self._update(job_id, current=None, finished_ns=time.time_ns(),
-                     state=JobState.DONE if job.results or not job.entries else JobState.FAILED)
+        self._update(
+            job_id,
+            current=None,
+            finished_ns=time.time_ns(),
+            state=JobState.DONE if job.results or not job.entries else JobState.FAILED,
+        )
 
     def get(self, job_id: str) -> Job:
         with self._lock:
@@ -163,7 +184,9 @@ class JobManager:
         """A finished job with results; Conflict while it runs or when it evaluated nothing."""
         job = self.get(job_id)
         if not job.finished:
-            raise Conflict(f"evaluation {job_id} is still {job.state.value} ({job.done} of {len(job.entries)} recordings)")
+            raise Conflict(
+                f"evaluation {job_id} is still {job.state.value} ({job.done} of {len(job.entries)} recordings)"
+            )
         if not job.results:
             raise Conflict(f"evaluation {job_id} evaluated no recording (see its errors)")
         return job

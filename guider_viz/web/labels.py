@@ -35,13 +35,17 @@ class LabelsView:
     scenario: str | None
     trial: str | None
     steps: dict[int, StepLabels]
-    step_count: int  # the store's once it holds the list, else trigger presses or labelled steps, whichever reach further
+    step_count: (
+        int  # the store's once it holds the list, else trigger presses or labelled steps, whichever reach further
+    )
 
     def step(self, index: int) -> StepLabels:
         """Step ``index`` (unlabelled fields None); NotFound when the recording has no such step."""
         if not 0 <= index < self.step_count:
-            raise NotFound(f"step index {index} does not exist (this recording has {self.step_count} steps, indexes 0 to "
-                           f"{self.step_count - 1}; POST to its steps adds one)")
+            raise NotFound(
+                f"step index {index} does not exist (this recording has {self.step_count} steps, indexes 0 to "
+                f"{self.step_count - 1}; POST to its steps adds one)"
+            )
         return self.steps.get(index) or StepLabels(index)
 
     @property
@@ -102,14 +106,19 @@ class LabelWriter:
         and whose they become."""
         if view.source == "store":
             return {"annotator": annotator}
-        labels = info.truth if view.source == "ground_truth" else self.store.recording(info.fingerprint,
-                                                                                        annotator=annotator)
+        labels = (
+            info.truth if view.source == "ground_truth" else self.store.recording(info.fingerprint, annotator=annotator)
+        )
         shown = shown_steps(info.fingerprint, entry.path, info.start_ns, info.end_ns, labels, info.trigger_times_ns)
-        return {"shown": shown, "shown_by": GROUND_TRUTH_ACTOR if view.source == "ground_truth" else ACTOR,
-                "annotator": annotator}
+        return {
+            "shown": shown,
+            "shown_by": GROUND_TRUTH_ACTOR if view.source == "ground_truth" else ACTOR,
+            "annotator": annotator,
+        }
 
-    def write(self, entry: CatalogEntry, index: int, values: Mapping[str, Any],
-              annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def write(
+        self, entry: CatalogEntry, index: int, values: Mapping[str, Any], annotator: str = DEFAULT_ANNOTATOR
+    ) -> StepLabels:
         """Set the step attributes in ``values`` (name, trigger_ns, first_grasp_ns, target; None clears), at once.
 
         The step must exist (a step is added with :meth:`add`, never by writing one past the last); the store
@@ -119,15 +128,26 @@ class LabelWriter:
         info = opened(entry)
         view = labels_view(entry, self.store, annotator)
         view.step(index)  # NotFound past the last step
-        return self.store.set_step(info.fingerprint, index, {_FIELD[a]: v for a, v in values.items()}, ACTOR,
-                                   **self._shown(entry, info, view, annotator))
+        return self.store.set_step(
+            info.fingerprint,
+            index,
+            {_FIELD[a]: v for a, v in values.items()},
+            ACTOR,
+            **self._shown(entry, info, view, annotator),
+        )
 
-    def add(self, entry: CatalogEntry, trigger_ns: int, name: str | None,
-            annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
+    def add(
+        self, entry: CatalogEntry, trigger_ns: int, name: str | None, annotator: str = DEFAULT_ANNOTATOR
+    ) -> StepLabels:
         """Add a step whose trigger is ``trigger_ns`` (numbered by time: later steps move up one)."""
         info = opened(entry)
-        return self.store.insert_step(info.fingerprint, trigger_ns, ACTOR, name,
-                                      **self._shown(entry, info, labels_view(entry, self.store, annotator), annotator))
+        return self.store.insert_step(
+            info.fingerprint,
+            trigger_ns,
+            ACTOR,
+            name,
+            **self._shown(entry, info, labels_view(entry, self.store, annotator), annotator),
+        )
 
     def delete(self, entry: CatalogEntry, index: int, annotator: str = DEFAULT_ANNOTATOR) -> None:
         """Delete step ``index`` and its labels (later steps move down one)."""

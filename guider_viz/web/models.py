@@ -49,11 +49,19 @@ def _fits_int64(value: str) -> str:
 
 
 Text = Annotated[str, Field(min_length=1, max_length=200), AfterValidator(_clean_text)]
-NsTime = Annotated[str, Field(pattern=r"^[0-9]{1,19}$", examples=["1772445610800000000"],
-                              description="integer nanoseconds on the recording's clock, as a decimal string"),
-                   AfterValidator(_fits_int64)]
+NsTime = Annotated[
+    str,
+    Field(
+        pattern=r"^[0-9]{1,19}$",
+        examples=["1772445610800000000"],
+        description="integer nanoseconds on the recording's clock, as a decimal string",
+    ),
+    AfterValidator(_fits_int64),
+]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-RecordingId = Annotated[str, Field(pattern=RECORDING_ID_PATTERN, description="an opaque recording id from /api/recordings")]
+RecordingId = Annotated[
+    str, Field(pattern=RECORDING_ID_PATTERN, description="an opaque recording id from /api/recordings")
+]
 
 
 class ErrorOut(BaseModel):
@@ -169,8 +177,9 @@ class StepOut(BaseModel):
     labels: LabelsOut
     thumbnails: dict[ThumbnailEvent, str]
     metrics: list[MetricsOut]
-    belief_svg: str | None = Field(description="URL of the belief-over-time figure, a panel per estimator "
-                                               "(null until the step is evaluated)")
+    belief_svg: str | None = Field(
+        description="URL of the belief-over-time figure, a panel per estimator (null until the step is evaluated)"
+    )
     dashboard_url: str | None
 
 
@@ -197,13 +206,16 @@ class EvaluationIn(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
     recordings: Annotated[list[RecordingId], Field(min_length=1, max_length=1000)] | None = None
-    estimators: Annotated[list[Estimator], Field(min_length=1, max_length=len(ESTIMATOR_NAMES),
-                                                 description=ESTIMATOR_DOC)] = ["guider"]
+    estimators: Annotated[
+        list[Estimator], Field(min_length=1, max_length=len(ESTIMATOR_NAMES), description=ESTIMATOR_DOC)
+    ] = ["guider"]
     mode: Mode = "grasp"
     annotator: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
-        None, description="score this annotator's labels (default: each step's adjudicated label)")
+        None, description="score this annotator's labels (default: each step's adjudicated label)"
+    )
     reviewer: Annotated[str, Field(min_length=1, max_length=64)] | None = Field(
-        None, description="the annotator whose label decides a step they labelled")
+        None, description="the annotator whose label decides a step they labelled"
+    )
 
 
 class AgreementOut(BaseModel):

@@ -60,8 +60,14 @@ def since_start(t_ns: str | None, start_ns: str | None) -> str:
 
 
 templates.env.filters["since"] = since_start
-templates.env.globals.update(tcp_grade=tcp_grade, stability_grade=stability_grade, within_grade=within_grade,
-                             tcp_good_s=TCP_GOOD_S, stability_good=STABILITY_GOOD, stability_bad=STABILITY_BAD)
+templates.env.globals.update(
+    tcp_grade=tcp_grade,
+    stability_grade=stability_grade,
+    within_grade=within_grade,
+    tcp_good_s=TCP_GOOD_S,
+    stability_good=STABILITY_GOOD,
+    stability_bad=STABILITY_BAD,
+)
 
 
 @dataclass(frozen=True)
@@ -115,8 +121,11 @@ def _page(request: Request, template: str, context: dict[str, Any]) -> Response:
 
 
 @router.get("/")
-def trial_list(request: Request, scenario: str | None = Query(None, max_length=200),
-               estimator: str | None = Query(None, max_length=64)) -> Response:
+def trial_list(
+    request: Request,
+    scenario: str | None = Query(None, max_length=200),
+    estimator: str | None = Query(None, max_length=64),
+) -> Response:
     """The trial list: every recording with its labels and, once evaluated, its metrics per step."""
     web = request.app.state.web
     scenario, estimator = scenario or None, estimator or None  # an empty choice of a form means "all" / default
@@ -125,13 +134,33 @@ def trial_list(request: Request, scenario: str | None = Query(None, max_length=2
     shown = [d for d in details if scenario is None or d.scenario == scenario]
     evaluated = _evaluated(details)
     chosen = _choose(evaluated, estimator)
-    rows = [TrialRow(d, tuple(StepRow(s.index, s.labels.name or f"step {s.index + 1}",
-                                      next((m for m in s.metrics if m.estimator == chosen), None)) for s in d.steps))
-            for d in shown]
-    return _page(request, "trials.html", {
-        "rows": rows, "scenarios": scenarios, "scenario": scenario, "estimator": chosen, "evaluated": evaluated,
-        "estimators": ESTIMATOR_NAMES, "openable": [d.id for d in shown if d.error is None],
-    })
+    rows = [
+        TrialRow(
+            d,
+            tuple(
+                StepRow(
+                    s.index,
+                    s.labels.name or f"step {s.index + 1}",
+                    next((m for m in s.metrics if m.estimator == chosen), None),
+                )
+                for s in d.steps
+            ),
+        )
+        for d in shown
+    ]
+    return _page(
+        request,
+        "trials.html",
+        {
+            "rows": rows,
+            "scenarios": scenarios,
+            "scenario": scenario,
+            "estimator": chosen,
+            "evaluated": evaluated,
+            "estimators": ESTIMATOR_NAMES,
+            "openable": [d.id for d in shown if d.error is None],
+        },
+    )
 
 
 @router.get("/recordings/{rid}")
@@ -146,10 +175,17 @@ def report_page(request: Request, job: str | None = Query(None, max_length=64)) 
     """The comparison tables and figures of an evaluation (the latest by default), with downloads."""
     web = request.app.state.web
     chosen = web.jobs.finished(job) if job else web.jobs.latest_finished()
-    context: dict[str, Any] = {"job": None, "jobs": [job_out(j) for j in web.jobs.jobs()],
-                               "estimators": ESTIMATOR_NAMES, "openable": [e.id for e in web.catalog.entries()
-                                                                           if e.error is None]}
+    context: dict[str, Any] = {
+        "job": None,
+        "jobs": [job_out(j) for j in web.jobs.jobs()],
+        "estimators": ESTIMATOR_NAMES,
+        "openable": [e.id for e in web.catalog.entries() if e.error is None],
+    }
     if chosen is not None:
-        context.update(job=job_out(chosen), comparison=tables.comparison_rows(chosen.evaluations),
-                       steps=tables.step_rows(chosen.evaluations), evaluated=list(chosen.config.estimators))
+        context.update(
+            job=job_out(chosen),
+            comparison=tables.comparison_rows(chosen.evaluations),
+            steps=tables.step_rows(chosen.evaluations),
+            evaluated=list(chosen.config.estimators),
+        )
     return _page(request, "report.html", context)

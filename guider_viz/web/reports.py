@@ -88,12 +88,17 @@ class Reports:
         evaluations = job.evaluations
         self.figure(figure_key("runtime", job.id), lambda: figures.runtime_figure(evaluations))
         for estimator in job.config.estimators:
-            self.figure(figure_key("distance", job.id, estimator), functools.partial(figures.distance_figure, evaluations, estimator))
+            self.figure(
+                figure_key("distance", job.id, estimator),
+                functools.partial(figures.distance_figure, evaluations, estimator),
+            )
         for entry_id, results in job.results.items():
             for index in dict.fromkeys(e.step_index for e in results):
                 step = [e for e in results if e.step_index == index]
-                self.figure(figure_key("belief", job.id, entry_id, index, tuple(e.estimator for e in step)),
-                            functools.partial(figures.belief_figure, step))
+                self.figure(
+                    figure_key("belief", job.id, entry_id, index, tuple(e.estimator for e in step)),
+                    functools.partial(figures.belief_figure, step),
+                )
         self._html(job)
 
     def document(self, job: Job, fmt: str) -> ReportFile:
@@ -115,8 +120,9 @@ class Reports:
                 with _pyplot:
                     write_report(job.evaluations, folder, Settings(self.config_file, job.config))
                 if job.agreement is not None:
-                    add_to_report(folder, job.agreement,
-                                  {e.info.fingerprint: e.name for e in job.entries if e.info is not None})
+                    add_to_report(
+                        folder, job.agreement, {e.info.fingerprint: e.name for e in job.entries if e.info is not None}
+                    )
         page = (folder / "report.html").read_text()
 
         def inline(match: re.Match[str]) -> str:

@@ -36,7 +36,7 @@ COOKIE = "guider_viz_token"
 _UNSAFE = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 SECURITY_HEADERS = {
     "Content-Security-Policy": "default-src 'self'; img-src 'self' data:; object-src 'none'; base-uri 'none'; "
-                               "frame-ancestors 'none'; form-action 'self'",
+    "frame-ancestors 'none'; form-action 'self'",
     "X-Content-Type-Options": "nosniff",
     "X-Frame-Options": "DENY",
     "Referrer-Policy": "no-referrer",
@@ -75,8 +75,14 @@ def same_secret(a: str, b: str) -> bool:
 class Guard:
     """ASGI middleware enforcing the rules of this module and adding security headers to every response."""
 
-    def __init__(self, app: ASGIApp, token: str | None, max_body: int = MAX_BODY_BYTES,
-                 body_timeout_s: float = BODY_TIMEOUT_S, secure_cookie: bool = False) -> None:
+    def __init__(
+        self,
+        app: ASGIApp,
+        token: str | None,
+        max_body: int = MAX_BODY_BYTES,
+        body_timeout_s: float = BODY_TIMEOUT_S,
+        secure_cookie: bool = False,
+    ) -> None:
         self.app = app
         self.token = token
         self.max_body = max_body
@@ -135,6 +141,7 @@ class Guard:
 
     def _check(self, request: Request) -> tuple[Response | None, bool]:
         """A refusal (or None) and whether the request authenticated by ``?token=`` (so the cookie is set)."""
+
         def refuse(status: int, message: str, **headers: str) -> tuple[Response, bool]:
             return error_response(request, status, message, headers=headers), False
 
@@ -146,8 +153,9 @@ class Guard:
             except ValueError:  # a Unix socket or an in-process test client: not from the network
                 remote = False
             if remote:
-                return refuse(403, "this server only answers its own machine (start it with --host and a token "
-                                   "to serve others)")
+                return refuse(
+                    403, "this server only answers its own machine (start it with --host and a token to serve others)"
+                )
             host = request.headers.get("host")
             if host is not None and not is_loopback(_host_name(host)):
                 return refuse(403, f"host {host!r} is not a loopback name (open http://127.0.0.1:PORT/)")
@@ -159,9 +167,13 @@ class Guard:
             if not any(same_secret(t, self.token) for t in offered):
                 if query is None or not same_secret(query, self.token):
                     what = "a wrong access token" if offered or query is not None else "no access token"
-                    return refuse(401, f"this server needs its access token and got {what}: open the address "
-                                       "guider-viz serve printed (it ends in ?token=...) or send "
-                                       "'Authorization: Bearer <token>'", **{"WWW-Authenticate": "Bearer"})
+                    return refuse(
+                        401,
+                        f"this server needs its access token and got {what}: open the address "
+                        "guider-viz serve printed (it ends in ?token=...) or send "
+                        "'Authorization: Bearer <token>'",
+                        **{"WWW-Authenticate": "Bearer"},
+                    )
                 from_query = True
         if request.method in _UNSAFE:
             origin = request.headers.get("origin")
@@ -194,5 +206,7 @@ class Guard:
         body = b"".join(chunks)
         content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
         if body and request.method in _UNSAFE and is_api(request.url.path) and content_type != "application/json":
-            return error_response(request, 415, f"send the request body as application/json, not {content_type or 'untyped'}")
+            return error_response(
+                request, 415, f"send the request body as application/json, not {content_type or 'untyped'}"
+            )
         return body

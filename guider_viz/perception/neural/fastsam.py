@@ -20,9 +20,11 @@ from guider_viz.errors import ConfigError
 from guider_viz.perception.backends import BackendConfig, BackendUnavailable, ImageEvidence, InstanceMasks
 
 INSTALL_HINT = "pip install 'guider-viz[neural]'"
-EXPORT_HINT = ("download FastSAM-s.pt or FastSAM-x.pt (https://github.com/CASIA-IVA-Lab/FastSAM), export it with "
-               "`yolo export model=FastSAM-s.pt format=onnx` (ultralytics) and set [perception.segmentation] "
-               "backend = \"fastsam\", weights = \"/path/to/FastSAM-s.onnx\"")
+EXPORT_HINT = (
+    "download FastSAM-s.pt or FastSAM-x.pt (https://github.com/CASIA-IVA-Lab/FastSAM), export it with "
+    "`yolo export model=FastSAM-s.pt format=onnx` (ultralytics) and set [perception.segmentation] "
+    'backend = "fastsam", weights = "/path/to/FastSAM-s.onnx"'
+)
 OUTPUTS = ("output0", "output1")  # the names ultralytics gives the detections and the prototypes
 
 
@@ -69,7 +71,7 @@ def letterbox(rgb: np.ndarray, size: tuple[int, int], pad_value: int = 114) -> t
     top, left = round(dh - 0.1), round(dw - 0.1)
     resized = rgb if (new_h, new_w) == (h, w) else cv2.resize(rgb, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
     canvas = np.full((size[0], size[1], 3), pad_value, np.uint8)
-    canvas[top:top + new_h, left:left + new_w] = resized
+    canvas[top : top + new_h, left : left + new_w] = resized
     blob = canvas.transpose(2, 0, 1)[None].astype(np.float32) / 255.0
     return blob, Letterbox(scale, left, top, (new_h, new_w))
 
@@ -92,22 +94,27 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou: float, max_keep: int) -> np.
 
 def _differs(found: list[Any], expected: list[int | None]) -> bool:
     """Whether a shape has another rank or another value where both are known (symbolic dims pass)."""
-    return len(found) != len(expected) or any(isinstance(d, int) and e is not None and d != e
-                                              for d, e in zip(found, expected))
+    return len(found) != len(expected) or any(
+        isinstance(d, int) and e is not None and d != e for d, e in zip(found, expected)
+    )
 
 
 def check_outputs(shape0: list[Any], shape1: list[Any], input_hw: tuple[int, int], path: Path | None) -> None:
     """BackendUnavailable naming the output whose shape is not that of a YOLOv8-seg export."""
     expected1 = [1, None, input_hw[0] // 4, input_hw[1] // 4]
     if _differs(shape1, expected1):
-        raise BackendUnavailable(f"{path}: output 'output1' has shape {shape1}, but a FastSAM (YOLOv8-seg) export "
-                                 f"has mask prototypes [1, 32, {expected1[2]}, {expected1[3]}]; {EXPORT_HINT}")
+        raise BackendUnavailable(
+            f"{path}: output 'output1' has shape {shape1}, but a FastSAM (YOLOv8-seg) export "
+            f"has mask prototypes [1, 32, {expected1[2]}, {expected1[3]}]; {EXPORT_HINT}"
+        )
     nm = shape1[1]
     rows = shape0[1] if len(shape0) == 3 else None
     too_few = isinstance(rows, int) and isinstance(nm, int) and rows < 4 + 1 + nm
     if _differs(shape0, [1, None, None]) or too_few:
-        raise BackendUnavailable(f"{path}: output 'output0' has shape {shape0}, but a FastSAM (YOLOv8-seg) export "
-                                 f"has detections [1, 4 + classes + {nm}, anchors]; {EXPORT_HINT}")
+        raise BackendUnavailable(
+            f"{path}: output 'output0' has shape {shape0}, but a FastSAM (YOLOv8-seg) export "
+            f"has detections [1, 4 + classes + {nm}, anchors]; {EXPORT_HINT}"
+        )
 
 
 def _input_signature(session: Any, params: FastSAMParams, path: Path | None) -> tuple[str, tuple[int, int]]:
@@ -116,15 +123,18 @@ def _input_signature(session: Any, params: FastSAMParams, path: Path | None) -> 
     shape = inputs[0].shape if len(inputs) == 1 else []
     if len(shape) != 4 or shape[1] != 3:
         found = [(i.name, i.shape) for i in inputs]
-        raise BackendUnavailable(f"{path}: inputs {found}, but a FastSAM export has one input 'images' "
-                                 f"[1, 3, H, W]; {EXPORT_HINT}")
+        raise BackendUnavailable(
+            f"{path}: inputs {found}, but a FastSAM export has one input 'images' [1, 3, H, W]; {EXPORT_HINT}"
+        )
     h, w = (d if isinstance(d, int) else params.input_size for d in shape[2:])
     hw = (h, w)
     outputs = {o.name: o.shape for o in session.get_outputs()}
     for name in OUTPUTS:
         if name not in outputs:
-            raise BackendUnavailable(f"{path}: no output {name!r} (outputs: {', '.join(outputs)}); a FastSAM export "
-                                     f"has 'output0' (detections) and 'output1' (mask prototypes); {EXPORT_HINT}")
+            raise BackendUnavailable(
+                f"{path}: no output {name!r} (outputs: {', '.join(outputs)}); a FastSAM export "
+                f"has 'output0' (detections) and 'output1' (mask prototypes); {EXPORT_HINT}"
+            )
     check_outputs(list(outputs["output0"]), list(outputs["output1"]), hw, path)
     return inputs[0].name, hw
 
@@ -135,11 +145,13 @@ def _providers(ort: Any, device: str) -> list[Any]:
         return ["CPUExecutionProvider"]
     kind, _, index = device.partition(":")
     if kind != "cuda" or not (index == "" or index.isdigit()):
-        raise BackendUnavailable(f"device {device!r} of the fastsam backend is not supported; use \"cpu\" or \"cuda\"")
+        raise BackendUnavailable(f'device {device!r} of the fastsam backend is not supported; use "cpu" or "cuda"')
     if "CUDAExecutionProvider" not in ort.get_available_providers():
-        raise BackendUnavailable(f"the fastsam backend was asked for device {device!r} but onnxruntime "
-                                 f"{ort.__version__} has no CUDAExecutionProvider; pip install onnxruntime-gpu "
-                                 "or set [perception.segmentation] device = \"cpu\"")
+        raise BackendUnavailable(
+            f"the fastsam backend was asked for device {device!r} but onnxruntime "
+            f"{ort.__version__} has no CUDAExecutionProvider; pip install onnxruntime-gpu "
+            'or set [perception.segmentation] device = "cpu"'
+        )
     return [("CUDAExecutionProvider", {"device_id": int(index or 0)}), "CPUExecutionProvider"]
 
 
@@ -173,13 +185,15 @@ def _boxes_to_original(boxes: np.ndarray, lb: Letterbox, shape: tuple[int, int])
     return out
 
 
-def _prototypes_to_original(protos: np.ndarray, lb: Letterbox, input_hw: tuple[int, int],
-                            shape: tuple[int, int]) -> np.ndarray:
+def _prototypes_to_original(
+    protos: np.ndarray, lb: Letterbox, input_hw: tuple[int, int], shape: tuple[int, int]
+) -> np.ndarray:
     """HxWxnm prototypes at the original image size: upsampled to the input, letterbox cut off, resized."""
     hwc = np.ascontiguousarray(protos.transpose(1, 2, 0))
     upsampled = cv2.resize(hwc, (input_hw[1], input_hw[0]), interpolation=cv2.INTER_LINEAR).reshape(
-        input_hw[0], input_hw[1], -1)
-    inner = upsampled[lb.pad_y:lb.pad_y + lb.resized[0], lb.pad_x:lb.pad_x + lb.resized[1]]
+        input_hw[0], input_hw[1], -1
+    )
+    inner = upsampled[lb.pad_y : lb.pad_y + lb.resized[0], lb.pad_x : lb.pad_x + lb.resized[1]]
     if lb.resized == shape:
         return inner
     return cv2.resize(inner, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR).reshape(shape[0], shape[1], -1)
@@ -196,13 +210,19 @@ def _decode_masks(coefficients: np.ndarray, protos: np.ndarray, boxes: np.ndarra
     return masks
 
 
-def decode(output0: np.ndarray, output1: np.ndarray, lb: Letterbox, input_hw: tuple[int, int],
-           shape: tuple[int, int], params: FastSAMParams) -> InstanceMasks:
+def decode(
+    output0: np.ndarray,
+    output1: np.ndarray,
+    lb: Letterbox,
+    input_hw: tuple[int, int],
+    shape: tuple[int, int],
+    params: FastSAMParams,
+) -> InstanceMasks:
     """Instance masks at the original ``shape`` (H, W) from one image's outputs ([C, A] and [nm, h, w])."""
     nm = output1.shape[0]
     nc = output0.shape[0] - 4 - nm
     pred = output0.T
-    scores = pred[:, 4:4 + nc].max(axis=1)
+    scores = pred[:, 4 : 4 + nc].max(axis=1)
     confident = scores > params.confidence
     pred, scores = pred[confident], scores[confident]
     cx, cy, w, h = pred[:, :4].T
@@ -211,8 +231,12 @@ def decode(output0: np.ndarray, output1: np.ndarray, lb: Letterbox, input_hw: tu
     if keep.size == 0:
         return InstanceMasks(np.zeros((0, *shape), bool), np.zeros(0, np.float32))
     protos = _prototypes_to_original(output1.astype(np.float32), lb, input_hw, shape)
-    masks = _decode_masks(pred[keep, 4 + nc:].astype(np.float32), protos, _boxes_to_original(boxes[keep], lb, shape),
-                          params.mask_threshold)
+    masks = _decode_masks(
+        pred[keep, 4 + nc :].astype(np.float32),
+        protos,
+        _boxes_to_original(boxes[keep], lb, shape),
+        params.mask_threshold,
+    )
     return InstanceMasks(masks, np.clip(scores[keep], 0.0, 1.0).astype(np.float32))
 
 

@@ -56,16 +56,38 @@ class U2NetSpec:
 #: The two variants of the original model/u2net.py (U2NET and U2NETP).
 ARCHITECTURES = {
     "u2net": U2NetSpec(
-        encoder=(RSUSpec(7, 3, 32, 64), RSUSpec(6, 64, 32, 128), RSUSpec(5, 128, 64, 256),
-                 RSUSpec(4, 256, 128, 512), RSUSpec(4, 512, 256, 512, True), RSUSpec(4, 512, 256, 512, True)),
-        decoder=(RSUSpec(4, 1024, 256, 512, True), RSUSpec(4, 1024, 128, 256), RSUSpec(5, 512, 64, 128),
-                 RSUSpec(6, 256, 32, 64), RSUSpec(7, 128, 16, 64)),
+        encoder=(
+            RSUSpec(7, 3, 32, 64),
+            RSUSpec(6, 64, 32, 128),
+            RSUSpec(5, 128, 64, 256),
+            RSUSpec(4, 256, 128, 512),
+            RSUSpec(4, 512, 256, 512, True),
+            RSUSpec(4, 512, 256, 512, True),
+        ),
+        decoder=(
+            RSUSpec(4, 1024, 256, 512, True),
+            RSUSpec(4, 1024, 128, 256),
+            RSUSpec(5, 512, 64, 128),
+            RSUSpec(6, 256, 32, 64),
+            RSUSpec(7, 128, 16, 64),
+        ),
     ),
     "u2netp": U2NetSpec(
-        encoder=(RSUSpec(7, 3, 16, 64), RSUSpec(6, 64, 16, 64), RSUSpec(5, 64, 16, 64),
-                 RSUSpec(4, 64, 16, 64), RSUSpec(4, 64, 16, 64, True), RSUSpec(4, 64, 16, 64, True)),
-        decoder=(RSUSpec(4, 128, 16, 64, True), RSUSpec(4, 128, 16, 64), RSUSpec(5, 128, 16, 64),
-                 RSUSpec(6, 128, 16, 64), RSUSpec(7, 128, 16, 64)),
+        encoder=(
+            RSUSpec(7, 3, 16, 64),
+            RSUSpec(6, 64, 16, 64),
+            RSUSpec(5, 64, 16, 64),
+            RSUSpec(4, 64, 16, 64),
+            RSUSpec(4, 64, 16, 64, True),
+            RSUSpec(4, 64, 16, 64, True),
+        ),
+        decoder=(
+            RSUSpec(4, 128, 16, 64, True),
+            RSUSpec(4, 128, 16, 64),
+            RSUSpec(5, 128, 16, 64),
+            RSUSpec(6, 128, 16, 64),
+            RSUSpec(7, 128, 16, 64),
+        ),
     ),
 }
 
@@ -175,8 +197,10 @@ def build_u2net(variant: str = "u2net", device: str = "cpu") -> torch.nn.Module:
 
 def weights_hint(variant: str) -> str:
     """Where a user gets the checkpoint of ``variant`` and how to name it in the config."""
-    return (f"download {variant}.pth from {REPOSITORY} and set [perception.saliency] "
-            f"backend = \"{variant}\", weights = \"/path/to/{variant}.pth\"")
+    return (
+        f"download {variant}.pth from {REPOSITORY} and set [perception.saliency] "
+        f'backend = "{variant}", weights = "/path/to/{variant}.pth"'
+    )
 
 
 def read_state_dict(path: Path | None, variant: str) -> dict[str, torch.Tensor]:
@@ -190,26 +214,34 @@ def read_state_dict(path: Path | None, variant: str) -> dict[str, torch.Tensor]:
     try:
         loaded = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for foreign or corrupt files
-        raise BackendUnavailable(f"weights file {path} is not a PyTorch state dict ({exc}); "
-                                 f"{weights_hint(variant)}") from None
+        raise BackendUnavailable(
+            f"weights file {path} is not a PyTorch state dict ({exc}); {weights_hint(variant)}"
+        ) from None
     if not isinstance(loaded, Mapping) or not all(isinstance(v, torch.Tensor) for v in loaded.values()):
-        raise BackendUnavailable(f"weights file {path} holds a {type(loaded).__name__}, not a state dict of "
-                                 f"tensors; {weights_hint(variant)}")
+        raise BackendUnavailable(
+            f"weights file {path} holds a {type(loaded).__name__}, not a state dict of tensors; {weights_hint(variant)}"
+        )
     return {k.removeprefix("module."): v for k, v in loaded.items()}
 
 
 def _mismatch(expected: Mapping[str, Any], found: Mapping[str, Any]) -> list[str]:
     """What keeps ``found`` from loading into a model whose state dict is ``expected`` (empty if nothing)."""
+
     def listed(keys: list[str]) -> str:
         return ", ".join(keys[:5]) + (f" and {len(keys) - 5} more" if len(keys) > 5 else "")
 
     missing = [k for k in expected if k not in found]
     unexpected = [k for k in found if k not in expected]
-    shapes = [f"{k} is {list(found[k].shape)} in the file but {list(expected[k].shape)} in the model"
-              for k in expected if k in found and found[k].shape != expected[k].shape]
-    return ([f"missing keys {listed(missing)}"] if missing else []) + \
-        ([f"unexpected keys {listed(unexpected)}"] if unexpected else []) + \
-        ([f"wrong shapes: {listed(shapes)}"] if shapes else [])
+    shapes = [
+        f"{k} is {list(found[k].shape)} in the file but {list(expected[k].shape)} in the model"
+        for k in expected
+        if k in found and found[k].shape != expected[k].shape
+    ]
+    return (
+        ([f"missing keys {listed(missing)}"] if missing else [])
+        + ([f"unexpected keys {listed(unexpected)}"] if unexpected else [])
+        + ([f"wrong shapes: {listed(shapes)}"] if shapes else [])
+    )
 
 
 def _other_variant(state: Mapping[str, Any], variant: str) -> str | None:
@@ -232,9 +264,10 @@ def load_u2net(variant: str, path: Path | None, device: str = "cpu") -> torch.nn
     problems = _mismatch(expected, state)
     if problems:
         other = _other_variant(state, variant)
-        hint = f"it is a {other} checkpoint: set backend = \"{other}\"" if other else weights_hint(variant)
-        raise BackendUnavailable(f"weights file {path} does not fit the {variant} architecture "
-                                 f"({'; '.join(problems)}); {hint}")
+        hint = f'it is a {other} checkpoint: set backend = "{other}"' if other else weights_hint(variant)
+        raise BackendUnavailable(
+            f"weights file {path} does not fit the {variant} architecture ({'; '.join(problems)}); {hint}"
+        )
     model.load_state_dict(state, strict=True, assign=True)
     return model.float().to(device).eval()
 
@@ -245,15 +278,17 @@ def resolve_device(device: str, backend: str) -> torch.device:
     try:
         resolved = torch.device(device)
     except RuntimeError as exc:
-        raise BackendUnavailable(f"device {device!r} of the {backend} backend is not a torch device ({exc}); "
-                                 "use \"cpu\" or \"cuda\"") from None
+        raise BackendUnavailable(
+            f'device {device!r} of the {backend} backend is not a torch device ({exc}); use "cpu" or "cuda"'
+        ) from None
     if resolved.type not in ("cpu", "cuda"):
-        raise BackendUnavailable(f"device {device!r} of the {backend} backend is not supported; "
-                                 "use \"cpu\" or \"cuda\"")
+        raise BackendUnavailable(f'device {device!r} of the {backend} backend is not supported; use "cpu" or "cuda"')
     if resolved.type == "cuda" and not torch.cuda.is_available():
-        raise BackendUnavailable(f"the {backend} backend was asked for device {device!r} but PyTorch "
-                                 f"{torch.__version__} sees no CUDA GPU; set [perception.saliency] "
-                                 "device = \"cpu\" or install a CUDA build of PyTorch")
+        raise BackendUnavailable(
+            f"the {backend} backend was asked for device {device!r} but PyTorch "
+            f"{torch.__version__} sees no CUDA GPU; set [perception.saliency] "
+            'device = "cpu" or install a CUDA build of PyTorch'
+        )
     return resolved
 
 
