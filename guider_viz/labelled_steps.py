@@ -33,7 +33,7 @@ import numpy as np
 from guider_viz.errors import ConfigError, GuiderVizError, LabelError
 from guider_viz.goals import GoalSet, goal_candidates
 from guider_viz.intent import IntentConfig, belief_trace, make_estimator
-from guider_viz.metrics import step_metrics
+from guider_viz.metrics import StepMetrics, step_metrics
 from guider_viz.perception.products import PerceptionMode
 from guider_viz.trajectory_csv import Trajectory, load_trajectory_csv
 from guider_viz.types import BeliefTrace, Candidate, StageTiming
@@ -77,6 +77,24 @@ def run_estimator(step: LabelledStep, name: str, intent: IntentConfig) -> Belief
     )
 
 
+def labelled_step_metrics(step: LabelledStep, trace: BeliefTrace, estimator: str) -> StepMetrics:
+    """The paper's metrics of ``estimator``'s ``trace`` over ``step``."""
+    return step_metrics(
+        trace,
+        step.candidates,
+        start_ns=step.start_ns,
+        grasp_ns=step.grasp_ns,
+        target_object_id=step.target_object_id,
+        eef_times_ns=step.times_ns,
+        eef_positions=step.positions,
+        target_point=step.target_point,
+        stage_timings=step.timings,
+        scenario=step.scenario,
+        step=step.step,
+        estimator=estimator,
+    )
+
+
 def evaluate_steps(
     steps: Sequence[LabelledStep],
     estimators: Sequence[str],
@@ -90,20 +108,7 @@ def evaluate_steps(
     for step in steps:
         for name in estimators:
             trace = run_estimator(step, name, intent)
-            metrics = step_metrics(
-                trace,
-                step.candidates,
-                start_ns=step.start_ns,
-                grasp_ns=step.grasp_ns,
-                target_object_id=step.target_object_id,
-                eef_times_ns=step.times_ns,
-                eef_positions=step.positions,
-                target_point=step.target_point,
-                stage_timings=step.timings,
-                scenario=step.scenario,
-                step=step.step,
-                estimator=name,
-            )
+            metrics = labelled_step_metrics(step, trace, name)
             out.append(
                 StepEvaluation(
                     recording=step.recording,

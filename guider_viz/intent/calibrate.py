@@ -29,7 +29,7 @@ import numpy as np
 
 from guider_viz.errors import ConfigError
 from guider_viz.intent.config import IntentConfig
-from guider_viz.metrics import StepMetrics, step_metrics, target_log_probability
+from guider_viz.metrics import StepMetrics, target_log_probability
 
 
 @dataclass(frozen=True)
@@ -136,7 +136,7 @@ def score_steps(
 ) -> StepScores:
     """Run ``estimator`` with every parameter vector (or the indices ``only``; the rest stay NaN) over every step
     (labelled steps only: see ``LabelledStep.labelled``)."""
-    from guider_viz.labelled_steps import run_estimator
+    from guider_viz.labelled_steps import labelled_step_metrics, run_estimator
 
     m, s = len(vectors), len(steps)
     logp, tcp, stab = np.full((m, s), np.nan), np.full((m, s), np.nan), np.full((m, s), np.nan)
@@ -147,19 +147,7 @@ def score_steps(
         row = []
         for j, step in enumerate(steps):
             trace = run_estimator(_until_grasp(step), estimator, intent)
-            mt = step_metrics(
-                trace,
-                step.candidates,
-                start_ns=step.start_ns,
-                grasp_ns=step.grasp_ns,
-                target_object_id=step.target_object_id,
-                eef_times_ns=step.times_ns,
-                eef_positions=step.positions,
-                target_point=step.target_point,
-                scenario=step.scenario,
-                step=step.step,
-                estimator=estimator,
-            )
+            mt = labelled_step_metrics(step, trace, estimator)
             row.append(mt)
             logp[i, j] = target_log_probability(
                 trace, step.candidates, step.target_object_id, step.start_ns, step.grasp_ns
