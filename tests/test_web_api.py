@@ -161,7 +161,7 @@ def test_a_recording_shows_topics_steps_labels_and_links(client):
     assert d["dashboard_url"] == f"{DASHBOARD}/?recording={TEA}"
     step = d["steps"][1]
     assert step["labels"]["name"] == "water container" and step["labels"]["trigger_s"] == pytest.approx(68.26)
-    assert step["dashboard_url"] == f"{DASHBOARD}/?recording={TEA}&step=1"
+    assert step["dashboard_url"] == f"{DASHBOARD}/?recording={TEA}&step=2"  # people's numbering, from 1
     assert set(step["thumbnails"]) == {"trigger", "first_grasp"}
     assert step["metrics"] == [] and d["evaluation"] is None
 

@@ -150,8 +150,8 @@ def test_the_trial_list_sorts_filters_and_leads_to_a_trial(page, base_url, api):
         thumbnails.nth(i).scroll_into_view_if_needed()
         page.wait_for_function("img => img.complete && img.naturalWidth > 0", arg=thumbnails.nth(i).element_handle())
         assert thumbnails.nth(i).evaluate("img => img.naturalWidth") == 320
-    link = page.get_by_role("link", name="Open step in 3D").nth(1)
-    assert link.get_attribute("href") == f"http://127.0.0.1:8080/?recording={TEA}&step=1"
+    link = page.get_by_role("link", name="Open step in 3D").nth(1)  # step 2's
+    assert link.get_attribute("href") == f"http://127.0.0.1:8080/?recording={TEA}&step=2"
     assert page.errors == []
 
 

@@ -115,9 +115,14 @@ def test_the_fuzzed_app_still_answers(app):
     assert sorted(r["name"] for r in listed) == ["bomb.mcap", "broken", "small_bag"]
 
 
-def test_a_thumbnail_of_a_bomb_is_refused_before_decoding(app):
-    """The thumbnail endpoint reads frames through the recording's image limits (the CameraInfo's 64x48)."""
-    folder = app.state.web.catalog.folder
+def test_a_thumbnail_of_a_bomb_is_refused_before_decoding(tmp_path):
+    """The thumbnail endpoint reads frames through the recording's image limits (the CameraInfo's 64x48).
+
+    On an app of its own: the fuzzed one may have deleted the bomb's steps (DELETE is among the operations).
+    """
+    folder = tmp_path / "recordings"
+    write_image_bomb(folder / "bomb.mcap", jpeg_claiming(CLAIMED, CLAIMED))
+    app = create_app(folder, tmp_path / "labels.sqlite", token=TOKEN, cache=ResultCache(tmp_path / "cache"))
     rid = recording_id(folder, folder / "bomb.mcap")
     with TestClient(app) as client:
         response = client.get(f"/api/recordings/{rid}/steps/0/thumbnails/trigger", headers=AUTH)

@@ -133,6 +133,13 @@ class TrialPool:
     def warm(self) -> None:
         """Open every recording (and export its robot's meshes) and compute their steps, the first one's first, then
         one recording at a time (run it in a background thread), so switching to any recording finds them ready."""
+        try:
+            self._warm()
+        except LabelError:
+            if not self._closed:  # a store closed by a stopping dashboard ends the warming; anything else is a fault
+                raise
+
+    def _warm(self) -> None:
         trials = []
         for k, path in enumerate(self.paths):
             trial = self.get(path)
