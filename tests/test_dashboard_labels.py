@@ -36,8 +36,8 @@ class Browser:
 
     def __init__(self, dashboard: Dashboard) -> None:
         known = {id(t) for t in dashboard.tabs()}
-        self._ws = connect(
-            f"ws://127.0.0.1:{dashboard.server.get_port()}",
+        self._ws = connect(  # through the guard, as a page does (viser's own port closes other connections)
+            f"ws://127.0.0.1:{dashboard.guard.port}",
             subprotocols=[f"viser-v{viser.__version__}"],
             max_size=None,
             open_timeout=60,

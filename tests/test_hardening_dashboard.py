@@ -8,8 +8,10 @@ import socket
 import threading
 from pathlib import Path
 
+import msgspec.msgpack
 import pytest
 import viser
+import websockets.exceptions
 import websockets.sync.client
 from websockets.exceptions import InvalidStatus
 
@@ -88,6 +90,42 @@ def test_the_guard_admits_loopback_names_and_this_origin_only(open_dashboard):
     page = get(open_dashboard)
     assert page.status == 200 and page.getheader("X-Frame-Options") == "DENY"
     assert get(open_dashboard, Host="rebound.example").status == 403
+
+
+#: What viser's page sends first: a client counts as connected (and gets a tab) after its first camera message.
+FIRST_CAMERA = msgspec.msgpack.encode(
+    {
+        "type": "ViewerCameraMessage",
+        "wxyz": [1.0, 0.0, 0.0, 0.0],
+        "position": [0.0, 0.0, 1.0],
+        "fov": 1.0,
+        "near": 0.01,
+        "far": 100.0,
+        "image_height": 480,
+        "image_width": 640,
+        "look_at": [0.0, 0.0, 0.0],
+        "up_direction": [0.0, 0.0, 1.0],
+    }
+)
+
+
+def test_viser_s_internal_port_gives_no_tab_to_a_connection_that_bypasses_the_guard(open_dashboard):
+    """viser itself takes any client on its loopback port: such a connection is closed and gets no view."""
+    before = len(open_dashboard.tabs())
+    with websockets.sync.client.connect(
+        f"ws://127.0.0.1:{open_dashboard.server.get_port()}/", subprotocols=[PROTOCOL], open_timeout=30
+    ) as ws:
+        ws.send(FIRST_CAMERA)
+        with pytest.raises(websockets.exceptions.ConnectionClosed) as closed:
+            while True:
+                ws.recv(timeout=30)
+    assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
+    assert len(open_dashboard.tabs()) == before
+    with websockets.sync.client.connect(
+        f"ws://127.0.0.1:{open_dashboard.guard.port}/", subprotocols=[PROTOCOL], open_timeout=30
+    ) as ws:  # the same client through the guard gets a tab
+        ws.send(FIRST_CAMERA)
+        wait_for(lambda: len(open_dashboard.tabs()) == before + 1, 60, "a tab for the guarded connection")
 
 
 def test_a_token_is_needed_for_the_page_and_the_websocket(token_dashboard):

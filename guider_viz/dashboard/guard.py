@@ -27,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import http
 import http.client
+import secrets
 import threading
 from dataclasses import dataclass
 from http.cookies import CookieError, SimpleCookie
@@ -44,6 +45,9 @@ from websockets.typing import Subprotocol
 from guider_viz.errors import ConfigError
 from guider_viz.web.security import COOKIE, is_loopback, same_secret
 
+#: The header of the guard's own handshakes with viser; its value (a secret per guard) tells them apart from a
+#: connection made to viser's internal port directly (see :meth:`DashboardGuard.relayed`).
+RELAY_HEADER = "X-Guider-Viz-Relay"
 #: The largest message a browser may send (viser's own limit).
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024
 #: Headers every answer carries: the dashboard is never framed by another page, and never leaks its address.
@@ -107,6 +111,7 @@ class DashboardGuard:
         self.token = token
         self.public_name = public_name.lower() if public_name else None
         self.extension = extension
+        self._relay_secret = secrets.token_urlsafe(32)
         self._upstreams: dict[ServerConnection, websockets.asyncio.client.ClientConnection] = {}
         self._loop = asyncio.new_event_loop()
         self._stopped: asyncio.Event | None = None
@@ -118,6 +123,14 @@ class DashboardGuard:
         self._started.wait()
         if self._error is not None:
             raise ConfigError(f"the 3D dashboard cannot listen on {host}:{port}: {self._error}")
+
+    def relayed(self, headers: Headers) -> bool:
+        """Whether a WebSocket handshake viser received (its ``headers``) was made by this guard.
+
+        viser's internal port is on loopback but takes any client, so an app gives a tab only to connections
+        that carry this guard's secret (:class:`~guider_viz.dashboard.served.GuardedApp`).
+        """
+        return same_secret(headers.get(RELAY_HEADER) or "", self._relay_secret)
 
     @property
     def url(self) -> str:
@@ -226,6 +239,7 @@ class DashboardGuard:
             self._upstreams[connection] = await websockets.asyncio.client.connect(
                 f"ws://127.0.0.1:{self.upstream_port}{path}",
                 subprotocols=offered or None,
+                additional_headers={RELAY_HEADER: self._relay_secret},
                 max_size=None,
                 compression=None,
                 open_timeout=30,

@@ -3,10 +3,13 @@
 The dashboard, the goal-set view and the side-by-side comparison are each a :class:`GuardedApp`: one
 object per connected browser tab (made by :meth:`GuardedApp.open_tab`, closed when its browser leaves),
 and ``stop()`` closing tabs, guard, server and then whatever the app holds (:meth:`GuardedApp.release`).
+A connection to viser's internal port that did not come through the guard (a local process, a page that
+found the port) gets no tab and is closed.
 """
 
 from __future__ import annotations
 
+import asyncio
 from typing import Generic, Protocol, TypeVar
 
 import viser
@@ -62,7 +65,21 @@ class GuardedApp(Generic[TabT]):
         self.release()
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        self._tabs[client.client_id] = self.open_tab(client)
+        if self._through_guard(client.client_id):
+            self._tabs[client.client_id] = self.open_tab(client)
+
+    def _through_guard(self, client_id: int) -> bool:
+        """Whether ``client_id``'s WebSocket came through the guard; any other is closed (viser has no handshake
+        hook, so its live connections are read here)."""
+        infra = self.server._websock_server
+        connection = infra._live_connections.get(client_id)
+        request = connection.request if connection is not None else None
+        if request is not None and self.guard.relayed(request.headers):
+            return True
+        loop = infra._background_event_loop
+        if connection is not None and loop is not None:
+            asyncio.run_coroutine_threadsafe(connection.close(1008, "not through the dashboard's guard"), loop)
+        return False
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         tab = self._tabs.pop(client.client_id, None)
