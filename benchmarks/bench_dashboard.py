@@ -247,7 +247,8 @@ def main() -> None:
                 per_click = [sum(n for _, n in f) for f in sent]
                 print(
                     f"WebSocket: {first_bytes / 1e6:.2f} MB until the first tab's metrics; per label click "
-                    f"{statistics.median([len(f) for f in sent]):.0f} messages, {statistics.median(per_click) / 1e3:.1f} kB (median)"
+                    f"{statistics.median([len(f) for f in sent]):.0f} messages, "
+                    f"{statistics.median(per_click) / 1e3:.1f} kB (median)"
                 )
 
                 updates: list[tuple[float, int]] = []
@@ -270,7 +271,8 @@ def main() -> None:
                 recorded = int(np.sum((rec.color.times_ns >= t0_ns) & (rec.color.times_ns < tab._timeline.t_ns)))
                 print(
                     f"playback at 1x: {len(updates) / wall:.1f} scene updates/s; {played_s:.2f} s of recording in "
-                    f"{wall:.2f} s wall (ratio {played_s / wall:.3f}); camera frames shown {frames_shown}/{recorded} recorded"
+                    f"{wall:.2f} s wall (ratio {played_s / wall:.3f}); "
+                    f"camera frames shown {frames_shown}/{recorded} recorded"
                 )
         finally:
             dashboard.stop()

@@ -209,7 +209,8 @@ def run_bombs(folder: Path) -> list[str]:
             base_s.setdefault(command_name, seconds)
             last = next((line for line in reversed(out.strip().splitlines()) if line.strip()), "")
             print(
-                f"{name:<30} {path.stat().st_size:>8} {command_name:<9} {seconds:>8.2f} {seconds / base_s[command_name]:>6.2f} "
+                f"{name:<30} {path.stat().st_size:>8} {command_name:<9} {seconds:>8.2f} "
+                f"{seconds / base_s[command_name]:>6.2f} "
                 f"{peak / 1e6:>8.0f}  {code:>4}  {last[:80]}"
             )
             if name != "baseline_valid.mcap":

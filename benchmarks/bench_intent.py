@@ -118,7 +118,8 @@ def main() -> None:
             worst = per_call_us(name, cands, prior, steps)
             typical = per_call_us(name, cands, prior, stream)
             print(
-                f"{name:16s} {n:4d} {worst:12.2f} {PAPER_STEP_US / worst:6.1f} {typical:13.2f} {PAPER_STEP_US / typical:6.1f}"
+                f"{name:16s} {n:4d} {worst:12.2f} {PAPER_STEP_US / worst:6.1f} "
+                f"{typical:13.2f} {PAPER_STEP_US / typical:6.1f}"
             )
     guider = per_call_us("guider", c20, np.full(20, 1 / 20), steps)
     verdict = "meets" if guider <= 10.0 else "MISSES"

@@ -1,4 +1,5 @@
-"""Seconds to label the sample's steps with the keyboard only: a key script replayed in Chromium, timed until SQLite has it.
+"""Seconds to label the sample's steps with the keyboard only: a key script replayed in Chromium, timed until SQLite
+has it.
 
 The label store starts with each step's trigger only (the first grasps and targets the ground truth holds
 are cleared, so every one of them must come from a key). Each recording is opened by the trial browser's
@@ -257,10 +258,12 @@ def main() -> None:
                 f"| steps labelled with the keyboard only | {steps} ({len(trials)} recordings) |\n"
                 f"| keys pressed | {keys} |\n"
                 f"| total, deep links and keys (s) | {total:.1f} |\n"
-                f"| of which page loads by deep link (s) | {sum(page_loads):.1f} (median {statistics.median(page_loads):.1f} per page) |\n"
+                f"| of which page loads by deep link (s) | {sum(page_loads):.1f} "
+                f"(median {statistics.median(page_loads):.1f} per page) |\n"
                 f"| keys only, per step (s) | median {statistics.median(per_step):.2f}, max {max(per_step):.2f}, "
                 f"sum {sum(per_step):.1f} |\n"
-                f"| labels as the ground truth | trigger {correct['trigger']}/{steps}, target {correct['target']}/{steps}"
+                f"| labels as the ground truth | trigger {correct['trigger']}/{steps}, "
+                f"target {correct['target']}/{steps}"
                 f" ({skipped_targets} not among the first 9 candidates), first grasp within a frame "
                 f"{correct['first grasp']}/{steps} |"
             )

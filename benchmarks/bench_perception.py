@@ -152,13 +152,15 @@ def bench_1280x720(repeats: int) -> None:
             worst_robot = max([worst_robot] + [robot_share(frame, c) for c in result.candidates])
     w, h = result.input.shape[1], result.input.shape[0]
     print(
-        f"\nF_static at 1280x720 (working resolution {w}x{h}, robot self-filter on): {len(inputs)} lab frames, {repeats} runs each"
+        f"\nF_static at 1280x720 (working resolution {w}x{h}, robot self-filter on): {len(inputs)} lab frames, "
+        f"{repeats} runs each"
     )
     for name in STAGE_NAMES:
         print(f"{name:<36} {statistics.median(per_stage[name]):>14.4f}")
     total = statistics.median(totals)
     print(
-        f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, ours/paper {total / PAPER_TOTAL[1]:.3f}; "
+        f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, "
+        f"ours/paper {total / PAPER_TOTAL[1]:.3f}; "
         f"target {TARGET_1280x720_S} s: {'met' if total <= TARGET_1280x720_S else 'NOT met'}"
     )
     print(
@@ -167,7 +169,8 @@ def bench_1280x720(repeats: int) -> None:
         f"load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)"
     )
     print(
-        f"\nper-object recall ({len(LAB_CAMERAS)} views x 2 seeds per scene; robot pixels in a candidate at most {worst_robot:.1%})"
+        f"\nper-object recall ({len(LAB_CAMERAS)} views x 2 seeds per scene; "
+        f"robot pixels in a candidate at most {worst_robot:.1%})"
     )
     columns = [mode.value for mode in PerceptionMode] + ["grasp, objects the hand fits"]
     for scene in [*lab_scenarios(), "all"]:

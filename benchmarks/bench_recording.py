@@ -69,7 +69,8 @@ def main() -> None:
         write_benchmark_recording(path, args.seconds, args.rate)
         size_mb = sum(f.stat().st_size for f in path.iterdir()) / 1e6
         print(
-            f"wrote {args.seconds:.0f} s at {args.rate:.0f} Hz, 640x480 rgb8 + 16UC1: {size_mb:.0f} MB in {time.perf_counter() - t:.1f} s"
+            f"wrote {args.seconds:.0f} s at {args.rate:.0f} Hz, 640x480 rgb8 + 16UC1: {size_mb:.0f} MB "
+            f"in {time.perf_counter() - t:.1f} s"
         )
         mcap_path = path / f"{path.name}_0.mcap"
 
@@ -104,10 +105,12 @@ def main() -> None:
         floor_per_pair = floor_s / (n_frames / 2)  # the whole file's iteration time per colour+depth pair
         print(f"floor: raw mcap iteration of {n_messages} messages: {floor_s:.3f} s median")
         print(
-            f"open (summary + topic list):        {statistics.median(opened) * 1e3:8.1f} ms   ratio to floor {statistics.median(opened) / floor_s:.3f}"
+            f"open (summary + topic list):        {statistics.median(opened) * 1e3:8.1f} ms   "
+            f"ratio to floor {statistics.median(opened) / floor_s:.3f}"
         )
         print(
-            f"time index of {n_frames} frames (stamps):  {statistics.median(indexed) * 1e3:8.1f} ms   ratio to floor {statistics.median(indexed) / floor_s:.3f}"
+            f"time index of {n_frames} frames (stamps):  {statistics.median(indexed) * 1e3:8.1f} ms   "
+            f"ratio to floor {statistics.median(indexed) / floor_s:.3f}"
         )
         print(f"RGB-D pair, random access:          {statistics.median(random_frame) * 1e3:8.2f} ms")
         print(

@@ -134,7 +134,8 @@ def main() -> None:
                     baseline_s, baseline = wall, without_runtime(result)
                 same = without_runtime(result) == baseline
                 print(
-                    f"{n:>8} {name:<20} {wall:>8.1f} {n / wall:>8.2f} {baseline_s / wall:>6.2f}  {'yes' if same else 'NO'}",
+                    f"{n:>8} {name:<20} {wall:>8.1f} {n / wall:>8.2f} {baseline_s / wall:>6.2f}  "
+                    f"{'yes' if same else 'NO'}",
                     flush=True,
                 )
     finally:

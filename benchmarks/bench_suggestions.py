@@ -75,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         median = f"{np.median(known):.3f}" if len(known) else "-"
         worst = f"{np.max(known):.3f}" if len(known) else "-"
         print(
-            f"{key:<18} {len(values):>5} {len(known):>5} {within:>6} {within / len(values):>6.0%} {median:>9} {worst:>8}"
+            f"{key:<18} {len(values):>5} {len(known):>5} {within:>6} {within / len(values):>6.0%} "
+            f"{median:>9} {worst:>8}"
         )
     return 0
 

@@ -1,4 +1,5 @@
-"""The dashboard's guard: a real viser server behind it, real WebSocket handshakes, a real cross-origin page in Chromium."""
+"""The dashboard's guard: a real viser server behind it, real WebSocket handshakes, a real cross-origin page in
+Chromium."""
 
 from __future__ import annotations
 

@@ -92,9 +92,11 @@ MSG: franka_msgs/Errors
         "cartesian_motion_generator_velocity_limits_violation cartesian_motion_generator_velocity_discontinuity "
         "cartesian_motion_generator_acceleration_discontinuity cartesian_motion_generator_elbow_sign_inconsistent "
         "cartesian_motion_generator_start_elbow_invalid cartesian_motion_generator_joint_position_limits_violation "
-        "cartesian_motion_generator_joint_velocity_limits_violation cartesian_motion_generator_joint_velocity_discontinuity "
+        "cartesian_motion_generator_joint_velocity_limits_violation "
+        "cartesian_motion_generator_joint_velocity_discontinuity "
         "cartesian_motion_generator_joint_acceleration_discontinuity cartesian_position_motion_generator_invalid_frame "
-        "force_controller_desired_force_tolerance_violation controller_torque_discontinuity start_elbow_sign_inconsistent "
+        "force_controller_desired_force_tolerance_violation controller_torque_discontinuity "
+        "start_elbow_sign_inconsistent "
         "communication_constraints_violation power_limit_violation"
     ).split()
 )

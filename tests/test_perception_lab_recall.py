@@ -72,7 +72,8 @@ def test_per_object_recall(runs, mode, capsys):
         fits = [v for k, v in hits.items() if graspable(next(o for o in frame.scene.objects if o.name == k))]
         fit_found, fit_total = fit_found + sum(fits), fit_total + len(fits)
         lines.append(
-            f"  {name} view {view}: {sum(hits.values())}/{len(hits)} (missed: {', '.join(k for k, v in hits.items() if not v) or '-'})"
+            f"  {name} view {view}: {sum(hits.values())}/{len(hits)} "
+            f"(missed: {', '.join(k for k, v in hits.items() if not v) or '-'})"
         )
     with capsys.disabled():
         print(

@@ -39,7 +39,8 @@ def test_the_support_plane_is_the_desk_seen_from_above(tum, capsys):
     tilt = np.degrees(np.arccos(plane.normal @ UP_IN_CAMERA))
     with capsys.disabled():
         print(
-            f"\nTUM: plane inlier share {plane.inlier_share:.1%} ({plane.inlier_count} points), normal {np.round(plane.normal, 3)}, "
+            f"\nTUM: plane inlier share {plane.inlier_share:.1%} ({plane.inlier_count} points), "
+            f"normal {np.round(plane.normal, 3)}, "
             f"{tilt:.0f} deg from image-up, {plane.offset_m:.2f} m from the camera; "
             f"{len(result.candidates)} grasp regions, {len(tum[PerceptionMode.OBJECT].candidates)} objects"
         )
