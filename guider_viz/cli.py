@@ -55,7 +55,8 @@ def _format_info(rec: Recording) -> str:
     ]
     for t in topics:
         lines.append(
-            f"  {t.topic:<{width}} {t.type_name:<{type_width}} {t.count:>7} {t.rate_hz:>8.2f}  {roles.get(t.topic, '-')}"
+            f"  {t.topic:<{width}} {t.type_name:<{type_width}} {t.count:>7} {t.rate_hz:>8.2f}  "
+            f"{roles.get(t.topic, '-')}"
         )
     lines += ["", "  roles:"]
     for a in rec.profile.assignments:
@@ -212,9 +213,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     if not is_recording(path):
         raise GuiderVizError(f"{path}: export takes one recording, not a folder of them")
     workspace = _workspace(args, [path])
-    print(
-        f"{path} -> {export_recording(path, args.out, args.format, workspace.config, workspace.db_path, workspace.cache)}"
-    )
+    out = export_recording(path, args.out, args.format, workspace.config, workspace.db_path, workspace.cache)
+    print(f"{path} -> {out}")
     return 0
 
 
@@ -244,7 +244,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for note in notes:
         print(f"note: {note}")
     print(
-        f"{len(settings)} points x {len(paths)} recordings -> {args.out / 'sweep.md'}; best for {estimator} by {args.objective}: "
+        f"{len(settings)} points x {len(paths)} recordings -> {args.out / 'sweep.md'}; "
+        f"best for {estimator} by {args.objective}: "
         + ", ".join(f"{k}={v}" for k, v in best.settings.items())
         + f" ({args.out / 'best.toml'})"
     )
@@ -267,7 +268,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     workspace = Workspace.open(paths, args.config, args.db, use_cache=not args.no_cache, estimators=ESTIMATOR_NAMES)
     dashboard = Dashboard(paths, workspace_options(workspace, args.host, args.port))
     print(
-        f"guider-viz dashboard on {dashboard.url} ({len(paths)} recordings, labels in {dashboard.store.path}); Ctrl+C stops it"
+        f"guider-viz dashboard on {dashboard.url} ({len(paths)} recordings, labels in {dashboard.store.path}); "
+        "Ctrl+C stops it"
     )
     try:
         while True:

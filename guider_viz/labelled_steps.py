@@ -270,7 +270,8 @@ def goal_set_dataset(
 def recorded_steps(
     paths: Sequence[Path], config, db_path: Path | None, cache, progress: Callable[[Path], None] | None = None
 ) -> list[LabelledStep]:
-    """The labelled steps of recordings: F_static replayed (cached) once per step, labels from the store or ground truth."""
+    """The labelled steps of recordings: F_static replayed (cached) once per step, labels from the store or ground
+    truth."""
     from guider_viz.annotations import LabelStore
     from guider_viz.evaluation import (
         NO_OBJECT,

@@ -179,7 +179,8 @@ def correct_at_fractions(
     grasp_ns: int,
     fractions: Sequence[float] = APPROACH_FRACTIONS,
 ) -> tuple[bool, ...]:
-    """Whether the prediction in force at ``start_ns + f (grasp_ns - start_ns)`` is correct, per ``f`` (none yet: False)."""
+    """Whether the prediction in force at ``start_ns + f (grasp_ns - start_ns)`` is correct, per ``f`` (none yet:
+    False)."""
     times_ns = _times(times_ns)
     out = []
     for f in fractions:
@@ -196,7 +197,8 @@ def target_log_probability(
     grasp_ns: int,
     floor: float = 1e-6,
 ) -> float:
-    """Time average over ``[start_ns, grasp_ns]`` of ln P(target object) (candidates of the object summed, >= ``floor``).
+    """Time average over ``[start_ns, grasp_ns]`` of ln P(target object) (candidates of the object summed,
+    >= ``floor``).
 
     The score a calibration maximises: the log-probability of the labelled target over the approach.
     """
@@ -254,7 +256,8 @@ def step_metrics(
     step: str = "",
     estimator: str = "",
 ) -> StepMetrics:
-    """Score one step: ``start_ns`` is t_s (None: trigger unlabelled), ``grasp_ns`` t_g, ``target_object_id`` the target.
+    """Score one step: ``start_ns`` is t_s (None: trigger unlabelled), ``grasp_ns`` t_g, ``target_object_id`` the
+    target.
 
     Distances need the end-effector trajectory (``eef_times_ns`` (T,), ``eef_positions``
     (T, 3)) and ``target_point`` (3,); the position at a time is the last sample at or

@@ -43,7 +43,8 @@ NEAR_CANDIDATE_M = 0.10
 
 @dataclass(frozen=True)
 class Suggestion:
-    """A suggested label: which field (``trigger`` or ``first_grasp``), when (ns on the recording's clock), from what."""
+    """A suggested label: which field (``trigger`` or ``first_grasp``), when (ns on the recording's clock), from
+    what."""
 
     field: str
     t_ns: int

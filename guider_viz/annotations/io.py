@@ -161,7 +161,8 @@ def parse_labels(document: Any) -> list[RecordingLabels]:
 
 
 def import_json(store: LabelStore, path: str | Path, actor: str | None = None, annotator: str | None = None) -> int:
-    """Merge a labels file (either form) into the store in one transaction; returns the audit rows written (0 on a re-import).
+    """Merge a labels file (either form) into the store in one transaction; returns the audit rows written (0 on a
+    re-import).
 
     The actor defaults to ``import:<file name>``; ``annotator`` (when given) owns every label of the file, else
     each entry's own annotator does. An invalid file changes nothing and raises LabelError naming the file and

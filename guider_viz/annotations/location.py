@@ -27,7 +27,8 @@ def recordings_folder(path: Path) -> Path:
 
 
 def default_db_path(paths: Sequence[Path]) -> Path:
-    """``<folder of the recordings>/labels.sqlite``; LabelError when there are none or they live in different folders."""
+    """``<folder of the recordings>/labels.sqlite``; LabelError when there are none or they live in different
+    folders."""
     folders = sorted({recordings_folder(p) for p in paths})
     if not folders:
         raise LabelError("no recordings named to find the label database by; pass --db")

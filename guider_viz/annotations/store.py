@@ -146,7 +146,8 @@ _MIGRATIONS: tuple[tuple[str, ...], ...] = (
             step_count INTEGER NOT NULL CHECK (typeof(step_count) = 'integer' AND step_count >= 0),
             PRIMARY KEY (fingerprint, annotator)
         )""",
-        "INSERT INTO step_counts SELECT fingerprint, 'default', step_count FROM recordings WHERE step_count IS NOT NULL",
+        "INSERT INTO step_counts SELECT fingerprint, 'default', step_count FROM recordings"
+        " WHERE step_count IS NOT NULL",
         "ALTER TABLE recordings DROP COLUMN step_count",
         "ALTER TABLE audit ADD COLUMN annotator TEXT NOT NULL DEFAULT 'default'",
         "DROP INDEX audit_by_step",
@@ -474,7 +475,8 @@ class _Change:
 
 
 class LabelStore:
-    """Labels of recordings in one SQLite file (created with its folders); share it between threads, open one per process."""
+    """Labels of recordings in one SQLite file (created with its folders); share it between threads, open one per
+    process."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -641,7 +643,8 @@ class LabelStore:
     def recordings(
         self, fingerprints: Iterable[str] | None = None, *, annotator: str = DEFAULT_ANNOTATOR
     ) -> list[RecordingLabels]:
-        """All recordings (or those of ``fingerprints`` the store knows), with ``annotator``'s steps, from one snapshot."""
+        """All recordings (or those of ``fingerprints`` the store knows), with ``annotator``'s steps, from one
+        snapshot."""
         annotator = annotator_name(annotator)
         with self._read() as conn:
             if fingerprints is None:
@@ -692,8 +695,8 @@ class LabelStore:
         fingerprint, index, annotator = _text("fingerprint", fingerprint), _index(index), annotator_name(annotator)
         with self._read() as conn:
             rows = conn.execute(
-                "SELECT id, change_id, at_ns, actor, fingerprint, step_index, field, old_json, new_json, undoes, annotator"
-                " FROM audit_trail WHERE fingerprint = ? AND annotator = ? AND step_index = ? ORDER BY id",
+                "SELECT id, change_id, at_ns, actor, fingerprint, step_index, field, old_json, new_json, undoes,"
+                " annotator FROM audit_trail WHERE fingerprint = ? AND annotator = ? AND step_index = ? ORDER BY id",
                 (fingerprint, annotator, index),
             ).fetchall()
         return [
@@ -1097,7 +1100,8 @@ class LabelStore:
     def clear(
         self, fingerprint: str, index: int, field: str | None, actor: str, *, annotator: str = DEFAULT_ANNOTATOR
     ) -> StepLabels | None:
-        """Clear one field of :data:`FIELDS` (None: all of them); the step stays. Returns it (None if it does not exist)."""
+        """Clear one field of :data:`FIELDS` (None: all of them); the step stays. Returns it (None if it does not
+        exist)."""
         if field is not None and field not in FIELDS:
             raise LabelError(f"unknown label field {field!r} (one of {', '.join(FIELDS)})")
         return self._set(fingerprint, index, dict.fromkeys([field] if field else FIELDS), actor, annotator)
@@ -1121,7 +1125,8 @@ class LabelStore:
             ).fetchone()
             (change_id,) = conn.execute(
                 "SELECT MAX(a.change_id) FROM audit a WHERE a.fingerprint = ? AND a.annotator = ? AND a.step_index = ?"
-                " AND a.undoes IS NULL AND a.change_id > ? AND NOT EXISTS (SELECT 1 FROM audit u WHERE u.undoes = a.id)",
+                " AND a.undoes IS NULL AND a.change_id > ?"
+                " AND NOT EXISTS (SELECT 1 FROM audit u WHERE u.undoes = a.id)",
                 (fingerprint, annotator, index, boundary),
             ).fetchone()
             if change_id is None:

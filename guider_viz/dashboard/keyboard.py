@@ -12,11 +12,15 @@ Origin, token); a cross-site page cannot add the header without a CORS
 preflight, which the guard never answers, and it does not know the tab's id.
 
 Each tab shows its id in the page (a hidden element that :meth:`KeyChannel.register`
-returns the markup of): that is how a request addresses the right tab.
+returns the markup of): that is how a request addresses the right tab. Once a tab's
+annotator is chosen (and validated) the element names them too (:func:`tab_marker`),
+and the script keeps the name in the annotator cookie
+(:mod:`guider_viz.web.annotator_cookie`): the browser's next tab starts with it.
 """
 
 from __future__ import annotations
 
+import html
 import json
 import math
 import secrets
@@ -26,12 +30,14 @@ from typing import Callable, Mapping, Protocol
 
 from guider_viz.dashboard.guard import ExtensionAnswer
 from guider_viz.dashboard.keyboard_js import SCRIPT_TEMPLATE
+from guider_viz.web.annotator_cookie import ANNOTATOR_COOKIE
 
 PREFIX = "/__guider_viz__/"
 SCRIPT_PATH = PREFIX + "keyboard.js"
 ACTION_PATH = PREFIX + "action"
 HEADER = "X-Guider-Viz"  # a custom header: a foreign page cannot send it without a preflight
 TAB_ATTRIBUTE = "data-guider-tab"
+ANNOTATOR_ATTRIBUTE = "data-guider-annotator"
 
 
 @dataclass(frozen=True)
@@ -47,7 +53,7 @@ BINDINGS = (
     Binding(("space",), "space", "play / pause"),
     Binding(("left", "right"), "← / →", "one frame back / forward"),
     Binding(("shift+left", "shift+right"), "shift + ← / →", "one second back / forward"),
-    Binding(("[", "]"), "[ / ]", "previous / next event (trigger, t_s, TCP, first grasp)"),
+    Binding(("[", "]"), "[ / ]", "previous / next event (trigger, t_s, TCP, first grasp, the step's suggestions)"),
     Binding(("t",), "t", "trigger here"),
     Binding(("g",), "g", "first grasp here"),
     Binding(tuple(str(k) for k in range(1, 10)), "1 – 9", "true target: the N-th candidate of the list"),
@@ -59,6 +65,12 @@ KEYS = frozenset(k for b in BINDINGS for k in b.keys if k != "?")
 #: Keys that move the playhead: presses queued while the previous request runs travel as one, with a count.
 MOVES = ("left", "right", "shift+left", "shift+right", "[", "]")
 MAX_COUNT = 1000
+
+
+def tab_marker(tab: str, annotator: str | None = None) -> str:
+    """The hidden element that shows a tab's id, and the annotator chosen in it (kept in the cookie) if any."""
+    chosen = "" if annotator is None else f' {ANNOTATOR_ATTRIBUTE}="{html.escape(annotator, quote=True)}"'
+    return f'<span {TAB_ATTRIBUTE}="{tab}"{chosen} hidden></span>'
 
 
 def _text(status: int, message: str) -> ExtensionAnswer:
@@ -81,6 +93,8 @@ class KeyChannel:
             .replace("__ACTION__", json.dumps(ACTION_PATH))
             .replace("__HEADER__", json.dumps(HEADER))
             .replace("__ATTRIBUTE__", json.dumps(TAB_ATTRIBUTE))
+            .replace("__ANNOTATOR_ATTRIBUTE__", json.dumps(ANNOTATOR_ATTRIBUTE))
+            .replace("__COOKIE__", json.dumps(ANNOTATOR_COOKIE))
             .encode()
         )
         self.head = f'<script src="{SCRIPT_PATH}" defer></script>'.encode()
@@ -90,7 +104,7 @@ class KeyChannel:
         tab = secrets.token_urlsafe(18)
         with self._lock:
             self._handlers[tab] = handler
-        return tab, f'<span {TAB_ATTRIBUTE}="{tab}" hidden></span>'
+        return tab, tab_marker(tab)
 
     def unregister(self, tab: str) -> None:
         with self._lock:
@@ -159,7 +173,8 @@ class KeyPanel(Protocol):
 
 
 class TabKeys:
-    """Runs a tab's requests: a key (``key=``, ``count=`` presses of a move), a click in a belief plot (``plot=TITLE&x=F``), a deep link (``open=1``).
+    """Runs a tab's requests: a key (``key=``, ``count=`` presses of a move), a click in a belief plot
+    (``plot=TITLE&x=F``), a deep link (``open=1``).
 
     The parts are looked up at each request (the tab replaces them when it shows another recording):
     ``timeline()`` and ``panel()`` return the current ones or None; ``open_(name, step)`` shows recording

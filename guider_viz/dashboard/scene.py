@@ -92,13 +92,15 @@ class SceneView:
         self._tcp = scene.add_icosphere(f"{root}/tcp", radius=0.008, color=(255, 140, 0))
 
     def project(self, colors: np.ndarray | None, frame_ns: int | None, t_ns: int) -> None:
-        """Show the cloud of the frame at ``frame_ns`` coloured by ``colors`` (HxWx3) whatever the playhead; None: normal."""
+        """Show the cloud of the frame at ``frame_ns`` coloured by ``colors`` (HxWx3) whatever the playhead; None:
+        normal."""
         self._projection = None if colors is None or frame_ns is None else (colors, frame_ns)
         self._frame_index = None
         self.update(t_ns)
 
     def update(self, t_ns: int) -> None:
-        """Show the recording at ``t_ns``: joints, camera pose and image, point cloud (when perception is available), trail."""
+        """Show the recording at ``t_ns``: joints, camera pose and image, point cloud (when perception is available),
+        trail."""
         session = self.session
         rec = session.recording
         state = rec.joint_states.at(t_ns).as_dict() if self._urdf is not None else {}

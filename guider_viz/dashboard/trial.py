@@ -151,7 +151,8 @@ class TrialState:
             return self._failures.get((window.trigger_ns, window.end_ns))
 
     def request(self, window: StepWindow) -> StepReplay | None:
-        """The replay of ``window`` if ready; otherwise schedule it (unless perception is unavailable) and return None."""
+        """The replay of ``window`` if ready; otherwise schedule it (unless perception is unavailable) and return
+        None."""
         if self.session.perception_unavailable is not None:
             return None
         key = (window.trigger_ns, window.end_ns)

@@ -25,7 +25,9 @@ MARKER = "visualization_msgs/msg/Marker"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 FLOAT64 = "std_msgs/msg/Float64"
 _FOXGLOVE_MSGS = {
-    "foxglove_msgs/msg/KeyValuePair": "# An entry representing a key and its associated value\n\nstring key\n\nstring value\n",
+    "foxglove_msgs/msg/KeyValuePair": (
+        "# An entry representing a key and its associated value\n\nstring key\n\nstring value\n"
+    ),
     EVENT: (
         "# A discrete event that occurred over a time range\n\n"
         "# Event start time (inclusive)\nbuiltin_interfaces/Time start_time\n\n"
@@ -66,7 +68,8 @@ def _default(node: tuple[Nodetype, Any]) -> Any:
 
 @lru_cache(maxsize=None)
 def _empty(type_name: str) -> Any:
-    """A message with every field zero or empty, shared by every message that leaves that field out (never mutate it)."""
+    """A message with every field zero or empty, shared by every message that leaves that field out (never mutate
+    it)."""
     return make(type_name)
 
 

@@ -105,7 +105,8 @@ def _delete_all(t_ns: int, frame: str) -> Any:
 
 
 def candidate_markers(step: ExportedStep, frame: str) -> Any:
-    """The step's candidates at its frame time: points, approach arrow and name of each (after clearing the last step's)."""
+    """The step's candidates at its frame time: points, approach arrow and name of each (after clearing the last
+    step's)."""
     replay = step.replay
     t = replay.frame_ns
     colors = candidate_colors(len(replay.candidates))

@@ -113,7 +113,8 @@ class JavdaniEstimator(GatedEstimator):
 
 
 class VosaEstimator(GatedEstimator):
-    """Belsare et al. 2025: memoryless ``c_g = clip(0.3 u_h . unit(g - x) + 0.7 exp(-||x - g||), 0, 1)``, softmax over goals.
+    """Belsare et al. 2025: memoryless ``c_g = clip(0.3 u_h . unit(g - x) + 0.7 exp(-||x - g||), 0, 1)``, softmax
+    over goals.
 
     u_h is the unit direction of the last step; x the smoothed position at its end.
     The confidences are recomputed at every scored step and held in between; at the
@@ -147,7 +148,8 @@ class VosaEstimator(GatedEstimator):
 
 
 class VelocityAngleEstimator(GatedEstimator):
-    """Sticky Markov filter: likelihood ``(cos theta + 1) / 2`` for theta <= 45° (else 0); stay 1 - p, switch p / (N - 1).
+    """Sticky Markov filter: likelihood ``(cos theta + 1) / 2`` for theta <= 45° (else 0); stay 1 - p, switch
+    p / (N - 1).
 
     theta is the angle between a step and the direction from its start to the goal.
     Each step first applies the transition, then the likelihood; when no goal lies

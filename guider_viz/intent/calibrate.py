@@ -186,7 +186,8 @@ def objective_values(scores: StepScores, columns: np.ndarray, objective: str, mi
 
 
 def figures(scores: StepScores, picks: np.ndarray) -> dict[str, float]:
-    """Mean log-probability, TCP (s, never-confident as human time) and stability when step j uses vector ``picks[j]``."""
+    """Mean log-probability, TCP (s, never-confident as human time) and stability when step j uses vector
+    ``picks[j]``."""
     columns = np.arange(len(picks))
     stability = scores.stability[picks, columns]
     return {
@@ -316,7 +317,8 @@ def equal_stability_markdown(reference: Calibration, rows: Sequence[dict[str, An
         f"{name} at each baseline's held-out stability (leave-one-trial-out; TCP counts a never-confident step as "
         "its human time)",
         "",
-        f"| baseline | baseline TCP s | baseline stability | {name} TCP s | {name} stability | {name} faster at >= stability |",
+        f"| baseline | baseline TCP s | baseline stability | {name} TCP s | {name} stability "
+        f"| {name} faster at >= stability |",
         "|---|---|---|---|---|---|",
     ]
     for r in rows:

@@ -1,4 +1,5 @@
-"""``guider-viz calibrate``, ``guider-viz simulate-goals``, goal-set ``evaluate --goals`` and ``view --goals``: thin wiring.
+"""``guider-viz calibrate``, ``guider-viz simulate-goals``, goal-set ``evaluate --goals`` and ``view --goals``: thin
+wiring.
 
 Examples::
 
@@ -179,7 +180,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     rows = summary_rows(calibrations)
     width = max(len(r["estimator"]) for r in rows)
     print(
-        f"{'estimator':<{width}}  {'default':^32}  {'train (fitted on all)':^32}  {'held-out (leave-one-trial-out)':^32}"
+        f"{'estimator':<{width}}  {'default':^32}  {'train (fitted on all)':^32}  "
+        f"{'held-out (leave-one-trial-out)':^32}"
     )
     for r in rows:
         print(f"{r['estimator']:<{width}}  {r['default']:^32}  {r['train']:^32}  {r['held-out']:^32}")

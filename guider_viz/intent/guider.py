@@ -24,8 +24,8 @@ Invariances (tested in tests/test_intent_properties.py):
   changes the belief at a point of the path;
 * the saturation is per metre of the step (E L), not per step, and a step longer than
   ``min_step_m`` is scored piece by piece (pieces of at most ``min_step_m``: transition,
-  saturation and floor, the parts that do not telescope), so they act the same way whether a metre is cut into 200 steps (100 Hz, slow) or into 5
-  (20 Hz, fast);
+  saturation and floor, the parts that do not telescope), so they act the same way whether a
+  metre is cut into 200 steps (100 Hz, slow) or into 5 (20 Hz, fast);
 * the transition is a rate per second of motion: mixing over dt1 then dt2 equals mixing
   over dt1 + dt2, so it does not depend on the sample rate either. It does depend on
   the time a path takes (that is what re-targeting is: changing one's mind takes

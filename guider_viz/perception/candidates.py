@@ -53,7 +53,8 @@ class _Region:
 
 
 def _within_reach(state: PipelineState, geometry: GeometryConfig) -> np.ndarray:
-    """HxW bool: kept pixels whose point is within the reach of the base origin (all kept ones for an unposed camera)."""
+    """HxW bool: kept pixels whose point is within the reach of the base origin (all kept ones for an unposed
+    camera)."""
     cloud = need(state.cloud, "the point cloud")
     if state.input.camera_mount is CameraMount.UNPOSED:
         return cloud.kept

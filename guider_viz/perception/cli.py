@@ -387,7 +387,8 @@ def run_perceive(args: argparse.Namespace) -> int:
     for c in result.candidates:
         x, y, z = c.anchor_base
         print(
-            f"  {c.candidate_id:>3}  object {c.object_id:>2}  p={c.probability:.3f}  anchor ({x:+.3f}, {y:+.3f}, {z:+.3f}) m"
+            f"  {c.candidate_id:>3}  object {c.object_id:>2}  p={c.probability:.3f}  "
+            f"anchor ({x:+.3f}, {y:+.3f}, {z:+.3f}) m"
             f"  width {c.grasp_width_m * 1000:.0f} mm"
         )
     if args.profile:  # wall and CPU seconds: on a busy machine the wall time is mostly waiting for a core
@@ -431,7 +432,10 @@ def register(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
         type=float,
         default=0.001,
         metavar="M",
-        help="metres per unit of integer depth (default 0.001: millimetres; TUM RGB-D: 0.0002); float .npy depth is metres",
+        help=(
+            "metres per unit of integer depth (default 0.001: millimetres; TUM RGB-D: 0.0002); "
+            "float .npy depth is metres"
+        ),
     )
     p.add_argument(
         "--mode",

@@ -4,8 +4,8 @@ Scale: every structuring element and rectangle is sized from the pixel footprint
 part it looks at, pixels per metre = fx / z at the part's median depth.
 
 * Gripper bounding box check: the object's points projected on the support plane, their
-  minimum-area rectangle (robust: a few per cent of outline noise left outside); the object is enclosable when its short side fits between the open
-  fingers with the margin.
+  minimum-area rectangle (robust: a few per cent of outline noise left outside); the object is
+  enclosable when its short side fits between the open fingers with the margin.
 * Morphological graspability: a part of an enclosable object is pinchable everywhere; otherwise
   the pinchable pixels are those a disc as wide as the usable opening cannot reach (mask minus its
   opening: handles, rims, walls, thin ends). An opening with a disc of the minimum part width

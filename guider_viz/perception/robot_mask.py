@@ -4,8 +4,8 @@ The collision meshes are posed by forward kinematics and ray cast into the camer
 a pixel is the robot where a ray hits them and the measured depth is not clearly in front of
 them (an object between the camera and the arm stays; a pixel without depth on the arm's
 silhouette goes). The silhouette is grown by ``margin_px`` first, each grown pixel taking the
-nearest robot depth around it (flying pixels at the arm's outline, calibration error). Stage 1 drops these pixels, so plane fitting, saliency and segmentation never see
-the arm or the fingers.
+nearest robot depth around it (flying pixels at the arm's outline, calibration error). Stage 1
+drops these pixels, so plane fitting, saliency and segmentation never see the arm or the fingers.
 """
 
 from __future__ import annotations

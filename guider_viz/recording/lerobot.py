@@ -300,7 +300,8 @@ def _index(path: Path) -> int:
 
 
 class _Video:
-    """Frames of one mp4 by timestamp: decoding runs forward from the last frame, seeking only to go back or far ahead."""
+    """Frames of one mp4 by timestamp: decoding runs forward from the last frame, seeking only to go back or far
+    ahead."""
 
     def __init__(self, av: ModuleType, path: Path, period_s: float) -> None:
         self.path = path

@@ -304,7 +304,8 @@ class McapIndex(MessageSource):
 
     # -- index -------------------------------------------------------------------
     def _message_index(self, number: int, channel_id: int, at: int) -> list[tuple[int, int, int]]:
-        """Rows of one chunk's MessageIndex record for a channel; the chunk itself is scanned when the record is corrupt."""
+        """Rows of one chunk's MessageIndex record for a channel; the chunk itself is scanned when the record is
+        corrupt."""
         limit = self._chunk_sizes.get(number, 0)
         try:
             opcode, body = self._read_record(at)

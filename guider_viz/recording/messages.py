@@ -153,7 +153,8 @@ def _is_builtin_wire(name: str, found: dict[str, Any]) -> bool:
 
 class TypeRegistry:
     """The message types of one recording: the built-ins, plus the types its own schemas define that are not
-    built in, or (ROS 1) whose wire layout differs from the built-in one; those decode with the recording's definition."""
+    built in, or (ROS 1) whose wire layout differs from the built-in one; those decode with the recording's
+    definition."""
 
     def __init__(self, source: str | Path) -> None:
         self.source = str(source)

@@ -360,7 +360,8 @@ class Recording:
         if color.rgb.shape[:2] != depth.depth_m.shape:
             raise RecordingError(
                 self.path,
-                f"colour {color.rgb.shape[1]}x{color.rgb.shape[0]} and depth {depth.depth_m.shape[1]}x{depth.depth_m.shape[0]} sizes differ (is depth aligned to colour?)",
+                f"colour {color.rgb.shape[1]}x{color.rgb.shape[0]} and depth "
+                f"{depth.depth_m.shape[1]}x{depth.depth_m.shape[0]} sizes differ (is depth aligned to colour?)",
             )
         intrinsics = self.intrinsics if self._channel("camera_info") else None
         return RGBDFrame(color, depth, intrinsics)

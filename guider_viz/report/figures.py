@@ -81,7 +81,8 @@ def belief_figure(evaluations: Sequence[StepEvaluation]) -> plt.Figure:
 
 
 def distance_figure(evaluations: Sequence[StepEvaluation], estimator: str) -> plt.Figure:
-    """Like the paper's Fig. 5: distance to the target and the target's max-normalised probability, at t_s and at TCP."""
+    """Like the paper's Fig. 5: distance to the target and the target's max-normalised probability, at t_s and at
+    TCP."""
     mine = [e for e in evaluations if e.estimator == estimator and e.metrics.distance_at_start_m is not None]
     figure, ax = plt.subplots(figsize=(4.8, 3.4))
     for key, label, marker in (("start", "at t_s", "o"), ("tcp", "at TCP", "^")):

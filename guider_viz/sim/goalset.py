@@ -59,7 +59,8 @@ def _objects_goals(objects, prior: str) -> list[dict]:
 def simulate_goal_set(
     style: OperatorStyle | str, out: Path, trials: int = 6, steps_per_trial: int = 2, seed: int = 0, prior: str = "none"
 ) -> Path:
-    """Write one style's dataset into ``out/<style>`` (goals with the ``prior`` of :data:`PRIORS`); returns that folder."""
+    """Write one style's dataset into ``out/<style>`` (goals with the ``prior`` of :data:`PRIORS`); returns that
+    folder."""
     if prior not in PRIORS:
         raise ValueError(f"unknown goal-set prior {prior!r}; valid: {', '.join(PRIORS)}")
     style = OperatorStyle(style)

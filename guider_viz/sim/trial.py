@@ -137,7 +137,8 @@ def _joint_trajectory(robot: RobotModel, trace: OperatorTrace, source: str) -> n
         result = solve_ik(robot, T, q, q_rest=np.array(PANDA_READY_POSE))
         if not result.converged and result.position_error_m > 2e-3:
             raise ConfigError(
-                f"{source}: the simulated TCP left the Panda's reach at {trace.times_ns[k] / 1e9:.2f} s ({p.round(3).tolist()})"
+                f"{source}: the simulated TCP left the Panda's reach at {trace.times_ns[k] / 1e9:.2f} s "
+                f"({p.round(3).tolist()})"
             )
         q = result.q
         out[k] = q

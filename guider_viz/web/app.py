@@ -145,11 +145,11 @@ def create_app(
     """The web app over the recordings in ``folder`` and the label database ``db_path``.
 
     Its state (open recordings, the label store, evaluation jobs) lives from startup to shutdown of the
-    app's lifespan, as uvicorn or ``with TestClient(app)`` run it. Without ``token`` it answers loopback clients only; with one, every request must carry it (see
-    :mod:`guider_viz.web.security`). ``cache`` holds replayed steps (default: the CLI's cache folder);
-    ``dashboard_url`` is where "open in 3D" links point; ``tls`` (the server speaks HTTPS) marks the token cookie
-    ``Secure``. ``workspace`` gives the settings, label store and cache (default: those of ``folder``, with
-    ``db_path`` and ``cache`` when given; ``serve`` hands the dashboard's own).
+    app's lifespan, as uvicorn or ``with TestClient(app)`` run it. Without ``token`` it answers loopback clients
+    only; with one, every request must carry it (see :mod:`guider_viz.web.security`). ``cache`` holds replayed
+    steps (default: the CLI's cache folder); ``dashboard_url`` is where "open in 3D" links point; ``tls`` (the
+    server speaks HTTPS) marks the token cookie ``Secure``. ``workspace`` gives the settings, label store and cache
+    (default: those of ``folder``, with ``db_path`` and ``cache`` when given; ``serve`` hands the dashboard's own).
     """
     folder = Path(folder)
     if workspace is None:
