@@ -20,6 +20,7 @@ import numpy as np
 from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Target
 from guider_viz.annotations.agreement import adjudicated_labels
 from guider_viz.annotations.io import ground_truth_labels
+from guider_viz.annotations.policy import holds_steps
 from guider_viz.cache import ResultCache, config_hash
 from guider_viz.config import RecordingConfig
 from guider_viz.engines.base import Engine, LocalEngine
@@ -126,7 +127,7 @@ def recording_labels(
             else adjudicated_labels(store, fingerprint, reviewer)
         )
     )
-    if stored is not None and (stored.steps or stored.step_count is not None):
+    if holds_steps(stored):
         return stored
     truth = session.ground_truth
     return ground_truth_labels(session.path, truth) if truth is not None else stored

@@ -8,7 +8,8 @@ A :class:`Workspace` holds those settings, the label store's path and the replay
 
 Label policy (:meth:`Workspace.labels`): a recording's labels are the store's once it holds steps for it,
 else its simulator ground truth; viewing writes nothing, and the ground truth (or the trigger presses) is
-stored with the first edit only (the ``shown`` steps the dashboard and the web app hand to the store).
+stored with the first edit only (the ``shown`` steps the dashboard, the web app and the ``labels`` commands hand to
+the store); :mod:`guider_viz.annotations.policy` decides both for every one of them.
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ from typing import Any
 
 from guider_viz import __version__
 from guider_viz.annotations import LabelStore, RecordingLabels
-from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, shown_steps
+from guider_viz.annotations.io import ground_truth_labels
 from guider_viz.annotations.location import default_db_path
+from guider_viz.annotations.policy import first_edit, shown_labels
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR
 from guider_viz.cache import ResultCache, default_cache_dir, plain_value
 from guider_viz.config import RecordingConfig, find_config, parse_recording_config, read_toml
 from guider_viz.errors import ConfigError
@@ -163,23 +166,19 @@ class Workspace:
         who = self.config.annotator, self.config.reviewer
         return recording_labels(session, store, *who) if store is not None else labels_from(session, self.db_path, *who)
 
-    def shown(self, session: Session, store: LabelStore) -> dict[str, Any]:
-        """What the first edit of a recording stores with it (the keyword arguments of a store write): the steps
-        shown, ground truth or trigger presses, audited as the ground truth's where they are. Empty once the
-        store holds the recording's steps, so later edits change only what they name."""
-        stored = store.recording(session.recording.fingerprint)
-        if stored is not None and (stored.steps or stored.step_count is not None):
-            return {}
+    def shown(self, session: Session, store: LabelStore, annotator: str = DEFAULT_ANNOTATOR) -> dict[str, Any]:
+        """The keyword arguments of ``annotator``'s next write of the recording (the label policy's
+        :func:`~guider_viz.annotations.policy.first_edit`): with the first edit, the steps shown (ground truth or
+        trigger presses, audited as the ground truth's where they are); once the store holds the recording's steps
+        the annotator only, so later edits change only what they name."""
         rec = session.recording
-        steps = shown_steps(
-            rec.fingerprint,
-            session.path,
-            rec.start_ns,
-            rec.end_ns,
-            self.labels(session, store),
-            [int(t) for t in rec.trigger_times_ns()],
+        truth = session.ground_truth
+        shown = shown_labels(
+            store.recording(rec.fingerprint, annotator=annotator),
+            None if truth is None else ground_truth_labels(session.path, truth),
         )
-        return {"shown": steps, "shown_by": GROUND_TRUTH_ACTOR if session.ground_truth is not None else None}
+        pressed = [int(t) for t in rec.trigger_times_ns()]
+        return first_edit(shown, rec.fingerprint, session.path, rec.start_ns, rec.end_ns, pressed, annotator)
 
     def open_store(self) -> LabelStore:
         """The label store (created when missing); the caller closes it."""

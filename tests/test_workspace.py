@@ -11,6 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from guider_viz import __version__
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR
 from guider_viz.cache import ResultCache
 from guider_viz.dashboard.app import workspace_options
 from guider_viz.errors import ConfigError
@@ -104,7 +105,7 @@ def test_labels_are_the_ground_truth_until_the_store_has_steps(sample_dir: Path,
             store.set_step(
                 session.recording.fingerprint, 0, {"name": "renamed"}, "test", **workspace.shown(session, store)
             )
-            assert workspace.shown(session, store) == {}  # seeded once, at the first edit
+            assert workspace.shown(session, store) == {"annotator": DEFAULT_ANNOTATOR}  # seeded once, at the first edit
             stored = workspace.labels(session, store)
         assert stored is not None and stored.steps[0].name == "renamed"
         assert stored.steps[0].trigger_ns == first.trigger_ns and stored.steps[0].target == first.target

@@ -15,13 +15,14 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, export_json, ground_truth_labels, import_json, shown_steps
+from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, export_json, ground_truth_labels, import_json
 from guider_viz.annotations.agreement import Agreement, agreement
-from guider_viz.annotations.store import DEFAULT_ANNOTATOR, LabelStore, RecordingLabels, StepLabels, annotator_name
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR, LabelStore, StepLabels, annotator_name
 from guider_viz.errors import LabelError, RecordingError
 from guider_viz.recording import find_recordings, is_recording, open_recording
 from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
 from guider_viz.annotations.ground_truth import load_ground_truth
+from guider_viz.annotations.policy import first_edit, holds_steps, shown_labels
 from guider_viz.annotations.location import DB_NAME, default_db_path
 
 ACTOR = "cli"
@@ -133,20 +134,11 @@ def cmd_show(args: argparse.Namespace) -> int:
 def _shown(
     path: Path, fingerprint: str, start_ns: int, end_ns: int, pressed: Sequence[int], store: LabelStore, annotator: str
 ) -> dict:
-    """The steps shown for a recording (the annotator's, else its ground truth's, with the trigger presses), for
-    the store to adopt with the first change."""
+    """What the store adopts with ``annotator``'s first change (:func:`guider_viz.annotations.policy.first_edit`)."""
     stored = store.recording(fingerprint, annotator=annotator)
-    labels: RecordingLabels | None = stored
-    shown_by = ACTOR
-    if stored is None or (not stored.steps and stored.step_count is None):
-        truth = load_ground_truth(path)
-        if truth is not None:
-            labels, shown_by = ground_truth_labels(path, truth), GROUND_TRUTH_ACTOR
-    return {
-        "shown": shown_steps(fingerprint, path, start_ns, end_ns, labels, pressed),
-        "shown_by": shown_by,
-        "annotator": annotator,
-    }
+    truth = None if holds_steps(stored) else load_ground_truth(path)  # the sidecar is read only when it counts
+    shown = shown_labels(stored, None if truth is None else ground_truth_labels(path, truth))
+    return first_edit(shown, fingerprint, path, start_ns, end_ns, pressed, annotator)
 
 
 def _change(args: argparse.Namespace, change) -> int:

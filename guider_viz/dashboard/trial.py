@@ -21,8 +21,8 @@ from typing import Callable
 
 import numpy as np
 
-from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Target
-from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, shown_steps
+from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels, Target, ground_truth_labels
+from guider_viz.annotations.policy import LabelSource, ShownLabels, first_edit, shown_labels
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR
 from guider_viz.cache import ResultCache
 from guider_viz.evaluation import (
@@ -68,7 +68,8 @@ class TrialState:
         self._replays: dict[tuple[int, int], StepReplay] = {}
         self._pending: dict[tuple[int, int], Future] = {}
         self._listeners: list[Callable[[], None]] = []
-        self._labels: dict[str, tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]]] = {}  # by annotator
+        # by annotator: (store token, labels, their source, step windows)
+        self._labels: dict[str, tuple[int, RecordingLabels | None, LabelSource, tuple[StepWindow, ...]]] = {}
         self._scores: dict[tuple, tuple[StepEvaluation, ...]] = {}
         self._failures: dict[tuple[int, int], str] = {}
         self._closed = False
@@ -84,20 +85,19 @@ class TrialState:
 
     def _current(
         self, annotator: str = DEFAULT_ANNOTATOR
-    ) -> tuple[int, RecordingLabels | None, str, tuple[StepWindow, ...]]:
+    ) -> tuple[int, RecordingLabels | None, LabelSource, tuple[StepWindow, ...]]:
         """(store token, labels, their source, step windows) of ``annotator``, read again only after a change to
         the store."""
         token = self.store.change_token()
         with self._lock:
             cached = self._labels.get(annotator)
             if cached is None or cached[0] != token:
-                labels: RecordingLabels | None
                 stored = self.store.recording(self.fingerprint, annotator=annotator)
-                if stored is not None and (stored.steps or stored.step_count is not None):
-                    labels, source = stored, "store"
-                else:  # nothing edited yet: the ground truth, if any, is shown (not copied)
-                    labels = recording_labels(self.session, self.store, annotator)
-                    source = "ground_truth" if self.session.ground_truth is not None else "none"
+                truth = self.session.ground_truth
+                shown = shown_labels(  # the ground truth is shown until the first edit (not copied)
+                    stored, None if truth is None else ground_truth_labels(self.session.path, truth)
+                )
+                labels, source = shown.labels, shown.source
                 cached = self._labels[annotator] = (token, labels, source, windows_for(self.session, labels))
             return cached
 
@@ -199,22 +199,12 @@ class TrialState:
 
     # -- labelling (each call is one transaction in the store, which validates it) --------------
     def _shown(self, annotator: str) -> dict:
-        """The steps shown now, for the store to adopt with the first edit (and the recording's span), and whose."""
+        """What the store adopts with ``annotator``'s first edit (:func:`guider_viz.annotations.policy.first_edit`)."""
         _, labels, source, _ = self._current(annotator)
         rec = self.session.recording
-        shown = shown_steps(
-            self.fingerprint,
-            self.session.path,
-            rec.start_ns,
-            rec.end_ns,
-            labels,
-            [int(t) for t in rec.trigger_times_ns()],
-        )
-        return {
-            "shown": shown,
-            "shown_by": GROUND_TRUTH_ACTOR if source == "ground_truth" else None,
-            "annotator": annotator,
-        }
+        pressed = [int(t) for t in rec.trigger_times_ns()]
+        shown = ShownLabels(labels, source)
+        return first_edit(shown, self.fingerprint, self.session.path, rec.start_ns, rec.end_ns, pressed, annotator)
 
     def set_step(self, index: int, values: dict, actor: str, annotator: str = DEFAULT_ANNOTATOR) -> StepLabels:
         """Set fields (trigger, first_grasp, target, name; None clears) of step ``index``."""

@@ -1,6 +1,6 @@
 """A recording's labels as the web app shows and edits them, over the shared label store.
 
-What is shown follows the evaluation (:func:`guider_viz.evaluation.recording_labels`): the store's
+What is shown follows the label policy (:mod:`guider_viz.annotations.policy`): the store's
 labels when it has steps for the recording, else the simulator's ground truth, with the trigger
 presses giving the steps' count and unlabelled triggers. Viewing writes nothing; the first edit of a
 recording stores the steps shown (:meth:`LabelStore.adopt`), so editing one label never hides the
@@ -15,9 +15,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from guider_viz.annotations import LabelStore, RecordingLabels, StepLabels
+from guider_viz.annotations import LabelStore, StepLabels
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR
-from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, shown_steps
+from guider_viz.annotations.policy import first_edit, shown_labels
 from guider_viz.web.catalog import CatalogEntry, RecordingInfo
 from guider_viz.web.errors import Conflict, NotFound
 from guider_viz.web.models import LabelSource
@@ -67,15 +67,8 @@ def opened(entry: CatalogEntry) -> RecordingInfo:
 def labels_view(entry: CatalogEntry, store: LabelStore, annotator: str = DEFAULT_ANNOTATOR) -> LabelsView:
     """The labels shown to ``annotator`` for a recording now."""
     info = opened(entry)
-    stored = store.recording(info.fingerprint, annotator=annotator)
-    labels: RecordingLabels | None
-    source: LabelSource
-    if stored is not None and (stored.steps or stored.step_count is not None):
-        labels, source = stored, "store"
-    elif info.truth is not None:
-        labels, source = info.truth, "ground_truth"
-    else:
-        labels, source = stored, "none"
+    shown = shown_labels(store.recording(info.fingerprint, annotator=annotator), info.truth)
+    labels, source = shown.labels, shown.source
     steps = {s.index: s for s in labels.steps} if labels else {}
     truth = info.truth
     scenario = (labels.scenario if labels else None) or (truth.scenario if truth else None)
@@ -101,20 +94,12 @@ class LabelWriter:
     def __init__(self, store: LabelStore) -> None:
         self.store = store
 
-    def _shown(self, entry: CatalogEntry, info: RecordingInfo, view: LabelsView, annotator: str) -> dict[str, Any]:
-        """The steps shown (ground truth, trigger presses), which the first edit stores with it (none once stored),
-        and whose they become."""
-        if view.source == "store":
-            return {"annotator": annotator}
-        labels = (
-            info.truth if view.source == "ground_truth" else self.store.recording(info.fingerprint, annotator=annotator)
+    def _shown(self, entry: CatalogEntry, info: RecordingInfo, annotator: str) -> dict[str, Any]:
+        """What the store adopts with ``annotator``'s first edit (:func:`guider_viz.annotations.policy.first_edit`)."""
+        shown = shown_labels(self.store.recording(info.fingerprint, annotator=annotator), info.truth)
+        return first_edit(
+            shown, info.fingerprint, entry.path, info.start_ns, info.end_ns, info.trigger_times_ns, annotator
         )
-        shown = shown_steps(info.fingerprint, entry.path, info.start_ns, info.end_ns, labels, info.trigger_times_ns)
-        return {
-            "shown": shown,
-            "shown_by": GROUND_TRUTH_ACTOR if view.source == "ground_truth" else ACTOR,
-            "annotator": annotator,
-        }
 
     def write(
         self, entry: CatalogEntry, index: int, values: Mapping[str, Any], annotator: str = DEFAULT_ANNOTATOR
@@ -133,7 +118,7 @@ class LabelWriter:
             index,
             {_FIELD[a]: v for a, v in values.items()},
             ACTOR,
-            **self._shown(entry, info, view, annotator),
+            **self._shown(entry, info, annotator),
         )
 
     def add(
@@ -146,7 +131,7 @@ class LabelWriter:
             trigger_ns,
             ACTOR,
             name,
-            **self._shown(entry, info, labels_view(entry, self.store, annotator), annotator),
+            **self._shown(entry, info, annotator),
         )
 
     def delete(self, entry: CatalogEntry, index: int, annotator: str = DEFAULT_ANNOTATOR) -> None:
@@ -154,4 +139,4 @@ class LabelWriter:
         info = opened(entry)
         view = labels_view(entry, self.store, annotator)
         view.step(index)
-        self.store.remove_step(info.fingerprint, index, ACTOR, **self._shown(entry, info, view, annotator))
+        self.store.remove_step(info.fingerprint, index, ACTOR, **self._shown(entry, info, annotator))
