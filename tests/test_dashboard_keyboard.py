@@ -213,7 +213,7 @@ def test_keys_typed_into_a_text_field_do_nothing_and_the_help_lists_the_keys(das
         page.keyboard.press("?")
         help_box = page.locator("#guider-viz-help")
         help_box.wait_for(state="visible", timeout=30_000)
-        for text in ("first grasp here", "trigger here", "one second back / forward", "undo"):
+        for text in ("first grasp here", "trigger here", "one second back / forward", "undo", "the step's suggestions"):
             assert text in help_box.inner_text()
         page.keyboard.press("Escape")
         help_box.wait_for(state="hidden", timeout=30_000)

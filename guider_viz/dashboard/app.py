@@ -20,7 +20,7 @@ from guider_viz.annotations import LabelStore
 from guider_viz.annotations.location import default_db_path
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR, annotator_name
 from guider_viz.cache import ResultCache
-from guider_viz.dashboard.keyboard import KeyChannel, TabKeys
+from guider_viz.dashboard.keyboard import KeyChannel, TabKeys, tab_marker
 from guider_viz.dashboard.robot_meshes import prepare as prepare_robot
 from guider_viz.dashboard.scene import SceneOptions, SceneView
 from guider_viz.dashboard.served import GuardedApp
@@ -180,9 +180,15 @@ class TabView:
     """What one browser tab shows: a recording picker, then that recording's scene, timeline and step panel."""
 
     def __init__(
-        self, client: viser.ClientHandle, pool: TrialPool, options: DashboardOptions, keys: KeyChannel | None = None
+        self,
+        client: viser.ClientHandle,
+        pool: TrialPool,
+        options: DashboardOptions,
+        keys: KeyChannel | None = None,
+        annotator: str | None = None,
     ) -> None:
-        """``keys``: the channel that brings this tab's keys, plot clicks and deep link (see dashboard.keyboard)."""
+        """``keys``: the channel that brings this tab's keys, plot clicks and deep link (see dashboard.keyboard);
+        ``annotator``: the one the browser chose before (its cookie), else the default one."""
         self.client = client
         self.pool = pool
         self.options = options
@@ -196,16 +202,17 @@ class TabView:
             self.tab_id, marker = keys.register(TabKeys(lambda: self._timeline, lambda: self._panel, self.open_link))
         names = [p.name for p in pool.paths]
         self.picker = client.gui.add_dropdown("recording", names, initial_value=names[0])
-        self.annotator = DEFAULT_ANNOTATOR  # whose labels this tab shows and writes
+        self.annotator = annotator or DEFAULT_ANNOTATOR  # whose labels this tab shows and writes
         self.annotator_field = client.gui.add_text(
-            "annotator", initial_value=DEFAULT_ANNOTATOR, hint="your name: the labels of this tab are yours"
+            "annotator", initial_value=self.annotator, hint="your name, kept for this browser: the labels are yours"
         )
         self.status = client.gui.add_markdown("")
         on_user_update(self.picker, self._picked)
         on_user_update(self.annotator_field, self._annotator_chosen)
         self.show(pool.paths[0])
+        self._marker = None
         if marker is not None:  # only now: the page's script sends a deep link once it sees the tab's id
-            client.gui.add_html(marker)
+            self._marker = client.gui.add_html(marker)
 
     def _picked(self) -> None:
         name = chosen(self.picker)
@@ -240,6 +247,8 @@ class TabView:
         except LabelError as exc:
             self.status.content = f"**{exc}**"
             return
+        if self._marker is not None and self.tab_id is not None:  # the page keeps the name in its cookie
+            self._marker.content = tab_marker(self.tab_id, name)
         if name != self.annotator:
             self.annotator = name
             self.show(self._panel.trial.session.path if self._panel is not None else self.pool.paths[0])
@@ -267,7 +276,12 @@ class TabView:
         try:
             frame_times_ns = rec.color.times_ns if rec.profile.topic("color") else trial.session.tcp.times_ns
             timeline = self._timeline = Timeline(
-                self.client, rec.start_ns, rec.end_ns, frame_times_ns, lambda: self.events(trial), self._moved
+                self.client,
+                rec.start_ns,
+                rec.end_ns,
+                frame_times_ns,
+                lambda: self.events(trial) + self._suggested_events(),
+                self._moved,
             )
             self._panel = StepPanel(
                 self.client,
@@ -291,6 +305,11 @@ class TabView:
         except Exception:  # a bug must not take the tab (or the server) down; it is logged in full
             log.exception("showing %s failed", path)
             self.status.content = f"**Cannot show {path.name}:** internal error (see the server log)"
+
+    def _suggested_events(self) -> list[tuple[int, str]]:
+        """The active step's suggested labels, as events [ and ] stop at too."""
+        panel = self._panel
+        return [] if panel is None else panel.suggested.events()
 
     def _folder_report(self) -> Path:
         return self.pool.paths[0].parent / "reports" / "all"
@@ -346,7 +365,7 @@ class Dashboard(GuardedApp[TabView]):
         threading.Thread(target=self.pool.warm, name="open-recordings", daemon=True).start()
 
     def open_tab(self, client: viser.ClientHandle) -> TabView:
-        return TabView(client, self.pool, self.options, self.keys)
+        return TabView(client, self.pool, self.options, self.keys, self.annotator_of(client))
 
     def release(self) -> None:
         self.pool.close()

@@ -43,11 +43,15 @@ from websockets.http11 import Request, Response
 from websockets.typing import Subprotocol
 
 from guider_viz.errors import ConfigError
+from guider_viz.web.annotator_cookie import annotator_in, encoded
 from guider_viz.web.security import COOKIE, is_loopback, same_secret
 
 #: The header of the guard's own handshakes with viser; its value (a secret per guard) tells them apart from a
 #: connection made to viser's internal port directly (see :meth:`DashboardGuard.relayed`).
 RELAY_HEADER = "X-Guider-Viz-Relay"
+#: The header of the guard's handshakes with viser that names the annotator the browser's cookie holds (URL-encoded,
+#: validated; absent without one): the guard makes these headers itself, a browser cannot send them to viser.
+ANNOTATOR_HEADER = "X-Guider-Viz-Annotator"
 #: The largest message a browser may send (viser's own limit).
 MAX_MESSAGE_BYTES = 50 * 1024 * 1024
 #: Headers every answer carries: the dashboard is never framed by another page, and never leaks its address.
@@ -235,11 +239,15 @@ class DashboardGuard:
         offered = [
             Subprotocol(p.strip()) for h in request.headers.get_all("Sec-WebSocket-Protocol") for p in h.split(",")
         ]
+        relayed = {RELAY_HEADER: self._relay_secret}
+        annotator = annotator_in(request.headers.get_all("Cookie"))
+        if annotator is not None:
+            relayed[ANNOTATOR_HEADER] = encoded(annotator)
         try:
             self._upstreams[connection] = await websockets.asyncio.client.connect(
                 f"ws://127.0.0.1:{self.upstream_port}{path}",
                 subprotocols=offered or None,
-                additional_headers={RELAY_HEADER: self._relay_secret},
+                additional_headers=relayed,
                 max_size=None,
                 compression=None,
                 open_timeout=30,

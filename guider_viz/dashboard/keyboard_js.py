@@ -1,7 +1,7 @@
 """The script the guard adds to the dashboard's page (see :mod:`guider_viz.dashboard.keyboard`).
 
-``__KEYS__``, ``__MOVES__``, ``__HELP__``, ``__ACTION__``, ``__HEADER__`` and ``__ATTRIBUTE__`` are
-replaced by JSON values when the channel is made.
+``__KEYS__``, ``__MOVES__``, ``__HELP__``, ``__ACTION__``, ``__HEADER__``, ``__ATTRIBUTE__``,
+``__ANNOTATOR_ATTRIBUTE__`` and ``__COOKIE__`` are replaced by JSON values when the channel is made.
 """
 
 SCRIPT_TEMPLATE = r"""
@@ -13,6 +13,8 @@ SCRIPT_TEMPLATE = r"""
   const ACTION = __ACTION__;
   const HEADER = __HEADER__;
   const ATTRIBUTE = __ATTRIBUTE__;
+  const ANNOTATOR_ATTRIBUTE = __ANNOTATOR_ATTRIBUTE__;
+  const COOKIE = __COOKIE__;
   const PLOT_TITLE = "p_k(t)";
   let queue = Promise.resolve();
   let newest = null;  // the newest request, until it is sent
@@ -150,6 +152,20 @@ SCRIPT_TEMPLATE = r"""
   }, true);
   window.addEventListener("pointermove", (e) => { if (dragging !== null) at(dragging, e); }, true);
   window.addEventListener("pointerup", () => { dragging = null; }, true);
+
+  // -- the annotator chosen in this tab (the server validated it) is kept for the browser's next tabs --------
+  let kept = null;
+  function keepAnnotator() {
+    const marker = document.querySelector("[" + ANNOTATOR_ATTRIBUTE + "]");
+    const name = marker ? marker.getAttribute(ANNOTATOR_ATTRIBUTE) : null;
+    if (name === null || name === kept) return;
+    kept = name;
+    const secure = window.location.protocol === "https:" ? "; Secure" : "";
+    document.cookie = COOKIE + "=" + encodeURIComponent(name) + "; Path=/; SameSite=Strict; Max-Age=31536000" + secure;
+  }
+  const watchAnnotator = () => new MutationObserver(keepAnnotator).observe(
+    document.body, {childList: true, subtree: true, attributes: true, attributeFilter: [ANNOTATOR_ATTRIBUTE]});
+  if (document.body) watchAnnotator(); else document.addEventListener("DOMContentLoaded", watchAnnotator);
 
   // -- deep links: ?recording=NAME&step=N ---------------------------------------------------
   const link = new URLSearchParams(window.location.search);

@@ -14,7 +14,8 @@ from typing import Generic, Protocol, TypeVar
 
 import viser
 
-from guider_viz.dashboard.guard import DashboardGuard, PageExtension
+from guider_viz.dashboard.guard import ANNOTATOR_HEADER, DashboardGuard, PageExtension
+from guider_viz.web.annotator_cookie import cookie_annotator
 
 
 class Tab(Protocol):
@@ -67,6 +68,12 @@ class GuardedApp(Generic[TabT]):
     def _connect(self, client: viser.ClientHandle) -> None:
         if self._through_guard(client.client_id):
             self._tabs[client.client_id] = self.open_tab(client)
+
+    def annotator_of(self, client: viser.ClientHandle) -> str | None:
+        """The annotator that ``client``'s browser chose before (its cookie, passed on by the guard), or None."""
+        connection = self.server._websock_server._live_connections.get(client.client_id)
+        request = connection.request if connection is not None else None
+        return None if request is None else cookie_annotator(request.headers.get(ANNOTATOR_HEADER))
 
     def _through_guard(self, client_id: int) -> bool:
         """Whether ``client_id``'s WebSocket came through the guard; any other is closed (viser has no handshake

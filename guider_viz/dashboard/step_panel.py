@@ -8,7 +8,8 @@ edits labels: the program's own widget updates never reach the callbacks (see
 :mod:`guider_viz.dashboard.widgets`). The panel redraws when the playhead
 enters another step, when a replay finishes and when any tab or the web app
 changes a label (it polls the store's change counter); the widgets keep their
-places while background work runs.
+places while background work runs. At its foot, every annotator's labels of the
+active step (:mod:`guider_viz.dashboard.annotators_table`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ import numpy as np
 import viser
 
 from guider_viz.annotations import FIELDS
+from guider_viz.annotations.store import DEFAULT_ANNOTATOR
+from guider_viz.dashboard.annotators_table import annotators_markdown
 from guider_viz.dashboard.belief_plot import BeliefPlot
 from guider_viz.dashboard.candidates import CandidateLayer
 from guider_viz.dashboard.overlays import Overlay, candidate_colors, overlay_colors
@@ -167,6 +170,7 @@ class StepPanel:
             shared = trial.shared if isinstance(trial, AnnotatorTrial) else trial  # one per-frame cache per recording
             self.per_frame = PerFrameView(client, shared, lambda: (self._now(), self._index))
             exports = gui.add_button_group("report", ("export trial", "export folder"))
+            self.annotators = gui.add_markdown("")  # last: its rows come and go without moving a widget
         self.label_buttons.on_click(lambda event: self.label(event.target.value))
         self.step_buttons.on_click(lambda event: self._step_action(event.target.value))
         on_user_update(self.step_choice, self._step_chosen)
@@ -252,6 +256,12 @@ class StepPanel:
         self.metrics.content = self._metrics_text(view)
         self.summary.content = self._trial_summary()
         self.suggested.show(self._index, view)
+        self.annotators.content = annotators_markdown(
+            self.trial.store.annotations(self.trial.fingerprint),
+            self._index,
+            self.trial.session.recording.start_ns,
+            getattr(self.trial, "annotator", DEFAULT_ANNOTATOR),
+        )
         send_now(self.client)  # these texts reach the page now; the 3D layer's updates below wait for a frame there
         if view is None or view.replay is None:
             self.layer.clear()

@@ -32,6 +32,7 @@ class SuggestedLabels:
         self._lock = threading.Lock()
         self._cache: dict[tuple, tuple[Suggestion, ...]] = {}
         self._offer: tuple[int, dict[str, int]] | None = None  # (step index, field -> time) not yet in the labels
+        self._shown: tuple[Suggestion, ...] = ()  # the active step's suggestions
         self.text = gui.add_markdown("suggested: -")
         self.button = gui.add_button(ACCEPT, disabled=True)
         self.button.on_click(lambda _event: self.accept())
@@ -57,6 +58,7 @@ class SuggestedLabels:
         """Show the suggestions for step ``index`` (its view) and offer those that differ from its labels."""
         if index is None or view is None:
             self._offer = None
+            self._shown = ()
             self.text.content = "suggested: -"
             self.button.disabled = True
             return
@@ -65,7 +67,7 @@ class SuggestedLabels:
             "trigger": view.window.trigger_ns if labels is None or labels.trigger_ns is None else labels.trigger_ns,
             "first_grasp": labels.first_grasp_ns if labels is not None else None,
         }
-        suggestions = self._suggestions(view)
+        suggestions = self._shown = self._suggestions(view)
         offer = {}
         for s in suggestions:
             label = current[s.field]
@@ -79,6 +81,10 @@ class SuggestedLabels:
         self.text.content = "suggested: " + (" · ".join(parts) if parts else "-")
         self._offer = (index, offer) if offer else None
         self.button.disabled = not offer
+
+    def events(self) -> list[tuple[int, str]]:
+        """The times of the suggestions shown (the timeline's event keys stop at them)."""
+        return [(s.t_ns, f"suggested {s.field.replace('_', ' ')}") for s in self._shown]
 
     def accept(self) -> None:
         """Write the suggestions offered for the step shown (one write); say what was done."""

@@ -14,10 +14,11 @@ step at a trigger time (numbered by time; later steps move up), ``DELETE
 validates every write (422 with the reason, times in seconds since the
 recording's start): times inside the recording, steps in time order without
 overlap, targets inside the workspace. Labels are one annotator's: the
-``X-Annotator`` header names them (default: ``default``) on every labels and
-steps route; ``GET .../agreement`` compares the annotators of a recording, and
-an evaluation scores the adjudicated labels unless its body names an
-``annotator`` (a ``reviewer``'s label decides the steps they labelled).
+``X-Annotator`` header names them (default: the ``guider_viz_annotator`` cookie the
+dashboard sets, else ``default``) on every labels and steps route; ``GET
+.../agreement`` compares the annotators of a recording, and an evaluation
+scores the adjudicated labels unless its body names an ``annotator`` (a
+``reviewer``'s label decides the steps they labelled).
 ``POST /api/evaluations`` starts an evaluation and returns its id; poll
 ``GET /api/evaluations/{id}`` for progress, then download
 ``GET /api/reports/{id}/{csv|json|md|tex|html}``. Errors are
@@ -36,6 +37,7 @@ from starlette.responses import Response
 from guider_viz.annotations import Target
 from guider_viz.annotations.agreement import agreement
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR, annotator_name
+from guider_viz.web.annotator_cookie import ANNOTATOR_COOKIE, cookie_annotator
 from guider_viz.perception.products import PerceptionMode
 from guider_viz.report import agreement as agreement_report
 from guider_viz.report import figures
@@ -77,13 +79,18 @@ SVG: dict[int | str, dict[str, Any]] = {
     200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}}, "description": "an SVG figure"}
 }
 AnnotatorHeader = Header(
-    None, alias="X-Annotator", max_length=64, description=f"whose labels (default: {DEFAULT_ANNOTATOR!r})"
+    None,
+    alias="X-Annotator",
+    max_length=64,
+    description=f"whose labels (default: the browser's {ANNOTATOR_COOKIE} cookie, else {DEFAULT_ANNOTATOR!r})",
 )
 
 
-def _annotator(value: str | None) -> str:
-    """The annotator a request names (422 for a bad name), else the default one."""
-    return DEFAULT_ANNOTATOR if value is None else annotator_name(value)
+def _annotator(request: Request, value: str | None) -> str:
+    """The annotator a request names (422 for a bad name), else its browser's cookie's, else the default one."""
+    if value is not None:
+        return annotator_name(value)
+    return cookie_annotator(request.cookies.get(ANNOTATOR_COOKIE)) or DEFAULT_ANNOTATOR
 
 
 def _web(request: Request) -> WebState:
@@ -147,7 +154,7 @@ def get_thumbnail(
 ):
     web = _web(request)
     entry = web.catalog.get(rid)
-    view = labels_view(entry, web.store, _annotator(annotator))
+    view = labels_view(entry, web.store, _annotator(request, annotator))
     t_ns = trigger_ns(opened(entry), view, index) if event == "trigger" else view.step(index).first_grasp_ns
     if t_ns is None:
         raise NotFound(f"step {index} has no {event.replace('_', ' ')} time")
@@ -192,7 +199,7 @@ def get_labels(
 ):
     web = _web(request)
     entry = web.catalog.get(rid)
-    return labels_out(entry, labels_view(entry, web.store, _annotator(annotator)), index)
+    return labels_out(entry, labels_view(entry, web.store, _annotator(request, annotator)), index)
 
 
 @router.get(
@@ -219,7 +226,7 @@ def get_agreement(
 def _write(request: Request, rid: str, index: int, values: dict[str, Any], annotator: str | None) -> LabelsOut:
     web = _web(request)
     entry = web.catalog.get(rid)
-    who = _annotator(annotator)
+    who = _annotator(request, annotator)
     web.labels.write(entry, index, values, who)
     return labels_out(entry, labels_view(entry, web.store, who), index)
 
@@ -266,7 +273,7 @@ def patch_labels(
 def add_step(request: Request, body: StepIn, rid: str = RecordingIdPath, annotator: str | None = AnnotatorHeader):
     web = _web(request)
     entry = web.catalog.get(rid)
-    who = _annotator(annotator)
+    who = _annotator(request, annotator)
     step = web.labels.add(entry, int(body.trigger_ns), body.name, who)
     return labels_out(entry, labels_view(entry, web.store, who), step.index)
 
@@ -282,7 +289,7 @@ def delete_step(
 ):
     web = _web(request)
     entry = web.catalog.get(rid)
-    who = _annotator(annotator)
+    who = _annotator(request, annotator)
     web.labels.delete(entry, index, who)
     return StepDeletedOut(recording_id=entry.id, index=index, step_count=labels_view(entry, web.store, who).step_count)
 
