@@ -73,10 +73,13 @@ def test_an_object_too_big_for_the_hand_has_no_grasp_region_but_is_an_object():
 
 def test_sparse_valid_depth_still_works():
     inp = synthetic_scene([(0.0, 0.0, 0.05, 0.05, 0.03)])
-    depth = inp.depth_m.copy()
-    depth[np.random.default_rng(0).random(depth.shape) < 0.3] = 0.0  # 30 % holes
-    result = Pipeline().run(PerceptionInput(inp.rgb, depth, inp.intrinsics, inp.T_base_camera))
-    assert len(result.candidates) >= 1
+    pipeline, found = Pipeline(), 0
+    for seed in range(8):  # 30 % holes, 8 draws of them
+        depth = inp.depth_m.copy()
+        depth[np.random.default_rng(seed).random(depth.shape) < 0.3] = 0.0
+        found += len(pipeline.run(PerceptionInput(inp.rgb, depth, inp.intrinsics, inp.T_base_camera)).candidates) >= 1
+    # Not every draw: HDBSCAN may call most voxels of a lone flat top noise (5 of 8 without the hole filling)
+    assert found >= 7
 
 
 @pytest.mark.parametrize(

@@ -3,7 +3,10 @@
 
 Recall is per object (guider_viz.sim.lab). The issue's goal is >= 90 % in both modes; the bound
 asserted here is what the method reaches today (printed with the table), so that it cannot
-silently get worse. The robot is never a candidate, and objects on the second table are found.
+silently get worse. Grasping Mode is the paper's hard gate P_grasp = P * closing(A_rect): an object
+no part of which the open hand fits (a 9 cm tin, a book lying flat) has no grasp region, so it is
+no Grasping Mode candidate by design; its recall is also bounded over the objects the hand fits.
+The robot is never a candidate, and objects on the second table are found.
 """
 
 from __future__ import annotations
@@ -18,9 +21,10 @@ from guider_viz.sim.render import ROBOT_ID
 
 VIEWS = (0, 1)
 MIN_RECALL = {
-    PerceptionMode.GRASP: 0.75,
+    PerceptionMode.GRASP: 0.8,
     PerceptionMode.OBJECT: 0.9,
 }  # today's floor per mode (the goal is 0.9: issue 10)
+MIN_FIT_RECALL = 0.85  # today's floor in Grasping Mode over the objects the hand fits
 
 
 def lab_input(frame) -> PerceptionInput:
@@ -81,6 +85,8 @@ def test_per_object_recall(runs, mode, capsys):
             f"(objects the hand fits: {fit_found}/{fit_total})\n" + "\n".join(lines)
         )
     assert found / total >= MIN_RECALL[mode]
+    if mode is PerceptionMode.GRASP:
+        assert fit_found / fit_total >= MIN_FIT_RECALL
 
 
 def test_the_robot_is_never_a_candidate(runs):

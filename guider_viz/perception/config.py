@@ -86,6 +86,8 @@ class GeometryConfig:
     depth_noise_per_m2: float = 0.002  # (defaults: a RealSense D405; 0.9 mm at 0.45 m, 2.5 mm at 1 m)
     noise_sigmas: float = 2.5  # RANSAC distance and tau are never below this many sigma(z) (far, noisy depth)
     min_points: int = 500  # fewer kept points than this: no plane is fitted
+    depth_fill_m: float = 0.01  # depth holes (stereo dropouts on dark, shiny or textureless patches) are filled
+    #                           from the farthest valid neighbour up to this far from valid depth (0: off)
     seed: int = 0  # RANSAC random seed (results are deterministic for a given seed)
 
     def __post_init__(self) -> None:
@@ -113,6 +115,7 @@ class GeometryConfig:
             "geometry noise model values must be >= 0",
         )
         _check(self.min_points >= 3, "geometry.min_points must be >= 3")
+        _check(0 <= self.depth_fill_m <= 0.05, f"geometry.depth_fill_m must be in [0, 0.05] m, not {self.depth_fill_m}")
 
     def noise_std_m(self, z_m: Any) -> Any:
         """Depth noise sigma(z) in metres of the sensor model (scalar or array)."""
@@ -178,7 +181,8 @@ class ClusterConfig:
 class FilterConfig:
     """Stage 5 after segmentation: which instance masks are object-like, reconciled with the 3D clusters."""
 
-    min_area_m2: float = 0.0003  # drop masks covering less surface than this (3 cm^2)
+    min_area_m2: float = 0.0002  # drop masks covering less surface than this, as the camera sees it (2 cm^2:
+    #                             the 2 x 2 cm top of the smallest object kept, seen 30 degrees above the table)
     max_image_share: float = 0.6  # drop masks covering more of the image than this (walls, the table)
     max_extent_m: float = 0.5  # drop masks whose points span more than this on the plane (walls, furniture)
     min_clearance_share: float = 0.5  # share of a raw mask that must lie above the plane clearance

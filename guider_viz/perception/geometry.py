@@ -1,9 +1,11 @@
 """Stages 1-3: back-projection with the workspace limit and robot self-filter, the RANSAC support planes
 and HDBSCAN clusters.
 
-Stage 1 keeps the pixels with depth inside the workspace (GeometryConfig: the arm's reach
-around the robot base, and the camera-distance limit for wrist or unposed cameras) that do
-not show the robot (perception.robot_mask).
+Stage 1 first fills depth holes up to ``depth_fill_m`` from valid depth (stereo dropouts on dark
+or shiny surfaces, from the farthest valid neighbour: :func:`fill_holes`), then keeps the pixels
+with depth inside the workspace (GeometryConfig: the arm's reach around the robot base, and the
+camera-distance limit for wrist or unposed cameras) that do not show the robot
+(perception.robot_mask).
 
 The support plane is searched the way a tabletop is found: RANSAC (three-point planes scored in
 numpy, one thread) extracts up to ``plane_candidates`` planes one after another from an even subsample; the
@@ -50,6 +52,7 @@ _RANSAC_POINTS = 1500  # RANSAC hypotheses are scored on an even subsample of at
 _RANSAC_BLOCK = 50  # hypotheses scored together
 _RANSAC_CONFIDENCE = 0.99999999  # RANSAC stops once it has drawn an all-inlier triple of its best plane this surely
 _FOOTPRINT_CELL_M = 0.01  # raster cell of the support footprint
+_MAX_FILL_RINGS = 64  # hole filling stops after this many rings of pixels (depth nearer than any sensor's)
 
 
 @lru_cache(maxsize=8)
@@ -77,6 +80,31 @@ def workspace_limits(
         + ([f"{config.camera_range_m:g} m of the camera"] if use_camera else [])
     )
     return origin, (config.camera_range_m if use_camera else None), f"within {words}"
+
+
+def fill_holes(depth_m: np.ndarray, fx: float, radius_m: float) -> np.ndarray:
+    """``depth_m`` with its holes (0) filled up to ``radius_m`` from valid depth, each hole pixel from the
+    farthest valid pixel around it, one ring of pixels at a time (librealsense's "farthest from around"
+    hole filling): a stereo dropout on a dark or shiny surface takes that surface's depth, and a hole at
+    an occlusion outline takes the background's, so no object grows over what is behind it. The radius
+    is metric: a ring at depth z is z / fx metres from the valid depth it came from."""
+    if radius_m <= 0 or depth_m.min(initial=1.0) > 0:
+        return depth_m
+    z_min = float(depth_m[depth_m > 0].min(initial=np.inf))
+    if not math.isfinite(z_min):
+        return depth_m
+    out = depth_m.astype(np.float32, copy=True)
+    kernel = np.ones((3, 3), np.uint8)
+    for ring in range(1, min(_MAX_FILL_RINGS, int(math.ceil(radius_m * fx / z_min))) + 1):
+        hole = out <= 0
+        if not hole.any():
+            break
+        grown = cv2.dilate(out, kernel)  # the farthest valid neighbour (holes are 0)
+        fill = hole & (grown > 0) & (grown * np.float32(ring / fx) <= np.float32(radius_m))
+        if not fill.any():
+            break
+        out[fill] = grown[fill]
+    return out
 
 
 def reconstruct(
@@ -125,6 +153,7 @@ class ReconstructionStage:
 
     def run(self, state: PipelineState) -> PipelineState:
         inp = state.input
+        depth = fill_holes(inp.depth_m, inp.intrinsics.fx, self.config.depth_fill_m)
         mask = None
         if (
             self.robot_filter.enabled
@@ -136,11 +165,9 @@ class ReconstructionStage:
                 from guider_viz.perception.robot_mask import robot_pixels
 
                 mask = robot_pixels(
-                    model, inp.joint_positions, inp.T_base_camera, inp.intrinsics, inp.depth_m, self.robot_filter
+                    model, inp.joint_positions, inp.T_base_camera, inp.intrinsics, depth, self.robot_filter
                 )
-        return replace(
-            state, cloud=reconstruct(inp.depth_m, inp.intrinsics, self.config, inp.T_base_camera, inp.mount, mask)
-        )
+        return replace(state, cloud=reconstruct(depth, inp.intrinsics, self.config, inp.T_base_camera, inp.mount, mask))
 
 
 def _oriented(model: np.ndarray) -> tuple[np.ndarray, float]:

@@ -8,8 +8,11 @@ part it looks at, pixels per metre = fx / z at the part's median depth.
   enclosable when its short side fits between the open fingers with the margin.
 * Morphological graspability: a part of an enclosable object is pinchable everywhere; otherwise
   the pinchable pixels are those a disc as wide as the usable opening cannot reach (mask minus its
-  opening: handles, rims, walls, thin ends). An opening with a disc of the minimum part width
-  removes slivers.
+  opening: handles, rims, walls, thin ends), and those of a feature rising above the rest of the
+  part by the pinch depth and narrower than the opening, seen from above (a lid's knob: a white
+  top-hat of the part's heights on a grid over the support). An opening with a disc of the
+  minimum part width removes slivers. A raised feature is searched for grasps on its own, the
+  jaws going down beside it onto the part.
 * Advanced graspability: for each closing direction (``angles`` over 180 degrees) the part is
   rotated so the fingers close along image rows. At a pinchable pixel the part's run along the
   row is the span between the jaws: its width measured in 3D must fit the usable opening, and
@@ -41,6 +44,7 @@ from guider_viz.perception.products import (
     PipelineState,
     PlaneFit,
     PointCloud,
+    SupportPlane,
     grow_box,
     need,
 )
@@ -208,11 +212,48 @@ def _surface(part: np.ndarray, depth: np.ndarray, ppm: float, config: GripperCon
     return (_close(surface, _disc(config.hole_fill_m * ppm)) | surface) & ~far
 
 
+def _raised(
+    part: np.ndarray, points: np.ndarray, delta: np.ndarray, plane: SupportPlane, ppm: float, config: GripperConfig
+) -> np.ndarray:
+    """The pixels of ``part`` on a feature that rises above the rest of it and is narrower than the usable
+    opening (a lid's knob, a handle standing up, a small box on a large one): seen from above (the part's
+    points on a grid over the support plane, the highest per cell), its heights minus their opening with a
+    disc as wide as the opening (a white top-hat) reach the pinch depth there, so the open fingers straddle
+    the feature and go down beside it. Cells the camera did not see are left out of the opening."""
+    take = part & ~np.isnan(delta)
+    if not take.any():
+        return np.zeros(part.shape, bool)
+    cell = max(config.grasp_resolution_m, 2.0 / ppm)  # about a pixel's footprint on a slanted top
+    flat = plane.in_plane(points[take])
+    ij = np.floor((flat - flat.min(axis=0)) / cell).astype(np.int64)
+    shape = tuple(ij.max(axis=0) + 1)
+    flat_index = np.ravel_multi_index((ij[:, 0], ij[:, 1]), shape)
+    big = np.float32(1e3)
+    top = np.full(int(np.prod(shape)), -big, np.float32)
+    np.maximum.at(top, flat_index, delta[take].astype(np.float32))
+    top = top.reshape(shape)
+    seen = top > -big
+    disc = _disc((config.max_opening_m - config.opening_margin_m) / cell)
+    low = cv2.erode(np.where(seen, top, big), disc, borderType=cv2.BORDER_CONSTANT, borderValue=float(big))
+    opened = cv2.dilate(np.where(low < big, low, -big), disc, borderType=cv2.BORDER_CONSTANT, borderValue=float(-big))
+    raised = seen & (top - opened >= np.float32(config.min_pinch_depth_m))
+    raised = _open(raised, _disc(max(2.0, config.min_part_width_m / cell)))
+    out = np.zeros(part.shape, bool)
+    out[take] = raised.ravel()[flat_index]
+    return out
+
+
 def morphological_graspability(
-    cloud: PointCloud, objects: ObjectMasks, checks: tuple[GripperCheck, ...], fx: float, config: GripperConfig
+    cloud: PointCloud,
+    plane: PlaneFit,
+    objects: ObjectMasks,
+    checks: tuple[GripperCheck, ...],
+    fx: float,
+    config: GripperConfig,
 ) -> MorphGraspability:
-    """Stage 8: the pinchable pixels of every part at the fingers' scale."""
+    """Stage 8: the pinchable pixels of every part at the fingers' scale, and those of raised features."""
     out = np.zeros(cloud.kept.shape, bool)
+    raised = np.zeros(cloud.kept.shape, bool)
     usable = config.max_opening_m - config.opening_margin_m
     for j, object_id, box, ppm in _part_views(cloud, objects, fx, config.hole_fill_m):  # outside a part is empty anyway
         solid = _surface(objects.parts[j][box], cloud.depth_m[box], ppm, config)
@@ -223,8 +264,13 @@ def morphological_graspability(
             small = cv2.resize(solid.astype(np.float32), None, fx=zoom, fy=zoom, interpolation=cv2.INTER_AREA) > 0.5
             wide = _open(small, _disc(usable * ppm * zoom)).astype(np.uint8)
             g = solid & ~(cv2.resize(wide, solid.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0)
+            if plane.plane is not None:
+                points, delta = _smoothed(cloud, plane, solid, box, ppm, config)
+                top = _raised(solid, points, delta, plane.plane, ppm, config)
+                raised[box] |= top
+                g |= top
         out[box] |= _open(g, _disc(max(2.0, config.min_part_width_m * ppm)))
-    return MorphGraspability(out)
+    return MorphGraspability(out, raised)
 
 
 def _rotation(shape: tuple[int, int], angle_rad: float, zoom: float) -> tuple[np.ndarray, tuple[int, int]]:
@@ -480,9 +526,15 @@ def advanced_graspability(
             continue
         surface = _surface(part, cloud.depth_m[box], ppm, config)
         points, delta = _smoothed(cloud, plane, surface, box, ppm, config)
+        origin = (box[0].start, box[1].start)
         rect, rectangles = _part_grasps(
-            object_id, surface, pinchable, delta, points, (box[0].start, box[1].start), plane.plane.normal, ppm, config
+            object_id, surface, pinchable, delta, points, origin, plane.plane.normal, ppm, config
         )
+        raised = surface & morph.raised[box]
+        if raised.any():  # a raised feature is pinched on its own, the jaws going down beside it onto the part
+            top, more = _part_grasps(object_id, raised, raised, delta, points, origin, plane.plane.normal, ppm, config)
+            rect |= top
+            rectangles += more
         rect_mask[box] |= rect
         by_object.setdefault(object_id, []).extend(rectangles)
         spacing[object_id] = max(spacing.get(object_id, 0.0), config.rectangle_spacing_m * ppm)
@@ -501,7 +553,8 @@ class MorphologicalStage:
     def run(self, state: PipelineState) -> PipelineState:
         cloud, objects = need(state.cloud, "the point cloud"), need(state.objects, "the object masks")
         checks = need(state.gripper, "the gripper checks")
-        morph = morphological_graspability(cloud, objects, checks, state.input.intrinsics.fx, self.config)
+        plane = need(state.plane, "the plane fit")
+        morph = morphological_graspability(cloud, plane, objects, checks, state.input.intrinsics.fx, self.config)
         return replace(state, morphological=morph)
 
 

@@ -312,6 +312,7 @@ class MorphGraspability:
     """Stage 8: the pixels of each part that the fingers can pinch, at the fingers' scale."""
 
     mask: np.ndarray = field(repr=False)  # HxW bool
+    raised: np.ndarray = field(repr=False)  # HxW bool: of those, features rising above a part too wide to enclose
 
 
 @dataclass(frozen=True)
