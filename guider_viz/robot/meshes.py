@@ -2,14 +2,16 @@
 
 Perception masks the robot out of the camera image with the collision meshes (coarse hulls a
 little larger than the arm: a built-in margin); the simulator draws the visual meshes. Mesh
-files are read once per model with trimesh (what yourdfpy loads them with) and kept in the
-link frame; :func:`posed_meshes` moves them to the base frame for a joint state.
+files are read with trimesh (what yourdfpy loads them with) once per process (every recording of
+the same robot shares them, while the file is unchanged) and kept in the link frame;
+:func:`posed_meshes` moves them to the base frame for a joint state.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,8 @@ from guider_viz.errors import RobotModelError
 from guider_viz.robot.model import RobotModel, resolve_mesh_path, panda_urdf_path
 
 MESH_KINDS = ("collision", "visual")
+#: Mesh files one process keeps read (a robot has about a dozen per kind).
+MESH_FILES_KEPT = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,18 +39,32 @@ def _mesh_root(robot: RobotModel) -> Path:
 
 
 def _read(path: Path, scale: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (scaled) and faces of a mesh file, read-only: shared by every model that uses the file."""
+    st = path.stat()
+    factors = None if scale is None else tuple(float(f) for f in np.ravel(scale))
+    return _read_file(str(path.resolve()), st.st_mtime_ns, st.st_size, factors)
+
+
+@lru_cache(maxsize=MESH_FILES_KEPT)
+def _read_file(
+    path_text: str, mtime_ns: int, size: int, scale: tuple[float, ...] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_read` of one version of a file (its modification time and size are part of the key)."""
     import trimesh
 
+    path = Path(path_text)
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many kinds on unreadable files
         raise RobotModelError(f"{path}: cannot read robot mesh: {exc}") from None
     if not isinstance(mesh, trimesh.Trimesh):  # force="mesh" concatenates a scene; anything else is not a mesh
         raise RobotModelError(f"{path}: cannot read robot mesh: it holds no triangles ({type(mesh).__name__})")
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    vertices = np.array(mesh.vertices, dtype=np.float64)
     if scale is not None:
         vertices = vertices * np.asarray(scale, dtype=np.float64)
-    return vertices, np.asarray(mesh.faces, dtype=np.int32)
+    faces = np.array(mesh.faces, dtype=np.int32)
+    vertices.flags.writeable = faces.flags.writeable = False
+    return vertices, faces
 
 
 def link_meshes(robot: RobotModel, kind: str = "collision") -> tuple[LinkMesh, ...]:
