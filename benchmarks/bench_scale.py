@@ -2,11 +2,14 @@
 and on a local Ray with 2 workers (a task per recording-step, and per recording), for N = 20, 100 and
 500 simulated steps.
 
-The trials are the sample's eight (20 steps), simulated short and low-rate (1 Hz camera at 320x240,
-20 Hz joints) into a cache folder on first use; N steps are those recordings cycled N / 20 times,
-every step replayed for real (the replay cache is off) with the fixed latency, so every engine does
-the same work and must give the same steps.csv (checked). Every BLAS/OpenMP pool has one thread,
-so a process is one core. Ray's start-up and its workers' first imports are timed apart.
+The trials are the sample's eight (its scenes, seeds and targets: 20 steps), simulated short and
+low-rate into a cache folder on first use: a brisk operator (the ``fast`` style) who holds still
+about 2 s before each trigger and reaches the target in 2-8 s, a 1 Hz camera at 320x240 and 20 Hz
+joints, so a step's window is about 10 s (the sample's are 30-100 s). N steps are those recordings
+cycled N / 20 times, every step replayed for real (the replay cache is off; a recording is opened
+again for each of its tasks) with the fixed latency, so every engine does the same work and must
+give the same steps.csv (checked). Every BLAS/OpenMP pool has one thread, so a process is one core.
+Ray's start-up and its workers' first imports are timed apart.
 
     python benchmarks/bench_scale.py [--sizes 20 100 500] [--repeat 1] [--cache DIR]
 
@@ -24,9 +27,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
 
 import argparse  # noqa: E402
 import statistics  # noqa: E402
+import shutil  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: E402
+from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from tqdm import tqdm  # noqa: E402
@@ -40,6 +45,7 @@ from guider_viz.perception.config import load_perception_config  # noqa: E402
 from guider_viz.replay import Latency, ReplayConfig  # noqa: E402
 from guider_viz.report.tables import step_rows  # noqa: E402
 from guider_viz.annotations.ground_truth import load_ground_truth  # noqa: E402
+from guider_viz.sim.operator import OperatorStyle, style_params  # noqa: E402
 from guider_viz.sim.sample import load_trials  # noqa: E402
 from guider_viz.sim.trial import SimSettings, simulate_trial, spec_hash  # noqa: E402
 from guider_viz.types import CameraIntrinsics  # noqa: E402
@@ -47,11 +53,19 @@ from guider_viz.types import CameraIntrinsics  # noqa: E402
 #: Short, low-rate trials: the sensor rates the benchmark simulates.
 LOW_RATE = {"camera_rate_hz": 1.0, "joint_rate_hz": 20.0, "joy_rate_hz": 10.0}
 WIDTH, HEIGHT = 320, 240
+#: Short steps: a brisk operator (direct reaches) with a short hold before each trigger, a quick lift and return.
+SHORT_OPERATOR = replace(
+    style_params(OperatorStyle.FAST)[0],
+    hold_s=(1.5, 2.5),
+    human_time_s=(2.0, 8.0),
+    lift_m=0.08,
+    return_speed_mps=0.2,
+)
 RAY_OBJECT_STORE_BYTES = 100 * 1024 * 1024
 
 
 def bench_trials(cache: Path) -> list[Path]:
-    """The sample's trials, short-rate and at a quarter of the pixels, simulated once into ``cache``."""
+    """The sample's trials with short steps, low-rate and at a quarter of the pixels, simulated once into ``cache``."""
     specs = load_trials(ROOT / "sample_data" / "trials.toml")[1]
     settings = SimSettings(
         **LOW_RATE, intrinsics=CameraIntrinsics(WIDTH, HEIGHT, 385.0 / 2, 385.0 / 2, WIDTH / 2, HEIGHT / 2)
@@ -60,11 +74,15 @@ def bench_trials(cache: Path) -> list[Path]:
     todo = []
     for spec, path in zip(specs, paths):
         truth = load_ground_truth(path) if path.exists() else None
-        if truth is None or truth.spec_hash != spec_hash(spec, settings):
+        if truth is None or truth.spec_hash != spec_hash(spec, settings, SHORT_OPERATOR):
             todo.append((spec, path))
+    for _, path in todo:
+        shutil.rmtree(path, ignore_errors=True)  # an older version of the trial
     if todo:
         with ProcessPoolExecutor(max_workers=2) as pool:
-            futures = [pool.submit(simulate_trial, spec, path, settings) for spec, path in todo]
+            futures = [
+                pool.submit(simulate_trial, spec, path, settings, operator=SHORT_OPERATOR) for spec, path in todo
+            ]
             for future in tqdm(
                 as_completed(futures), total=len(futures), desc="simulating benchmark trials", unit="trial"
             ):
@@ -72,8 +90,22 @@ def bench_trials(cache: Path) -> list[Path]:
     return paths
 
 
-def without_runtime(evaluations) -> list[tuple]:
-    return [tuple(v for k, v in row.items() if k != "runtime_s") for row in step_rows(evaluations)]
+def without_runtime(evaluations) -> list[dict]:
+    """steps.csv's rows without the runtime column (the only one that may differ between engines)."""
+    return [{k: v for k, v in row.items() if k != "runtime_s"} for row in step_rows(evaluations)]
+
+
+def sameness(rows: list[dict], baseline: list[dict]) -> str:
+    """ "yes" when ``rows`` are ``baseline``'s, else how many differ and the first difference."""
+    if len(rows) != len(baseline):
+        return f"NO: {len(rows)} rows, not {len(baseline)}"
+    differ = [(a, b) for a, b in zip(rows, baseline) if a != b]
+    if not differ:
+        return "yes"
+    a, b = differ[0]
+    where = f"{b['scenario']} {b['trial']} {b['step']}"
+    first = ", ".join(f"{k} {a.get(k)!r} not {v!r}" for k, v in b.items() if a.get(k) != v)
+    return f"NO: {len(differ)} of {len(rows)} rows differ (first: {where}: {first})"
 
 
 def timed(engine: Engine, paths: list[Path], config: EvaluationConfig, repeat: int) -> tuple[float, list]:
@@ -132,10 +164,9 @@ def main() -> None:
                 wall, result = timed(engine, run, config, args.repeat)
                 if baseline is None:
                     baseline_s, baseline = wall, without_runtime(result)
-                same = without_runtime(result) == baseline
+                same = sameness(without_runtime(result), baseline)
                 print(
-                    f"{n:>8} {name:<20} {wall:>8.1f} {n / wall:>8.2f} {baseline_s / wall:>6.2f}  "
-                    f"{'yes' if same else 'NO'}",
+                    f"{n:>8} {name:<20} {wall:>8.1f} {n / wall:>8.2f} {baseline_s / wall:>6.2f}  {same}",
                     flush=True,
                 )
     finally:

@@ -93,9 +93,11 @@ def _vec3(values) -> tuple[float, float, float]:
     return x, y, z
 
 
-def spec_hash(spec: TrialSpec, settings: SimSettings) -> str:
-    """A hash of everything that determines a trial's recording (to know when to regenerate)."""
-    text = json.dumps([asdict(spec), asdict(settings)], sort_keys=True, default=str)
+def spec_hash(spec: TrialSpec, settings: SimSettings, operator: OperatorParams | None = None) -> str:
+    """A hash of everything that determines a trial's recording (to know when to regenerate); ``operator``:
+    the operator it was simulated with, when not the default one."""
+    parts = [asdict(spec), asdict(settings)] + ([] if operator is None else [asdict(operator)])
+    text = json.dumps(parts, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -156,8 +158,13 @@ def simulate_trial(
     settings: SimSettings = SimSettings(),
     robot: RobotModel | None = None,
     start_ns: int | None = None,
+    operator: OperatorParams | None = None,
 ) -> GroundTruth:
-    """Simulate ``spec`` and write its recording (rosbag2 folder) and ground truth to ``out_path``."""
+    """Simulate ``spec`` and write its recording (rosbag2 folder) and ground truth to ``out_path``.
+
+    ``operator``: how the simulated operator moves (default: the sample's careful joystick operator); it
+    is driven at the joint-state rate whatever its ``rate_hz``.
+    """
     robot = robot or RobotModel.panda(load_meshes=False)
     scene = build_scene(load_scenario(spec.scenario), spec.seed)
     names = {o.name: o for o in scene.objects}
@@ -173,7 +180,7 @@ def simulate_trial(
         target = names[step.target]
         goals.append(_step_goal(scene, target, present))
         present.remove(target)
-    params = OperatorParams(rate_hz=settings.joint_rate_hz)
+    params = replace(operator or OperatorParams(), rate_hz=settings.joint_rate_hz)
     trace = simulate_operator(rng, _hold_position(scene, rng), _start_yaw(robot), goals, params)
     q_arm = _joint_trajectory(robot, trace, spec.recording_name)
     t0 = settings.start_ns if start_ns is None else start_ns
@@ -182,7 +189,7 @@ def simulate_trial(
         scenario=spec.scenario,
         trial=spec.trial,
         seed=spec.seed,
-        spec_hash=spec_hash(spec, settings),
+        spec_hash=spec_hash(spec, settings, operator),
         steps=tuple(
             GroundTruthStep(
                 i,
