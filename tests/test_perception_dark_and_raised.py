@@ -19,13 +19,15 @@ def test_depth_holes_are_filled_from_the_farthest_neighbour_up_to_the_radius():
     depth = np.full((60, 80), 1.0, np.float32)
     depth[:, :40] = 0.8  # a surface nearer the camera on the left
     depth[20:23, 10:13] = 0.0  # a dropout inside it (3 px: 8 mm at 0.8 m)
-    depth[:, 40] = 0.0  # a hole along the occlusion outline
-    depth[40:, 60:] = 0.0  # a large hole (20 px: 6.7 cm at 1 m)
+    depth[5:55, 40] = 0.0  # a hole along the occlusion outline
+    depth[30:56, 50:76] = 0.0  # a large hole (26 px: 8.7 cm at 1 m)
+    depth[:8, 60:] = 0.0  # open space: a hole that reaches the image border
     out = fill_holes(depth, fx, 0.01)
     assert (out[20:23, 10:13] == np.float32(0.8)).all()
-    assert (out[:, 40] == np.float32(1.0)).all()  # the background's depth: the near surface does not grow
-    assert (out[40, 60:] == np.float32(1.0)).all() and (out[40:43, 60] == np.float32(1.0)).all()
-    assert (out[44:, 64:] == 0.0).all()  # more than 1 cm (3 px at 1 m) from valid depth: still a hole
+    assert (out[5:55, 40] == np.float32(1.0)).all()  # the background's depth: the near surface does not grow
+    assert (out[30, 50:76] == np.float32(1.0)).all() and (out[30:56, 50] == np.float32(1.0)).all()
+    assert (out[34:52, 54:72] == 0.0).all()  # more than 1 cm (3 px at 1 m) from valid depth: still a hole
+    assert (out[:8, 60:] == 0.0).all()
     assert (depth[20:23, 10:13] == 0.0).all()  # the input is not changed
     assert fill_holes(depth, fx, 0.0) is depth
 

@@ -87,7 +87,8 @@ def fill_holes(depth_m: np.ndarray, fx: float, radius_m: float) -> np.ndarray:
     farthest valid pixel around it, one ring of pixels at a time (librealsense's "farthest from around"
     hole filling): a stereo dropout on a dark or shiny surface takes that surface's depth, and a hole at
     an occlusion outline takes the background's, so no object grows over what is behind it. The radius
-    is metric: a ring at depth z is z / fx metres from the valid depth it came from."""
+    is metric: a ring at depth z is z / fx metres from the valid depth it came from. Only holes enclosed
+    by valid depth are filled: one that reaches the image border is open space (beyond the range)."""
     if radius_m <= 0 or depth_m.min(initial=1.0) > 0:
         return depth_m
     z_min = float(depth_m[depth_m > 0].min(initial=np.inf))
@@ -95,8 +96,11 @@ def fill_holes(depth_m: np.ndarray, fx: float, radius_m: float) -> np.ndarray:
         return depth_m
     out = depth_m.astype(np.float32, copy=True)
     kernel = np.ones((3, 3), np.uint8)
+    count, components = cv2.connectedComponents((out <= 0).astype(np.uint8), connectivity=8)
+    edge = np.unique(np.concatenate([components[0], components[-1], components[:, 0], components[:, -1]]))
+    enclosed = (components > 0) & ~np.isin(components, edge[edge > 0])  # not the open space around everything
     for ring in range(1, min(_MAX_FILL_RINGS, int(math.ceil(radius_m * fx / z_min))) + 1):
-        hole = out <= 0
+        hole = enclosed & (out <= 0)
         if not hole.any():
             break
         grown = cv2.dilate(out, kernel)  # the farthest valid neighbour (holes are 0)
