@@ -210,6 +210,20 @@ def test_guider_lateral_scale_favours_the_candidate_below():
     assert leads[1] > leads[0]
 
 
+def test_guider_heading_weighs_the_recent_direction():
+    """Toward the left, then a turn toward the right candidate: the heading term (forgotten over 2 cm) gives the
+    new direction more weight than the progress alone."""
+    turn = np.array([0.5, -0.1, 0.15])
+    finals = {}
+    for kappa, memory in ((0.0, 0.1), (60.0, 0.02)):
+        est = GuiderEstimator(GuiderConfig(heading_gain_per_m=kappa, heading_memory_m=memory))
+        est.reset(candidates(), None, 0)
+        approach(est, turn, start=(0.4, -0.15, 0.3), n=200)
+        finals[kappa, memory] = approach(est, ANCHORS[2] + [0, 0, 0.08], start=turn, n=100, t0=10**10)
+    assert finals[60.0, 0.02][2] > finals[0.0, 0.1][2]
+    assert np.argmax(finals[60.0, 0.02]) == 2
+
+
 def test_javdani_caps_probabilities():
     for cfg, cap in ((JavdaniConfig(cost_per_m=400.0), 0.99), (JavdaniConfig(max_probability=0.4), 0.4)):
         est = JavdaniEstimator(cfg)
@@ -282,6 +296,8 @@ switch_probability = 0.1
         ({"guider": {"min_probability": 0.5}}, "min_probability"),
         ({"guider": {"max_evidence_per_m": 0}}, "max_evidence_per_m"),
         ({"guider": {"lateral_scale": 0.5}}, "lateral_scale"),
+        ({"guider": {"heading_gain_per_m": -1.0}}, "heading_gain_per_m"),
+        ({"guider": {"heading_memory_m": 0.0}}, "heading_memory_m"),
         ({"guider": {"approach_axis": "sideways"}}, "not one of"),
         ({"guider": {"use_prior": 1}}, "true or false"),
         ({"guider": {"motion": {"min_step_m": 0}}}, "min_step_m"),

@@ -13,6 +13,8 @@ while, and its transition pulls toward uniform. Exceptions, from the published r
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -342,3 +344,65 @@ def test_guider_transition_is_a_rate_per_second(anchors, vertices, rates):
     spread = 1 - np.exp(-0.5 * 3.0)  # the whole walk's mixing weight, up to the last unscored mm
     expected = (1 - spread) * prior / prior.sum() + spread / len(prior)
     np.testing.assert_allclose(coarse[-1], expected, atol=0.02)
+
+
+# --- guider's heading evidence: kappa (cos theta - 1) per metre, forgotten over heading_memory_m ------------------
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    anchors=scenes(2, 6),
+    data=st.data(),
+    vertices=paths,
+    durations=st.tuples(st.floats(1.0, 3.0), st.floats(10.0, 30.0)),
+    rates=st.tuples(st.floats(20.0, 100.0), st.floats(20.0, 30.0)),
+    kappa=st.floats(5.0, 100.0),
+    memory=st.floats(0.02, 0.5),
+)
+def test_guider_heading_evidence_does_not_depend_on_speed_or_rate(
+    anchors, data, vertices, durations, rates, kappa, memory
+):
+    """The heading term is accumulated and forgotten per metre: the same path fast or slow, densely or sparsely
+    sampled, gives the same belief at every vertex."""
+    vertices = np.array(vertices)
+    prior = data.draw(priors(len(anchors)))
+    config = fine_gate(transition_rate_per_s=0.0, smoothing_s=0.0, heading_gain_per_m=kappa, heading_memory_m=memory)
+    fast, slow = (beliefs_at_vertices(config, anchors, prior, vertices, s, r) for s, r in zip(durations, rates))
+    np.testing.assert_allclose(log_odds(fast), log_odds(slow), atol=0.25)
+    np.testing.assert_allclose(fast, slow, atol=0.03)
+
+
+@FEW
+@given(anchors=scenes(2, 6), vertices=paths, kappa=st.floats(5.0, 60.0))
+def test_guider_heading_never_forgotten_is_dragan(anchors, vertices, kappa):
+    """Integrated over the path, kappa (cos theta_k - 1) ds is kappa (d_k(start) - d_k(now) - path length): with no
+    forgetting the heading term telescopes to Dragan's rule with beta_per_m = kappa (why it is forgotten)."""
+    from guider_viz.intent import DraganConfig, IntentConfig
+
+    vertices = np.array(vertices)
+    config = fine_gate(
+        beta=1e-9, transition_rate_per_s=0.0, smoothing_s=0.0, min_probability=0.0, heading_gain_per_m=kappa
+    )  # never forgotten, the pieces' evidence telescopes exactly: any gate will do (5 mm is cheaper)
+    config = replace(config, heading_memory_m=float("inf"), motion=replace(config.motion, min_step_m=0.005))
+    heading = beliefs_at_vertices(config, anchors, None, vertices, 3.0, 50.0)
+    dragan = make_estimator("dragan", IntentConfig(dragan=DraganConfig(beta_per_m=kappa, motion=config.motion)))
+    dragan.reset(candidates(anchors), None, 0)
+    dragan.update(0, vertices[0])
+    times, positions, at_vertex = walk(vertices, 3.0, 50.0)
+    rows = [dragan.update(int(t), x) for t, x in zip(times, positions)]
+    np.testing.assert_allclose(heading, np.array([rows[i] for i in at_vertex]), atol=1e-6)
+
+
+@FEW
+@given(anchors=scenes(2, 6), vertices=paths, memory=st.floats(0.005, 0.02))
+def test_guider_heading_forgets_what_came_before(anchors, vertices, memory):
+    """Heading only (no progress, no transition): after the last segment (>= 2 cm, >= one memory) the belief is the
+    one of that segment alone, up to exp(-its length / memory) of what came before."""
+    vertices = np.array(vertices)
+    config = fine_gate(
+        beta=1e-9, transition_rate_per_s=0.0, smoothing_s=0.0, heading_gain_per_m=20.0, heading_memory_m=memory
+    )
+    config = replace(config, motion=replace(config.motion, min_step_m=0.001))  # pieces well within one memory
+    whole = beliefs_at_vertices(config, anchors, None, vertices, 3.0, 50.0)[-1]
+    last = beliefs_at_vertices(config, anchors, None, vertices[-2:], 1.0, 50.0)[-1]
+    np.testing.assert_allclose(log_odds(whole), log_odds(last), atol=4 * 20.0 * memory * np.exp(-0.02 / memory) + 1e-3)

@@ -61,6 +61,8 @@ SPACES: dict[str, tuple[Parameter, ...]] = {
         Parameter("max_evidence_per_m", 10.0, 2000.0),
         Parameter("motion.smoothing_s", 0.005, 0.5),
         Parameter("lateral_scale", 1.0, 6.0),
+        Parameter("heading_gain_per_m", 1.0, 400.0),
+        Parameter("heading_memory_m", 0.01, 1.0),
     ),
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
     "javdani": (Parameter("huber_delta_m", 0.005, 0.3), Parameter("cost_per_m", 2.0, 400.0)),

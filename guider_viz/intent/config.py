@@ -75,6 +75,8 @@ class GuiderConfig:
     lateral_scale: float = 3.0  # an offset across the approach axis costs this many times one along it
     approach_axis: ApproachAxis = ApproachAxis.VERTICAL  # the axis lateral_scale is measured from
     max_evidence_per_m: float = 300.0  # saturation: |evidence| of a step <= this many nats per metre of its length
+    heading_gain_per_m: float = 0.0  # kappa: nats per metre of heading evidence, kappa (cos theta - 1) ds (0: none)
+    heading_memory_m: float = 0.1  # the heading evidence is forgotten over this many metres travelled
     motion: MotionConfig = field(default_factory=MotionConfig)
 
     def __post_init__(self) -> None:
@@ -98,6 +100,11 @@ class GuiderConfig:
             math.isfinite(self.max_evidence_per_m) and self.max_evidence_per_m > 0,
             "guider max_evidence_per_m must be > 0",
         )
+        _check(
+            math.isfinite(self.heading_gain_per_m) and self.heading_gain_per_m >= 0,
+            "guider heading_gain_per_m must be >= 0",
+        )
+        _check(self.heading_memory_m > 0, "guider heading_memory_m must be > 0 (inf: never forgotten)")
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,24 @@ the approach axis by ``lateral_scale``. This is the step likelihood
 log-distance; the step's own cost is common to every candidate and cancels in the
 normalisation.
 
+Heading evidence (``heading_gain_per_m`` kappa > 0; off by default). Each candidate also
+keeps a directional log-likelihood H_k, a von Mises-like ``kappa (cos theta_k - 1)`` per
+metre travelled (theta_k the angle between the motion and the direction to c_k), forgotten
+over ``heading_memory_m`` (l) metres. Over a straight piece of length L from x to x'
+
+    H_k  <-  exp(-L / l) H_k + kappa s(L / l) (|x - c_k| - |x' - c_k| - L),   s(a) = (1 - exp(-a)) / a
+
+(the integral of cos theta_k over the piece is exactly the Euclidean progress
+``|x - c_k| - |x' - c_k|``, weighted as if spread evenly over the piece), and the output belief
+is ``p_k exp(H_k)`` renormalised (then floored), with p the filter above. Forgetting is what
+makes it a heading term: never forgotten (l = inf) it telescopes to ``kappa (d_k(start) -
+d_k(now))``, Dragan's rule with ``beta_per_m = kappa`` (tested), which again depends on the
+start and the current position only; forgotten over l it weighs the last l metres, so the
+current heading counts, as in vosa, but accumulated per metre: the same path at another sample
+rate or speed gives the same H (tested), jitter under the gate's ``min_step_m`` is never
+scored, and |H_k| <= 2 kappa l bounds what one heading can do. It is kept outside the filter
+(no transition, saturation or floor act on it): it is recent evidence, not a belief to recover.
+
 Invariances (tested in tests/test_intent_properties.py):
 
 * the evidence telescopes: without transition, saturation and floor the log-odds of two
@@ -116,15 +134,23 @@ class GuiderEstimator(GatedEstimator):
         self._rate_per_ns = config.transition_rate_per_s * 1e-9
         self._gap_ns = config.max_transition_gap_s * 1e9
         self._resolution = config.motion.min_step_m  # the saturation acts on pieces of at most this length
+        self._kappa = config.heading_gain_per_m
+        self._memory = config.heading_memory_m
 
     def _prepare(self, candidates: Sequence[Candidate], anchors: np.ndarray) -> None:
         cfg = self.config
         n = len(anchors)
         axes = approach_axes(candidates, cfg.approach_axis)
-        self._coef = potential_coefficients(anchors, axes, cfg.lateral_scale, cfg.distance_offset_m)
-        self._d_ref = np.empty(n)  # epsilon^2 + ||M_k (x - c_k)||^2 at the anchor
-        self._d = np.empty(n)
+        coef = potential_coefficients(anchors, axes, cfg.lateral_scale, cfg.distance_offset_m)
+        if self._kappa > 0:  # and ||x - c_k||^2, for the heading evidence: one product gives both
+            coef = np.vstack([coef, potential_coefficients(anchors, axes, 1.0, 0.0)])
+        self._coef = coef
+        self._n = n
+        self._d_ref = np.empty(len(coef))  # epsilon^2 + ||M_k (x - c_k)||^2 (then ||x - c_k||^2) at the anchor
+        self._d = np.empty(len(coef))
         self._floor = min(cfg.min_probability, 0.5 / n)
+        self._filter = self._p  # the filter's belief; the output adds the heading evidence to it
+        self._heading = np.zeros(n)  # H_k: the heading log-likelihood, forgotten over heading_memory_m
 
     def _start(self, gate: MotionGate) -> None:
         np.dot(self._coef, features(gate.x, gate.y, gate.z), out=self._d_ref)
@@ -148,15 +174,40 @@ class GuiderEstimator(GatedEstimator):
             w = -math.expm1(-self._rate_per_ns * min(gate.step_ns, self._gap_ns) / pieces)
             spread = w / (len(d) * (1 - w))  # (1 - w) p + w / N, up to the normaliser
         start = np.array((gate.x - gate.dx, gate.y - gate.dy, gate.z - gate.dz))
-        p, d_from = self._p, self._d_ref
+        n, length = self._n, gate.step_length / pieces
+        p, d_from = self._filter, self._d_ref
         for i in range(1, pieces + 1):
             d_to = d if i == pieces else self._coef @ features(*(start + gate.step * (i / pieces)))
             p = p + spread
-            p *= self._clipped_ratio(d_from, d_to, gate.step_length / pieces)
+            p *= self._clipped_ratio(d_from[:n], d_to[:n], length)
             p /= np.add.reduce(p)
             if p.min() < self._floor:
                 np.maximum(p, self._floor, out=p)
                 p /= np.add.reduce(p)
+            if self._kappa > 0:
+                self._add_heading(d_from[n:], d_to[n:], length)
             d_from = d_to
         self._d, self._d_ref = self._d_ref, d
-        return frozen(p)
+        self._filter = p
+        if self._kappa == 0:
+            return frozen(p)
+        out = np.log(p) + self._heading
+        return frozen(self._floored(np.exp(out - out.max(), out=out)))
+
+    def _add_heading(self, d2_from: np.ndarray, d2_to: np.ndarray, length: float) -> None:
+        """Forget over ``length`` metres, then add a straight piece's kappa (d_k(x) - d_k(x') - L) = kappa L (cos - 1).
+
+        The piece's evidence is weighted as if it were spread evenly over it (exact for a constant heading).
+        """
+        fade = length / self._memory
+        share = -math.expm1(-fade) / fade if fade > 0 else 1.0  # mean of exp(-s / memory) over the piece
+        progress = np.sqrt(np.maximum(d2_from, 0.0)) - np.sqrt(np.maximum(d2_to, 0.0))
+        self._heading *= math.exp(-fade)
+        self._heading += (self._kappa * share) * (progress - length)
+
+    def _floored(self, p: np.ndarray) -> np.ndarray:
+        p /= np.add.reduce(p)
+        if p.min() < self._floor:
+            np.maximum(p, self._floor, out=p)
+            p /= np.add.reduce(p)
+        return p
