@@ -28,12 +28,13 @@ demo: sample
 	$(BIN)/guider-viz serve $(SAMPLES)
 
 # The type check (one core, about a minute cold) runs beside the suite, which often waits on browsers and servers;
-# the target fails when either does.
+# the target fails when either does. The suite runs in one pytest-xdist worker per core, each test file in one
+# worker (its module fixtures set up once); the first worker to need the sample generates it, the others wait.
 test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
 	$(BIN)/ruff check guider_viz tests benchmarks setup.py
 	$(BIN)/ruff format --check guider_viz tests benchmarks setup.py
-	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider; tests=$$?; wait $$mypy && exit $$tests
+	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider -n auto --dist loadfile; tests=$$?; wait $$mypy && exit $$tests
 
 bench: system-deps $(VENV)/.installed
 	for script in benchmarks/bench_*.py; do $(BIN)/python $$script || exit 1; done

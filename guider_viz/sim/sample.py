@@ -2,13 +2,15 @@
 
 Generation is seeded and deterministic; a recording is regenerated only when
 its trial spec or the simulator settings change (``spec_hash`` in its ground
-truth) or when asked to.
+truth) or when asked to. One process at a time generates into a folder (a lock
+file in it): another one (a second test worker, ``guider-viz sample`` beside the
+tests) waits, then finds the recordings current and reads them.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
-import shutil
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import fields
 from pathlib import Path
@@ -21,6 +23,7 @@ from guider_viz.annotations.ground_truth import load_ground_truth
 from guider_viz.sim.trial import SimSettings, StepSpec, TrialSpec, simulate_trial, spec_hash
 
 _TRIAL_SPACING_NS = 3600 * 10**9  # each trial starts an hour after the previous one
+LOCK_NAME = ".generating.lock"
 
 
 def load_trials(path: Path) -> tuple[SimSettings, tuple[TrialSpec, ...]]:
@@ -62,13 +65,34 @@ def _simulate(spec: TrialSpec, out: Path, settings: SimSettings, start_ns: int) 
     return out
 
 
+def _copy_if_changed(source: Path, target: Path) -> None:
+    """``target`` holds ``source``'s bytes afterwards; rewritten (atomically) only when they differ, so a process
+    reading it meanwhile never sees a partial file."""
+    data = source.read_bytes()
+    if target.is_file() and target.read_bytes() == data:
+        return
+    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(data)
+    tmp.replace(target)
+
+
 def generate_sample_data(spec_path: Path, out_dir: Path, *, force: bool = False, jobs: int = 0) -> list[Path]:
-    """Render every trial of ``spec_path`` into ``out_dir`` (skipping current ones), with a progress bar."""
+    """Render every trial of ``spec_path`` into ``out_dir`` (skipping current ones), with a progress bar; waits while
+    another process generates into ``out_dir``."""
     settings, trials = load_trials(spec_path)
     out_dir.mkdir(parents=True, exist_ok=True)
+    with open(out_dir / LOCK_NAME, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        _generate(spec_path, out_dir, settings, trials, force, jobs)
+    return [out_dir / spec.recording_name for spec in trials]
+
+
+def _generate(
+    spec_path: Path, out_dir: Path, settings: SimSettings, trials: tuple[TrialSpec, ...], force: bool, jobs: int
+) -> None:
     settings_file = spec_path.parent / CONFIG_FILE_NAME
     if settings_file.is_file():
-        shutil.copyfile(settings_file, out_dir / CONFIG_FILE_NAME)
+        _copy_if_changed(settings_file, out_dir / CONFIG_FILE_NAME)
     todo = []
     for i, spec in enumerate(trials):
         folder = out_dir / spec.recording_name
@@ -90,4 +114,3 @@ def generate_sample_data(spec_path: Path, out_dir: Path, *, force: bool = False,
                 future.result()
                 bar.set_postfix_str(futures[future].recording_name)
                 bar.update()
-    return [out_dir / spec.recording_name for spec in trials]
