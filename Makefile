@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 SAMPLES := sample_data/generated
+# pytest-xdist workers of make test (auto: one per core; 0: the suite in one process)
+PYTEST_WORKERS ?= auto
 
 .PHONY: demo test sample bench system-deps clean
 
@@ -29,12 +31,13 @@ demo: sample
 
 # The type check (one core, about a minute cold) runs beside the suite, which often waits on browsers and servers;
 # the target fails when either does. The suite runs in one pytest-xdist worker per core, each test file in one
-# worker (its module fixtures set up once); the first worker to need the sample generates it, the others wait.
+# worker (its module fixtures set up once; PYTEST_WORKERS=0 runs it in one process); the first worker to need the
+# sample generates it, the others wait.
 test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
 	$(BIN)/ruff check guider_viz tests benchmarks setup.py
 	$(BIN)/ruff format --check guider_viz tests benchmarks setup.py
-	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider -n auto --dist loadfile; tests=$$?; wait $$mypy && exit $$tests
+	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider -n $(PYTEST_WORKERS) --dist loadfile; tests=$$?; wait $$mypy && exit $$tests
 
 bench: system-deps $(VENV)/.installed
 	for script in benchmarks/bench_*.py; do $(BIN)/python $$script || exit 1; done
