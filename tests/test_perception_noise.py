@@ -8,7 +8,7 @@ import numpy as np
 
 from guider_viz.perception import GeometryConfig
 from guider_viz.perception.geometry import reconstruct
-from guider_viz.perception.graspability import _robust_extents
+from guider_viz.perception.graspability import _median_around, _robust_extents
 from guider_viz.perception.products import CameraMount
 from guider_viz.types import CameraIntrinsics
 
@@ -44,3 +44,15 @@ def test_points_are_kept_a_margin_beyond_the_reach():
     assert cloud.kept[24, 32] and cloud.kept[24, 33] and not cloud.kept[24, 34]
     tight = reconstruct(depth, K, GeometryConfig(workspace_radius_m=1.0, workspace_margin_m=0.0), T, CameraMount.STATIC)
     assert tight.kept[24, 32] and not tight.kept[24, 33]
+
+
+def test_a_noise_spike_beside_a_part_is_no_obstacle_for_a_jaw_but_a_step_stays():
+    delta = np.zeros((40, 40), np.float32)
+    part = np.zeros((40, 40), bool)
+    part[10:30, 10:20] = True
+    delta[part] = 0.03
+    delta[20, 21] = 0.02  # one pixel of depth noise where a jaw goes down
+    delta[:, 30:] = 0.05  # a taller neighbour's side 1 cm further
+    out = _median_around(delta, part, 12)
+    assert out[20, 21] == 0.0 and (out[part] == np.float32(0.03)).all()
+    assert (out[5:35, 30:32] == np.float32(0.05)).all() and (out[5:35, 29] == 0.0).all()

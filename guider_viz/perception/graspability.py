@@ -17,7 +17,8 @@ part it looks at, pixels per metre = fx / z at the part's median depth.
   rotated so the fingers close along image rows. At a pinchable pixel the part's run along the
   row is the span between the jaws: its width measured in 3D must fit the usable opening, and
   each jaw's footprint (finger thickness beside the run, inside the image, with some depth)
-  must lie below the part's edge there by the pinch depth — depth consistency across the jaws;
+  must lie below the part's edge there by the pinch depth — depth consistency across the jaws,
+  on heights beside the part taken as 3 x 3 medians among themselves (no single noisy pixel stops a finger);
   the outline must face the jaws (friction cone) and the part may rise no more than the finger
   length above the tips (the palm). The pinch must hold along ``min_contact_share`` of the pad's
   width. A_rect is the union of those runs over the pad's width; rectangles (opening x finger
@@ -210,6 +211,24 @@ def _surface(part: np.ndarray, depth: np.ndarray, ppm: float, config: GripperCon
         far = depth - nearest > np.float32(config.surface_jump_m) + np.float32(config.surface_jump_per_m) * depth
     surface = part & ~far
     return (_close(surface, _disc(config.hole_fill_m * ppm)) | surface) & ~far
+
+
+def _median_around(delta: np.ndarray, part: np.ndarray, reach_px: int) -> np.ndarray:
+    """``delta`` with the heights beside ``part`` (within ``reach_px``, where the jaws go) replaced by their
+    median over 3 x 3 pixels among themselves: a finger is 1-2 cm wide, so a single pixel of sensor noise
+    beside a part (several mm at 1-1.5 m) does not stop it, while a step (a neighbour's side) stays."""
+    size = 2 * reach_px + 1
+    v, u = np.nonzero(~part & (cv2.dilate(part.astype(np.uint8), np.ones((size, size), np.uint8)) > 0))
+    padded = np.pad(np.where(part, np.float32(np.nan), delta), 1, constant_values=np.nan)
+    around = np.stack([padded[v + i, u + j] for i in range(3) for j in range(3)])  # (9, N)
+    around.sort(axis=0)  # NaN last
+    count = np.count_nonzero(~np.isnan(around), axis=0)
+    columns = np.arange(len(v))
+    median = 0.5 * (around[np.maximum(count - 1, 0) // 2, columns] + around[count // 2, columns])
+    out = delta.copy()
+    keep = count > 0
+    out[v[keep], u[keep]] = median[keep]
+    return out
 
 
 def _raised(
@@ -526,6 +545,7 @@ def advanced_graspability(
             continue
         surface = _surface(part, cloud.depth_m[box], ppm, config)
         points, delta = _smoothed(cloud, plane, surface, box, ppm, config)
+        delta = _median_around(delta, surface, int(math.ceil(config.finger_thickness_m * ppm)) + 2)
         origin = (box[0].start, box[1].start)
         rect, rectangles = _part_grasps(
             object_id, surface, pinchable, delta, points, origin, plane.plane.normal, ppm, config
