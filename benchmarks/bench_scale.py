@@ -5,7 +5,7 @@ and on a local Ray with 2 workers (a task per recording-step, and per recording)
 The trials are the sample's eight (its scenes, seeds and targets: 20 steps), simulated short and
 low-rate into a cache folder on first use: a brisk operator (the ``fast`` style) who holds still
 about 2 s before each trigger and reaches the target in 2-8 s, a 1 Hz camera at 320x240 and 20 Hz
-joints, so a step's window is about 10 s (the sample's are 30-100 s). N steps are those recordings
+joints, so a step's window (to the next trigger) is 11-15 s (the sample's: 30-100 s). N steps are those recordings
 cycled N / 20 times, every step replayed for real (the replay cache is off; a recording is opened
 again for each of its tasks) with the fixed latency, so every engine does the same work and must
 give the same steps.csv (checked). Every BLAS/OpenMP pool has one thread, so a process is one core.
