@@ -17,7 +17,7 @@ import timeit
 
 import numpy as np
 
-from guider_viz.intent import ESTIMATOR_NAMES, IntentConfig, make_estimator
+from guider_viz.intent import ESTIMATOR_NAMES, GuiderConfig, IntentConfig, make_estimator
 from guider_viz.types import Candidate, CandidateKind
 
 PAPER_STEP_US = 145.0
@@ -82,9 +82,15 @@ def realistic_stream(rng: np.random.Generator) -> list[tuple[int, np.ndarray]]:
     return out
 
 
-def per_call_us(name: str, cands: list[Candidate], prior: np.ndarray, samples: list[tuple[int, np.ndarray]]) -> float:
+def per_call_us(
+    name: str,
+    cands: list[Candidate],
+    prior: np.ndarray,
+    samples: list[tuple[int, np.ndarray]],
+    intent: IntentConfig = IntentConfig(),
+) -> float:
     """Median over REPEAT rounds of the mean µs per ``update`` over ``samples`` (reset outside the timing)."""
-    estimator = make_estimator(name, IntentConfig())
+    estimator = make_estimator(name, intent)
     update = estimator.update
 
     def run() -> None:
@@ -124,6 +130,9 @@ def main() -> None:
     guider = per_call_us("guider", c20, np.full(20, 1 / 20), steps)
     verdict = "meets" if guider <= 10.0 else "MISSES"
     print(f"guider, 20 candidates, scored step: {guider:.2f} µs ({verdict} the 10 µs target)")
+    heading = IntentConfig(guider=GuiderConfig(heading_gain_per_m=30.0, heading_memory_m=0.05))
+    with_heading = per_call_us("guider", c20, np.full(20, 1 / 20), steps, heading)
+    print(f"guider with heading evidence, 20 candidates, scored step: {with_heading:.2f} µs")
 
 
 if __name__ == "__main__":
