@@ -5,7 +5,7 @@ The label store starts with each step's trigger only (the first grasps and targe
 are cleared, so every one of them must come from a key). Each recording is opened by the trial browser's
 deep link (``?recording=NAME&step=1``, a page load, timed); then, per step, the keys a labeller types:
 ``t`` (trigger at the playhead, which the link or ``]`` put on the step's trigger), the digit of the true
-target's rank in the candidate list, ``]`` over the events before the first grasp (evolving start, TCP),
+target's rank in the candidate list, ``]`` over the events before the first grasp (evolving start, TCP, suggestions),
 shift+→ for whole seconds and → for frames up to it, ``g``, then ``]`` until the next step's trigger. The
 script is computed from the ground truth the dashboard shows (the labeller's judgement); keys of one run
 are typed without waiting, and the script waits for the dashboard's answer after each run (playhead there)
@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from browser import browser, free_port  # noqa: E402
 
 from guider_viz.annotations import LabelStore  # noqa: E402
-from guider_viz.dashboard.app import Dashboard, DashboardOptions, TabView  # noqa: E402
+from guider_viz.dashboard.app import Dashboard, DashboardOptions  # noqa: E402
 from guider_viz.evaluation import resolve_target  # noqa: E402
 from guider_viz.sim.sample import generate_sample_data  # noqa: E402
 
@@ -132,7 +132,7 @@ class KeyScript:
         if truth is not None and truth.first_grasp_ns is not None:
             # `]` over the events on the way (evolving start, TCP), then whole seconds, then frames
             t = self.timeline.t_ns
-            on_the_way = sorted({e for e, _ in TabView.events(self.trial) if t + MS < e <= truth.first_grasp_ns})
+            on_the_way = sorted({e for e, _ in self.timeline._events() if t + MS < e <= truth.first_grasp_ns})
             if on_the_way:
                 self.press("]", len(on_the_way))
                 self.at(on_the_way[-1])
