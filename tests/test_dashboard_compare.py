@@ -9,6 +9,7 @@ import pytest
 
 from guider_viz.dashboard.app import DashboardOptions
 from guider_viz.dashboard.compare import Compare, Side, parse_sides
+from guider_viz.dashboard.compare_candidates import probabilities_at
 from guider_viz.errors import ConfigError
 
 from browser import browser, free_port
@@ -70,6 +71,17 @@ def test_two_trials_under_two_estimators_move_in_lock_step(sample_dir: Path, tmp
                     lambda scene=scene, expected=expected: np.allclose(scene._tcp.position, expected, atol=1e-6),
                     what="a scene at its trigger + 3 s",
                 )
+            for side, trial, window, evaluation in zip(tab.candidates, tab.trials, tab.windows, evaluations):
+                # each side's candidates in 3D, in its colour, sized and labelled by p_k at the playhead
+                t = int(evaluation.trace.times_ns[-1])
+                tab.timeline.seek(t - window.trigger_ns)
+                p = probabilities_at(evaluation.trace, t)
+                assert len(side.spheres) == len(trial.step(0).replay.candidates) > 0 and p is not None
+                assert {tuple(int(v) for v in s.color) for s in side.spheres} == {side.color}
+                best = int(np.argmax(p))
+                wait_for(lambda side=side, best=best, p=p: f"p={p[best]:.2f}" in side.labels[best].text, what="p")
+                assert side.spheres[best].radius == max(s.radius for s in side.spheres)
+            assert tab.candidates[0].color != tab.candidates[1].color
             area = page.locator(".uplot", has=page.locator(".u-title", has_text="p_k(t) · B")).locator(".u-over")
             area.scroll_into_view_if_needed()
             box = area.bounding_box()

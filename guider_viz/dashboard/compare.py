@@ -4,7 +4,8 @@ Two trials, or one trial under two estimators (``--estimator E1,E2``), or two
 settings (two recordings of one scene). One viser app, served through the
 guard like the dashboard (loopback only, the same page script): one playhead in
 seconds since each step's trigger t0, two scenes in one 3D view (A at +y, B at
--y, each in its own robot base frame), the two belief plots with their events,
+-y, each in its own robot base frame; each side's candidates as spheres in its colour,
+sized and labelled by their probability at the playhead), the two belief plots with their events,
 and a table of both steps' metrics with the differences (TCP, stability). The
 keys that move the playhead and clicks in the plots work as in the dashboard;
 labels are edited in the dashboard, not here.
@@ -25,6 +26,7 @@ from guider_viz.annotations import LabelStore
 from guider_viz.annotations.location import default_db_path
 from guider_viz.dashboard.app import DashboardOptions, TrialPool, check_loopback
 from guider_viz.dashboard.belief_plot import BeliefPlot
+from guider_viz.dashboard.compare_candidates import SIDE_COLORS, SideCandidates, probabilities_at
 from guider_viz.dashboard.keyboard import KeyChannel, TabKeys
 from guider_viz.dashboard.overlays import candidate_colors
 from guider_viz.dashboard.scene import SceneView
@@ -138,6 +140,8 @@ class CompareTab:
             + " · ".join(f"{n}: {s.path.name} step {s.step} ({s.estimator})" for n, s in zip(NAMES, sides))
         )
         self.scenes = []
+        self.candidates = [SideCandidates(client, f"/{name}", name, color) for name, color in zip(NAMES, SIDE_COLORS)]
+        self._traces: list = [None, None]  # each side's belief, once computed
         for k, (name, trial) in enumerate(zip(NAMES, trials)):
             y = OFFSET_M * (1 if k == 0 else -1)
             client.scene.add_frame(f"/{name}", position=(0.0, y, 0.0), show_axes=False)
@@ -202,11 +206,12 @@ class CompareTab:
 
     def _moved(self, since_ns: int) -> None:
         """Show both recordings ``since_ns`` after their step's trigger."""
-        for scene, plot, trial, window in zip(self.scenes, self.plots, self.trials, self.windows):
+        for k, (scene, plot, trial, window) in enumerate(zip(self.scenes, self.plots, self.trials, self.windows)):
             rec = trial.session.recording
             t = min(max(window.trigger_ns + since_ns, rec.start_ns), rec.end_ns)
             scene.update(t)
             plot.set_cursor(t)
+            self.candidates[k].update(probabilities_at(self._traces[k], t))
 
     def refresh(self) -> None:
         """Redraw plots, metrics and differences from the replays computed so far."""
@@ -215,7 +220,9 @@ class CompareTab:
         try:
             with self._lock:
                 evaluations = []
-                for side, view, plot, metrics in zip(self.sides, self._views(), self.plots, self.metrics):
+                for k, (side, view, plot, metrics) in enumerate(
+                    zip(self.sides, self._views(), self.plots, self.metrics)
+                ):
                     evaluation = self._evaluation(view, side.estimator)
                     evaluations.append(evaluation)
                     if view is None:
@@ -223,6 +230,8 @@ class CompareTab:
                     metrics.content = metrics_markdown(evaluation, view)
                     if view.replay is None:
                         continue
+                    self.candidates[k].show(view.replay.candidates)
+                    self._traces[k] = evaluation.trace if evaluation is not None else None
                     ids = [c.candidate_id for c in view.replay.candidates]
                     colors = candidate_colors(max(ids, default=0) + 1)[ids] if ids else np.zeros((0, 3), np.uint8)
                     tcp = evaluation.metrics.tcp_ns if evaluation is not None else None
