@@ -51,8 +51,8 @@ def overlay_colors(rgb: np.ndarray, maps: PerceptionMaps, overlay: Overlay) -> n
         out[hit] = (0.4 * rgb[hit] + 0.6 * colors[ids[hit]]).astype(np.uint8)
         return out
     out[maps.grasp] = (0.4 * rgb[maps.grasp] + [0, 150, 230]).clip(0, 255).astype(np.uint8)
-    for corners in maps.rectangles:
-        cv2.polylines(out, [np.round(corners).astype(np.int32)], True, (255, 200, 0), 1, cv2.LINE_AA)
+    polygons = np.round(maps.rectangles).astype(np.int32)  # (R, 4, 2)
+    cv2.polylines(out, list(polygons), True, (255, 200, 0), 1, cv2.LINE_AA)
     return out
 
 
