@@ -257,8 +257,6 @@ def cmd_view(args: argparse.Namespace) -> int:
         from guider_viz.intent.cli import view_goal_set
 
         return view_goal_set(args)
-    import time
-
     from guider_viz.dashboard.app import Dashboard, check_loopback, workspace_options
     from guider_viz.intent import ESTIMATOR_NAMES
     from guider_viz.workspace import Workspace
@@ -271,11 +269,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         f"guider-viz dashboard on {dashboard.url} ({len(paths)} recordings, labels in {dashboard.store.path}); "
         "Ctrl+C stops it"
     )
-    try:
-        while True:
-            time.sleep(3600)
-    finally:
-        dashboard.stop()
+    dashboard.serve_until_interrupted()
 
 
 def _add_replay_options(parser: argparse.ArgumentParser) -> None:

@@ -30,8 +30,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Serve the comparison until interrupted."""
-    import time
-
     from guider_viz.cache import default_cache_dir
     from guider_viz.dashboard.app import check_loopback, dashboard_options
     from guider_viz.dashboard.compare import NAMES, Compare, parse_sides
@@ -48,8 +46,4 @@ def run(args: argparse.Namespace) -> int:
         + " | ".join(f"{n}: {s.path.name} step {s.step} ({s.estimator})" for n, s in zip(NAMES, sides))
         + "; Ctrl+C stops it"
     )
-    try:
-        while True:
-            time.sleep(3600)
-    finally:
-        compare.stop()
+    compare.serve_until_interrupted()

@@ -10,6 +10,7 @@ found the port) gets no tab and is closed.
 from __future__ import annotations
 
 import asyncio
+import time
 from typing import Generic, Protocol, TypeVar
 
 import viser
@@ -64,6 +65,14 @@ class GuardedApp(Generic[TabT]):
         self.guard.stop()
         self.server.stop()
         self.release()
+
+    def serve_until_interrupted(self) -> None:
+        """Serve until Ctrl+C (KeyboardInterrupt), then :meth:`stop`."""
+        try:
+            while True:
+                time.sleep(3600)
+        finally:
+            self.stop()
 
     def _connect(self, client: viser.ClientHandle) -> None:
         if self._through_guard(client.client_id):

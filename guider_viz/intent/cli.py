@@ -85,8 +85,6 @@ def evaluate_goal_set(args: argparse.Namespace) -> int:
 
 def view_goal_set(args: argparse.Namespace) -> int:
     """``view --goals``: the goal-set dashboard (trajectory, goals, belief per estimator) until Ctrl+C."""
-    import time
-
     from guider_viz.dashboard.app import check_loopback
     from guider_viz.dashboard.goalset_trials import GoalSetPool
     from guider_viz.dashboard.goalset_view import GoalSetDashboard, GoalSetViewOptions
@@ -112,11 +110,7 @@ def view_goal_set(args: argparse.Namespace) -> int:
         f"guider-viz goal-set dashboard on {dashboard.url} ({len(pool.paths)} trajectories, goals from {args.goals}); "
         "Ctrl+C stops it"
     )
-    try:
-        while True:
-            time.sleep(3600)
-    finally:
-        dashboard.stop()
+    dashboard.serve_until_interrupted()
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:

@@ -211,6 +211,18 @@ def _segment_plane(points: np.ndarray, distance_m: float, iterations: int, seed:
     return np.append(normals[best], offsets[best])
 
 
+def _plane_hypothesis(
+    remaining: np.ndarray, config: GeometryConfig, distance_m: float, k: int
+) -> tuple[np.ndarray, float]:
+    """The ``k``-th RANSAC plane (normal towards the camera, offset) of the points not yet taken, scored on at
+    most _RANSAC_POINTS of them."""
+    return _oriented(
+        _segment_plane(
+            remaining[:: max(1, len(remaining) // _RANSAC_POINTS)], distance_m, config.plane_iterations, config.seed + k
+        )
+    )
+
+
 def _ransac_planes(
     sample: np.ndarray, config: GeometryConfig, distance_m: float
 ) -> list[tuple[np.ndarray, float, int]]:
@@ -223,14 +235,7 @@ def _ransac_planes(
     for k in range(config.plane_candidates):
         if len(remaining) < min_inliers:
             break
-        n, d = _oriented(
-            _segment_plane(
-                remaining[:: max(1, len(remaining) // _RANSAC_POINTS)],
-                distance_m,
-                config.plane_iterations,
-                config.seed + k,
-            )
-        )
+        n, d = _plane_hypothesis(remaining, config, distance_m, k)
         near = np.abs(remaining @ n + d) <= distance_m
         if np.count_nonzero(near) < min_inliers:
             break
@@ -251,14 +256,7 @@ def _horizontal_planes(
     for k in range(config.plane_candidates):
         if len(remaining) < min_inliers:
             break
-        n, d = _oriented(
-            _segment_plane(
-                remaining[:: max(1, len(remaining) // _RANSAC_POINTS)],
-                distance_m,
-                config.plane_iterations,
-                config.seed + k,
-            )
-        )
+        n, d = _plane_hypothesis(remaining, config, distance_m, k)
         if float(n @ up) >= config.support_tilt_cos:
             first = (n, d)
             break
