@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from typing import Generic, Protocol, TypeVar
+from typing import Generic, NoReturn, Protocol, TypeVar
 
 import viser
 
@@ -66,7 +66,7 @@ class GuardedApp(Generic[TabT]):
         self.server.stop()
         self.release()
 
-    def serve_until_interrupted(self) -> None:
+    def serve_until_interrupted(self) -> NoReturn:
         """Serve until Ctrl+C (KeyboardInterrupt), then :meth:`stop`."""
         try:
             while True:
