@@ -37,7 +37,7 @@ test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
 	$(BIN)/ruff check guider_viz tests benchmarks setup.py
 	$(BIN)/ruff format --check guider_viz tests benchmarks setup.py
-	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider -n $(PYTEST_WORKERS) --dist loadfile; tests=$$?; wait $$mypy && exit $$tests
+	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider -n $(PYTEST_WORKERS) --dist loadfile --durations=20; tests=$$?; wait $$mypy && exit $$tests
 
 bench: system-deps $(VENV)/.installed
 	for script in benchmarks/bench_*.py; do $(BIN)/python $$script || exit 1; done
