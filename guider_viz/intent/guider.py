@@ -180,10 +180,7 @@ class GuiderEstimator(GatedEstimator):
             d_to = d if i == pieces else self._coef @ features(*(start + gate.step * (i / pieces)))
             p = p + spread
             p *= self._clipped_ratio(d_from[:n], d_to[:n], length)
-            p /= np.add.reduce(p)
-            if p.min() < self._floor:
-                np.maximum(p, self._floor, out=p)
-                p /= np.add.reduce(p)
+            p = self._floored(p)
             if self._kappa > 0:
                 self._add_heading(d_from[n:], d_to[n:], length)
             d_from = d_to
@@ -206,6 +203,7 @@ class GuiderEstimator(GatedEstimator):
         self._heading += (self._kappa * share) * (progress - length)
 
     def _floored(self, p: np.ndarray) -> np.ndarray:
+        """``p`` normalised, then floored at the minimum probability and normalised again (in place)."""
         p /= np.add.reduce(p)
         if p.min() < self._floor:
             np.maximum(p, self._floor, out=p)
