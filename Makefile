@@ -37,8 +37,8 @@ demo: sample
 # sample generates it, the others wait.
 test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
-	$(BIN)/ruff check guider_viz tests benchmarks setup.py
-	$(BIN)/ruff format --check guider_viz tests benchmarks setup.py
+	$(BIN)/ruff check guider_viz tests benchmarks scripts setup.py
+	$(BIN)/ruff format --check guider_viz tests benchmarks scripts setup.py
 	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider -n $(PYTEST_WORKERS) --dist loadfile --durations=20; tests=$$?; wait $$mypy && exit $$tests
 
 bench: system-deps $(VENV)/.installed

@@ -11,28 +11,19 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from browser import browser, free_port  # noqa: E402
+from conftest import wait_for  # noqa: E402
 
 from guider_viz.cache import default_cache_dir  # noqa: E402
 from guider_viz.dashboard.app import Dashboard, dashboard_options  # noqa: E402
 
 TRIAL = ROOT / "sample_data" / "generated" / "making_tea_trial1"
-
-
-def _wait(condition, what: str, timeout_s: float = 600.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise SystemExit(f"timed out waiting for {what}")
+WAIT_S = 600.0  # a busy machine: the replay and the first software-WebGL frames take minutes
 
 
 def main() -> int:
@@ -50,12 +41,12 @@ def main() -> int:
                 page = b.new_page(viewport={"width": 1600, "height": 1000})
                 page.goto(dashboard.url)
                 page.wait_for_selector("text=Timeline", timeout=300_000)
-                tab = _wait(lambda: next(iter(dashboard.tabs()), None), "the tab")
-                panel = _wait(lambda: tab._panel, "the step panel")
+                tab = wait_for(lambda: next(iter(dashboard.tabs()), None), WAIT_S, "the tab")
+                panel = wait_for(lambda: tab._panel, WAIT_S, "the step panel")
                 window = panel.trial.windows()[0]
                 tab._timeline.seek(window.trigger_ns + int(args.seconds_after_trigger * 1e9))
-                _wait(lambda: panel._view is not None and panel._view.replay is not None, "step 1's replay")
-                _wait(lambda: panel.plot.time_at(0.5) is not None, "the belief plot")
+                wait_for(lambda: panel._view is not None and panel._view.replay is not None, WAIT_S, "step 1's replay")
+                wait_for(lambda: panel.plot.time_at(0.5) is not None, WAIT_S, "the belief plot")
                 page.wait_for_timeout(8000)  # the 3D view's meshes and point cloud reach a software-WebGL frame
                 for close in page.locator(".mantine-Notification-closeButton").all():  # "software WebGL" toast
                     close.click()
