@@ -36,7 +36,7 @@ from guider_viz.recording.decompress import (
     check_size,
     decompress,
 )
-from guider_viz.recording.source import MAX_RECORD_BYTES, ChannelIndex, ChannelInfo, MessageSource
+from guider_viz.recording.source import MAX_RECORD_BYTES, ChannelIndex, ChannelInfo, FileSource
 
 __all__ = ["MAX_RECORD_BYTES", "UNCHUNKED", "McapIndex"]
 
@@ -102,7 +102,7 @@ def _records(data: bytes | bytearray) -> Iterator[tuple[int, int, int]]:
         p += 9 + length
 
 
-class McapIndex(MessageSource):
+class McapIndex(FileSource):
     """The index of one MCAP file: channels, per-channel message positions, raw reads."""
 
     format_name = "MCAP"
@@ -115,18 +115,13 @@ class McapIndex(MessageSource):
         self._channel_indexes: dict[int, ChannelIndex] = {}
         self._chunks: list[_ChunkLocation] = []
         self._chunk_sizes: dict[int, int] = {}
-        try:
-            self._file = open(self.path, "rb")
-        except OSError as exc:
-            raise self.error(f"cannot open file: {exc.strerror}") from None
-        try:
-            if self._file.read(len(MAGIC)) != MAGIC:
-                raise self.error("not an MCAP file (bad magic bytes)")
-            if not self._load_summary():
-                self._scan_linearly()
-        except BaseException:
-            self._file.close()
-            raise
+        self._open_and_index()
+
+    def _index(self) -> None:
+        if self._file.read(len(MAGIC)) != MAGIC:
+            raise self.error("not an MCAP file (bad magic bytes)")
+        if not self._load_summary():
+            self._scan_linearly()
 
     # -- opening -----------------------------------------------------------------
     def _summary_is_intact(self) -> bool:
@@ -374,6 +369,3 @@ class McapIndex(MessageSource):
                 raise self.error(f"{where} is corrupt (it belongs to another channel)")
             end = start + length if limit is None else min(start + length, start + _MESSAGE_HEADER.size + limit)
             return bytes(data[start + _MESSAGE_HEADER.size : end])
-
-    def close(self) -> None:
-        self._file.close()

@@ -32,7 +32,7 @@ from guider_viz.recording.decompress import (
     decompress,
 )
 from guider_viz.recording.messages import normalize_type_name
-from guider_viz.recording.source import ChannelIndex, ChannelInfo, MessageSource
+from guider_viz.recording.source import ChannelIndex, ChannelInfo, FileSource
 
 MAGIC = b"#ROSBAG V2.0\n"
 _OP_MESSAGE, _OP_BAG_HEADER, _OP_INDEX, _OP_CHUNK, _OP_CHUNK_INFO, _OP_CONNECTION = 2, 3, 4, 5, 6, 7
@@ -129,7 +129,7 @@ class _Connection:
     latching: str
 
 
-class Ros1BagIndex(MessageSource):
+class Ros1BagIndex(FileSource):
     """The index of one ROS 1 bag: channels (one per topic), message positions, raw reads."""
 
     format_name = "ROS 1 bag"
@@ -142,15 +142,7 @@ class Ros1BagIndex(MessageSource):
         self._connections: dict[int, _Connection] = {}
         self._channel_of: dict[int, int] = {}
         self._indexes: dict[int, ChannelIndex] = {}
-        try:
-            self._file = open(self.path, "rb")
-        except OSError as exc:
-            raise self.error(f"cannot open file: {exc.strerror}") from None
-        try:
-            self._open()
-        except BaseException:
-            self._file.close()
-            raise
+        self._open_and_index()
 
     # -- low-level reads ---------------------------------------------------------
     def _read_exact(self, pos: int, size: int) -> bytes:
@@ -173,7 +165,7 @@ class Ros1BagIndex(MessageSource):
         return header, start, data_len
 
     # -- opening -----------------------------------------------------------------
-    def _open(self) -> None:
+    def _index(self) -> None:
         magic = self._file.read(len(MAGIC))
         if magic != MAGIC:
             if magic.startswith(b"#ROSBAG V"):
@@ -381,6 +373,3 @@ class Ros1BagIndex(MessageSource):
                 raise RecordingError(self.path, f"{where} is corrupt: {exc}") from None
             end = start + length if limit is None else min(start + length, start + limit)
             return bytes(data[start:end])
-
-    def close(self) -> None:
-        self._file.close()

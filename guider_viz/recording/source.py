@@ -124,3 +124,26 @@ class MessageSource(ABC):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class FileSource(MessageSource):
+    """A source read through one open binary file (MCAP, ROS 1 bag); the subclass indexes it in ``_index``."""
+
+    def _open_and_index(self) -> None:
+        """Open the file and build its index; the file is closed again when that fails."""
+        try:
+            self._file = open(self.path, "rb")
+        except OSError as exc:
+            raise self.error(f"cannot open file: {exc.strerror}") from None
+        try:
+            self._index()
+        except BaseException:
+            self._file.close()
+            raise
+
+    @abstractmethod
+    def _index(self) -> None:
+        """Read the open file's channels and message positions (RecordingError when it cannot)."""
+
+    def close(self) -> None:
+        self._file.close()
