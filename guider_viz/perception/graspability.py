@@ -426,8 +426,10 @@ def _grasps_along_rows(
     """
     h, w = part.shape
     start, end = _runs(part)
-    rows, cols = np.nonzero(pinchable & part)
-    first, last = start[rows, cols], end[rows, cols]
+    pixel_rows, pixel_cols = np.nonzero(pinchable & part)
+    # everything below depends on the run alone: tested once per run, then given to its pixels
+    _, at, back = np.unique(pixel_rows * w + start[pixel_rows, pixel_cols], return_index=True, return_inverse=True)
+    rows, first, last = pixel_rows[at], start[pixel_rows[at], pixel_cols[at]], end[pixel_rows[at], pixel_cols[at]]
     span = points[rows, last] - points[rows, first]
     n = normal.astype(np.float32)
     span -= np.einsum("ij,j->i", span, n)[:, None] * n[None, :]
@@ -442,23 +444,22 @@ def _grasps_along_rows(
         x, y = gx[rows, at], gy[rows, at]
         return np.abs(x) >= cone * np.sqrt(x * x + y * y) + 1e-6
 
-    _, at, back = np.unique(rows * w + first, return_index=True, return_inverse=True)  # one edge per run
-    edge_first = _edge(delta, points, n, rows[at], first[at], last[at], -1, scale, config)[back]
-    edge_last = _edge(delta, points, n, rows[at], last[at], first[at], 1, scale, config)[back]
-    top = _run_maxima(part, start, delta)[rows, cols]
+    edge_first = _edge(delta, points, n, rows, first, last, -1, scale, config)
+    edge_last = _edge(delta, points, n, rows, last, first, 1, scale, config)
+    top = _run_maxima(part, start, delta)[rows, first]
     ok = (width <= usable) & (width >= config.min_part_width_m) & facing(first) & facing(last)
     ok &= top <= np.fmin(_tip(edge_first, config), _tip(edge_last, config)) + np.float32(config.finger_depth_m)
     ok[ok] = _jaws_clear(delta, inside, rows[ok], first[ok], edge_first[ok], -1, scale, config)
     ok[ok] = _jaws_clear(delta, inside, rows[ok], last[ok], edge_last[ok], 1, scale, config)
     feasible = np.zeros((h, w), bool)
-    feasible[rows[ok], cols[ok]] = True
+    feasible[pixel_rows[ok[back]], pixel_cols[ok[back]]] = True
     if scale.pad_px > 1:  # enough of the finger pad's width (the rows around) must find the pinch too
         share = cv2.boxFilter(
             feasible.astype(np.float32), -1, (1, scale.pad_px), normalize=True, borderType=cv2.BORDER_CONSTANT
         )
         feasible &= share >= np.float32(config.min_contact_share)
     widths = np.zeros((h, w), np.float32)
-    widths[rows, cols] = width
+    widths[pixel_rows, pixel_cols] = width[back]
     return feasible, start, end, widths
 
 
