@@ -31,15 +31,20 @@ sample: system-deps $(VENV)/.installed
 demo: sample
 	$(BIN)/guider-viz serve $(SAMPLES)
 
-# The type check (one core, about a minute cold) runs beside the suite, which often waits on browsers and servers;
-# the target fails when either does. The suite runs in one pytest-xdist worker per core, each test file in one
-# worker (its module fixtures set up once; PYTEST_WORKERS=0 runs it in one process); the first worker to need the
-# sample generates it, the others wait.
+# The sample (a few CPU minutes) is generated in the background from the start, and the type check (one core,
+# about a minute cold) runs beside the suite; the target fails when any of them does. The suite runs in one
+# pytest-xdist worker per core, each test file in one worker (its module fixtures set up once; PYTEST_WORKERS=0
+# runs it in one process), in the order tests/conftest.py gives: the files that do not need the sample first, so
+# the workers have work while it is made; a worker that needs it before it is done waits on its lock.
 test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
 	$(BIN)/ruff check guider_viz tests benchmarks scripts setup.py
 	$(BIN)/ruff format --check guider_viz tests benchmarks scripts setup.py
-	$(BIN)/mypy guider_viz & mypy=$$!; $(BIN)/python -m pytest -p no:cacheprovider -n $(PYTEST_WORKERS) --dist loadfile --durations=20; tests=$$?; wait $$mypy && exit $$tests
+	$(BIN)/guider-viz sample --out $(SAMPLES) >$(VENV)/sample.log 2>&1 & sample=$$!; \
+	$(BIN)/mypy guider_viz & mypy=$$!; \
+	$(BIN)/python -m pytest -p no:cacheprovider -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder \
+	  --durations=20; tests=$$?; \
+	wait $$sample || { tail -n 30 $(VENV)/sample.log; exit 1; }; wait $$mypy && exit $$tests
 
 bench: system-deps $(VENV)/.installed
 	for script in benchmarks/bench_*.py; do $(BIN)/python $$script || exit 1; done

@@ -82,6 +82,31 @@ def small_recording(tmp_path: Path) -> tuple[Path, dict]:
     return path, write_small_recording(path)
 
 
+def _drives_chromium_or_ray(module) -> bool:
+    """Whether a test module starts Chromium or a Ray cluster (tens of seconds per test, much of it waiting)."""
+    from browser import browser, chromium_path
+
+    names = vars(module)
+    return names.get("browser") is browser or names.get("chromium_path") is chromium_path or "ray_engine" in names
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Order the test files for make test's xdist workers (``--dist loadfile --no-loadscope-reorder``, a file at a
+    time in this order): the files that do not need the sample first, so both workers have work while it is
+    generated; then the longest ones (Chromium, Ray) first, so no worker finishes long before the other; then more
+    tests first. A stable sort: each file's tests keep their order."""
+    needs_sample: set[Path] = set()
+    long_running: set[Path] = set()
+    count: dict[Path, int] = {}
+    for item in items:
+        count[item.path] = count.get(item.path, 0) + 1
+        if "sample_dir" in getattr(item, "fixturenames", ()):
+            needs_sample.add(item.path)
+        if isinstance(item, pytest.Function) and _drives_chromium_or_ray(item.module):
+            long_running.add(item.path)
+    items.sort(key=lambda item: (item.path in needs_sample, item.path not in long_running, -count[item.path]))
+
+
 @pytest.fixture(scope="session")
 def sample_dir() -> Path:
     """The bundled sample recordings (sample_data/generated), generated on first use in about two minutes."""

@@ -11,10 +11,8 @@ import csv
 import io
 import json
 import shutil
-import socket
 import threading
 import time
-from pathlib import Path
 
 import httpx
 import pytest
@@ -23,22 +21,16 @@ import uvicorn
 from guider_viz.cache import ResultCache
 from guider_viz.web.app import create_app
 
+from browser import browser, free_port
 from conftest import write_small_recording
 
-playwright_api = pytest.importorskip("playwright.sync_api")
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-if not Path(CHROMIUM).exists():
-    pytest.skip("Debian's chromium is not installed (/usr/bin/chromium)", allow_module_level=True)
+pytest.importorskip("playwright.sync_api")
+if shutil.which("chromium") is None:
+    pytest.skip("Debian's chromium is not installed", allow_module_level=True)
 
 TEA = "making_tea_trial1"
 TOKEN = "browser-token"
 START_NS = 1772445600000000000
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -77,26 +69,15 @@ def api(base_url):
 
 
 @pytest.fixture(scope="module")
-def browser():
-    with playwright_api.sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path=CHROMIUM,
-            args=[
-                "--no-sandbox",
-                "--disable-gpu",
-                "--disable-background-networking",
-                "--disable-component-update",
-                "--no-first-run",
-            ],
-        )
-        yield browser
-        browser.close()
+def chromium():
+    with browser() as b:
+        yield b
 
 
 @pytest.fixture
-def page(browser, base_url):
+def page(chromium, base_url):
     """A fresh browser context that has opened the address with the token once (so it holds the cookie)."""
-    context = browser.new_context(accept_downloads=True, viewport={"width": 1400, "height": 900})
+    context = chromium.new_context(accept_downloads=True, viewport={"width": 1400, "height": 900})
     page = context.new_page()
     page.errors = []
     page.on("pageerror", lambda error: page.errors.append(str(error)))
@@ -114,11 +95,11 @@ def visible_rows(page) -> list[str]:
     return page.locator("#trials tbody tr:visible td:nth-child(3) a").all_inner_texts()
 
 
-def test_the_token_in_the_address_becomes_a_cookie_and_leaves_the_address(page, base_url, browser):
+def test_the_token_in_the_address_becomes_a_cookie_and_leaves_the_address(page, base_url, chromium):
     assert page.url == f"{base_url}/"
     cookies = {c["name"]: c for c in page.context.cookies()}
     assert cookies["guider_viz_token"]["httpOnly"] and cookies["guider_viz_token"]["sameSite"] == "Strict"
-    stranger = browser.new_page()
+    stranger = chromium.new_page()
     try:
         stranger.goto(base_url + "/")
         assert "Access token needed" in stranger.content()
