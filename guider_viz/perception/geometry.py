@@ -137,7 +137,7 @@ def reconstruct(
         )
     robot = np.zeros(depth_m.shape, bool) if robot is None else robot
     kept &= ~robot
-    points[~kept] = np.nan
+    np.copyto(points, np.float32(np.nan), where=~kept[..., None])
     return PointCloud(
         points, kept, np.where(kept, depth_m, np.float32(0)), words, robot, 1.0 / (intrinsics.fx * intrinsics.fy)
     )
@@ -435,11 +435,12 @@ def _over_support(cloud: PointCloud, plane: SupportPlane, patch: np.ndarray, mar
     cv2.fillConvexPoly(grid, np.round((hull - low) / _FOOTPRINT_CELL_M).astype(np.int32), 1)
     reach = 2 * int(math.ceil(margin_m / _FOOTPRINT_CELL_M)) + 1
     grid = cv2.dilate(grid, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach)))
-    cells = np.floor((plane.in_plane(cloud.points_camera[cloud.kept]) - low) / _FOOTPRINT_CELL_M).astype(np.int64)
-    inside = (cells >= 0).all(axis=1) & (cells < size).all(axis=1)
-    cells = np.clip(cells, 0, [size[0] - 1, size[1] - 1])
+    cells = np.floor((plane.in_plane(cloud.points_camera[cloud.kept]) - low) / _FOOTPRINT_CELL_M)  # integral floats
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < size[0]) & (cells[:, 1] >= 0) & (cells[:, 1] < size[1])
+    over = np.zeros(len(cells), bool)
+    over[inside] = grid.ravel()[cells[inside, 1].astype(np.int64) * size[0] + cells[inside, 0].astype(np.int64)] > 0
     out = np.zeros(patch.shape, bool)
-    out[cloud.kept] = inside & (grid[cells[:, 1], cells[:, 0]] > 0)
+    out[cloud.kept] = over
     return out
 
 
