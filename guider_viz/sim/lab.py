@@ -26,7 +26,7 @@ from guider_viz.robot import PANDA_READY_POSE, RobotModel, solve_ik
 from guider_viz.robot.meshes import posed_meshes
 from guider_viz.sim.render import D435, ROBOT_ID, SceneRenderer
 from guider_viz.robot import PANDA_MAX_OPENING_M
-from guider_viz.sim.scene import Ring, Scene, SceneObject, build_scene, list_scenarios, load_scenario
+from guider_viz.sim.scene import Part, Ring, Scene, SceneObject, build_scene, list_scenarios, load_scenario
 from guider_viz.types import Candidate, CameraIntrinsics
 
 #: A RealSense D435 colour stream at 1280x720 (69 x 42 degrees).
@@ -46,14 +46,28 @@ MIN_VISIBLE_PX = 150
 ANCHOR_MARGIN_M = 0.01
 REACH_M = 1.0  # GeometryConfig.workspace_radius_m's default
 FIT_MARGIN_M = 0.006  # GripperConfig.opening_margin_m's default
+FINGER_THICKNESS_M = 0.012  # a Panda finger along the closing direction (GripperConfig.finger_thickness_m)
+
+
+def _inside_ring(part: Part, ring: Ring) -> bool:
+    """Whether ``part`` lies within an upright ring's inner wall and below its rim (a cup's bottom)."""
+    lo, hi = part.bounds()
+    centre, r = np.array(ring.center[:2]), ring.inner_radius
+    return bool(np.all(lo[:2] >= centre - r) and np.all(hi[:2] <= centre + r) and hi[2] <= ring.bounds()[1][2])
 
 
 def graspable(obj: SceneObject) -> bool:
-    """Whether a top grasp of the Panda hand fits some part: a ring's wall, or a part whose narrower
-    horizontal side is at most the opening less the margin."""
+    """Whether a top grasp of the Panda hand holds some part: an upright ring's wall with room inside it for a
+    finger, or a part the fingers can reach (not inside an upright ring of the object) whose narrower horizontal
+    side is at most the opening less the margin (a ring lying on its side: its outer width)."""
+    usable = PANDA_MAX_OPENING_M - FIT_MARGIN_M
+    rings = [p for p in obj.parts if isinstance(p, Ring) and p.axis == "z"]
     return any(
-        isinstance(p, Ring) or min(np.subtract(*p.bounds()[::-1])[:2]) <= PANDA_MAX_OPENING_M - FIT_MARGIN_M
+        2 * p.inner_radius >= FINGER_THICKNESS_M + FIT_MARGIN_M and p.radius - p.inner_radius <= usable for p in rings
+    ) or any(
+        min(np.subtract(*p.bounds()[::-1])[:2]) <= usable and not any(_inside_ring(p, r) for r in rings)
         for p in obj.parts
+        if p not in rings
     )
 
 
