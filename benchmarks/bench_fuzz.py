@@ -38,7 +38,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the mutations and watchdog the CI test uses
 
 from bombs import BOMBS, write_image_bomb  # noqa: E402
-from test_fuzz_recordings import _Hang, mutations, run_case  # noqa: E402
+from fuzzing import Hang, mutations, run_case  # noqa: E402
 
 from guider_viz.recording import RecordingWriter
 from guider_viz.types import CameraIntrinsics, StampedTransform
@@ -259,7 +259,7 @@ def main() -> int:
                 path.write_bytes(mutated)
                 try:
                     counts[run_case(path, args.time_limit)] += 1
-                except _Hang as exc:
+                except Hang as exc:
                     failures.append(f"{name}, {what}: hang ({exc})")
                 except Exception:  # noqa: BLE001 - the point: anything but a GuiderVizError is a failure
                     failures.append(f"{name}, {what}:\n{traceback.format_exc()}")

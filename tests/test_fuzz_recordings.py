@@ -10,71 +10,23 @@ way, in a child process whose peak memory is measured.
 
 from __future__ import annotations
 
-import faulthandler
 import subprocess
 import sys
-import signal
 import traceback
 from collections import Counter
-from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from recording_check import ERROR, FULL, PARTIAL, read_everything
 
 from bombs import BOMBS
 from conftest import write_small_recording
+from fuzzing import Hang, mutations, run_case
 from test_import import write_ros1_bag
 
 CASES_PER_SAMPLE = 120
-TIME_LIMIT_S = 10
-EDGE_BYTES = 4096
 PEAK_MEMORY_LIMIT = 1 << 30  # the target for any command on any crafted file
-
-
-class _Hang(BaseException):
-    """Raised by the watchdog; a BaseException so that no handler in the library swallows it."""
-
-
-def mutations(data: bytes, seed: int, count: int) -> Iterator[tuple[str, bytes]]:
-    """Seeded truncations and single-bit flips of ``data``, alternating."""
-    rng = np.random.default_rng(seed)
-    size = len(data)
-    for k in range(count):
-        if k % 2 == 0:
-            cut = int(rng.integers(0, size))
-            yield f"cut at byte {cut}", data[:cut]
-            continue
-        region = k % 6
-        if region == 1:
-            pos = int(rng.integers(0, min(EDGE_BYTES, size)))
-        elif region == 3:
-            pos = int(rng.integers(max(0, size - EDGE_BYTES), size))
-        else:
-            pos = int(rng.integers(0, size))
-        bit = int(rng.integers(0, 8))
-        flipped = bytearray(data)
-        flipped[pos] ^= 1 << bit
-        yield f"bit {bit} of byte {pos} flipped", bytes(flipped)
-
-
-def run_case(path: Path, time_limit_s: float = TIME_LIMIT_S) -> str:
-    """The outcome of reading all of ``path``; _Hang past the time limit (a C-level hang aborts the run)."""
-
-    def on_alarm(signum: int, frame: object) -> None:
-        raise _Hang(f"no result after {time_limit_s} s")
-
-    previous = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, time_limit_s)
-    faulthandler.dump_traceback_later(time_limit_s * 6, exit=True)
-    try:
-        return read_everything(path).outcome
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        faulthandler.cancel_dump_traceback_later()
-        signal.signal(signal.SIGALRM, previous)
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +54,7 @@ def test_fuzzed_recordings_fail_well(samples, tmp_path):
             path.write_bytes(mutated)
             try:
                 counts[run_case(path)] += 1
-            except _Hang as exc:
+            except Hang as exc:
                 failures.append(f"{name}, {what}: hang ({exc})")
             except Exception:  # noqa: BLE001 - the point: anything but a GuiderVizError is a failure
                 failures.append(f"{name}, {what}:\n{traceback.format_exc()}")
@@ -116,7 +68,7 @@ _READ_BOMBS = """
 import sys
 sys.path[:0] = sys.argv[1:2]
 from pathlib import Path
-from test_fuzz_recordings import run_case
+from fuzzing import run_case
 for path in sys.argv[2:]:
     print(Path(path).name, run_case(Path(path)), flush=True)
 status = Path("/proc/self/status").read_text()
