@@ -313,7 +313,7 @@ class SceneRenderer:
         albedo = self._table_albedo(points, h, w)
         on_object = np.flatnonzero(object_ids > 0)
         albedo[on_object] = self._object_albedo(np.take(points, on_object, axis=0), gids[on_object])
-        plain = np.flatnonzero(self._plain[geometry])
+        plain = np.flatnonzero(self._plain[geometry]) if self._plain.any() else ()
         if len(plain):
             albedo[plain] = (
                 np.take(self._color, gids[plain], axis=0)
@@ -329,7 +329,7 @@ class SceneRenderer:
         depth[holes] = 0.0
         object_ids = object_ids.reshape(h, w)
         object_ids.setflags(write=False)
-        std = (self.sensor.noise_base_m + self.sensor.noise_per_m2 * np.square(depth)).astype(np.float32)
+        std = (self.sensor.noise_base_m + self.sensor.noise_per_m2 * np.square(depth)).astype(np.float32, copy=False)
         return _Trace(radiance, depth, std, second_band & ~holes, object_ids)
 
     def _finish_holes(
@@ -337,11 +337,11 @@ class SceneRenderer:
     ) -> np.ndarray:
         """Pixels without depth because of the surface: blotches on dark parts, mirror glints on shiny ones."""
         holes = np.zeros(len(geometry), bool)
-        dark = np.flatnonzero(self._dark[geometry])
+        dark = np.flatnonzero(self._dark[geometry]) if self._dark.any() else ()
         if len(dark):
             cells = np.floor(np.take(points, dark, axis=0) / DARK_CELL_M)
             holes[dark] = _hash01(cells[:, 0], cells[:, 1], cells[:, 2]) < DARK_HOLE_SHARE
-        shiny = np.flatnonzero(self._shiny[geometry])
+        shiny = np.flatnonzero(self._shiny[geometry]) if self._shiny.any() else ()
         if len(shiny):
             d = np.take(directions, shiny, axis=0)
             d = d / np.sqrt(_dot3(d, d))[:, None]
@@ -355,7 +355,8 @@ class SceneRenderer:
         sub_points = points.reshape(h, w, 3)[::2, ::2]
         sub_normals = normals.reshape(h, w, 3)[::2, ::2]
         rays = np.empty(sub_points.shape[:2] + (6,), np.float32)
-        rays[..., :3] = sub_points + 1e-3 * sub_normals
+        np.multiply(sub_normals, 1e-3, out=rays[..., :3])
+        rays[..., :3] += sub_points
         rays[..., 3:] = LIGHT_DIR
         blocked = self._raycaster.test_occlusions(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6))).numpy()
         lit = (~blocked).astype(np.float32).reshape(rays.shape[:2])
@@ -384,10 +385,18 @@ class SceneRenderer:
         for k, T_object_base in enumerate(self._T_object_base):
             sel = np.flatnonzero(owners == k)
             p[sel] = cv2.transform(np.take(points, sel, axis=0)[:, None], T_object_base)[:, 0]
-        stripe = (np.mod(p[:, 0] / STRIPE_PERIOD_M, 1.0) < STRIPE_DUTY) * self._stripes[gids]
-        base = np.take(self._color, gids, axis=0)
-        albedo = base + (np.take(self._accent, gids, axis=0) - base) * stripe[:, None]
-        return albedo * (1.0 + GRAIN * _grain(p, 0.0015) + self._mottle[gids] * _mottle(p))[:, None]
+        albedo = np.take(self._color, gids, axis=0)
+        striped = np.flatnonzero(self._stripes[gids])
+        if len(striped):
+            stripe = np.mod(p[striped, 0] / STRIPE_PERIOD_M, 1.0) < STRIPE_DUTY
+            base = albedo[striped]
+            albedo[striped] = base + (np.take(self._accent, gids[striped], axis=0) - base) * stripe[:, None]
+        tone = 1.0 + GRAIN * _grain(p, 0.0015)
+        weight = self._mottle[gids]
+        mottled = np.flatnonzero(weight)
+        if len(mottled):
+            tone[mottled] += weight[mottled] * _mottle(p[mottled])
+        return albedo * tone[:, None]
 
 
 def _nearest_neighbour_depth(z: np.ndarray) -> np.ndarray:
