@@ -53,15 +53,18 @@ class _Region:
 
 
 def _within_reach(state: PipelineState, geometry: GeometryConfig) -> np.ndarray:
-    """HxW bool: kept pixels whose point is within the reach of the base origin (all kept ones for an unposed
-    camera)."""
-    cloud = need(state.cloud, "the point cloud")
+    """HxW bool: kept pixels of the objects whose point is within the reach of the base origin (all kept ones
+    for an unposed camera)."""
+    cloud, objects = need(state.cloud, "the point cloud"), need(state.objects, "the object masks")
     if state.input.camera_mount is CameraMount.UNPOSED:
         return cloud.kept
     T = state.input.T_base_camera
-    offset = cloud.points_camera + (T[:3, :3].T @ T[:3, 3]).astype(np.float32)  # the base origin is at -R^T t
+    on = objects.labels > 0
+    offset = cloud.points_camera[on] + (T[:3, :3].T @ T[:3, 3]).astype(np.float32)  # the base origin is at -R^T t
+    reach = np.zeros(on.shape, bool)
     with np.errstate(invalid="ignore"):
-        return np.einsum("hwc,hwc->hw", offset, offset) <= np.float32(geometry.workspace_radius_m**2)
+        reach[on] = np.einsum("ij,ij->i", offset, offset) <= np.float32(geometry.workspace_radius_m**2)
+    return reach
 
 
 def _regions(state: PipelineState, config: CandidateConfig, geometry: GeometryConfig) -> list[_Region]:
