@@ -189,8 +189,11 @@ class SupportPlane:
 
     def in_plane(self, points: np.ndarray) -> np.ndarray:
         """(N, 2) coordinates of (N, 3) points projected on the plane, in the :meth:`basis`."""
-        e1, e2 = self.basis()
-        return np.einsum("ij,kj->ik", points, np.stack([e1, e2]).astype(points.dtype))  # einsum: no BLAS threads
+        basis = np.stack(self.basis()).astype(points.dtype)
+        out = np.empty((len(points), 2), points.dtype)
+        for k in range(2):  # elementwise, no BLAS threads: einsum's sums, a third of its time
+            out[:, k] = points[:, 0] * basis[k, 0] + points[:, 1] * basis[k, 1] + points[:, 2] * basis[k, 2]
+        return out
 
 
 @dataclass(frozen=True)
