@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 SAMPLES := sample_data/generated
-# pytest-xdist workers of make test (auto: one per core; 0: the suite in one process)
-PYTEST_WORKERS ?= auto
+# pytest-xdist workers of make test: one more than the cores, since the browser, server and Ray tests spend much of
+# their time waiting (the suite kept 1.35 of 2 cores busy in two workers); auto: one per core; 0: one process
+PYTEST_WORKERS ?= $(shell echo $$(( $$(nproc) + 1 )))
 
 .PHONY: demo test sample bench system-deps clean
 
@@ -32,10 +33,10 @@ demo: sample
 	$(BIN)/guider-viz serve $(SAMPLES)
 
 # The sample (a few CPU minutes) is generated in the background from the start, and the type check (one core,
-# about a minute cold) runs beside the suite; the target fails when any of them does. The suite runs in one
-# pytest-xdist worker per core, each test file in one worker (its module fixtures set up once; PYTEST_WORKERS=0
-# runs it in one process), in the order tests/conftest.py gives: the files that do not need the sample first, so
-# the workers have work while it is made; a worker that needs it before it is done waits on its lock.
+# about a minute cold) runs beside the suite; the target fails when any of them does. The suite runs in
+# PYTEST_WORKERS pytest-xdist workers, each test file in one worker (its module fixtures set up once), in the order
+# tests/conftest.py gives: the files that do not need the sample first, so the workers have work while it is
+# made; a worker that needs it before it is done waits on its lock.
 test: $(VENV)/.installed-test
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
 	$(BIN)/ruff check guider_viz tests benchmarks scripts setup.py
