@@ -15,6 +15,7 @@ from guider_viz.intent.calibrate import (
     SPACES,
     calibrate_estimator,
     calibrated_intent,
+    objective_values,
     parameter_vectors,
     toml_fragment,
     with_parameters,
@@ -239,3 +240,27 @@ def test_guider_is_compared_with_each_baseline_at_that_baselines_stability(tmp_p
     }
     assert row["faster"] == (row["tcp_s"] < row["baseline_tcp_s"] and row["stability"] >= row["stability_bound"] - 1e-9)
     assert "| vosa |" in equal_stability_markdown(guider, rows)
+
+
+def test_local_refinement_searches_each_fold_on_its_own_training_trials(fast_steps):
+    """The search after the grid: each fit may choose only among the grid and the points around its own best,
+    so what a fold may choose does not change when its held-out trial does (its held-out figures stay honest)."""
+    _, steps = fast_steps
+    groups = [s.trial for s in steps]
+    base = IntentConfig()
+    plain = calibrate_estimator(steps, groups, "dragan", base, objective="tcp", count=5)
+    cal = calibrate_estimator(steps, groups, "dragan", base, objective="tcp", count=5, refine=3, rounds=2)
+    assert cal.vectors[:5] == plain.vectors and len(cal.vectors) > 5 and cal.allowed.shape == (4, len(cal.vectors))
+    assert cal.allowed[:, :5].all() and (cal.allowed.sum(axis=1) == 5 + 2 * 3).all()  # the grid, 3 points a round
+    objective = objective_values(cal.scores, np.array([1, 2]), "tcp", 0.9)  # fold 1: trained on steps 1 and 2
+    assert cal.picks[0] == np.flatnonzero(cal.allowed[1])[np.argmax(objective[cal.allowed[1]])]
+    assert cal.held_out["tcp_s"] <= plain.held_out["tcp_s"] + 5.0  # sane, not a claim of improvement
+
+    moved = replace(steps[0], positions=steps[0].positions + np.array([0.05, -0.03, 0.0]))  # another held-out trial
+    other = calibrate_estimator([moved, *steps[1:]], groups, "dragan", base, objective="tcp", count=5, refine=3)
+
+    def choices(c, fold):
+        return sorted(tuple(sorted(c.vectors[k].items())) for k in np.flatnonzero(c.allowed[fold]))
+
+    assert choices(other, 1) == choices(cal, 1)  # fold 1 holds out step 0's trial
+    assert objective_values(other.scores, np.array([1, 2]), "tcp", 0.9)[other.picks[0]] == objective[cal.picks[0]]

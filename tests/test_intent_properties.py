@@ -406,3 +406,49 @@ def test_guider_heading_forgets_what_came_before(anchors, vertices, memory):
     whole = beliefs_at_vertices(config, anchors, None, vertices, 3.0, 50.0)[-1]
     last = beliefs_at_vertices(config, anchors, None, vertices[-2:], 1.0, 50.0)[-1]
     np.testing.assert_allclose(log_odds(whole), log_odds(last), atol=4 * 20.0 * memory * np.exp(-0.02 / memory) + 1e-3)
+
+
+# --- guider's effort prior: p(t0) exp(-effort beta V_k(x_s)), nearer goals likelier from where the step starts ------
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    anchors=scenes(2, 6),
+    data=st.data(),
+    vertices=paths,
+    durations=st.tuples(st.floats(1.0, 3.0), st.floats(10.0, 30.0)),
+    rates=st.tuples(st.floats(20.0, 100.0), st.floats(20.0, 30.0)),
+    effort=st.floats(0.05, 1.0),
+)
+def test_guider_effort_prior_does_not_depend_on_speed_or_rate(anchors, data, vertices, durations, rates, effort):
+    """The effort prior depends on the step's first position only: the same path fast or slow, densely or sparsely
+    sampled, still gives the same belief at every vertex."""
+    vertices = np.array(vertices)
+    prior = data.draw(priors(len(anchors)))
+    config = fine_gate(transition_rate_per_s=0.0, smoothing_s=0.0, effort_prior=effort)
+    fast, slow = (beliefs_at_vertices(config, anchors, prior, vertices, s, r) for s, r in zip(durations, rates))
+    np.testing.assert_allclose(log_odds(fast), log_odds(slow), atol=0.25)
+    np.testing.assert_allclose(fast, slow, atol=0.03)
+
+
+@FEW
+@given(anchors=scenes(2, 6), data=st.data(), vertices=paths, beta=st.floats(0.5, 8.0))
+def test_guider_full_effort_prior_weighs_the_present_position_only(anchors, data, vertices, beta):
+    """With effort_prior = 1 (and no transition, saturation or floor) the start's term of the telescoped evidence
+    cancels: the belief is p(t0) exp(-beta V_k(x)) at the present x, whatever the path before (memoryless, as
+    vosa's proximity term, but in the filter's potential)."""
+    from guider_viz.intent.guider import approach_axes, features, potential_coefficients
+
+    vertices = np.array(vertices)
+    prior = data.draw(priors(len(anchors)))
+    config = fine_gate(
+        beta=beta, transition_rate_per_s=0.0, smoothing_s=0.0, min_probability=0.0, max_evidence_per_m=1e6
+    )
+    config = replace(config, effort_prior=1.0)
+    beliefs = beliefs_at_vertices(config, anchors, prior, vertices, 3.0, 50.0)
+    cands = candidates(anchors)
+    coef = potential_coefficients(anchors, approach_axes(cands, config.approach_axis), config.lateral_scale, 0.01)
+    p0 = np.ones(len(anchors)) if prior is None else np.asarray(prior)
+    for x, p in zip(vertices[1:], beliefs):
+        expected = p0 / p0.sum() * (coef @ features(*x)) ** (-beta / 2)
+        np.testing.assert_allclose(log_odds(p), log_odds(expected / expected.sum()), atol=2e-3)  # the gate lags <= 0.1 mm

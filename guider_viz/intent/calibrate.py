@@ -4,8 +4,11 @@ A calibration scores every estimator on a fixed set of parameter vectors: the de
 plus a scrambled Sobol sample of each parameter's range (:data:`SPACES`, log-uniform
 where a parameter is a scale). Each step is run once per vector, so every fold of the
 cross-validation chooses among the same vectors at no extra cost, and the held-out
-figures come from exactly the procedure that gives the final parameters (no local
-refinement that could see the held-out trial). Objectives:
+figures come from exactly the procedure that gives the final parameters. An optional
+local search (``refine``, :func:`refine_vectors`) then adds points around each fit's best,
+found on that fit's training trials only, so the held-out figures stay out-of-sample; the
+grid's budget and the search's rule are the same for every estimator (a grid of M points is
+spaced about M^(-1/d) in d dimensions: the search matters most where d is large). Objectives:
 
 * ``logprob`` (default): maximise the mean over steps of the time-averaged log-probability
   of the labelled target over the approach [t_s, t_g] (see
@@ -61,9 +64,8 @@ SPACES: dict[str, tuple[Parameter, ...]] = {
         Parameter("max_evidence_per_m", 10.0, 2000.0),
         Parameter("motion.smoothing_s", 0.005, 0.5),
         Parameter("lateral_scale", 1.0, 6.0),
-        Parameter("heading_gain_per_m", 1.0, 400.0),
-        Parameter("heading_memory_m", 0.01, 1.0),
-    ),
+        Parameter("effort_prior", 0.0, 1.0, log=False),
+    ),  # not the heading evidence (heading_gain_per_m, heading_memory_m): no measurable gain, two more dimensions
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
     "javdani": (Parameter("huber_delta_m", 0.005, 0.3), Parameter("cost_per_m", 2.0, 400.0)),
     "vosa": (
@@ -95,27 +97,47 @@ def with_parameters(intent: IntentConfig, estimator: str, values: dict[str, floa
     return replace(intent, **{key: replace(section, **plain)})
 
 
+def _space(estimator: str) -> tuple[Parameter, ...]:
+    return SPACES["guider" if estimator == "guider-uniform" else estimator]
+
+
+def _from_unit(p: Parameter, u: float) -> float:
+    """The value at ``u`` in [0, 1] of ``p``'s range (log-uniform where ``p.log``), to 4 significant digits."""
+    v = math.exp(math.log(p.low) + u * (math.log(p.high) - math.log(p.low))) if p.log else p.low + u * (p.high - p.low)
+    return float(f"{v:.4g}")
+
+
+def _to_unit(p: Parameter, v: float) -> float:
+    """Where ``v`` lies in ``p``'s range, as a share in [0, 1] (clipped)."""
+    u = (math.log(v / p.low) / math.log(p.high / p.low)) if p.log else (v - p.low) / (p.high - p.low)
+    return min(max(u, 0.0), 1.0)
+
+
 def parameter_vectors(estimator: str, base: IntentConfig, count: int, seed: int = 0) -> list[dict[str, float]]:
     """The defaults of ``base`` followed by ``count - 1`` scrambled-Sobol points of the estimator's space."""
     from scipy.stats import qmc
 
-    space = SPACES["guider" if estimator == "guider-uniform" else estimator]
+    space = _space(estimator)
     out = [{p.name: _get(base, estimator, p.name) for p in space}]
     if count > 1:
         unit = qmc.Sobol(len(space), scramble=True, seed=seed).random_base2(math.ceil(math.log2(count - 1)))[
             : count - 1
         ]
-        for row in unit:
-            values = {}
-            for u, p in zip(row, space):
-                v = (
-                    math.exp(math.log(p.low) + u * (math.log(p.high) - math.log(p.low)))
-                    if p.log
-                    else p.low + u * (p.high - p.low)
-                )
-                values[p.name] = float(f"{v:.4g}")
-            out.append(values)
+        out += [{p.name: _from_unit(p, u) for u, p in zip(row, space)} for row in unit]
     return out
+
+
+def local_vectors(
+    estimator: str, center: dict[str, float], count: int, scale: float, seed: Sequence[int]
+) -> list[dict[str, float]]:
+    """``count`` points around ``center``: Gaussian steps of ``scale`` in the unit cube of the estimator's space
+    (the same log or linear scale as :func:`parameter_vectors`), clipped to the ranges. The random steps depend on
+    ``seed`` and on ``center``'s values only."""
+    space = _space(estimator)
+    unit = np.array([_to_unit(p, center[p.name]) for p in space])
+    rng = np.random.default_rng([*seed, *np.round(unit * 1e6).astype(int).tolist()])
+    steps = np.clip(unit + rng.normal(scale=scale, size=(count, len(space))), 0.0, 1.0)
+    return [{p.name: _from_unit(p, float(u)) for u, p in zip(row, space)} for row in steps]
 
 
 @dataclass(frozen=True)
@@ -213,6 +235,7 @@ class Calibration:
     train: dict[str, float]  # figures of the vector fitted on every step, on every step (in-sample)
     held_out: dict[str, float]  # figures of each step with its fold's vector (out-of-sample)
     groups: tuple[str, ...] = ()  # each step's trial (the folds)
+    allowed: np.ndarray | None = field(default=None, repr=False)  # (1 + trials, M): the vectors each fit may choose
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -235,24 +258,43 @@ def calibrate_estimator(
     seed: int = 0,
     progress: Callable[[], None] | None = None,
     follow: Calibration | None = None,
+    refine: int = 0,
+    rounds: int = 2,
 ) -> Calibration:
     """Fit ``estimator`` on ``steps`` (all labelled); ``groups`` names each step's trial for leave-one-trial-out.
 
-    With ``follow`` (guider's calibration, for guider-uniform: one config section) the vectors, the
-    choice and every fold's choice are ``follow``'s; only the figures are this estimator's.
+    With ``refine`` > 0 the grid is followed by ``rounds`` of local search (:func:`refine_vectors`), the same
+    rule for every estimator. With ``follow`` (guider's calibration, for guider-uniform: one config section)
+    the vectors, the choice and every fold's choice are ``follow``'s; only the figures are this estimator's.
     """
     if objective not in OBJECTIVES:
         raise ConfigError(f"unknown objective {objective!r}; valid: {', '.join(OBJECTIVES)}")
     if not steps:
         raise ConfigError("calibration needs labelled steps (a first grasp and a target)")
     vectors = follow.vectors if follow else parameter_vectors(estimator, base, count, seed)
+    allowed = follow.allowed if follow else None
     if follow:
         used = sorted({follow.chosen, *follow.picks.tolist(), 0})
         scores = score_steps(steps, estimator, base, vectors, progress, only=used)
         chosen, picks = follow.chosen, follow.picks
     else:
         scores = score_steps(steps, estimator, base, vectors, progress)
-        chosen, picks = cross_validated_choice(scores, groups, objective, min_stability)
+        if refine > 0:
+            vectors, scores, allowed = refine_vectors(
+                steps,
+                groups,
+                estimator,
+                base,
+                vectors,
+                scores,
+                objective,
+                min_stability,
+                refine,
+                rounds,
+                seed,
+                progress,
+            )
+        chosen, picks = cross_validated_choice(scores, groups, objective, min_stability, allowed)
     return Calibration(
         estimator=estimator,
         objective=objective,
@@ -264,28 +306,99 @@ def calibrate_estimator(
         train=figures(scores, np.full(len(steps), chosen)),
         held_out=figures(scores, picks),
         groups=tuple(groups),
+        allowed=allowed,
     )
 
 
-def cross_validated_choice(
-    scores: StepScores, groups: Sequence[str], objective: str, min_stability: float
-) -> tuple[int, np.ndarray]:
-    """The vector fitted on every step, and per step the vector fitted without the step's trial."""
+def _training_columns(groups: Sequence[str]) -> list[np.ndarray]:
+    """The steps each fit sees: every step, then per trial (in order of first appearance) the other trials' steps."""
     trials = np.asarray(groups)
-    steps = scores.tcp_s.shape[1]
-    chosen = int(np.argmax(objective_values(scores, np.arange(steps), objective, min_stability)))
-    picks = np.full(steps, chosen)
-    for g in dict.fromkeys(trials.tolist()):
-        train = np.flatnonzero(trials != g)
-        if train.size:
-            picks[trials == g] = int(np.argmax(objective_values(scores, train, objective, min_stability)))
+    return [np.arange(len(trials))] + [np.flatnonzero(trials != g) for g in dict.fromkeys(trials.tolist())]
+
+
+def _best(scores: StepScores, columns: np.ndarray, objective: str, min_stability: float, allowed: np.ndarray) -> int:
+    values = objective_values(scores, columns, objective, min_stability)
+    return int(np.argmax(np.where(allowed, values, -np.inf)))
+
+
+def _stacked(a: StepScores, b: StepScores) -> StepScores:
+    return StepScores(
+        np.vstack([a.log_probability, b.log_probability]),
+        np.vstack([a.tcp_s, b.tcp_s]),
+        np.vstack([a.stability, b.stability]),
+        a.metrics + b.metrics,
+    )
+
+
+def refine_vectors(
+    steps: Sequence,
+    groups: Sequence[str],
+    estimator: str,
+    base: IntentConfig,
+    vectors: list[dict[str, float]],
+    scores: StepScores,
+    objective: str,
+    min_stability: float,
+    per_center: int,
+    rounds: int,
+    seed: int = 0,
+    progress: Callable[[], None] | None = None,
+) -> tuple[list[dict[str, float]], StepScores, np.ndarray]:
+    """Local search after the grid, with every fold searching on its own training steps only.
+
+    Each round, every fit (all steps, and each fold of the cross-validation) takes its best vector so far and
+    may then also choose among ``per_center`` Gaussian steps around it (:func:`local_vectors`; the scale is half
+    the grid's spacing ``M^(-1/d)`` in the unit cube, halved each round). Fits that agree share the points, so
+    a vector is scored once. What a fold may choose depends on its training trials only, so its held-out
+    figures stay out-of-sample. Returns the vectors, their scores and the (1 + trials, M) choice mask.
+    """
+    columns = _training_columns(groups)
+    allowed = np.ones((len(columns), len(vectors)), dtype=bool)
+    scale = 0.5 * len(vectors) ** (-1 / len(_space(estimator)))
+    vectors = list(vectors)
+    for r in range(rounds):
+        best = [
+            _best(scores, cols, objective, min_stability, allowed[f]) if cols.size else None
+            for f, cols in enumerate(columns)
+        ]  # None: a fold without training steps (one trial only) chooses nothing
+        around: dict[int, np.ndarray] = {}
+        for center in dict.fromkeys(b for b in best if b is not None):
+            new = local_vectors(estimator, vectors[center], per_center, scale / 2**r, (seed, r))
+            around[center] = np.arange(len(vectors), len(vectors) + len(new))
+            vectors += new
+            scores = _stacked(scores, score_steps(steps, estimator, base, new, progress))
+        allowed = np.pad(allowed, ((0, 0), (0, len(vectors) - allowed.shape[1])))
+        for f, b in enumerate(best):
+            if b is not None:
+                allowed[f, around[b]] = True
+    return vectors, scores, allowed
+
+
+def cross_validated_choice(
+    scores: StepScores,
+    groups: Sequence[str],
+    objective: str,
+    min_stability: float,
+    allowed: np.ndarray | None = None,
+) -> tuple[int, np.ndarray]:
+    """The vector fitted on every step, and per step the vector fitted without the step's trial (each fit among
+    the vectors its row of ``allowed`` marks, as :func:`refine_vectors` returns it; None: all)."""
+    trials = np.asarray(groups)
+    columns = _training_columns(groups)
+    if allowed is None:
+        allowed = np.ones((len(columns), scores.tcp_s.shape[0]), dtype=bool)
+    chosen = _best(scores, columns[0], objective, min_stability, allowed[0])
+    picks = np.full(len(trials), chosen)
+    for f, g in enumerate(dict.fromkeys(trials.tolist()), start=1):
+        if columns[f].size:
+            picks[trials == g] = _best(scores, columns[f], objective, min_stability, allowed[f])
     return chosen, picks
 
 
 def at_stability(calibration: Calibration, min_stability: float) -> dict[str, float]:
     """Held-out figures of ``calibration``'s estimator refitted (same vectors, same folds) for the lowest mean TCP
     at mean stability >= ``min_stability`` on each fold's training steps: its TCP at another estimator's stability."""
-    _, picks = cross_validated_choice(calibration.scores, calibration.groups, "tcp", min_stability)
+    _, picks = cross_validated_choice(calibration.scores, calibration.groups, "tcp", min_stability, calibration.allowed)
     return figures(calibration.scores, picks)
 
 

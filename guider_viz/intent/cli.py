@@ -166,6 +166,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                     args.seed,
                     progress=bar.update,
                     follow=follow,
+                    refine=args.refine,
+                    rounds=args.rounds,
                 )
             )
     note = f"{len(labelled)} labelled steps in {len(set(groups))} trials from {', '.join(map(str, args.paths))}"
@@ -234,6 +236,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     calibrate.add_argument(
         "--samples", type=int, default=48, help="parameter vectors searched per estimator (the same for every one)"
     )
+    calibrate.add_argument(
+        "--refine",
+        type=int,
+        default=0,
+        help="after the grid, local search: this many points around each fit's best per round (every estimator "
+        "alike; each cross-validation fold searches on its own training trials)",
+    )
+    calibrate.add_argument("--rounds", type=int, default=2, help="with --refine: rounds of local search (default 2)")
     calibrate.add_argument("--seed", type=int, default=0, help="of the Sobol sample")
     calibrate.add_argument("--comparison", type=Path, help="also write the default-vs-calibrated table (markdown) here")
     _add_replay_options(calibrate)

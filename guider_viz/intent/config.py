@@ -77,6 +77,7 @@ class GuiderConfig:
     max_evidence_per_m: float = 300.0  # saturation: |evidence| of a step <= this many nats per metre of its length
     heading_gain_per_m: float = 0.0  # kappa: nats per metre of heading evidence, kappa (cos theta - 1) ds (0: none)
     heading_memory_m: float = 0.1  # the heading evidence is forgotten over this many metres travelled
+    effort_prior: float = 0.0  # share of beta: p(t0) times exp(-effort_prior beta V_k(x_s)), nearer goals likelier
     motion: MotionConfig = field(default_factory=MotionConfig)
 
     def __post_init__(self) -> None:
@@ -105,6 +106,7 @@ class GuiderConfig:
             "guider heading_gain_per_m must be >= 0",
         )
         _check(self.heading_memory_m > 0, "guider heading_memory_m must be > 0 (inf: never forgotten)")
+        _check(0 <= self.effort_prior <= 1, "guider effort_prior must be in [0, 1]")
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,20 @@ rate or speed gives the same H (tested), jitter under the gate's ``min_step_m`` 
 scored, and |H_k| <= 2 kappa l bounds what one heading can do. It is kept outside the filter
 (no transition, saturation or floor act on it): it is recent evidence, not a belief to recover.
 
+Effort prior (``effort_prior`` gamma in [0, 1]; 0 by default). At the step's first sample x_s the prior
+is weighted by how cheap each candidate is to reach from there,
+
+    p_k(t0)  <-  p_k(t0) exp(-gamma beta V_k(x_s))                  (renormalised, floored)
+
+Dragan's rule (gamma = 0) assumes the goal was chosen regardless of its cost, so the evidence is
+relative to the start: a candidate next to the hand at the trigger gains least from being approached.
+An operator who picks goal and path together, Boltzmann-rationally with the same beta (MaxEnt over
+every path to every goal, P(g) proportional to exp(-beta V_g(x_s))), gives gamma = 1: the start's term of
+the telescoped evidence cancels and, without transition, saturation and floor, the belief is
+``p_k(t0) exp(-beta V_k(x))`` at the present x, the nearest candidate in the filter's potential,
+memoryless as vosa's proximity term (tested). gamma in between mixes the two models. It depends on x_s
+only, so every invariance below holds with it (tested); a re-anchored gate (drift) does not apply it again.
+
 Invariances (tested in tests/test_intent_properties.py):
 
 * the evidence telescopes: without transition, saturation and floor the log-odds of two
@@ -136,6 +150,7 @@ class GuiderEstimator(GatedEstimator):
         self._resolution = config.motion.min_step_m  # the saturation acts on pieces of at most this length
         self._kappa = config.heading_gain_per_m
         self._memory = config.heading_memory_m
+        self._effort = config.effort_prior * config.beta / 2  # exp(-effort beta V_k) = D_k ** -(effort beta / 2)
 
     def _prepare(self, candidates: Sequence[Candidate], anchors: np.ndarray) -> None:
         cfg = self.config
@@ -153,6 +168,16 @@ class GuiderEstimator(GatedEstimator):
         self._heading = np.zeros(n)  # H_k: the heading log-likelihood, forgotten over heading_memory_m
 
     def _start(self, gate: MotionGate) -> None:
+        np.dot(self._coef, features(gate.x, gate.y, gate.z), out=self._d_ref)
+        if self._effort > 0:  # the effort prior, at the step's first sample
+            weight = np.log(self._d_ref[: self._n])
+            weight *= -self._effort
+            weight -= weight.max()
+            self._filter = self._floored(self._filter * np.exp(weight, out=weight))
+            self._p = frozen(self._filter.copy())
+
+    def _reanchor(self, gate: MotionGate) -> None:
+        """Drift moved the anchor without evidence: only the potential's reference moves (no second effort prior)."""
         np.dot(self._coef, features(gate.x, gate.y, gate.z), out=self._d_ref)
 
     def _clipped_ratio(self, d_from: np.ndarray, d_to: np.ndarray, length: float) -> np.ndarray:
