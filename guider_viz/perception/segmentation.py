@@ -57,7 +57,8 @@ def _cuts(depth: np.ndarray, lab: np.ndarray, axis: int, p: RegionGrowingParams)
     d1, d2 = depth[tuple(a)], depth[tuple(b)]
     z = np.minimum(d1, d2)
     dz = np.abs(d1 - d2)
-    colour = cv2.absdiff(lab[tuple(a)], lab[tuple(b)]).astype(np.uint16).sum(axis=-1)
+    step = cv2.absdiff(lab[tuple(a)], lab[tuple(b)])
+    colour = step[..., 0].astype(np.uint16) + step[..., 1] + step[..., 2]
     cut = (dz > p.jump_m + p.jump_per_m * z) | ((colour > p.colour_edge) & (dz > p.step_m + p.step_per_m * z))
     return cut & (z > 0)  # a pixel without depth cuts nothing (region growing fills it later)
 
