@@ -260,8 +260,9 @@ def filter_instances(
     part_labels = np.zeros((h, w), np.int32)
     labels = np.zeros((h, w), np.int32)
     for j in np.argsort([-int(np.count_nonzero(m)) for m in stack], kind="stable"):  # larger first: smaller on top
-        part_labels[stack[j]] = j + 1
-        labels[stack[j]] = part_objects[j]
+        box = parts[j][3]  # the part lies inside its box
+        part_labels[box][stack[j][box]] = j + 1
+        labels[box][stack[j][box]] = part_objects[j]
     return ObjectMasks(
         raw,
         stack,
