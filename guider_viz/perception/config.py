@@ -164,7 +164,8 @@ class ClusterConfig:
     """Stage 3: HDBSCAN over a voxel-downsampled cloud of the points off the plane."""
 
     voxel_m: float = 0.008  # voxel edge of the downsampled cloud (HDBSCAN never sees the full cloud)
-    max_voxels: int = 6000  # the voxel edge grows until at most this many voxels remain
+    max_voxels: int = 3000  # the voxel edge grows until at most this many voxels remain (HDBSCAN's minimum spanning
+    #                         tree costs voxels^2: 3000 voxels of 8 mm are 0.19 m^2 of object surface in view)
     min_cluster_size: int = 12  # HDBSCAN min_cluster_size, in voxels
     min_samples: int = 4  # HDBSCAN min_samples (density smoothing), in voxels
 
