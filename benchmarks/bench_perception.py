@@ -129,6 +129,7 @@ def bench_1280x720(repeats: int) -> None:
     pipeline = Pipeline()
     pipeline.run(inputs[0])  # warm-up
     per_stage: dict[str, list[float]] = {name: [] for name in STAGE_NAMES}
+    stage_cpu: dict[str, list[float]] = {name: [] for name in STAGE_NAMES}
     totals, cpu = [], []
     found: dict[tuple[str, PerceptionMode], list[bool]] = {}
     worst_robot = 0.0
@@ -141,6 +142,7 @@ def bench_1280x720(repeats: int) -> None:
                     cpu.append(time.process_time() - start)
                     for t in result.timings:
                         per_stage[t.name].append(t.seconds)
+                        stage_cpu[t.name].append(t.cpu_seconds)
                     totals.append(result.total_seconds)
             hits = found_objects(frame, result.candidates)
             found.setdefault((key[0], mode), []).extend(hits.values())
@@ -153,10 +155,11 @@ def bench_1280x720(repeats: int) -> None:
     w, h = result.input.shape[1], result.input.shape[0]
     print(
         f"\nF_static at 1280x720 (working resolution {w}x{h}, robot self-filter on): {len(inputs)} lab frames, "
-        f"{repeats} runs each"
+        f"{repeats} runs each; median seconds per stage, wall and CPU (the process, all threads)"
     )
+    print(f"{'stage':<36} {'wall s':>14} {'CPU s':>10}")
     for name in STAGE_NAMES:
-        print(f"{name:<36} {statistics.median(per_stage[name]):>14.4f}")
+        print(f"{name:<36} {statistics.median(per_stage[name]):>14.4f} {statistics.median(stage_cpu[name]):>10.4f}")
     total = statistics.median(totals)
     print(
         f"{'total (median)':<36} {total:>14.4f}   paper median {PAPER_TOTAL[1]:.3f} s, "

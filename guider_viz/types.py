@@ -113,10 +113,11 @@ class Candidate:
 
 @dataclass(frozen=True)
 class StageTiming:
-    """Wall time of one pipeline stage, under the paper's stage name."""
+    """Wall time of one pipeline stage, under the paper's stage name (and the process's CPU time in it, all threads)."""
 
     name: str
     seconds: float
+    cpu_seconds: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -92,13 +92,13 @@ class Pipeline:
         state = PipelineState(working, mode, robot=robot)
         timings = []
         for stage in self.stages:
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             state = stage.run(state)
-            timings.append(StageTiming(stage.name, time.perf_counter() - start))
+            timings.append(StageTiming(stage.name, time.perf_counter() - start, time.process_time() - cpu))
         result = PerceptionResult.from_state(state, tuple(timings))
         if working is inp:
             return result
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         mapped = replace(
             result.candidate_set, candidates=_full_resolution(result.candidates, inp, self.config.geometry)
         )
@@ -107,7 +107,14 @@ class Pipeline:
             result,
             source=inp,
             candidate_set=mapped,
-            timings=(*stages, StageTiming(last.name, last.seconds + time.perf_counter() - start)),
+            timings=(
+                *stages,
+                StageTiming(
+                    last.name,
+                    last.seconds + time.perf_counter() - start,
+                    last.cpu_seconds + time.process_time() - cpu,
+                ),
+            ),
         )
 
 
