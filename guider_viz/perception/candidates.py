@@ -59,11 +59,11 @@ def _within_reach(state: PipelineState, geometry: GeometryConfig) -> np.ndarray:
     if state.input.camera_mount is CameraMount.UNPOSED:
         return cloud.kept
     T = state.input.T_base_camera
-    on = objects.labels > 0
-    offset = cloud.points_camera[on] + (T[:3, :3].T @ T[:3, 3]).astype(np.float32)  # the base origin is at -R^T t
-    reach = np.zeros(on.shape, bool)
+    on = np.flatnonzero(objects.labels)
+    offset = np.take(cloud.points_camera.reshape(-1, 3), on, axis=0) + (T[:3, :3].T @ T[:3, 3]).astype(np.float32)
+    reach = np.zeros(objects.labels.shape, bool)  # the base origin is at -R^T t
     with np.errstate(invalid="ignore"):
-        reach[on] = np.einsum("ij,ij->i", offset, offset) <= np.float32(geometry.workspace_radius_m**2)
+        reach.ravel()[on] = np.einsum("ij,ij->i", offset, offset) <= np.float32(geometry.workspace_radius_m**2)
     return reach
 
 
