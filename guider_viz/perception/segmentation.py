@@ -113,8 +113,12 @@ class RegionGrowingSegmentation:
         sizes = np.bincount(labels.astype(np.int64).ravel(), minlength=count)
         ids = np.flatnonzero(sizes >= p.min_pixels)
         ids = ids[ids > 0]
+        mask_of = np.full(len(sizes), -1, np.int64)  # region label -> mask index (-1: dropped)
+        mask_of[ids] = np.arange(len(ids))
+        rows, cols = np.nonzero(labels)
+        k = mask_of[labels[rows, cols].astype(np.int64)]
         masks = np.zeros((len(ids), h, w), bool)
-        masks[:, box[0], box[1]] = labels[None, :, :] == ids[:, None, None].astype(labels.dtype)
+        masks[k[k >= 0], rows[k >= 0] + box[0].start, cols[k >= 0] + box[1].start] = True
         return InstanceMasks(masks, np.ones(len(ids), np.float32))
 
 
@@ -237,7 +241,9 @@ def filter_instances(
             continue
         if float(area_m2[box][cleared].sum()) < config.min_area_m2:
             continue
-        if _extent_m(cloud.points_camera[box][cleared], plane) > config.max_extent_m:
+        rows, cols = np.nonzero(cleared)  # the points gathered by index: boolean indexing is 5x slower
+        points = np.take(cloud.points_camera.reshape(-1, 3), (rows + box[0].start) * w + cols + box[1].start, axis=0)
+        if _extent_m(points, plane) > config.max_extent_m:
             continue
         labels = clusters.labels[box]
         hist = np.bincount(labels[cleared], minlength=clusters.count + 1)
