@@ -444,11 +444,35 @@ def test_guider_full_effort_prior_weighs_the_present_position_only(anchors, data
     config = fine_gate(
         beta=beta, transition_rate_per_s=0.0, smoothing_s=0.0, min_probability=0.0, max_evidence_per_m=1e6
     )
-    config = replace(config, effort_prior=1.0)
+    config = replace(config, effort_prior=1.0, grasp_depth_m=0.0)  # the plain quadratic form below
     beliefs = beliefs_at_vertices(config, anchors, prior, vertices, 3.0, 50.0)
     cands = candidates(anchors)
     coef = potential_coefficients(anchors, approach_axes(cands, config.approach_axis), config.lateral_scale, 0.01)
     p0 = np.ones(len(anchors)) if prior is None else np.asarray(prior)
     for x, p in zip(vertices[1:], beliefs):
         expected = p0 / p0.sum() * (coef @ features(*x)) ** (-beta / 2)
-        np.testing.assert_allclose(log_odds(p), log_odds(expected / expected.sum()), atol=2e-3)  # the gate lags <= 0.1 mm
+        np.testing.assert_allclose(
+            log_odds(p), log_odds(expected / expected.sum()), atol=2e-3
+        )  # the gate lags <= 0.1 mm
+
+
+@FEW
+@given(
+    x=st.floats(0.3, 0.6),
+    y=st.floats(-0.2, 0.2),
+    gap=st.floats(0.03, 0.2),
+    depth=st.floats(0.01, 0.045),
+    data=st.data(),
+)
+def test_guider_descending_into_the_grasp_is_free(x, y, gap, depth, data):
+    """The grasp reaches ``grasp_depth_m`` past c_k along the approach (down): two candidates side by side, the hand
+    above one descends onto it and on into the grasp; below c_k nothing changes (with no depth, it would)."""
+    anchors = np.array([[x, y, 0.05], [x, y + gap, 0.05]])
+    prior = data.draw(priors(2))
+    descent = np.array([[x, y, 0.15], [x, y, 0.05], [x, y, 0.05 - 0.95 * depth]])
+    config = fine_gate(transition_rate_per_s=0.0, smoothing_s=0.0, min_probability=0.0, grasp_depth_m=depth)
+    at_c, below = beliefs_at_vertices(config, anchors, prior, descent, 3.0, 50.0)
+    np.testing.assert_allclose(log_odds(below), log_odds(at_c), atol=1e-3)  # up to the gate's last 0.1 mm above c_k
+    assert below[0] > 0.5  # the descent made it the top candidate
+    at_c, below = beliefs_at_vertices(replace(config, grasp_depth_m=0.0), anchors, prior, descent, 3.0, 50.0)
+    assert log_odds(below)[0] < log_odds(at_c)[0] - 0.1  # the point-goal potential: going past c_k counts against it

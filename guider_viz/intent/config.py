@@ -77,6 +77,7 @@ class GuiderConfig:
     max_evidence_per_m: float = 300.0  # saturation: |evidence| of a step <= this many nats per metre of its length
     heading_gain_per_m: float = 0.0  # kappa: nats per metre of heading evidence, kappa (cos theta - 1) ds (0: none)
     heading_memory_m: float = 0.1  # the heading evidence is forgotten over this many metres travelled
+    grasp_depth_m: float = 0.045  # the grasp reaches this far past c_k along the approach: free (see guider.py)
     effort_prior: float = 0.0  # share of beta: p(t0) times exp(-effort_prior beta V_k(x_s)), nearer goals likelier
     motion: MotionConfig = field(default_factory=MotionConfig)
 
@@ -107,6 +108,7 @@ class GuiderConfig:
         )
         _check(self.heading_memory_m > 0, "guider heading_memory_m must be > 0 (inf: never forgotten)")
         _check(0 <= self.effort_prior <= 1, "guider effort_prior must be in [0, 1]")
+        _check(math.isfinite(self.grasp_depth_m) and self.grasp_depth_m >= 0, "guider grasp_depth_m must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,17 @@ the approach axis by ``lateral_scale``. This is the step likelihood
 log-distance; the step's own cost is common to every candidate and cancels in the
 normalisation.
 
+The goal is the grasp, not its centre point: the fingers close around the object, so the
+TCP may go ``grasp_depth_m`` (D) past c_k along the approach direction a_k (down, or the
+candidate's approach) at no cost. With s = a_k . (x - c_k) the offset along the approach,
+the along-axis part of ``||M_k (x - c_k)||^2`` is ``(s - clip(s, 0, D))^2`` instead of s^2
+(lateral offsets keep their cost). The default 0.045 m is the Franka hand's: the pads' centre
+is 0.1034 m out along the hand, the fingers start at 0.0584 m, so the TCP can sink 0.045 m
+below the top it grasps. With a point goal (D = 0) the last centimetres of a descent into
+the grasp counted against the target, with a log-distance's weight near c_k: the stability
+lost within 5 cm of the target in issue 11's simulated trials (tested: descending into the
+grasp changes nothing). V_k is still a potential, so the evidence telescopes as before.
+
 Heading evidence (``heading_gain_per_m`` kappa > 0; off by default). Each candidate also
 keeps a directional log-likelihood H_k, a von Mises-like ``kappa (cos theta_k - 1)`` per
 metre travelled (theta_k the angle between the motion and the direction to c_k), forgotten
@@ -96,12 +107,13 @@ from guider_viz.intent.base import GatedEstimator, MotionGate, frozen
 from guider_viz.intent.config import ApproachAxis, GuiderConfig
 from guider_viz.types import Candidate
 
-_Z = np.array([0.0, 0.0, 1.0])
+_DOWN = np.array([0.0, 0.0, -1.0])
 
 
 def approach_axes(candidates: Sequence[Candidate], axis: ApproachAxis) -> np.ndarray:
-    """Unit approach axes (N, 3): base z, or each candidate's ``approach_base`` (base z where unusable)."""
-    out = np.tile(_Z, (len(candidates), 1))
+    """Unit approach directions (N, 3), the way the gripper moves into the grasp: down (base -z), or each
+    candidate's ``approach_base`` (down where unusable)."""
+    out = np.tile(_DOWN, (len(candidates), 1))
     if axis is ApproachAxis.CANDIDATE:
         for k, c in enumerate(candidates):
             a = np.asarray(c.approach_base, dtype=float).reshape(-1)
@@ -150,6 +162,7 @@ class GuiderEstimator(GatedEstimator):
         self._resolution = config.motion.min_step_m  # the saturation acts on pieces of at most this length
         self._kappa = config.heading_gain_per_m
         self._memory = config.heading_memory_m
+        self._depth = config.grasp_depth_m
         self._effort = config.effort_prior * config.beta / 2  # exp(-effort beta V_k) = D_k ** -(effort beta / 2)
 
     def _prepare(self, candidates: Sequence[Candidate], anchors: np.ndarray) -> None:
@@ -157,6 +170,7 @@ class GuiderEstimator(GatedEstimator):
         n = len(anchors)
         axes = approach_axes(candidates, cfg.approach_axis)
         coef = potential_coefficients(anchors, axes, cfg.lateral_scale, cfg.distance_offset_m)
+        self._along = np.column_stack([axes, -np.einsum("ki,ki->k", axes, anchors)])  # (N, 4): s_k = a_k . (x - c_k)
         if self._kappa > 0:  # and ||x - c_k||^2, for the heading evidence: one product gives both
             coef = np.vstack([coef, potential_coefficients(anchors, axes, 1.0, 0.0)])
         self._coef = coef
@@ -168,7 +182,7 @@ class GuiderEstimator(GatedEstimator):
         self._heading = np.zeros(n)  # H_k: the heading log-likelihood, forgotten over heading_memory_m
 
     def _start(self, gate: MotionGate) -> None:
-        np.dot(self._coef, features(gate.x, gate.y, gate.z), out=self._d_ref)
+        self._potential(gate.x, gate.y, gate.z, self._d_ref)
         if self._effort > 0:  # the effort prior, at the step's first sample
             weight = np.log(self._d_ref[: self._n])
             weight *= -self._effort
@@ -178,7 +192,20 @@ class GuiderEstimator(GatedEstimator):
 
     def _reanchor(self, gate: MotionGate) -> None:
         """Drift moved the anchor without evidence: only the potential's reference moves (no second effort prior)."""
-        np.dot(self._coef, features(gate.x, gate.y, gate.z), out=self._d_ref)
+        self._potential(gate.x, gate.y, gate.z, self._d_ref)
+
+    def _potential(self, x: float, y: float, z: float, out: np.ndarray) -> np.ndarray:
+        """``out`` <- epsilon^2 + ||M_k (x - c_k)||^2 with the offset along the approach past c_k free up to the grasp
+        depth (then ||x - c_k||^2 for the heading evidence); returns ``out``."""
+        np.dot(self._coef, features(x, y, z), out=out)
+        if self._depth > 0:  # s^2 - (s - clip(s, 0, D))^2 = i (2 s - i), i = clip(s, 0, D)
+            s = self._along @ np.array((x, y, z, 1.0))
+            inside = np.clip(s, 0.0, self._depth)
+            s *= 2
+            s -= inside
+            s *= inside
+            out[: self._n] -= s
+        return out
 
     def _clipped_ratio(self, d_from: np.ndarray, d_to: np.ndarray, length: float) -> np.ndarray:
         """exp(e_k) of a straight piece of ``length`` metres: the distance ratio clipped at E L, to the power beta/2."""
@@ -190,7 +217,7 @@ class GuiderEstimator(GatedEstimator):
 
     def _score(self, gate: MotionGate) -> np.ndarray:
         d = self._d
-        np.dot(self._coef, features(gate.x, gate.y, gate.z), out=d)
+        self._potential(gate.x, gate.y, gate.z, d)
         # a long step (fast motion, sparse samples) is scored piece by piece, as if it had been sampled densely:
         # transition, saturation and floor are what does not telescope
         pieces = max(math.ceil(gate.step_length / self._resolution - 1e-9), 1)
@@ -202,7 +229,11 @@ class GuiderEstimator(GatedEstimator):
         n, length = self._n, gate.step_length / pieces
         p, d_from = self._filter, self._d_ref
         for i in range(1, pieces + 1):
-            d_to = d if i == pieces else self._coef @ features(*(start + gate.step * (i / pieces)))
+            if i < pieces:
+                x, y, z = start + gate.step * (i / pieces)
+                d_to = self._potential(float(x), float(y), float(z), np.empty(len(d)))
+            else:
+                d_to = d
             p = p + spread
             p *= self._clipped_ratio(d_from[:n], d_to[:n], length)
             p = self._floored(p)
