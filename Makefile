@@ -22,26 +22,27 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install -q --no-compile -e .
 	@touch $@
 
-$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install -q --no-compile -e ".[test]"
-	@touch $@ $(VENV)/.installed
-
 sample: system-deps $(VENV)/.installed
 	$(BIN)/guider-viz sample --out $(SAMPLES)
 
 demo: sample
 	$(BIN)/guider-viz serve $(SAMPLES)
 
-# The sample (a few CPU minutes) is generated in the background from the start, and the type check (one core,
-# about a minute cold) runs beside the suite; the target fails when any of them does. The suite runs in
-# PYTEST_WORKERS pytest-xdist workers, each test file in one worker (its module fixtures set up once), in the order
-# tests/conftest.py gives: the files that do not need the sample first, so the workers have work while it is
-# made; a worker that needs it before it is done waits on its lock.
-test: $(VENV)/.installed-test
+# The sample (a few CPU minutes) is generated in the background as soon as the package and the system packages
+# are in, beside the install of the test tools (again when pyproject.toml is newer than .installed-test), the lint
+# and the suite; the type check (one core, about a minute cold) runs beside the suite too. The target fails when any
+# of them does (after the sample's end). The suite runs in PYTEST_WORKERS pytest-xdist workers, each test file in
+# one worker (its module fixtures set up once), in the order tests/conftest.py gives: the files that do not need
+# the sample first, so the workers have work while it is made; a worker that needs it before its end waits on its
+# lock.
+test: $(VENV)/.installed
 	GUIDER_VIZ_BROWSER_TESTS=1 bash scripts/system-deps.sh
-	$(BIN)/ruff check guider_viz tests benchmarks scripts setup.py
-	$(BIN)/ruff format --check guider_viz tests benchmarks scripts setup.py
 	$(BIN)/guider-viz sample --out $(SAMPLES) >$(VENV)/sample.log 2>&1 & sample=$$!; \
+	{ [ $(VENV)/.installed-test -nt pyproject.toml ] || { $(BIN)/python -m pip install -q --no-compile -e ".[test]" \
+	  && touch $(VENV)/.installed-test; }; } \
+	  && $(BIN)/ruff check guider_viz tests benchmarks scripts setup.py \
+	  && $(BIN)/ruff format --check guider_viz tests benchmarks scripts setup.py \
+	  || { echo "waiting for the sample generation to end"; wait $$sample; exit 1; }; \
 	$(BIN)/mypy guider_viz & mypy=$$!; \
 	$(BIN)/python -m pytest -p no:cacheprovider -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder \
 	  --durations=20; tests=$$?; \
