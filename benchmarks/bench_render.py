@@ -1,4 +1,9 @@
-"""Median time per 640x480 RGB-D render of a scenario, with a moving and with a still camera."""
+"""Median time per 640x480 RGB-D render of a scenario, with a moving and with a still camera.
+
+CPU time (this process, all its threads) beside wall time: on a shared machine the wall time says more about the
+other work than about the renderer. The still camera (the last ray cast reused: noise only) is the baseline that
+the moving camera's ratio is given against, both measured in the same run.
+"""
 
 from __future__ import annotations
 
@@ -24,15 +29,16 @@ def camera_path(centre: np.ndarray, frames: int) -> list[np.ndarray]:
     return poses
 
 
-def median_ms(renderer: SceneRenderer, poses: list[np.ndarray]) -> float:
-    """Median wall time of rendering each pose in turn, in milliseconds."""
+def median_ms(renderer: SceneRenderer, poses: list[np.ndarray]) -> tuple[float, float]:
+    """Median wall and CPU time of rendering each pose in turn, in milliseconds."""
     rng = np.random.default_rng(0)
-    times = []
+    wall, cpu = [], []
     for T in poses:
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         renderer.render(T, INTRINSICS, rng)
-        times.append(time.perf_counter() - start)
-    return 1000.0 * float(np.median(times))
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return 1000.0 * float(np.median(wall)), 1000.0 * float(np.median(cpu))
 
 
 def main() -> None:
@@ -48,9 +54,9 @@ def main() -> None:
     renderer.render(poses[-1], INTRINSICS, np.random.default_rng(0))
     moving = median_ms(renderer, poses)
     still = median_ms(renderer, [poses[0]] * args.frames)
-    print(f"{args.scenario}: 640x480, median of {args.frames} frames")
-    print(f"  moving camera {moving:.1f} ms/frame")
-    print(f"  still camera  {still:.1f} ms/frame")
+    print(f"{args.scenario}: 640x480, median of {args.frames} frames (ratio: to the still camera)")
+    for name, (wall, cpu) in (("moving camera", moving), ("still camera ", still)):
+        print(f"  {name} {cpu:6.1f} ms CPU/frame ({cpu / still[1]:4.1f}), {wall:6.1f} ms wall ({wall / still[0]:4.1f})")
 
 
 if __name__ == "__main__":
