@@ -170,9 +170,14 @@ class GuiderEstimator(GatedEstimator):
         n = len(anchors)
         axes = approach_axes(candidates, cfg.approach_axis)
         coef = potential_coefficients(anchors, axes, cfg.lateral_scale, cfg.distance_offset_m)
-        self._along = np.column_stack([axes, -np.einsum("ki,ki->k", axes, anchors)])  # (N, 4): s_k = a_k . (x - c_k)
-        if self._kappa > 0:  # and ||x - c_k||^2, for the heading evidence: one product gives both
+        if self._kappa > 0:  # and ||x - c_k||^2, for the heading evidence: one product gives all
             coef = np.vstack([coef, potential_coefficients(anchors, axes, 1.0, 0.0)])
+        if self._depth > 0:  # and s_k = a_k . (x - c_k), the offset along the approach (the last N rows)
+            along = np.zeros((n, coef.shape[1]))
+            along[:, 6:9], along[:, 9] = axes, -np.einsum("ki,ki->k", axes, anchors)
+            coef = np.vstack([coef, along])
+        # s_k <= 0 for every k above the highest c_k when the approach is down: no correction (a shortcut, exact)
+        self._top = float(anchors[:, 2].max()) if cfg.approach_axis is ApproachAxis.VERTICAL and n else math.inf
         self._coef = coef
         self._n = n
         self._d_ref = np.empty(len(coef))  # epsilon^2 + ||M_k (x - c_k)||^2 (then ||x - c_k||^2) at the anchor
@@ -198,13 +203,10 @@ class GuiderEstimator(GatedEstimator):
         """``out`` <- epsilon^2 + ||M_k (x - c_k)||^2 with the offset along the approach past c_k free up to the grasp
         depth (then ||x - c_k||^2 for the heading evidence); returns ``out``."""
         np.dot(self._coef, features(x, y, z), out=out)
-        if self._depth > 0:  # s^2 - (s - clip(s, 0, D))^2 = i (2 s - i), i = clip(s, 0, D)
-            s = self._along @ np.array((x, y, z, 1.0))
-            inside = np.clip(s, 0.0, self._depth)
-            s *= 2
-            s -= inside
-            s *= inside
-            out[: self._n] -= s
+        if self._depth > 0 and z < self._top:  # s^2 - (s - clip(s, 0, D))^2 = i (2 s - i), i = clip(s, 0, D)
+            s = out[-self._n :]
+            inside = np.minimum(np.maximum(s, 0.0), self._depth)
+            out[: self._n] -= inside * (s + s - inside)
         return out
 
     def _clipped_ratio(self, d_from: np.ndarray, d_to: np.ndarray, length: float) -> np.ndarray:
@@ -224,7 +226,7 @@ class GuiderEstimator(GatedEstimator):
         spread = 0.0
         if self._rate_per_ns > 0:
             w = -math.expm1(-self._rate_per_ns * min(gate.step_ns, self._gap_ns) / pieces)
-            spread = w / (len(d) * (1 - w))  # (1 - w) p + w / N, up to the normaliser
+            spread = w / (self._n * (1 - w))  # (1 - w) p + w / N, up to the normaliser
         start = np.array((gate.x - gate.dx, gate.y - gate.dy, gate.z - gate.dz))
         n, length = self._n, gate.step_length / pieces
         p, d_from = self._filter, self._d_ref
@@ -238,7 +240,7 @@ class GuiderEstimator(GatedEstimator):
             p *= self._clipped_ratio(d_from[:n], d_to[:n], length)
             p = self._floored(p)
             if self._kappa > 0:
-                self._add_heading(d_from[n:], d_to[n:], length)
+                self._add_heading(d_from[n : 2 * n], d_to[n : 2 * n], length)
             d_from = d_to
         self._d, self._d_ref = self._d_ref, d
         self._filter = p
