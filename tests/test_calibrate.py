@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import replace
 
@@ -264,3 +265,17 @@ def test_local_refinement_searches_each_fold_on_its_own_training_trials(fast_ste
 
     assert choices(other, 1) == choices(cal, 1)  # fold 1 holds out step 0's trial
     assert objective_values(other.scores, np.array([1, 2]), "tcp", 0.9)[other.picks[0]] == objective[cal.picks[0]]
+
+
+def test_calibrate_command_refines_every_estimator_alike(fast_steps, tmp_path, capsys):
+    folder, _ = fast_steps
+    args = ["calibrate", str(folder / "trajectories"), "--goals", str(folder / "goals.json")]
+    args += ["--labels", str(folder / "labels.json"), "--estimator", "dragan,vosa", "--samples", "4"]
+    assert main([*args, "--refine", "2", "--rounds", "1", "--out", str(tmp_path / "intent.toml")]) == 0
+    err = capsys.readouterr().err
+    for name in ("dragan", "vosa"):  # 4 grid points, then 2 around each distinct best of the 4 fits (3 folds + all)
+        counts = [int(c) for c in re.findall(rf"calibrating {name}: (\d+) ?vector", err)]
+        assert counts and 6 <= max(counts) <= 4 + 2 * 4
+    text = (tmp_path / "intent.toml").read_text()
+    assert "[intent.dragan]" in text and "[intent.vosa]" in text
+    load_intent_config(tmp_path / "intent.toml")  # a fragment evaluate takes

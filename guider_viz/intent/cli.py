@@ -153,7 +153,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     for name in names:
         follow = next((c for c in calibrations if c.estimator == "guider"), None) if name == "guider-uniform" else None
         count = args.samples  # one budget for every estimator: a fair comparison
-        with tqdm(total=count, desc=f"calibrating {name}", unit="vector") as bar:
+        with tqdm(total=None if args.refine else count, desc=f"calibrating {name}", unit="vector") as bar:  # + search
             calibrations.append(
                 calibrate_estimator(
                     labelled,
