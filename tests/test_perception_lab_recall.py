@@ -6,6 +6,8 @@ asserted here is what the method reaches today (printed with the table), so that
 silently get worse. Grasping Mode is the paper's hard gate P_grasp = P * closing(A_rect): an object
 no part of which the open hand fits (a 9 cm tin, a book lying flat) has no grasp region, so it is
 no Grasping Mode candidate by design; its recall is also bounded over the objects the hand fits.
+A phone lying flat (9 mm) is below the plane clearance tau (1 cm, the paper's lowest) and found in
+neither mode: at 1.3 m one pixel's depth noise is 5 mm.
 The robot is never a candidate, and objects on the second table are found.
 """
 
@@ -19,12 +21,12 @@ from guider_viz.perception.products import CameraMount
 from guider_viz.sim.lab import LAB_CAMERAS, found_objects, graspable, lab_scenarios, render_lab_frame, robot_share
 from guider_viz.sim.render import ROBOT_ID
 
-VIEWS = (0, 1)
+VIEWS = (0, 1, 2)
 MIN_RECALL = {
-    PerceptionMode.GRASP: 0.8,
-    PerceptionMode.OBJECT: 0.9,
+    PerceptionMode.GRASP: 0.8,  # 44/55: the tin, the book and the 9 mm phone (below tau) are out by design
+    PerceptionMode.OBJECT: 0.92,  # 51/55
 }  # today's floor per mode (the goal is 0.9: issue 10)
-MIN_FIT_RECALL = 0.85  # today's floor in Grasping Mode over the objects the hand fits
+MIN_FIT_RECALL = 0.87  # today's floor in Grasping Mode over the objects the hand fits (41/47)
 
 
 def lab_input(frame) -> PerceptionInput:
