@@ -178,7 +178,7 @@ def test_the_programs_own_widget_updates_never_lose_a_label(dashboard, browser):
     point = browser.tab._scene.points[len(browser.tab._scene.points) // 2]
     browser.click_scene(point + np.array([0.0, 0.0, 0.5]), (0.0, 0.0, -1.0))
     wait_for(lambda: store.step(trial.fingerprint, 0).target.candidate_id is None, what="the picked point")
-    assert panel.pick_point.value is False
+    wait_for(lambda: panel.pick_point.value is False, what="point picking disarmed")  # after the store's write
 
     for expected in (picked, truth.target):
         browser.set(panel.label_buttons, "undo")

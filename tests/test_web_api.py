@@ -136,6 +136,14 @@ def test_the_list_filters_by_scenario(client):
     assert [r["name"] for r in both.json()] == [TEA]
 
 
+def test_an_unknown_query_parameter_is_refused_not_ignored(client):
+    misspelt = client.get("/api/recordings", params={"scenarios": "making_tea"})
+    assert misspelt.status_code == 422
+    assert misspelt.json()["error"] == "unknown query parameter 'scenarios'; this operation takes ['scenario']"
+    none = client.get("/api/evaluations", params={"page": "2"})
+    assert none.status_code == 422 and none.json()["error"].endswith("this operation takes none")
+
+
 def test_the_app_starts_again_after_a_shutdown_with_the_labels_kept(folder, db, cache):
     app = create_app(folder, db, cache=cache)
     for name in ("first run", "second run"):

@@ -38,8 +38,8 @@ negative_data_rejection.expected-statuses = [
   "400", "401", "403", "404", "405", "406", "409", "413", "415", "422", "428", "429",
 ]
 """)
-# The list's only input is a free-text filter that every string passes, so "negative" query strings (nulls,
-# unknown parameters) are valid once serialised; its other checks (no 5xx, documented responses) still run.
+# The list's only input is a free-text filter that every string passes, so "negative" values (nulls) are valid
+# once serialised; its other checks (no 5xx, documented responses) still run.
 LENIENT = {("GET", "/api/recordings"): [negative_data_rejection]}
 
 

@@ -22,7 +22,7 @@ scores the adjudicated labels unless its body names an ``annotator`` (a
 ``POST /api/evaluations`` starts an evaluation and returns its id; poll
 ``GET /api/evaluations/{id}`` for progress, then download
 ``GET /api/reports/{id}/{csv|json|md|tex|html}``. Errors are
-``{"error": message, "detail": ...}``.
+``{"error": message, "detail": ...}``; a query parameter an operation does not take is one (422), not ignored.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import TYPE_CHECKING, Annotated, Any
 
-from fastapi import APIRouter, FastAPI, Header, Path, Query, Request
+from fastapi import APIRouter, Depends, FastAPI, Header, Path, Query, Request
+from fastapi.routing import APIRoute
 from fastapi.openapi.utils import get_openapi
 from starlette.responses import Response
 
@@ -71,7 +72,22 @@ def _errors(*codes: int) -> dict[int | str, dict[str, Any]]:
     return {code: {"model": ErrorOut} for code in codes}
 
 
-router = APIRouter(prefix="/api", tags=["api"], responses=_errors(400, 401, 403, 413, 415, 422))
+def _known_query_parameters_only(request: Request) -> None:
+    """Refuse (422) a query parameter the operation does not take: a misspelt one would otherwise change nothing."""
+    route = request.scope.get("route")
+    known = {p.alias for p in route.dependant.query_params} if isinstance(route, APIRoute) else set()
+    unknown = sorted(set(request.query_params) - known)
+    if unknown:
+        names = ", ".join(repr(name[:40]) for name in unknown[:5]) + (" ..." if len(unknown) > 5 else "")
+        raise Invalid(f"unknown query parameter {names}; this operation takes {sorted(known) or 'none'}")
+
+
+router = APIRouter(
+    prefix="/api",
+    tags=["api"],
+    responses=_errors(400, 401, 403, 413, 415, 422),
+    dependencies=[Depends(_known_query_parameters_only)],
+)
 RecordingIdPath = Path(description="an opaque recording id from GET /api/recordings", max_length=64)
 StepPath = Path(ge=0, le=MAX_STEP_INDEX, description="step index, from 0")
 JobIdPath = Path(description="an evaluation id from POST /api/evaluations", max_length=64)
