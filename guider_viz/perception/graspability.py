@@ -6,10 +6,11 @@ part it looks at, pixels per metre = fx / z at the part's median depth.
 * Gripper bounding box check: the object's points projected on the support plane, their
   minimum-area rectangle (robust: a few per cent of outline noise left outside); the object is
   enclosable when its short side fits between the open fingers with the margin.
-* Morphological graspability: a part of an enclosable object is pinchable everywhere; otherwise
-  the pinchable pixels are those a disc as wide as the usable opening cannot reach (mask minus its
-  opening: handles, rims, walls, thin ends), and those of a feature rising above the rest of the
-  part by the pinch depth and narrower than the opening, seen from above (a lid's knob: a white
+* Morphological graspability: a part of an enclosable object is pinchable everywhere, and so is a
+  part that fits between the fingers on its own (of an object segmentation joined from two touching
+  ones); otherwise the pinchable pixels are those a disc as wide as the usable opening cannot reach
+  (mask minus its opening: handles, rims, walls, thin ends), and those of a feature rising above the
+  rest of the part by the pinch depth and narrower than the opening, seen from above (a lid's knob: a white
   top-hat of the part's heights on a grid over the support). An opening with a disc of the
   minimum part width removes slivers. A raised feature is searched for grasps on its own, the
   jaws going down beside it onto the part.
@@ -17,7 +18,8 @@ part it looks at, pixels per metre = fx / z at the part's median depth.
   rotated so the fingers close along image rows. At a pinchable pixel the part's run along the
   row is the span between the jaws: its width measured in 3D must fit the usable opening, and
   each jaw's footprint (finger thickness beside the run, inside the image, with some depth)
-  must lie below the part's edge there by the pinch depth — depth consistency across the jaws,
+  must lie below the part's edge there by the pinch depth (the edge: the top of the face the jaw
+  closes on, the part's surface near the contact along the closing direction) — depth consistency across the jaws,
   on heights beside the part taken as 3 x 3 medians among themselves (no single noisy pixel stops a finger);
   the outline must face the jaws (friction cone) and the part may rise no more than the finger
   length above the tips (the palm). The pinch must hold along ``min_contact_share`` of the pad's
@@ -262,6 +264,20 @@ def _raised(
     return out
 
 
+def _part_fits(points: np.ndarray, plane: SupportPlane, usable_m: float) -> bool:
+    """Stage 7's test on one part: whether its points on the plane fit between the open fingers (robust extents).
+
+    Segmentation may join two touching objects into one (one 3D cluster, hues alike: a green box against a
+    white mug) that no hand encloses; a part of it that fits on its own is pinchable everywhere, and the jaw
+    tests of stage 9 decide whether the neighbour leaves the fingers room. Raised features are only sought
+    on parts that do not fit: on a narrower one the top-hat would take its top for a feature above its own
+    side faces (seen obliquely, their points lie on the outline of its footprint).
+    """
+    if len(points) < 3:
+        return False
+    return min(_robust_extents(plane.in_plane(points[:: max(1, len(points) // _RECT_POINTS)]))) <= usable_m
+
+
 def morphological_graspability(
     cloud: PointCloud,
     plane: PlaneFit,
@@ -274,20 +290,23 @@ def morphological_graspability(
     out = np.zeros(cloud.kept.shape, bool)
     raised = np.zeros(cloud.kept.shape, bool)
     usable = config.max_opening_m - config.opening_margin_m
+    if plane.plane is None:  # no support: no object, no check
+        return MorphGraspability(out, raised)
     for j, object_id, box, ppm in _part_views(cloud, objects, fx, config.hole_fill_m):  # outside a part is empty anyway
         solid = _surface(objects.parts[j][box], cloud.depth_m[box], ppm, config)
         if checks[object_id - 1].encloses:
             g = solid
-        else:  # the wide core, found at the working resolution (the disc is as wide as the opening)
-            zoom = _Scale.of(ppm, config).zoom
-            small = cv2.resize(solid.astype(np.float32), None, fx=zoom, fy=zoom, interpolation=cv2.INTER_AREA) > 0.5
-            wide = _open(small, _disc(usable * ppm * zoom)).astype(np.uint8)
-            g = solid & ~(cv2.resize(wide, solid.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0)
-            if plane.plane is not None:
-                points, delta = _smoothed(cloud, plane, solid, box, ppm, config)
+        else:
+            points, delta = _smoothed(cloud, plane, solid, box, ppm, config)
+            if _part_fits(points[solid & ~np.isnan(delta)], plane.plane, usable):
+                g = solid
+            else:  # the wide core, found at the working resolution (the disc is as wide as the opening)
+                zoom = _Scale.of(ppm, config).zoom
+                small = cv2.resize(solid.astype(np.float32), None, fx=zoom, fy=zoom, interpolation=cv2.INTER_AREA) > 0.5
+                wide = _open(small, _disc(usable * ppm * zoom)).astype(np.uint8)
                 top = _raised(solid, points, delta, plane.plane, ppm, config)
                 raised[box] |= top
-                g |= top
+                g = solid & ~(cv2.resize(wide, solid.shape[::-1], interpolation=cv2.INTER_NEAREST) > 0) | top
         out[box] |= _open(g, _disc(max(2.0, config.min_part_width_m * ppm)))
     return MorphGraspability(out, raised)
 
@@ -309,61 +328,63 @@ def _warp(image: np.ndarray, A: np.ndarray, size: tuple[int, int], fill: float =
     return cv2.warpAffine(image, A, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=(fill,) * 4)
 
 
-def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Start and end column of the row run through every set pixel (undefined elsewhere)."""
-    h, w = mask.shape
-    cols = np.broadcast_to(np.arange(w), (h, w))
-    left = np.zeros_like(mask)
-    left[:, 1:] = mask[:, :-1]
-    right = np.zeros_like(mask)
-    right[:, :-1] = mask[:, 1:]
-    start = np.maximum.accumulate(np.where(mask & ~left, cols, -1), axis=1)
-    end = np.minimum.accumulate(np.where(mask & ~right, cols, w)[:, ::-1], axis=1)[:, ::-1]
-    return start, end
+def _row_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The row runs of ``mask`` in row-major order: the row, first and last column of each."""
+    steps = np.diff(mask.view(np.int8), axis=1, prepend=np.int8(0), append=np.int8(0))
+    rows, cols = np.nonzero(steps)  # in each row a run's start (+1), then its end (-1), and so on
+    return rows[::2], cols[::2], cols[1::2] - 1
 
 
-def _runs_through(mask: np.ndarray, start: np.ndarray, pixels: np.ndarray) -> np.ndarray:
-    """The whole row runs of ``mask`` that contain any of ``pixels``."""
-    w = mask.shape[1]
-    run = np.where(mask, start + np.arange(mask.shape[0])[:, None] * w, -1)  # a run's id: its first pixel's index
-    return mask & np.isin(run, np.unique(run[pixels]))
+def _runs_through(start: np.ndarray, end: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """The whole row runs (first and last column ``start``, ``end`` at each of ``pixels``) that contain any of
+    ``pixels``."""
+    h, w = pixels.shape
+    rows, cols = np.nonzero(pixels)
+    _, at = np.unique(rows * w + start[rows, cols], return_index=True)
+    rows, cols = rows[at], cols[at]
+    steps = np.zeros((h, w + 1), np.int8)
+    steps[rows, start[rows, cols]] = 1
+    steps[rows, end[rows, cols] + 1] = -1
+    return np.cumsum(steps, axis=1, dtype=np.int8)[:, :w] > 0
 
 
-def _run_maxima(mask: np.ndarray, start: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """At every set pixel, the largest of ``values`` over its row run (NaN ignored; -inf if all NaN)."""
-    h, w = mask.shape
-    first = mask & (start == np.arange(w)[None, :])
-    flat = np.where(np.isnan(values), -np.inf, values)[mask]
-    maxima = np.maximum.reduceat(flat, np.flatnonzero(first[mask])) if len(flat) else flat
-    out = np.full((h, w), -np.inf, np.float32)
-    out[mask] = maxima[np.cumsum(first[mask]) - 1]
-    return out
+def _run_maxima(values: np.ndarray, rows: np.ndarray, first: np.ndarray, last: np.ndarray) -> np.ndarray:
+    """The largest of ``values`` over each row run (``rows``, ``first`` to ``last`` column; NaN ignored, -inf if
+    all NaN)."""
+    if len(rows) == 0:
+        return np.zeros(0, np.float32)
+    lengths = last - first + 1
+    offsets = np.cumsum(lengths) - lengths
+    cols = np.arange(int(lengths.sum())) - np.repeat(offsets - first, lengths)
+    run_values = values[np.repeat(rows, lengths), cols]
+    return np.maximum.reduceat(np.where(np.isnan(run_values), -np.inf, run_values), offsets)
 
 
 def _edge(
     delta: np.ndarray,
     points: np.ndarray,
-    normal: np.ndarray,
     rows: np.ndarray,
     ends: np.ndarray,
     others: np.ndarray,
     step: int,
     scale: _Scale,
     config: GripperConfig,
+    closing: np.ndarray,
 ) -> np.ndarray:
     """The part's height at each run end (``ends``; the run's other end ``others``, outward ``step``): the
     highest of the end pixel, the one inward of it and the run's surface within ``contact_band_m`` of the
-    end's point horizontally — a side face seen at a slant (a box's near side from an oblique camera)
-    spans many pixels of the run, and all of it is the one face the jaw closes on."""
+    end's point along the closing direction (``closing``: unit horizontal vectors, one per run) — a side
+    face seen at a slant (a box's near side from an oblique camera) spans many pixels of the run, and all
+    of it is the one face the jaw closes on. Along the closing direction only: the finger is a plate across
+    it, so a run that crosses the face at a slant, moving along the face as it climbs, stays on that face."""
     w = delta.shape[1]
     inward = np.arange(max(2, int(math.ceil(config.finger_depth_m * scale.ppm))))
     cols = ends[:, None] - step * inward[None, :]
     in_run = (cols - others[:, None]) * step >= 0
     cols = np.clip(cols, 0, w - 1)
     offset = points[rows[:, None], cols] - points[rows, ends][:, None, :]
-    offset -= np.einsum("klc,c->kl", offset, normal)[..., None] * normal
     with np.errstate(invalid="ignore"):
-        near = np.einsum("klc,klc->kl", offset, offset) <= np.float32(config.contact_band_m**2)
+        near = np.abs(np.einsum("klc,kc->kl", offset, closing)) <= np.float32(config.contact_band_m)
     near[:, :2] = True
     values = np.where(in_run & near, delta[rows[:, None], cols], np.float32(np.nan))
     values[:, 0] = delta[rows, ends]
@@ -412,45 +433,49 @@ def _grasps_along_rows(
     delta: np.ndarray,
     points: np.ndarray,
     inside: np.ndarray,
+    outline: np.ndarray,
     normal: np.ndarray,
     scale: _Scale,
     config: GripperConfig,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """In a rotated frame: feasible centre pixels, their run starts and ends, and the part widths (m).
+    """In a rotated frame: feasible centre pixels, and at the pinchable pixels their run's first and last
+    column and the part width (m).
 
     The run through a pinchable pixel must be between the minimum part width and the usable
     opening wide (horizontally, in 3D), face the jaws at both ends (the outline's normal within
     the friction cone of the closing direction), leave both jaws clear, and rise no higher than
     the finger length above the finger tips (else the palm hits it); enough of the pad's width
-    (the neighbouring rows) must find the same.
+    (the neighbouring rows) must find the same. ``outline``: the part's :func:`_outline_gradient`.
     """
     h, w = part.shape
-    start, end = _runs(part)
+    run_rows, run_first, run_last = _row_runs(part)
     pixel_rows, pixel_cols = np.nonzero(pinchable & part)
     # everything below depends on the run alone: tested once per run, then given to its pixels
-    _, at, back = np.unique(pixel_rows * w + start[pixel_rows, pixel_cols], return_index=True, return_inverse=True)
-    rows, first, last = pixel_rows[at], start[pixel_rows[at], pixel_cols[at]], end[pixel_rows[at], pixel_cols[at]]
+    pixel_runs = np.searchsorted(run_rows * (w + 1) + run_first, pixel_rows * (w + 1) + pixel_cols, side="right") - 1
+    runs, back = np.unique(pixel_runs, return_inverse=True)
+    rows, first, last = run_rows[runs], run_first[runs], run_last[runs]
     span = points[rows, last] - points[rows, first]
     n = normal.astype(np.float32)
     span -= np.einsum("ij,j->i", span, n)[:, None] * n[None, :]
     width = np.sqrt(np.einsum("ij,ij->i", span, span)) + np.float32(1.0 / scale.ppm)
     width = np.where(np.isnan(width), (last - first + 1) / np.float32(scale.ppm), width)
     usable = config.max_opening_m - config.opening_margin_m
-    smooth = cv2.blur(part.astype(np.float32), (3, 3))
-    gx, gy = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)
     cone = np.float32(math.cos(math.radians(config.friction_cone_deg)))
 
     def facing(at: np.ndarray) -> np.ndarray:
-        x, y = gx[rows, at], gy[rows, at]
+        x, y = outline[rows, at, 0], outline[rows, at, 1]
         return np.abs(x) >= cone * np.sqrt(x * x + y * y) + 1e-6
 
-    edge_first = _edge(delta, points, n, rows, first, last, -1, scale, config)
-    edge_last = _edge(delta, points, n, rows, last, first, 1, scale, config)
-    top = _run_maxima(part, start, delta)[rows, first]
     ok = (width <= usable) & (width >= config.min_part_width_m) & facing(first) & facing(last)
-    ok &= top <= np.fmin(_tip(edge_first, config), _tip(edge_last, config)) + np.float32(config.finger_depth_m)
-    ok[ok] = _jaws_clear(delta, inside, rows[ok], first[ok], edge_first[ok], -1, scale, config)
-    ok[ok] = _jaws_clear(delta, inside, rows[ok], last[ok], edge_last[ok], 1, scale, config)
+    rows, first, last = rows[ok], first[ok], last[ok]  # the costlier tests only where the cheap ones pass
+    closing = span[ok] / np.maximum(np.sqrt(np.einsum("ij,ij->i", span[ok], span[ok])), np.float32(1e-9))[:, None]
+    edge_first = _edge(delta, points, rows, first, last, -1, scale, config, closing)
+    edge_last = _edge(delta, points, rows, last, first, 1, scale, config, closing)
+    top = _run_maxima(delta, rows, first, last)
+    good = top <= np.fmin(_tip(edge_first, config), _tip(edge_last, config)) + np.float32(config.finger_depth_m)
+    good[good] = _jaws_clear(delta, inside, rows[good], first[good], edge_first[good], -1, scale, config)
+    good[good] = _jaws_clear(delta, inside, rows[good], last[good], edge_last[good], 1, scale, config)
+    ok[ok] = good
     feasible = np.zeros((h, w), bool)
     feasible[pixel_rows[ok[back]], pixel_cols[ok[back]]] = True
     if scale.pad_px > 1:  # enough of the finger pad's width (the rows around) must find the pinch too
@@ -458,9 +483,16 @@ def _grasps_along_rows(
             feasible.astype(np.float32), -1, (1, scale.pad_px), normalize=True, borderType=cv2.BORDER_CONSTANT
         )
         feasible &= share >= np.float32(config.min_contact_share)
-    widths = np.zeros((h, w), np.float32)
+    start, end, widths = np.zeros((h, w), np.int64), np.zeros((h, w), np.int64), np.zeros((h, w), np.float32)
+    start[pixel_rows, pixel_cols], end[pixel_rows, pixel_cols] = run_first[pixel_runs], run_last[pixel_runs]
     widths[pixel_rows, pixel_cols] = width[back]
     return feasible, start, end, widths
+
+
+def _outline_gradient(part: np.ndarray) -> np.ndarray:
+    """HxWx2 float32: the gradient (Sobel, along and across rows) of the part's 3 x 3 blur, normal to its outline."""
+    smooth = cv2.blur(part.astype(np.float32), (3, 3))
+    return np.dstack([cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)])
 
 
 def _part_grasps(
@@ -474,34 +506,53 @@ def _part_grasps(
     image_ppm: float,
     config: GripperConfig,
 ) -> tuple[np.ndarray, list[GraspRectangle]]:
-    """A_rect of one part (ROI-sized) and its rectangles at every closing direction."""
+    """A_rect of one part (ROI-sized) and its rectangles at every closing direction.
+
+    The part turned to every direction is stacked into one image, each turn below the last with ``pad_px``
+    empty rows between them, so that the tests along rows run once per part: a run never leaves its row, and
+    the filters over the pad's width (across rows) reach less far than the gap.
+    """
     scale = _Scale.of(image_ppm, config)
     h, w = part.shape
     rect = np.zeros(part.shape, bool)
     rectangles: list[GraspRectangle] = []
-    pad = np.ones((scale.pad_px, 1), np.uint8)
     layers = np.dstack([part, pinchable, np.ones(part.shape, bool)]).astype(np.uint8) * np.uint8(255)  # warped together
     heights_points = np.dstack([delta, points]).astype(np.float32)
+    turns = []  # (angle, A, masks, geometry) of the directions with pinchable pixels
     for i in range(config.angles):
         angle = math.pi * i / config.angles
         A, size = _rotation(part.shape, angle, scale.zoom)
         masks = _warp(layers, A, size, linear=True) > 127  # a majority vote: shrinking keeps thin parts, drops specks
-        if not masks[..., 1].any():
-            continue
-        part_r = masks[..., 0]
-        geometry = _warp(heights_points, A, size, math.nan)
-        feasible, start, end, width = _grasps_along_rows(
-            part_r, masks[..., 1], geometry[..., 0], geometry[..., 1:], masks[..., 2], normal, scale, config
-        )
+        if masks[..., 1].any():
+            turns.append((angle, A, masks, _warp(heights_points, A, size, math.nan)))
+    if not turns:
+        return rect, rectangles
+    tops = np.cumsum([0] + [m.shape[0] + scale.pad_px for _, _, m, _ in turns]).tolist()
+    stacked_w = max(m.shape[1] for _, _, m, _ in turns)
+    masks = np.zeros((tops[-1], stacked_w, 3), bool)
+    geometry = np.full((tops[-1], stacked_w, 4), np.nan, np.float32)
+    outline = np.zeros((tops[-1], stacked_w, 2), np.float32)
+    for top, (_, _, m, g) in zip(tops, turns):
+        masks[top : top + m.shape[0], : m.shape[1]] = m
+        geometry[top : top + m.shape[0], : m.shape[1]] = g
+        outline[top : top + m.shape[0], : m.shape[1]] = _outline_gradient(m[..., 0])
+    part_r = masks[..., 0]
+    feasible_all, start_all, end_all, width_all = _grasps_along_rows(
+        part_r, masks[..., 1], geometry[..., 0], geometry[..., 1:], masks[..., 2], outline, normal, scale, config
+    )
+    band_all = _runs_through(start_all, end_all, feasible_all)  # the spans between the jaws, over the pad's width
+    band_all = (cv2.dilate(band_all.astype(np.uint8), np.ones((scale.pad_px, 1), np.uint8)) > 0) & part_r
+    for top, (angle, A, m, _) in zip(tops, turns):
+        turn = (slice(top, top + m.shape[0]), slice(0, m.shape[1]))
+        feasible, start, end, width = feasible_all[turn], start_all[turn], end_all[turn], width_all[turn]
         if not feasible.any():
             continue
-        band = _runs_through(part_r, start, feasible)  # the spans between the jaws, spread over the pad's width
-        band = (cv2.dilate(band.astype(np.uint8), pad) > 0) & part_r
         inverse = cv2.invertAffineTransform(A)
-        rect |= _warp(band.astype(np.uint8), inverse, (w, h)) > 0
+        rect |= _warp(band_all[turn].astype(np.uint8), inverse, (w, h)) > 0
         rows, cols = np.nonzero(feasible)
-        cells = np.column_stack([rows, (start[rows, cols] + end[rows, cols]) // 2]) // scale.spacing_px
-        _, first = np.unique(cells, axis=0, return_index=True)  # one rectangle per grid cell of jaw midpoints
+        cell_rows, cell_cols = rows // scale.spacing_px, (start[rows, cols] + end[rows, cols]) // 2 // scale.spacing_px
+        cells = cell_rows * (int(cell_cols.max()) + 1) + cell_cols  # row-major
+        _, first = np.unique(cells, return_index=True)  # one rectangle per grid cell of jaw midpoints
         for row, col in zip(rows[first], cols[first]):
             u, v = inverse @ np.array([(start[row, col] + end[row, col]) / 2.0, float(row), 1.0])
             part_width = float(width[row, col])
