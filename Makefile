@@ -3,9 +3,10 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 SAMPLES := sample_data/generated
-# pytest-xdist workers of make test: one more than the cores, since the browser, server and Ray tests spend much of
-# their time waiting (the suite kept 1.35 of 2 cores busy in two workers); auto: one per core; 0: one process
-PYTEST_WORKERS ?= $(shell echo $$(( $$(nproc) + 1 )))
+# pytest-xdist workers of make test: one per core (auto); 0: the suite in one process. A third worker on this
+# 2-core machine made a fresh-clone make test slower (13:02 against 11:50, 10 % more CPU: the Chromium tests
+# compete for the cores)
+PYTEST_WORKERS ?= auto
 
 .PHONY: demo test sample bench system-deps clean
 

@@ -26,10 +26,10 @@ from guider_viz.web.cli import register as register_serve
 from guider_viz.intent.cli import add_goal_set_options, register as register_intent
 from guider_viz.dashboard.compare_cli import register as register_compare
 from guider_viz.errors import ConfigError, GuiderVizError, RecordingError
-from guider_viz.recording import Recording, find_recordings, is_recording, open_recording
 from guider_viz.annotations.ground_truth import load_ground_truth
 
 if TYPE_CHECKING:
+    from guider_viz.recording import Recording
     from guider_viz.evaluation import EvaluationConfig
     from guider_viz.workspace import Settings, Workspace
 
@@ -80,6 +80,8 @@ def _format_info(rec: Recording) -> str:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    from guider_viz.recording import find_recordings, is_recording, open_recording
+
     config = load_recording_config(args.config)
     if not args.path.exists() and not is_recording(args.path):
         raise RecordingError(args.path, "no such file or folder")
@@ -108,6 +110,8 @@ def cmd_sample(args: argparse.Namespace) -> int:
 
 
 def _recording_paths(paths: list[Path]) -> list[Path]:
+    from guider_viz.recording import find_recordings, is_recording
+
     out: list[Path] = []
     for path in paths:
         if not path.exists() and not is_recording(path):  # a LeRobot episode names no file
@@ -206,6 +210,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     from guider_viz.export.cli import export_recording
+    from guider_viz.recording import is_recording
 
     path = args.path
     if not path.exists() and not is_recording(path):

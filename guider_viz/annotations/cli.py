@@ -5,7 +5,8 @@ recordings named on the command line (see :func:`default_db_path`). Steps are
 numbered from 1 and times given in seconds since the recording's start, as the
 dashboard and the pages show them; the label store validates every change.
 ``--annotator NAME`` reads and writes that annotator's labels (default: the
-default annotator); ``labels agreement`` compares the annotators.
+default annotator); ``labels agreement`` compares the annotators. The recording readers are imported
+inside the commands that open recordings, so that every guider-viz command starts fast.
 """
 
 from __future__ import annotations
@@ -19,8 +20,6 @@ from guider_viz.annotations.io import GROUND_TRUTH_ACTOR, export_json, ground_tr
 from guider_viz.annotations.agreement import Agreement, agreement
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR, LabelStore, StepLabels, annotator_name
 from guider_viz.errors import LabelError, RecordingError
-from guider_viz.recording import find_recordings, is_recording, open_recording
-from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
 from guider_viz.annotations.ground_truth import load_ground_truth
 from guider_viz.annotations.policy import first_edit, holds_steps, shown_labels
 from guider_viz.annotations.location import DB_NAME, default_db_path
@@ -30,6 +29,8 @@ ACTOR = "cli"
 
 def _expand(paths: Sequence[Path]) -> list[Path]:
     """Each path as a recording, or the recordings in it when it is a folder of them."""
+    from guider_viz.recording import find_recordings, is_recording
+
     out = []
     for path in paths:
         if not path.exists() and not is_recording(path):  # a LeRobot episode names no file
@@ -49,6 +50,8 @@ def _existing_db(args: argparse.Namespace, paths: Sequence[Path]) -> Path:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from guider_viz.recording import content_fingerprint, resolve_mcap_path
+
     recordings = _expand(args.recordings)
     db = _existing_db(args, args.recordings)
     fingerprints = [content_fingerprint(resolve_mcap_path(p)) for p in recordings] if recordings else None
@@ -117,6 +120,8 @@ def format_steps(steps: Sequence[StepLabels], start_ns: int) -> str:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
+    from guider_viz.recording import open_recording
+
     with open_recording(args.recording) as rec:
         fingerprint, start_ns = rec.fingerprint, rec.start_ns
     db = _existing_db(args, [args.recording])
@@ -143,6 +148,8 @@ def _shown(
 
 def _change(args: argparse.Namespace, change) -> int:
     """Run ``change(store, fingerprint, to_ns, shown)`` on the recording ``args.recording``, then show its steps."""
+    from guider_viz.recording import open_recording
+
     with open_recording(args.recording) as rec:
         fingerprint, start_ns, end_ns = rec.fingerprint, rec.start_ns, rec.end_ns
         pressed = [int(t) for t in rec.trigger_times_ns()]
@@ -224,6 +231,8 @@ def format_agreement(result: Agreement, names: dict[str, str]) -> str:
 
 
 def cmd_agreement(args: argparse.Namespace) -> int:
+    from guider_viz.recording import content_fingerprint, resolve_mcap_path
+
     recordings = _expand(args.recordings)
     db = _existing_db(args, args.recordings)
     names = {content_fingerprint(resolve_mcap_path(p)): p.name for p in recordings}

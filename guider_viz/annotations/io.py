@@ -40,7 +40,6 @@ from guider_viz.annotations.events import events_document, is_events_document, p
 from guider_viz.annotations.store import DEFAULT_ANNOTATOR, LabelStore, RecordingLabels, StepLabels, Target
 from guider_viz.annotations.json_checks import json_list, json_object
 from guider_viz.errors import LabelError
-from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path
 from guider_viz.annotations.ground_truth import GroundTruth
 
 FORMAT = "guider-viz-labels/1"
@@ -205,6 +204,8 @@ def ground_truth_labels(recording_path: str | Path, truth: GroundTruth) -> Recor
                 Target(target.grasp_point_base, None, step.target_name),
             )
         )
+    from guider_viz.recording.recording import content_fingerprint, resolve_mcap_path  # the readers, when needed
+
     fingerprint = content_fingerprint(resolve_mcap_path(recording_path))
     return RecordingLabels(fingerprint, os.path.abspath(recording_path), truth.scenario, str(truth.trial), tuple(steps))
 

@@ -7,7 +7,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from guider_viz.errors import LabelError
-from guider_viz.recording import is_recording
 
 DB_NAME = "labels.sqlite"
 
@@ -18,6 +17,8 @@ def recordings_folder(path: Path) -> Path:
     Symbolic links are not followed: a recording opened through a linked folder (or a linked .mcap) has its
     labels beside the path given, where its user looks for them.
     """
+    from guider_viz.recording import is_recording  # the readers only when a path is looked at
+
     path = Path(os.path.abspath(path))
     if not is_recording(path):
         return path

@@ -6,7 +6,6 @@ import argparse
 from pathlib import Path
 
 from guider_viz.config import load_recording_config
-from guider_viz.recording.convert import import_recording
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -27,6 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
+    from guider_viz.recording.convert import import_recording  # the readers and writers, only for this command
+
     config = load_recording_config(args.config)
     result = import_recording(
         args.source,
