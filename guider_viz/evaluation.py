@@ -11,7 +11,7 @@ are cached by recording content and configuration.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Collection, Sequence
 
@@ -25,37 +25,20 @@ from guider_viz.cache import ResultCache, config_hash
 from guider_viz.config import RecordingConfig
 from guider_viz.engines.base import Engine, LocalEngine
 from guider_viz.engines.worker import worker_session
-from guider_viz.intent import IntentConfig
+from guider_viz.evaluation_config import EvaluationConfig
 from guider_viz.metrics import StepMetrics, step_metrics
-from guider_viz.perception.config import PerceptionConfig
 from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import PerceptionMode
-from guider_viz.replay import ReplayConfig, StepReplay, StepWindow, replay_step, step_windows
+from guider_viz.replay import StepReplay, StepWindow, replay_step, step_windows
 from guider_viz.retrigger import replay_step_retriggered
 from guider_viz.session import Session
 from guider_viz.types import BeliefTrace, Candidate
 
 #: The object id of a labelled target that lies on no candidate (matches none).
 NO_OBJECT = -1
-#: A labelled target point belongs to the object of the nearest candidate point within this distance ...
-TARGET_RADIUS_M = 0.05
-#: ... or to an object whose 3D bounding box, grown by this margin, holds it.
+#: A labelled target point belongs to the object of the nearest candidate point within
+#: EvaluationConfig.target_radius_m, or to an object whose 3D bounding box, grown by this margin, holds it.
 BOX_MARGIN_M = 0.01
-
-
-@dataclass(frozen=True)
-class EvaluationConfig:
-    """Everything that decides an evaluation's results (and so its cache key)."""
-
-    estimators: tuple[str, ...] = ("guider",)
-    mode: PerceptionMode = PerceptionMode.GRASP
-    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
-    intent: IntentConfig = field(default_factory=IntentConfig)
-    replay: ReplayConfig = field(default_factory=ReplayConfig)
-    recording: RecordingConfig = field(default_factory=RecordingConfig)
-    target_radius_m: float = TARGET_RADIUS_M
-    annotator: str | None = None  # score this annotator's labels; None: the adjudicated ones
-    reviewer: str | None = None  # whose label decides a step they labelled, in the adjudication
 
 
 @dataclass(frozen=True)

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass, field
-from enum import Enum
 from functools import cache
 from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
-from guider_viz.errors import ConfigError, RecordingError
+from guider_viz.errors import RecordingError
+from guider_viz.evaluation_config import Latency, ReplayConfig
 from guider_viz.intent import IntentConfig, belief_trace, make_estimator
 from guider_viz.kinematics_trace import camera_frame_id, camera_pose
 from guider_viz.perception.cli import WRIST_MOTION_M
@@ -28,28 +28,6 @@ from guider_viz.types import BeliefTrace, Candidate, StageTiming
 
 if TYPE_CHECKING:
     from guider_viz.retrigger import Reperception
-
-
-class Latency(str, Enum):
-    """How the evolving start t_s follows the trigger."""
-
-    FAITHFUL = "faithful"  # t_s = t0 + the measured F_static runtime
-    FIXED = "fixed"  # t_s = t0 + ReplayConfig.fixed_latency_s (deterministic)
-
-
-@dataclass(frozen=True)
-class ReplayConfig:
-    """How steps are replayed."""
-
-    latency: Latency = Latency.FAITHFUL
-    fixed_latency_s: float = 0.5  # used with Latency.FIXED
-    retrigger_every_s: float | None = None  # re-run F_static this often in the evolving phase (guider_viz.retrigger)
-
-    def __post_init__(self) -> None:
-        if self.fixed_latency_s < 0:
-            raise ConfigError("fixed_latency_s must be >= 0")
-        if self.retrigger_every_s is not None and not self.retrigger_every_s > 0:
-            raise ConfigError(f"--retrigger-every must be > 0 seconds, not {self.retrigger_every_s}")
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from guider_viz import __version__
 from guider_viz.annotations import LabelStore, RecordingLabels
@@ -28,13 +28,14 @@ from guider_viz.annotations.store import DEFAULT_ANNOTATOR
 from guider_viz.cache import ResultCache, default_cache_dir, plain_value
 from guider_viz.config import RecordingConfig, find_config, parse_recording_config, read_toml
 from guider_viz.errors import ConfigError
-from guider_viz.evaluation import EvaluationConfig, labels_from, recording_labels, replay_key, scenario_pipeline
+from guider_viz.evaluation_config import EvaluationConfig, ReplayConfig
 from guider_viz.intent import IntentConfig, intent_config_from_dict
 from guider_viz.perception.config import PerceptionConfig, parse_perception_config
-from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import PerceptionMode
-from guider_viz.replay import ReplayConfig
-from guider_viz.session import Session
+
+if TYPE_CHECKING:  # the replay machinery and the recording readers: imported by the methods that use them
+    from guider_viz.perception.pipeline import Pipeline
+    from guider_viz.session import Session
 
 
 @dataclass(frozen=True)
@@ -154,6 +155,9 @@ class Workspace:
 
     def pipeline_for(self, scenario: str | None) -> ResolvedPipeline:
         """The pipeline of ``scenario`` (its overrides applied, when the config has any) and its cache key."""
+        from guider_viz.evaluation import replay_key, scenario_pipeline
+        from guider_viz.perception.pipeline import Pipeline
+
         pipeline = (
             scenario_pipeline(self.config, scenario) if scenario is not None else Pipeline(self.config.perception)
         )
@@ -163,6 +167,8 @@ class Workspace:
         """The labels that count for ``session``: the store's (``store``, else the workspace's store when it
         exists; the config's annotator, else each step's adjudicated label) once it has steps for the recording,
         else its ground truth, else None. Writes nothing."""
+        from guider_viz.evaluation import labels_from, recording_labels
+
         who = self.config.annotator, self.config.reviewer
         return recording_labels(session, store, *who) if store is not None else labels_from(session, self.db_path, *who)
 

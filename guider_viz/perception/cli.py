@@ -22,9 +22,13 @@ Written to ``--out``: candidates.json and timing.json, and with --overlays the P
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import json
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -340,6 +344,24 @@ def _overlay_names(text: str | None) -> tuple[str, ...]:
     return names
 
 
+@contextmanager
+def _collection_paused() -> Iterator[None]:
+    """No cyclic garbage collection inside: importing open3d, scikit-learn, SciPy and trimesh makes millions of
+    objects and hardly any garbage, and the collections they trigger scan them all (a tenth of the load's CPU).
+
+    For the same reason :func:`run_perceive` has the process freeze its objects at exit (:func:`gc.freeze`, in
+    an atexit handler): the interpreter's last collections would scan them all again (about 0.4 s) to free
+    memory the process is about to give back anyway; files are closed and streams flushed as ever.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def run_perceive(args: argparse.Namespace) -> int:
     """The ``perceive`` subcommand: 0 when it ran (zero candidates included, with the reason printed)."""
     clock = [("start", time.perf_counter(), time.process_time())]
@@ -354,21 +376,23 @@ def run_perceive(args: argparse.Namespace) -> int:
     from guider_viz.config import find_config
     from guider_viz.workspace import Settings
 
-    # one read of the config file: --config, else (for a recording) the guider-viz.toml beside it
-    settings = Settings.load(args.config or (find_config([args.recording]) if args.recording is not None else None))
-    if args.recording is not None:
-        args = _recording_defaults(args, settings)
-    config = _config(args, settings)
-    inp, source = (
-        _input_from_recording(args, settings.recording) if args.recording is not None else _input_from_images(args)
-    )
-    clock.append(("read the input", time.perf_counter(), time.process_time()))
-    from guider_viz.perception.pipeline import Pipeline  # open3d and scikit-learn: only when perceiving
+    with _collection_paused():
+        # one read of the config file: --config, else (for a recording) the guider-viz.toml beside it
+        settings = Settings.load(args.config or (find_config([args.recording]) if args.recording is not None else None))
+        if args.recording is not None:
+            args = _recording_defaults(args, settings)
+        config = _config(args, settings)
+        inp, source = (
+            _input_from_recording(args, settings.recording) if args.recording is not None else _input_from_images(args)
+        )
+        clock.append(("read the input", time.perf_counter(), time.process_time()))
+        from guider_viz.perception.pipeline import Pipeline  # open3d and scikit-learn: only when perceiving
 
-    pipeline = Pipeline(config)
-    if inp.joint_positions is not None and config.robot_filter.enabled:
-        pipeline.robot()
+        pipeline = Pipeline(config)
+        if inp.joint_positions is not None and config.robot_filter.enabled:
+            pipeline.robot()
     clock.append(("load the pipeline (open3d, scikit-learn, robot model)", time.perf_counter(), time.process_time()))
+    atexit.register(gc.freeze)  # see _collection_paused
     result = pipeline.run(inp, PerceptionMode(args.mode))
     clock.append(
         (
