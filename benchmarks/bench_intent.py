@@ -133,6 +133,9 @@ def main() -> None:
     heading = IntentConfig(guider=GuiderConfig(heading_gain_per_m=30.0, heading_memory_m=0.05))
     with_heading = per_call_us("guider", c20, np.full(20, 1 / 20), steps, heading)
     print(f"guider with heading evidence, 20 candidates, scored step: {with_heading:.2f} µs")
+    proximity = IntentConfig(guider=GuiderConfig(proximity_per_m=30.0))
+    with_proximity = per_call_us("guider", c20, np.full(20, 1 / 20), steps, proximity)
+    print(f"guider with the proximity term, 20 candidates, scored step: {with_proximity:.2f} µs")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from guider_viz.intent.calibrate import (
     SPACES,
     calibrate_estimator,
     calibrated_intent,
+    local_vectors,
     objective_values,
     parameter_vectors,
     toml_fragment,
@@ -66,6 +67,9 @@ def test_parameter_vectors_start_with_the_defaults_and_stay_in_range():
             for p in space:
                 assert p.low * 0.999 <= v[p.name] <= p.high * 1.001
             with_parameters(base, name, v)  # every vector is a valid config
+        for v in local_vectors(name, vectors[0], 4, 0.1, (0, 0)):  # around the defaults (a 0 on a log scale too)
+            assert all(p.low * 0.999 <= v[p.name] <= p.high * 1.001 for p in space)
+            with_parameters(base, name, v)
     motion = with_parameters(base, "guider", {"motion.smoothing_s": 0.02, "beta": 9.0})
     assert motion.guider.motion.smoothing_s == 0.02 and motion.guider.beta == 9.0 and motion.dragan == base.dragan
 

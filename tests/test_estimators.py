@@ -299,6 +299,7 @@ switch_probability = 0.1
         ({"guider": {"heading_gain_per_m": -1.0}}, "heading_gain_per_m"),
         ({"guider": {"heading_memory_m": 0.0}}, "heading_memory_m"),
         ({"guider": {"effort_prior": 1.5}}, "effort_prior"),
+        ({"guider": {"proximity_per_m": -1.0}}, "proximity_per_m"),
         ({"guider": {"grasp_depth_m": -0.01}}, "grasp_depth_m"),
         ({"guider": {"approach_axis": "sideways"}}, "not one of"),
         ({"guider": {"use_prior": 1}}, "true or false"),

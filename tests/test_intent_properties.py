@@ -476,3 +476,61 @@ def test_guider_descending_into_the_grasp_is_free(x, y, gap, depth, data):
     assert below[0] > 0.5  # the descent made it the top candidate
     at_c, below = beliefs_at_vertices(replace(config, grasp_depth_m=0.0), anchors, prior, descent, 3.0, 50.0)
     assert log_odds(below)[0] < log_odds(at_c)[0] - 0.1  # the point-goal potential: going past c_k counts against it
+
+
+# --- guider's proximity term: the output belief times exp(-lambda d_k(x)) at the present position --------------------
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    anchors=scenes(2, 6),
+    data=st.data(),
+    vertices=paths,
+    durations=st.tuples(st.floats(1.0, 3.0), st.floats(10.0, 30.0)),
+    rates=st.tuples(st.floats(20.0, 100.0), st.floats(20.0, 30.0)),
+    proximity=st.floats(1.0, 300.0),
+    effort=st.sampled_from([0.0, 0.5]),
+)
+def test_guider_proximity_does_not_depend_on_speed_or_rate(
+    anchors, data, vertices, durations, rates, proximity, effort
+):
+    """The proximity term depends on the present position only: the same path fast or slow, densely or sparsely
+    sampled, still gives the same belief at every vertex."""
+    vertices = np.array(vertices)
+    prior = data.draw(priors(len(anchors)))
+    config = fine_gate(transition_rate_per_s=0.0, smoothing_s=0.0, proximity_per_m=proximity, effort_prior=effort)
+    fast, slow = (beliefs_at_vertices(config, anchors, prior, vertices, s, r) for s, r in zip(durations, rates))
+    np.testing.assert_allclose(log_odds(fast), log_odds(slow), atol=0.25)
+    np.testing.assert_allclose(fast, slow, atol=0.03)
+
+
+@FEW
+@given(
+    anchors=scenes(2, 6),
+    data=st.data(),
+    vertices=paths,
+    proximity=st.floats(1.0, 100.0),
+    lateral=st.floats(1.0, 5.0),
+    depth=st.sampled_from([0.0, 0.045]),
+)
+def test_guider_proximity_weighs_the_present_position_only(anchors, data, vertices, proximity, lateral, depth):
+    """Proximity only (no progress evidence: beta tiny; no transition, no floor): at every vertex the belief is
+    p(t0) exp(-lambda ||M_k (x - c_k)||), the lateral offset scaled and the grasp depth below c_k free, whatever the
+    path before (not accumulated)."""
+    vertices = np.array(vertices)
+    prior = data.draw(priors(len(anchors)))
+    config = fine_gate(
+        beta=1e-9, transition_rate_per_s=0.0, smoothing_s=0.0, min_probability=0.0, proximity_per_m=proximity
+    )
+    config = replace(config, lateral_scale=lateral, grasp_depth_m=depth)
+    beliefs = beliefs_at_vertices(config, anchors, prior, vertices, 3.0, 50.0)
+    p0 = np.ones(len(anchors)) if prior is None else np.asarray(prior)
+    for x, p in zip(vertices[1:], beliefs):
+        offset = x - anchors
+        below = anchors[:, 2] - x[2]  # along the (down) approach
+        along = below - np.clip(below, 0.0, depth)
+        distance = np.sqrt(lateral**2 * (offset[:, 0] ** 2 + offset[:, 1] ** 2) + along**2)
+        expected = p0 / p0.sum() * np.exp(-proximity * distance)
+        np.testing.assert_allclose(
+            log_odds(p), log_odds(expected / expected.sum()), atol=3e-4 * proximity * lateral + 1e-6
+        )  # the gate lags <= 0.1 mm: <= lambda lateral 1e-4 nats per candidate

@@ -65,6 +65,7 @@ SPACES: dict[str, tuple[Parameter, ...]] = {
         Parameter("motion.smoothing_s", 0.005, 0.5),
         Parameter("lateral_scale", 1.0, 6.0),
         Parameter("effort_prior", 0.0, 1.0, log=False),
+        Parameter("proximity_per_m", 0.3, 300.0),
     ),  # not the heading evidence (heading_gain_per_m, heading_memory_m): no measurable gain, two more dimensions
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
     "javdani": (Parameter("huber_delta_m", 0.005, 0.3), Parameter("cost_per_m", 2.0, 400.0)),
@@ -108,8 +109,8 @@ def _from_unit(p: Parameter, u: float) -> float:
 
 
 def _to_unit(p: Parameter, v: float) -> float:
-    """Where ``v`` lies in ``p``'s range, as a share in [0, 1] (clipped)."""
-    u = (math.log(v / p.low) / math.log(p.high / p.low)) if p.log else (v - p.low) / (p.high - p.low)
+    """Where ``v`` lies in ``p``'s range, as a share in [0, 1] (clipped; a default of 0 on a log scale: 0)."""
+    u = (math.log(max(v, p.low) / p.low) / math.log(p.high / p.low)) if p.log else (v - p.low) / (p.high - p.low)
     return min(max(u, 0.0), 1.0)
 
 

@@ -79,6 +79,7 @@ class GuiderConfig:
     heading_memory_m: float = 0.1  # the heading evidence is forgotten over this many metres travelled
     grasp_depth_m: float = 0.045  # the grasp reaches this far past c_k along the approach: free (see guider.py)
     effort_prior: float = 0.0  # share of beta: p(t0) times exp(-effort_prior beta V_k(x_s)), nearer goals likelier
+    proximity_per_m: float = 0.0  # lambda: the output belief times exp(-lambda d_k(x)) at the present x (0: none)
     motion: MotionConfig = field(default_factory=MotionConfig)
 
     def __post_init__(self) -> None:
@@ -108,6 +109,7 @@ class GuiderConfig:
         )
         _check(self.heading_memory_m > 0, "guider heading_memory_m must be > 0 (inf: never forgotten)")
         _check(0 <= self.effort_prior <= 1, "guider effort_prior must be in [0, 1]")
+        _check(math.isfinite(self.proximity_per_m) and self.proximity_per_m >= 0, "guider proximity_per_m must be >= 0")
         _check(math.isfinite(self.grasp_depth_m) and self.grasp_depth_m >= 0, "guider grasp_depth_m must be >= 0")
 
 

@@ -59,6 +59,17 @@ the telescoped evidence cancels and, without transition, saturation and floor, t
 memoryless as vosa's proximity term (tested). gamma in between mixes the two models. It depends on x_s
 only, so every invariance below holds with it (tested); a re-anchored gate (drift) does not apply it again.
 
+Proximity term (``proximity_per_m`` lambda >= 0; 0 by default). The output belief is also weighted by how far the
+present anchor x is from each grasp, ``exp(-lambda d_k(x))`` with ``d_k = ||M_k (x - c_k)||`` in the filter's
+metric (lateral offsets scaled, the grasp depth free). It is Dragan's MaxEnt posterior for an operator who
+chooses goal and path together with path length as the cost (the prior exp(-lambda C*(x_s -> g)) cancels the
+start's term and leaves exp(-lambda C*(x -> g))): the effort prior above with path length instead of log-distance.
+Log-distance is relative, so 30-40 cm out, where goals differ by 1-2 cm in distance, V_k barely separates them
+(1 cm there weighs about a ninth of 1 cm at 4 cm); an absolute distance does, as vosa's proximity term
+``exp(-||x - g|| / s)`` does. Like the heading evidence it is kept outside the filter and is not accumulated:
+it depends on the present anchor only (set at the first sample and at each scored step; drift is no evidence),
+so every invariance below holds with it (tested) and a point of a path gets the same term however it was reached.
+
 Invariances (tested in tests/test_intent_properties.py):
 
 * the evidence telescopes: without transition, saturation and floor the log-odds of two
@@ -164,6 +175,8 @@ class GuiderEstimator(GatedEstimator):
         self._memory = config.heading_memory_m
         self._depth = config.grasp_depth_m
         self._effort = config.effort_prior * config.beta / 2  # exp(-effort beta V_k) = D_k ** -(effort beta / 2)
+        self._proximity = config.proximity_per_m
+        self._offset2 = config.distance_offset_m**2  # D_k - epsilon^2 = ||M_k (x - c_k)||^2
 
     def _prepare(self, candidates: Sequence[Candidate], anchors: np.ndarray) -> None:
         cfg = self.config
@@ -193,7 +206,8 @@ class GuiderEstimator(GatedEstimator):
             weight *= -self._effort
             weight -= weight.max()
             self._filter = self._floored(self._filter * np.exp(weight, out=weight))
-            self._p = frozen(self._filter.copy())
+        if self._effort > 0 or self._proximity > 0:
+            self._p = self._output()
 
     def _reanchor(self, gate: MotionGate) -> None:
         """Drift moved the anchor without evidence: only the potential's reference moves (no second effort prior)."""
@@ -244,9 +258,18 @@ class GuiderEstimator(GatedEstimator):
             d_from = d_to
         self._d, self._d_ref = self._d_ref, d
         self._filter = p
-        if self._kappa == 0:
-            return frozen(p)
-        out = np.log(p) + self._heading
+        return self._output()
+
+    def _output(self) -> np.ndarray:
+        """The output belief: the filter's, times the heading evidence and the proximity term at the anchor."""
+        if self._kappa == 0 and self._proximity == 0:
+            return frozen(self._filter)  # never changed in place: each step's filter is a fresh array
+        out = np.log(self._filter)
+        if self._kappa > 0:
+            out += self._heading
+        if self._proximity > 0:
+            distance = np.maximum(self._d_ref[: self._n] - self._offset2, 0.0)
+            out -= self._proximity * np.sqrt(distance, out=distance)
         return frozen(self._floored(np.exp(out - out.max(), out=out)))
 
     def _add_heading(self, d2_from: np.ndarray, d2_to: np.ndarray, length: float) -> None:
