@@ -45,6 +45,7 @@ from guider_viz.types import CameraIntrinsics
 
 if TYPE_CHECKING:
     from guider_viz.robot.model import RobotModel
+    from guider_viz.robot.surface import RobotSurface
 
 _MAX_VOXEL_ROUNDS = 4
 _HULL_POINTS = 5000  # plane inliers used for the support's convex hull
@@ -154,7 +155,10 @@ class ReconstructionStage:
     name = "2D->3D point cloud reconstruction"
 
     def __init__(
-        self, config: GeometryConfig, robot_filter: RobotFilterConfig, robot: Callable[[], RobotModel | None]
+        self,
+        config: GeometryConfig,
+        robot_filter: RobotFilterConfig,
+        robot: Callable[[], RobotModel | RobotSurface | None],
     ) -> None:
         self.config = config
         self.robot_filter = robot_filter

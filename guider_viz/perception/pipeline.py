@@ -29,6 +29,7 @@ from guider_viz.types import Candidate, StageTiming
 
 if TYPE_CHECKING:
     from guider_viz.robot.model import RobotModel
+    from guider_viz.robot.surface import RobotSurface
 
 
 class Stage(Protocol):
@@ -39,7 +40,9 @@ class Stage(Protocol):
     def run(self, state: PipelineState) -> PipelineState: ...
 
 
-def build_stages(config: PerceptionConfig, robot: Callable[[], RobotModel | None] = lambda: None) -> tuple[Stage, ...]:
+def build_stages(
+    config: PerceptionConfig, robot: Callable[[], RobotModel | RobotSurface | None] = lambda: None
+) -> tuple[Stage, ...]:
     """The eleven stages for ``config``, in the paper's order (``robot``: the model for the self-filter)."""
     return (
         ReconstructionStage(config.geometry, config.robot_filter, robot),
@@ -65,16 +68,18 @@ class Pipeline:
 
     def __init__(self, config: PerceptionConfig | None = None, robot: RobotModel | None = None) -> None:
         self.config = config if config is not None else PerceptionConfig()
-        self._robot = robot
+        self._robot: RobotModel | RobotSurface | None = robot
         self.stages = build_stages(self.config, self.robot)
 
-    def robot(self) -> RobotModel:
-        """The robot model of the self-filter (the bundled Panda unless one was given), with its ray caster
-        (open3d) imported: both load only for the first frame that needs them, before its timing starts."""
+    def robot(self) -> RobotModel | RobotSurface:
+        """The robot of the self-filter (the bundled Panda's surface, from the mesh cache, unless a model was
+        given), with its ray caster (open3d) imported: both load only for the first frame that needs them,
+        before its timing starts."""
         if self._robot is None:
-            from guider_viz.robot.model import RobotModel
+            from guider_viz.robot.model import panda_urdf_path
+            from guider_viz.robot.surface import urdf_surface
 
-            self._robot = RobotModel.panda(load_meshes=False)
+            self._robot = urdf_surface(panda_urdf_path(), self.config.robot_filter.mesh_kind)
         import guider_viz.perception.robot_mask  # noqa: F401  (open3d)
 
         return self._robot

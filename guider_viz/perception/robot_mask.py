@@ -19,24 +19,33 @@ import open3d as o3d
 from guider_viz.perception.config import RobotFilterConfig
 from guider_viz.robot.meshes import posed_meshes
 from guider_viz.robot.model import RobotModel
+from guider_viz.robot.surface import RobotSurface
 from guider_viz.types import CameraIntrinsics
 
 _NEAR_M = 1e-3  # a mesh vertex this close to the camera plane, or behind it: rays are cast over the whole image
 
 
 def robot_depth(
-    robot: RobotModel,
+    robot: RobotModel | RobotSurface,
     joint_positions: Mapping[str, float],
     T_base_camera: np.ndarray,
     intrinsics: CameraIntrinsics,
     mesh_kind: str = "collision",
 ) -> np.ndarray:
-    """HxW float32 depth (camera z) of the robot's meshes as the camera sees them; inf where none."""
+    """HxW float32 depth (camera z) of the robot's meshes as the camera sees them; inf where none.
+
+    ``robot``: a model (its ``mesh_kind`` meshes), or a surface of that kind."""
+    if isinstance(robot, RobotSurface):
+        if robot.kind != mesh_kind:
+            raise ValueError(f"a {robot.kind} surface cannot give the {mesh_kind} meshes")
+        posed = robot.posed(joint_positions)
+    else:
+        posed = posed_meshes(robot, joint_positions, mesh_kind)
     scene = o3d.t.geometry.RaycastingScene()
     T_camera_base = np.linalg.inv(T_base_camera)
     w, h = intrinsics.width, intrinsics.height
     u0, v0, u1, v1 = w, h, 0, 0  # the pixels the meshes can cover: the box of their projected vertices
-    for vertices, faces in posed_meshes(robot, joint_positions, mesh_kind):
+    for vertices, faces in posed:
         camera_vertices = vertices @ T_camera_base[:3, :3].T + T_camera_base[:3, 3]
         cpu = o3d.core.Device("CPU:0")
         scene.add_triangles(
@@ -63,7 +72,7 @@ def robot_depth(
 
 
 def robot_pixels(
-    robot: RobotModel,
+    robot: RobotModel | RobotSurface,
     joint_positions: Mapping[str, float],
     T_base_camera: np.ndarray,
     intrinsics: CameraIntrinsics,

@@ -9,10 +9,11 @@ the same robot shares them, while the file is unchanged) and kept in the link fr
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -67,6 +68,25 @@ def _read_file(
     return vertices, faces
 
 
+def _mesh_elements(robot: RobotModel, kind: str) -> Iterator[tuple[str, Any, Path]]:
+    """(link name, URDF visual or collision element, mesh file) of every ``kind`` mesh file that exists."""
+    root = _mesh_root(robot)
+    for link in robot.urdf.robot.links:
+        elements = link.visuals if kind == "visual" and link.visuals else link.collisions
+        for element in elements:
+            geometry = element.geometry
+            if geometry is None or geometry.mesh is None:
+                continue
+            path = resolve_mesh_path(geometry.mesh.filename, root)
+            if path.is_file():
+                yield link.name, element, path
+
+
+def mesh_files(robot: RobotModel, kind: str = "collision") -> tuple[Path, ...]:
+    """The files :func:`link_meshes` reads (each once, in order)."""
+    return tuple(dict.fromkeys(path for _, _, path in _mesh_elements(robot, kind)))
+
+
 def link_meshes(robot: RobotModel, kind: str = "collision") -> tuple[LinkMesh, ...]:
     """Every ``kind`` mesh of the robot's links (visual falls back to collision where a link has none).
 
@@ -78,21 +98,12 @@ def link_meshes(robot: RobotModel, kind: str = "collision") -> tuple[LinkMesh, .
     cache = robot.__dict__.setdefault("_link_meshes", {})
     if kind in cache:
         return cache[kind]
-    root = _mesh_root(robot)
     out = []
-    for link in robot.urdf.robot.links:
-        elements = link.visuals if kind == "visual" and link.visuals else link.collisions
-        for element in elements:
-            geometry = element.geometry
-            if geometry is None or geometry.mesh is None:
-                continue
-            path = resolve_mesh_path(geometry.mesh.filename, root)
-            if not path.is_file():
-                continue
-            vertices, faces = _read(path, geometry.mesh.scale)
-            if element.origin is not None:
-                vertices = vertices @ element.origin[:3, :3].T + element.origin[:3, 3]
-            out.append(LinkMesh(link.name, vertices, faces))
+    for link, element, path in _mesh_elements(robot, kind):
+        vertices, faces = _read(path, element.geometry.mesh.scale)
+        if element.origin is not None:
+            vertices = vertices @ element.origin[:3, :3].T + element.origin[:3, 3]
+        out.append(LinkMesh(link, vertices, faces))
     if not out:
         raise RobotModelError(f"{robot.source}: no {kind} mesh files found for any link")
     cache[kind] = tuple(out)
