@@ -22,7 +22,6 @@ Written to ``--out``: candidates.json and timing.json, and with --overlays the P
 from __future__ import annotations
 
 import argparse
-import atexit
 import gc
 import json
 import sys
@@ -345,19 +344,20 @@ def _overlay_names(text: str | None) -> tuple[str, ...]:
 
 
 @contextmanager
-def _collection_paused() -> Iterator[None]:
-    """No cyclic garbage collection inside: importing open3d, scikit-learn, SciPy and trimesh makes millions of
-    objects and hardly any garbage, and the collections they trigger scan them all (a tenth of the load's CPU).
+def _loading() -> Iterator[None]:
+    """No cyclic garbage collection while the pipeline loads, and what it loaded frozen after (:func:`gc.freeze`).
 
-    For the same reason :func:`run_perceive` has the process freeze its objects at exit (:func:`gc.freeze`, in
-    an atexit handler): the interpreter's last collections would scan them all again (about 0.4 s) to free
-    memory the process is about to give back anyway; files are closed and streams flushed as ever.
+    Importing open3d, scikit-learn and SciPy makes some 200 000 objects that live as long as the process. The
+    collections they trigger scan them again and again (0.15 s of CPU), and so would the interpreter's last
+    collections at exit (about 0.1 s each), only to free memory the process gives back anyway. Frozen objects
+    are never collected: the cycles the imports left (in a longer process, also those not yet collected) stay.
     """
     enabled = gc.isenabled()
     gc.disable()
     try:
         yield
     finally:
+        gc.freeze()
         if enabled:
             gc.enable()
 
@@ -376,7 +376,7 @@ def run_perceive(args: argparse.Namespace) -> int:
     from guider_viz.config import find_config
     from guider_viz.workspace import Settings
 
-    with _collection_paused():
+    with _loading():
         # one read of the config file: --config, else (for a recording) the guider-viz.toml beside it
         settings = Settings.load(args.config or (find_config([args.recording]) if args.recording is not None else None))
         if args.recording is not None:
@@ -392,7 +392,6 @@ def run_perceive(args: argparse.Namespace) -> int:
         if inp.joint_positions is not None and config.robot_filter.enabled:
             pipeline.robot()
     clock.append(("load the pipeline (open3d, scikit-learn, robot model)", time.perf_counter(), time.process_time()))
-    atexit.register(gc.freeze)  # see _collection_paused
     result = pipeline.run(inp, PerceptionMode(args.mode))
     clock.append(
         (
