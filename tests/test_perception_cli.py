@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 
 import cv2
@@ -103,6 +104,18 @@ def test_overlays_only_when_asked(tmp_path):
         == 0
     )
     assert sorted(p.name for p in out.glob("*.png")) == ["plane.png", "robot.png"]
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_the_garbage_collector_is_left_as_it_was(tmp_path, enabled):
+    """perceive pauses the cyclic collector while the pipeline loads; a caller's setting stays."""
+    color, depth, k = _write_pair(tmp_path)
+    (gc.enable if enabled else gc.disable)()
+    try:
+        assert main(["--color", str(color), "--depth", str(depth), "--intrinsics", k, "--out", str(tmp_path)]) == 0
+        assert gc.isenabled() is enabled
+    finally:
+        gc.enable()
 
 
 def test_object_mode_and_camera_range(tmp_path, capsys):
