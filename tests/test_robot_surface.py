@@ -103,6 +103,25 @@ def test_a_changed_mesh_file_is_read_again(tmp_path):
     assert _same(again.posed({"j": 0.4}), posed_meshes(RobotModel.from_urdf_path(urdf, load_meshes=False), {"j": 0.4}))
 
 
+def test_a_change_to_the_code_that_reads_the_meshes_makes_the_file_stale(tmp_path, monkeypatch):
+    urdf = _toy(tmp_path)
+    code = tmp_path / "meshes.py"
+    code.write_text("# one version\n")
+    monkeypatch.setattr(surface_module, "_CODE", (code,))
+    urdf_surface(urdf, "collision", tmp_path / "cache")
+    path = surface_file(urdf, "collision", tmp_path / "cache")
+    with np.load(path) as data:
+        assert str(code) in data["files"].tolist()
+    written = path.stat().st_mtime_ns
+    urdf_surface(urdf, "collision", tmp_path / "cache")
+    assert path.stat().st_mtime_ns == written  # current: read, not written again
+    code.write_text("# another version\n")
+    urdf_surface(urdf, "collision", tmp_path / "cache")
+    with np.load(path) as data:
+        stamp = data["stamps"][data["files"].tolist().index(str(code))]
+    assert stamp.tolist() == [code.stat().st_mtime_ns, code.stat().st_size]  # written again for the new code
+
+
 def _damage_faces(path: Path) -> None:
     with np.load(path) as data:
         arrays = {k: data[k] for k in data.files}

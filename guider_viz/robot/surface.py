@@ -4,9 +4,9 @@ robot without parsing its URDF.
 Importing yourdfpy (with trimesh, networkx and shapely) and reading the mesh files is about 0.4 s of
 CPU in a ``guider-viz perceive``; :func:`urdf_surface` reads a URDF's surface from one .npz under the
 cache folder (:func:`guider_viz.cache.default_cache_dir`) instead. The file is written atomically the
-first time; it is rebuilt when the URDF or one of its mesh files changed (their paths, modification
-times and sizes are in it), when it was written by another format, and when it cannot be read (with a
-one-line warning). :meth:`RobotSurface.posed` gives the same arrays as
+first time; it is rebuilt when the URDF, one of its mesh files or the code that reads them changed (their
+paths, modification times and sizes are in it), when it was written by another format, and when it
+cannot be read (with a one-line warning). :meth:`RobotSurface.posed` gives the same arrays as
 :func:`~guider_viz.robot.meshes.posed_meshes` of the model it was built from, bit for bit.
 """
 
@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from guider_viz.robot import meshes as mesh_module
+from guider_viz.robot import model as model_module
 from guider_viz.robot.meshes import MESH_KINDS, LinkMesh, link_meshes, mesh_files
 from guider_viz.robot.model import RobotModel, _joint_motion, _TreeJoint
 
@@ -30,6 +32,8 @@ from guider_viz.robot.model import RobotModel, _joint_motion, _TreeJoint
 SURFACE_FORMAT = 1
 #: A surface file larger than this is not read (the Panda's collision meshes take about 0.4 MB).
 MAX_SURFACE_FILE_BYTES = 64 << 20
+#: The modules whose code decides what a surface holds: a file is stale once one of them changed.
+_CODE = (Path(__file__), *(Path(m.__file__ or "") for m in (mesh_module, model_module)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,7 +105,7 @@ def urdf_surface(urdf: Path, kind: str = "collision", cache_dir: Path | None = N
     robot = RobotModel.from_urdf_path(urdf, load_meshes=False)
     surface = surface_of(robot, kind)
     try:
-        _write(path, surface, (Path(urdf), *mesh_files(robot, kind)))
+        _write(path, surface, (Path(urdf), *_CODE, *mesh_files(robot, kind)))
     except OSError:
         pass  # a read-only cache folder: the next run loads the URDF again
     return surface
