@@ -179,10 +179,11 @@ def test_guider_transition_is_per_second_and_evidence_per_metre():
     finals = {}
     for rate in (0.0, 0.1):
         for n in (100, 1000):  # 50 Hz: 2 s and 20 s
-            est = GuiderEstimator(GuiderConfig(transition_rate_per_s=rate, motion=MotionConfig(smoothing_s=0.0)))
+            motion = MotionConfig(smoothing_s=0.0, min_step_m=0.001)  # the last anchor within 1 mm of the end
+            est = GuiderEstimator(GuiderConfig(transition_rate_per_s=rate, motion=motion))
             est.reset(candidates(), None, 0)
             finals[rate, n] = approach(est, ANCHORS[1] + [0.01, 0, 0.05], n=n)
-    np.testing.assert_allclose(finals[0.0, 100], finals[0.0, 1000], atol=0.005)  # up to the gate's 5 mm resolution
+    np.testing.assert_allclose(finals[0.0, 100], finals[0.0, 1000], atol=0.005)  # up to the gate's 1 mm resolution
     assert finals[0.1, 1000][1] < finals[0.1, 100][1] < finals[0.0, 100][1]
 
 
@@ -200,7 +201,7 @@ def test_guider_lateral_scale_favours_the_candidate_below():
     leads = []
     above = ANCHORS[1] + [0, 0, 0.1]
     for scale in (1.0, 3.0):
-        est = GuiderEstimator(GuiderConfig(lateral_scale=scale))
+        est = GuiderEstimator(GuiderConfig(lateral_scale=scale, grasp_depth_m=0.0))  # point goals: 10 cm above
         est.reset(candidates(), None, 0)
         hover = approach(est, above, start=(0.5, -0.2, 0.13))
         assert np.argmax(hover) == (2 if scale == 1.0 else 1)

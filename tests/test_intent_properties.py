@@ -461,21 +461,26 @@ def test_guider_full_effort_prior_weighs_the_present_position_only(anchors, data
     x=st.floats(0.3, 0.6),
     y=st.floats(-0.2, 0.2),
     gap=st.floats(0.03, 0.2),
+    lower=st.floats(0.0, 0.15),
     depth=st.floats(0.01, 0.045),
     data=st.data(),
 )
-def test_guider_descending_into_the_grasp_is_free(x, y, gap, depth, data):
-    """The grasp reaches ``grasp_depth_m`` past c_k along the approach (down): two candidates side by side, the hand
-    above one descends onto it and on into the grasp; below c_k nothing changes (with no depth, it would)."""
-    anchors = np.array([[x, y, 0.05], [x, y + gap, 0.05]])
+def test_guider_descending_into_the_grasp_raises_the_target(x, y, gap, lower, depth, data):
+    """The grasp reaches ``grasp_depth_m`` past c_k along the approach (down): two candidates side by side, the
+    second up to 15 cm lower; the hand above the first descends onto it and on into the grasp. Past c_k the descent
+    is still progress toward the first (not toward the lower one, as with the segment past c_k free), and with a
+    point goal (no depth) it would count against it."""
+    anchors = np.array([[x, y, 0.2], [x, y + gap, 0.2 - lower]])
     prior = data.draw(priors(2))
-    descent = np.array([[x, y, 0.15], [x, y, 0.05], [x, y, 0.05 - 0.95 * depth]])
+    descent = np.array([[x, y, 0.3], [x, y, 0.2], [x, y, 0.2 - depth / 2], [x, y, 0.2 - 0.95 * depth]])
     config = fine_gate(transition_rate_per_s=0.0, smoothing_s=0.0, min_probability=0.0, grasp_depth_m=depth)
-    at_c, below = beliefs_at_vertices(config, anchors, prior, descent, 3.0, 50.0)
-    np.testing.assert_allclose(log_odds(below), log_odds(at_c), atol=1e-3)  # up to the gate's last 0.1 mm above c_k
-    assert below[0] > 0.5  # the descent made it the top candidate
-    at_c, below = beliefs_at_vertices(replace(config, grasp_depth_m=0.0), anchors, prior, descent, 3.0, 50.0)
-    assert log_odds(below)[0] < log_odds(at_c)[0] - 0.1  # the point-goal potential: going past c_k counts against it
+    at_c, half, deep = log_odds(beliefs_at_vertices(config, anchors, prior, descent, 3.0, 50.0))
+    assert at_c[0] < half[0] < deep[0]  # every centimetre into the grasp counts for the target
+    assert deep[0] > 0  # the top candidate
+    at_c, _, deep = log_odds(
+        beliefs_at_vertices(replace(config, grasp_depth_m=0.0), anchors, prior, descent, 3.0, 50.0)
+    )
+    assert deep[0] < at_c[0] - 0.1  # the point-goal potential: going past c_k counts against it
 
 
 # --- guider's proximity term: the output belief times exp(-lambda d_k(x)) at the present position --------------------
@@ -515,8 +520,8 @@ def test_guider_proximity_does_not_depend_on_speed_or_rate(
 )
 def test_guider_proximity_weighs_the_present_position_only(anchors, data, vertices, proximity, lateral, depth):
     """Proximity only (no progress evidence: beta tiny; no transition, no floor): at every vertex the belief is
-    p(t0) exp(-lambda ||M_k (x - c_k)||), the lateral offset scaled and the grasp depth below c_k free, whatever the
-    path before (not accumulated)."""
+    p(t0) exp(-lambda ||M_k (x - g_k)||), the lateral offset scaled, to the grasp's bottom g_k and free below it,
+    whatever the path before (not accumulated)."""
     vertices = np.array(vertices)
     prior = data.draw(priors(len(anchors)))
     config = fine_gate(
@@ -527,8 +532,7 @@ def test_guider_proximity_weighs_the_present_position_only(anchors, data, vertic
     p0 = np.ones(len(anchors)) if prior is None else np.asarray(prior)
     for x, p in zip(vertices[1:], beliefs):
         offset = x - anchors
-        below = anchors[:, 2] - x[2]  # along the (down) approach
-        along = below - np.clip(below, 0.0, depth)
+        along = np.minimum(anchors[:, 2] - depth - x[2], 0.0)  # along the (down) approach, to the grasp's bottom
         distance = np.sqrt(lateral**2 * (offset[:, 0] ** 2 + offset[:, 1] ** 2) + along**2)
         expected = p0 / p0.sum() * np.exp(-proximity * distance)
         np.testing.assert_allclose(

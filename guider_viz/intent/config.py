@@ -77,7 +77,7 @@ class GuiderConfig:
     max_evidence_per_m: float = 300.0  # saturation: |evidence| of a step <= this many nats per metre of its length
     heading_gain_per_m: float = 0.0  # kappa: nats per metre of heading evidence, kappa (cos theta - 1) ds (0: none)
     heading_memory_m: float = 0.1  # the heading evidence is forgotten over this many metres travelled
-    grasp_depth_m: float = 0.045  # the grasp reaches this far past c_k along the approach: free (see guider.py)
+    grasp_depth_m: float = 0.045  # the grasp reaches this far past c_k along the approach: the goal (see guider.py)
     effort_prior: float = 0.0  # share of beta: p(t0) times exp(-effort_prior beta V_k(x_s)), nearer goals likelier
     proximity_per_m: float = 0.0  # lambda: the output belief times exp(-lambda d_k(x)) at the present x (0: none)
     motion: MotionConfig = field(default_factory=MotionConfig)

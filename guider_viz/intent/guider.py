@@ -17,15 +17,18 @@ log-distance; the step's own cost is common to every candidate and cancels in th
 normalisation.
 
 The goal is the grasp, not its centre point: the fingers close around the object, so the
-TCP may go ``grasp_depth_m`` (D) past c_k along the approach direction a_k (down, or the
-candidate's approach) at no cost. With s = a_k . (x - c_k) the offset along the approach,
-the along-axis part of ``||M_k (x - c_k)||^2`` is ``(s - clip(s, 0, D))^2`` instead of s^2
-(lateral offsets keep their cost). The default 0.045 m is the Franka hand's: the pads' centre
-is 0.1034 m out along the hand, the fingers start at 0.0584 m, so the TCP can sink 0.045 m
-below the top it grasps. With a point goal (D = 0) the last centimetres of a descent into
-the grasp counted against the target, with a log-distance's weight near c_k: the stability
-lost within 5 cm of the target in issue 11's simulated trials (tested: descending into the
-grasp changes nothing). V_k is still a potential, so the evidence telescopes as before.
+TCP ends up to ``grasp_depth_m`` (D) past c_k along the approach direction a_k (down, or the
+candidate's approach). The potential's goal is the half-line past g_k = c_k + D a_k: with
+s = a_k . (x - g_k) the offset along the approach, the along-axis part of ``||M_k (x - g_k)||^2``
+is ``min(s, 0)^2`` instead of s^2 (lateral offsets keep their cost), so a descent into the grasp
+is progress toward k all the way to D, and free beyond. The default 0.045 m is the Franka hand's:
+the pads' centre is 0.1034 m out along the hand, the fingers start at 0.0584 m, so the TCP can sink
+0.045 m below the top it grasps. With a point goal at c_k (D = 0) the last centimetres of a descent
+into the grasp counted against the target, with a log-distance's weight near c_k (the stability lost
+within 5 cm of the target in issue 11's simulated trials); with the segment from c_k to g_k free
+(the first fix) the descent was no progress for the target but progress toward every candidate lower
+down, which with a large beta took the target's place within 2 cm of it (tested: descending into the
+grasp raises the target). V_k is still a potential, so the evidence telescopes as before.
 
 Heading evidence (``heading_gain_per_m`` kappa > 0; off by default). Each candidate also
 keeps a directional log-likelihood H_k, a von Mises-like ``kappa (cos theta_k - 1)`` per
@@ -60,8 +63,8 @@ memoryless as vosa's proximity term (tested). gamma in between mixes the two mod
 only, so every invariance below holds with it (tested); a re-anchored gate (drift) does not apply it again.
 
 Proximity term (``proximity_per_m`` lambda >= 0; 0 by default). The output belief is also weighted by how far the
-present anchor x is from each grasp, ``exp(-lambda d_k(x))`` with ``d_k = ||M_k (x - c_k)||`` in the filter's
-metric (lateral offsets scaled, the grasp depth free). It is Dragan's MaxEnt posterior for an operator who
+present anchor x is from each grasp, ``exp(-lambda d_k(x))`` with ``d_k = ||M_k (x - g_k)||`` in the filter's
+metric (lateral offsets scaled, the grasp's depth included). It is Dragan's MaxEnt posterior for an operator who
 chooses goal and path together with path length as the cost (the prior exp(-lambda C*(x_s -> g)) cancels the
 start's term and leaves exp(-lambda C*(x -> g))): the effort prior above with path length instead of log-distance.
 Log-distance is relative, so 30-40 cm out, where goals differ by 1-2 cm in distance, V_k barely separates them
@@ -182,15 +185,16 @@ class GuiderEstimator(GatedEstimator):
         cfg = self.config
         n = len(anchors)
         axes = approach_axes(candidates, cfg.approach_axis)
-        coef = potential_coefficients(anchors, axes, cfg.lateral_scale, cfg.distance_offset_m)
+        goals = anchors + self._depth * axes  # g_k: the bottom of the grasp
+        coef = potential_coefficients(goals, axes, cfg.lateral_scale, cfg.distance_offset_m)
         if self._kappa > 0:  # and ||x - c_k||^2, for the heading evidence: one product gives all
             coef = np.vstack([coef, potential_coefficients(anchors, axes, 1.0, 0.0)])
-        if self._depth > 0:  # and s_k = a_k . (x - c_k), the offset along the approach (the last N rows)
+        if self._depth > 0:  # and s_k = a_k . (x - g_k), the offset along the approach (the last N rows)
             along = np.zeros((n, coef.shape[1]))
-            along[:, 6:9], along[:, 9] = axes, -np.einsum("ki,ki->k", axes, anchors)
+            along[:, 6:9], along[:, 9] = axes, -np.einsum("ki,ki->k", axes, goals)
             coef = np.vstack([coef, along])
-        # s_k <= 0 for every k above the highest c_k when the approach is down: no correction (a shortcut, exact)
-        self._top = float(anchors[:, 2].max()) if cfg.approach_axis is ApproachAxis.VERTICAL and n else math.inf
+        # s_k <= 0 for every k above the highest g_k when the approach is down: no correction (a shortcut, exact)
+        self._top = float(goals[:, 2].max()) if cfg.approach_axis is ApproachAxis.VERTICAL and n else math.inf
         self._coef = coef
         self._n = n
         self._d_ref = np.empty(len(coef))  # epsilon^2 + ||M_k (x - c_k)||^2 (then ||x - c_k||^2) at the anchor
@@ -214,13 +218,12 @@ class GuiderEstimator(GatedEstimator):
         self._potential(gate.x, gate.y, gate.z, self._d_ref)
 
     def _potential(self, x: float, y: float, z: float, out: np.ndarray) -> np.ndarray:
-        """``out`` <- epsilon^2 + ||M_k (x - c_k)||^2 with the offset along the approach past c_k free up to the grasp
-        depth (then ||x - c_k||^2 for the heading evidence); returns ``out``."""
+        """``out`` <- epsilon^2 + ||M_k (x - g_k)||^2 with the offset along the approach past g_k free (then
+        ||x - c_k||^2 for the heading evidence); returns ``out``."""
         np.dot(self._coef, features(x, y, z), out=out)
-        if self._depth > 0 and z < self._top:  # s^2 - (s - clip(s, 0, D))^2 = i (2 s - i), i = clip(s, 0, D)
-            s = out[-self._n :]
-            inside = np.minimum(np.maximum(s, 0.0), self._depth)
-            out[: self._n] -= inside * (s + s - inside)
+        if self._depth > 0 and z < self._top:  # s^2 - min(s, 0)^2 = max(s, 0)^2
+            past = np.maximum(out[-self._n :], 0.0)
+            out[: self._n] -= past * past
         return out
 
     def _clipped_ratio(self, d_from: np.ndarray, d_to: np.ndarray, length: float) -> np.ndarray:
