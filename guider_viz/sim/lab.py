@@ -4,14 +4,17 @@ These frames are built to be hard the way real lab frames are (issue 10): an ext
 looking down at 30-50 degrees, the robot arm between camera and objects, 8-12 objects with
 touching and nested pairs, a second table at another height, 1280x720 depth with stereo
 noise, flying pixels at edges and holes on dark and shiny surfaces. ``lab_*`` scenarios
-describe the objects; :data:`LAB_CAMERAS` and :data:`LAB_ARM_TARGETS` the views and arm poses.
+describe the objects; :data:`LAB_CAMERAS` and :data:`LAB_ARM_TARGETS` the views and arm poses, and
+:data:`MORE_LAB_VIEWS` further views for benchmarks and held-out checks.
 
 Per-object recall: an object is *found* when some candidate's mask covers at least
 ``COVER_SHARE`` of the object's visible pixels, or a candidate's anchor lies on it (inside its
 box grown by 1 cm); an object is counted when at least ``MIN_VISIBLE_PX`` of it is visible and
 its grasp point is within the arm's reach (``REACH_M`` from the base, the default workspace).
 In Grasping Mode an object can only be found where the open Panda hand fits a part of it
-(:func:`graspable`); recall is reported over all objects and over those.
+(:func:`graspable`); recall is reported over all objects and over those, and over the objects at
+least ``MIN_HEIGHT_M`` tall (:func:`tall_enough`: issue 10 asks to keep objects from about 1.5 cm tall;
+a phone lying flat is 9 mm, below the paper's lowest plane clearance of 1 cm).
 """
 
 from __future__ import annotations
@@ -40,6 +43,14 @@ LAB_CAMERAS = (
 )
 #: Where the operator holds the TCP (base frame) in each view's frame: over the objects, in the way.
 LAB_ARM_TARGETS = ((0.45, 0.0, 0.25), (0.55, -0.12, 0.20), (0.40, 0.15, 0.30))
+#: More views (3, 4, ...) for benchmarks and held-out checks, each a camera and an arm target: from above the base's
+#: side, from behind the far table, low across the table, and from the other side.
+MORE_LAB_VIEWS = (
+    (((1.25, 0.15, 1.05), (0.50, 0.0, 0.02)), (0.50, 0.08, 0.22)),
+    (((0.55, 1.20, 0.80), (0.55, -0.05, 0.02)), (0.45, -0.10, 0.28)),
+    (((1.50, 0.35, 0.70), (0.55, 0.0, 0.02)), (0.42, 0.05, 0.26)),
+    (((0.25, -1.05, 0.95), (0.55, 0.05, 0.02)), (0.50, 0.12, 0.24)),
+)
 
 COVER_SHARE = 0.3
 MIN_VISIBLE_PX = 150
@@ -47,6 +58,7 @@ ANCHOR_MARGIN_M = 0.01
 REACH_M = 1.0  # GeometryConfig.workspace_radius_m's default
 FIT_MARGIN_M = 0.006  # GripperConfig.opening_margin_m's default
 FINGER_THICKNESS_M = 0.012  # a Panda finger along the closing direction (GripperConfig.finger_thickness_m)
+MIN_HEIGHT_M = 0.015  # issue 10: objects from about 1.5 cm tall are kept
 
 
 def _inside_ring(part: Part, ring: Ring) -> bool:
@@ -69,6 +81,11 @@ def graspable(obj: SceneObject) -> bool:
         for p in obj.parts
         if p not in rings
     )
+
+
+def tall_enough(obj: SceneObject) -> bool:
+    """Whether the object stands at least MIN_HEIGHT_M tall (1 mm of rounding allowed)."""
+    return float(obj.local_bounds[1][2]) >= MIN_HEIGHT_M - 0.001
 
 
 def lab_scenarios() -> tuple[str, ...]:
@@ -118,11 +135,13 @@ class LabFrame:
 
 
 def render_lab_frame(scenario: str, seed: int, view: int, intrinsics: CameraIntrinsics = D435_1280x720) -> LabFrame:
-    """Scenario ``scenario`` placed with ``seed``, seen from LAB_CAMERAS[view] with the arm at LAB_ARM_TARGETS[view]."""
+    """Scenario ``scenario`` placed with ``seed``, seen from LAB_CAMERAS[view] with the arm at LAB_ARM_TARGETS[view]
+    (views from ``len(LAB_CAMERAS)`` on: MORE_LAB_VIEWS)."""
     scene = build_scene(load_scenario(scenario), seed)
-    joints = arm_joints(LAB_ARM_TARGETS[view])
+    views = tuple(zip(LAB_CAMERAS, LAB_ARM_TARGETS)) + MORE_LAB_VIEWS
+    (eye, target), arm_target = views[view]
+    joints = arm_joints(arm_target)
     meshes = tuple(posed_meshes(_robot(), joints, "visual"))
-    eye, target = LAB_CAMERAS[view]
     T = look_at(np.array(eye), np.array(target), np.array([0.0, 0.0, 1.0]))  # upright
     frame = SceneRenderer(scene, meshes, D435).render(T, intrinsics, np.random.default_rng(seed * 7919 + view))
     return LabFrame(
