@@ -7,7 +7,8 @@ silently get worse. Grasping Mode is the paper's hard gate P_grasp = P * closing
 no part of which the open hand fits (a 9 cm tin, a book lying flat) has no grasp region, so it is
 no Grasping Mode candidate by design; its recall is also bounded over the objects the hand fits.
 A phone lying flat (9 mm) is below the plane clearance tau (1 cm, the paper's lowest) and found in
-neither mode: at 1.3 m one pixel's depth noise is 5 mm.
+neither mode: at 1.3 m one pixel's depth noise is 5 mm. The issue keeps objects from about 1.5 cm
+tall, so recall is also bounded over those (``tall_enough``).
 The robot is never a candidate, and objects on the second table are found.
 """
 
@@ -18,7 +19,15 @@ import pytest
 
 from guider_viz.perception import PerceptionInput, PerceptionMode, Pipeline
 from guider_viz.perception.products import CameraMount
-from guider_viz.sim.lab import LAB_CAMERAS, found_objects, graspable, lab_scenarios, render_lab_frame, robot_share
+from guider_viz.sim.lab import (
+    LAB_CAMERAS,
+    found_objects,
+    graspable,
+    lab_scenarios,
+    render_lab_frame,
+    robot_share,
+    tall_enough,
+)
 from guider_viz.sim.render import ROBOT_ID
 
 VIEWS = (0, 1, 2)
@@ -27,6 +36,10 @@ MIN_RECALL = {
     PerceptionMode.OBJECT: 0.92,  # 51/55
 }  # today's floor per mode (the goal is 0.9: issue 10)
 MIN_FIT_RECALL = 0.87  # today's floor in Grasping Mode over the objects the hand fits (41/47)
+MIN_TALL_RECALL = {  # today's floors over the objects at least 1.5 cm tall (the phone is not)
+    PerceptionMode.GRASP: 0.93,  # the objects the hand fits: 41/44
+    PerceptionMode.OBJECT: 0.98,  # 51/52
+}
 
 
 def lab_input(frame) -> PerceptionInput:
@@ -71,12 +84,16 @@ def test_there_are_lab_scenes_as_hard_as_the_issue_asks():
 @pytest.mark.parametrize("mode", list(PerceptionMode), ids=[m.value for m in PerceptionMode])
 def test_per_object_recall(runs, mode, capsys):
     found = total = fit_found = fit_total = 0
+    tall: list[bool] = []
     lines = []
     for name, view, frame, results in runs:
         hits = found_objects(frame, results[mode].candidates)
         found, total = found + sum(hits.values()), total + len(hits)
-        fits = [v for k, v in hits.items() if graspable(next(o for o in frame.scene.objects if o.name == k))]
+        objects = {o.name: o for o in frame.scene.objects}
+        fits = [v for k, v in hits.items() if graspable(objects[k])]
         fit_found, fit_total = fit_found + sum(fits), fit_total + len(fits)
+        counted = [o for o in objects.values() if tall_enough(o) and (mode is PerceptionMode.OBJECT or graspable(o))]
+        tall += [hits[o.name] for o in counted if o.name in hits]
         lines.append(
             f"  {name} view {view}: {sum(hits.values())}/{len(hits)} "
             f"(missed: {', '.join(k for k, v in hits.items() if not v) or '-'})"
@@ -84,9 +101,12 @@ def test_per_object_recall(runs, mode, capsys):
     with capsys.disabled():
         print(
             f"\n{mode.value} mode recall on lab frames: {found}/{total} = {found / total:.0%} "
-            f"(objects the hand fits: {fit_found}/{fit_total})\n" + "\n".join(lines)
+            f"(objects the hand fits: {fit_found}/{fit_total}; at least 1.5 cm tall"
+            f"{', the hand fits' if mode is PerceptionMode.GRASP else ''}: {sum(tall)}/{len(tall)})\n"
+            + "\n".join(lines)
         )
     assert found / total >= MIN_RECALL[mode]
+    assert sum(tall) / len(tall) >= MIN_TALL_RECALL[mode]
     if mode is PerceptionMode.GRASP:
         assert fit_found / fit_total >= MIN_FIT_RECALL
 
