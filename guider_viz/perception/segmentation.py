@@ -189,6 +189,10 @@ def _sags(
     A chord joins a pixel ``reach_m`` inside each part, through two outline pixels at most ``gap_px``
     apart whose depths differ by less than an occlusion jump; its sag is how far the outline lies
     behind the chord, in inverse depth (linear in the pixel coordinates on a plane) times z^2."""
+    box = bounding_box(part_labels > 0)  # the chords lie in the parts
+    if box is None:
+        return {}
+    part_labels, depth = part_labels[box], depth[box]
     h, w = part_labels.shape
     inv = np.where(depth > 0, 1.0 / np.maximum(depth, 1e-6), 0.0).astype(np.float32)
     out: dict[tuple[int, int], list[tuple[np.ndarray, np.ndarray]]] = {}
