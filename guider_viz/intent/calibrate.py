@@ -65,8 +65,10 @@ SPACES: dict[str, tuple[Parameter, ...]] = {
         Parameter("motion.smoothing_s", 0.005, 0.5),
         Parameter("lateral_scale", 1.0, 6.0),
         Parameter("effort_prior", 0.0, 1.0, log=False),
-        Parameter("proximity_per_m", 0.3, 300.0),
-    ),  # not the heading evidence (heading_gain_per_m, heading_memory_m): no measurable gain, two more dimensions
+    ),  # not the heading evidence (heading_gain_per_m, heading_memory_m): no measurable gain, two more dimensions;
+    # nor the proximity term (proximity_per_m): as an eighth dimension it lost more to grid density and selection
+    # noise than it gained (issue 11's goal sets, held-out wins at equal stability 13 vs 18, 8 vs 11, 10 vs 13 of 24
+    # on three seeds; the fits chose 0.3-14 /m there)
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
     "javdani": (Parameter("huber_delta_m", 0.005, 0.3), Parameter("cost_per_m", 2.0, 400.0)),
     "vosa": (
