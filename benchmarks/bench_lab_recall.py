@@ -18,8 +18,7 @@ import time
 
 from tqdm import tqdm
 
-from guider_viz.perception import PerceptionInput, PerceptionMode, Pipeline
-from guider_viz.perception.products import CameraMount
+from guider_viz.perception import PerceptionMode, Pipeline
 from guider_viz.sim.lab import found_objects, graspable, lab_scenarios, render_lab_frame, robot_share, tall_enough
 
 FIT = "grasp, hand fits"
@@ -49,14 +48,7 @@ def main() -> None:
         start = time.process_time()
         frame = render_lab_frame(name, seed, view)
         render_cpu.append(time.process_time() - start)
-        inp = PerceptionInput(
-            frame.rgb,
-            frame.depth_m,
-            frame.intrinsics,
-            frame.T_base_camera,
-            camera_mount=CameraMount.STATIC,
-            joint_positions=frame.joint_positions,
-        )
+        inp = frame.perception_input()
         fits = {o.name for o in frame.scene.objects if graspable(o)}
         tall = {o.name for o in frame.scene.objects if tall_enough(o)}
         missed: dict[str, list[str]] = {}

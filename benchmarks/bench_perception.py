@@ -109,23 +109,11 @@ def main() -> None:
 def bench_1280x720(repeats: int) -> None:
     """Median F_static (Grasping Mode) over the 1280x720 lab frames, against the paper's median total;
     then per-object recall per scene and mode (guider_viz.sim.lab's definition)."""
-    from guider_viz.perception import PerceptionInput
-    from guider_viz.perception.products import CameraMount
     from guider_viz.sim.lab import LAB_CAMERAS, found_objects, graspable, lab_scenarios, render_lab_frame, robot_share
 
     keys = [(name, seed, view) for name in lab_scenarios() for seed in (0, 1) for view in range(len(LAB_CAMERAS))]
     frames = [render_lab_frame(name, seed, view) for name, seed, view in tqdm(keys, desc="rendering lab frames")]
-    inputs = [
-        PerceptionInput(
-            f.rgb,
-            f.depth_m,
-            f.intrinsics,
-            f.T_base_camera,
-            camera_mount=CameraMount.STATIC,
-            joint_positions=f.joint_positions,
-        )
-        for f in frames
-    ]
+    inputs = [f.perception_input() for f in frames]
     pipeline = Pipeline()
     pipeline.run(inputs[0])  # warm-up
     per_stage: dict[str, list[float]] = {name: [] for name in STAGE_NAMES}

@@ -17,8 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from guider_viz.perception import PerceptionInput, PerceptionMode, Pipeline
-from guider_viz.perception.products import CameraMount
+from guider_viz.perception import PerceptionMode, Pipeline
 from guider_viz.sim.lab import (
     LAB_CAMERAS,
     found_objects,
@@ -42,17 +41,6 @@ MIN_TALL_RECALL = {  # today's floors over the objects at least 1.5 cm tall (the
 }
 
 
-def lab_input(frame) -> PerceptionInput:
-    return PerceptionInput(
-        frame.rgb,
-        frame.depth_m,
-        frame.intrinsics,
-        frame.T_base_camera,
-        camera_mount=CameraMount.STATIC,
-        joint_positions=frame.joint_positions,
-    )
-
-
 @pytest.fixture(scope="module")
 def runs():
     pipeline = Pipeline()
@@ -60,7 +48,7 @@ def runs():
     for name in lab_scenarios():
         for view in VIEWS:
             frame = render_lab_frame(name, 0, view)
-            inp = lab_input(frame)
+            inp = frame.perception_input()
             out.append((name, view, frame, {mode: pipeline.run(inp, mode) for mode in PerceptionMode}))
     return out
 

@@ -32,14 +32,7 @@ def test_link_meshes_cover_the_arm(panda):
 
 def test_a_static_camera_loses_the_arm_and_keeps_the_table():
     frame = render_lab_frame("lab_kitchen", 0, 1)
-    inp = PerceptionInput(
-        frame.rgb,
-        frame.depth_m,
-        frame.intrinsics,
-        frame.T_base_camera,
-        camera_mount=CameraMount.STATIC,
-        joint_positions=frame.joint_positions,
-    )
+    inp = frame.perception_input()
     mask = robot_pixels(
         RobotModel.panda(load_meshes=False),
         inp.joint_positions,

@@ -25,6 +25,7 @@ from functools import lru_cache
 import numpy as np
 
 from guider_viz.geometry import look_at
+from guider_viz.perception.products import CameraMount, PerceptionInput
 from guider_viz.robot import PANDA_READY_POSE, RobotModel, solve_ik
 from guider_viz.robot.meshes import posed_meshes
 from guider_viz.sim.render import D435, ROBOT_ID, SceneRenderer
@@ -121,6 +122,17 @@ class LabFrame:
     intrinsics: CameraIntrinsics
     T_base_camera: np.ndarray
     joint_positions: dict[str, float]
+
+    def perception_input(self) -> PerceptionInput:
+        """The frame as F_static takes it: a static camera with the robot's joint state (to mask it out)."""
+        return PerceptionInput(
+            self.rgb,
+            self.depth_m,
+            self.intrinsics,
+            self.T_base_camera,
+            camera_mount=CameraMount.STATIC,
+            joint_positions=self.joint_positions,
+        )
 
     def visible_objects(self) -> tuple[SceneObject, ...]:
         """The objects within reach with at least MIN_VISIBLE_PX pixels in view."""
