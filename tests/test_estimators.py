@@ -84,6 +84,21 @@ def test_guider_uses_the_prior_and_the_ablation_does_not():
     np.testing.assert_allclose(est.probabilities, prior)
 
 
+@pytest.mark.parametrize("weight", [0.0, 0.3, 1.0])
+def test_guider_prior_weight_tempers_the_prior(weight):
+    """p(t0) is the prior ** prior_weight, renormalised: 0 is the uniform ablation, 1 the prior as given; what
+    follows is the same filter (the uniform ablation's trace when the weight is 0)."""
+    prior = np.array([0.2, 0.5, 0.3])
+    est = GuiderEstimator(replace(IntentConfig().guider, prior_weight=weight))
+    est.reset(candidates(), prior, 0)
+    np.testing.assert_allclose(est.probabilities, prior**weight / (prior**weight).sum())
+    if weight == 0:
+        ablation = make_estimator("guider-uniform")
+        ablation.reset(candidates(), prior, 0)
+        for i, x in enumerate(np.linspace([0.3, 0.0, 0.3], [0.5, 0.1, 0.05], 60)):
+            np.testing.assert_allclose(est.update(i * 20_000_000, x), ablation.update(i * 20_000_000, x))
+
+
 @pytest.mark.parametrize(
     "prior, message",
     [
@@ -302,6 +317,7 @@ switch_probability = 0.1
         ({"guider": {"effort_prior": 1.5}}, "effort_prior"),
         ({"guider": {"proximity_per_m": -1.0}}, "proximity_per_m"),
         ({"guider": {"grasp_depth_m": -0.01}}, "grasp_depth_m"),
+        ({"guider": {"prior_weight": 1.5}}, "prior_weight"),
         ({"guider": {"approach_axis": "sideways"}}, "not one of"),
         ({"guider": {"use_prior": 1}}, "true or false"),
         ({"guider": {"motion": {"min_step_m": 0}}}, "min_step_m"),

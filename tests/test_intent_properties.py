@@ -447,10 +447,10 @@ def test_guider_full_effort_prior_weighs_the_present_position_only(anchors, data
     config = replace(config, effort_prior=1.0, grasp_depth_m=0.0)  # the plain quadratic form below
     beliefs = beliefs_at_vertices(config, anchors, prior, vertices, 3.0, 50.0)
     cands = candidates(anchors)
-    coef = potential_coefficients(anchors, approach_axes(cands, config.approach_axis), config.lateral_scale, 0.01)
+    coef = potential_coefficients(anchors, approach_axes(cands, config.approach_axis), config.lateral_scale)
     p0 = np.ones(len(anchors)) if prior is None else np.asarray(prior)
     for x, p in zip(vertices[1:], beliefs):
-        expected = p0 / p0.sum() * (coef @ features(*x)) ** (-beta / 2)
+        expected = p0 / p0.sum() * (config.distance_offset_m + np.sqrt(coef @ features(*x))) ** -beta  # exp(-beta V)
         np.testing.assert_allclose(
             log_odds(p), log_odds(expected / expected.sum()), atol=2e-3
         )  # the gate lags <= 0.1 mm
@@ -520,8 +520,8 @@ def test_guider_proximity_does_not_depend_on_speed_or_rate(
 )
 def test_guider_proximity_weighs_the_present_position_only(anchors, data, vertices, proximity, lateral, depth):
     """Proximity only (no progress evidence: beta tiny; no transition, no floor): at every vertex the belief is
-    p(t0) exp(-lambda ||M_k (x - g_k)||), the lateral offset scaled, to the grasp's bottom g_k and free below it,
-    whatever the path before (not accumulated)."""
+    p(t0) exp(-lambda ||M_k (x - g_k)||), the lateral offset scaled, to the grasp's bottom g_k and free below it
+    (a point goal c_k where grasp_depth_m = 0), whatever the path before (not accumulated)."""
     vertices = np.array(vertices)
     prior = data.draw(priors(len(anchors)))
     config = fine_gate(
@@ -533,6 +533,8 @@ def test_guider_proximity_weighs_the_present_position_only(anchors, data, vertic
     for x, p in zip(vertices[1:], beliefs):
         offset = x - anchors
         along = np.minimum(anchors[:, 2] - depth - x[2], 0.0)  # along the (down) approach, to the grasp's bottom
+        if depth == 0:  # a point goal (see guider.py): below c_k counts too
+            along = offset[:, 2]
         distance = np.sqrt(lateral**2 * (offset[:, 0] ** 2 + offset[:, 1] ** 2) + along**2)
         expected = p0 / p0.sum() * np.exp(-proximity * distance)
         np.testing.assert_allclose(

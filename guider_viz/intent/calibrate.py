@@ -58,15 +58,16 @@ SECTIONS = {
 #: The free parameters of each estimator's published rule (and guider's filter), with the ranges searched.
 SPACES: dict[str, tuple[Parameter, ...]] = {
     "guider": (
-        Parameter("beta", 0.5, 200.0),
-        Parameter("distance_offset_m", 0.003, 0.3),
+        Parameter("beta", 0.5, 500.0),
+        Parameter("distance_offset_m", 0.003, 3.0),
         Parameter("transition_rate_per_s", 0.001, 2.0),
         Parameter("max_evidence_per_m", 10.0, 2000.0),
         Parameter("motion.smoothing_s", 0.005, 0.5),
         Parameter("lateral_scale", 1.0, 6.0),
         Parameter("effort_prior", 0.0, 1.0, log=False),
+        Parameter("prior_weight", 0.0, 1.0, log=False),
     ),  # not the heading evidence (heading_gain_per_m, heading_memory_m): no measurable gain, two more dimensions;
-    # nor the proximity term (proximity_per_m): as an eighth dimension it lost more to grid density and selection
+    # nor the proximity term (proximity_per_m): as a further dimension it lost more to grid density and selection
     # noise than it gained (issue 11's goal sets, held-out wins at equal stability 13 vs 18, 8 vs 11, 10 vs 13 of 24
     # on three seeds; the fits chose 0.3-14 /m there)
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),

@@ -71,7 +71,7 @@ class GuiderConfig:
     transition_rate_per_s: float = 0.1  # sticky transition: rate (1/s) at which mass spreads uniformly while moving
     max_transition_gap_s: float = 0.5  # one scored step spreads mass for at most this long (a pause is no re-targeting)
     min_probability: float = 1e-4  # floor: no candidate falls below this, so belief can recover after a detour
-    distance_offset_m: float = 0.01  # epsilon of the potential 1/2 ln(epsilon^2 + d^2): flat within about epsilon
+    distance_offset_m: float = 0.01  # epsilon of the potential ln(epsilon + d): path length within, log beyond
     lateral_scale: float = 3.0  # an offset across the approach axis costs this many times one along it
     approach_axis: ApproachAxis = ApproachAxis.VERTICAL  # the axis lateral_scale is measured from
     max_evidence_per_m: float = 300.0  # saturation: |evidence| of a step <= this many nats per metre of its length
@@ -80,6 +80,7 @@ class GuiderConfig:
     grasp_depth_m: float = 0.045  # the grasp reaches this far past c_k along the approach: the goal (see guider.py)
     effort_prior: float = 0.0  # share of beta: p(t0) times exp(-effort_prior beta V_k(x_s)), nearer goals likelier
     proximity_per_m: float = 0.0  # lambda: the output belief times exp(-lambda d_k(x)) at the present x (0: none)
+    prior_weight: float = 1.0  # alpha: p(t0) proportional to the perception prior ** alpha (0: uniform, 1: as given)
     motion: MotionConfig = field(default_factory=MotionConfig)
 
     def __post_init__(self) -> None:
@@ -111,6 +112,7 @@ class GuiderConfig:
         _check(0 <= self.effort_prior <= 1, "guider effort_prior must be in [0, 1]")
         _check(math.isfinite(self.proximity_per_m) and self.proximity_per_m >= 0, "guider proximity_per_m must be >= 0")
         _check(math.isfinite(self.grasp_depth_m) and self.grasp_depth_m >= 0, "guider grasp_depth_m must be >= 0")
+        _check(0 <= self.prior_weight <= 1, "guider prior_weight must be in [0, 1]")
 
 
 @dataclass(frozen=True)

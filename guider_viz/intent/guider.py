@@ -9,9 +9,8 @@ belief as
     e_k   =  clip(beta * (V_k(x) - V_k(x')), -E L, E L)          (Boltzmann-rational evidence, saturated per metre)
     p_k  <-  max(p_k exp(e_k) / sum_j p_j exp(e_j), floor)      (renormalised)
 
-with the cost-to-go ``V_k(x) = 1/2 ln(epsilon^2 + ||M_k (x - c_k)||^2)`` (a smooth
-``ln(epsilon + d)``), c_k the candidate's grasp centre and ``M_k`` scaling offsets across
-the approach axis by ``lateral_scale``. This is the step likelihood
+with the cost-to-go ``V_k(x) = ln(epsilon + ||M_k (x - c_k)||)``, c_k the candidate's grasp
+centre and ``M_k`` scaling offsets across the approach axis by ``lateral_scale``. This is the step likelihood
 ``exp(-beta (cost(step) - progress_k))`` of the spec with progress measured in
 log-distance; the step's own cost is common to every candidate and cancels in the
 normalisation.
@@ -73,6 +72,12 @@ Log-distance is relative, so 30-40 cm out, where goals differ by 1-2 cm in dista
 it depends on the present anchor only (set at the first sample and at each scored step; drift is no evidence),
 so every invariance below holds with it (tested) and a point of a path gets the same term however it was reached.
 
+Prior weight (``prior_weight`` alpha in [0, 1]; 1 by default = the prior as given). The filter starts from
+``p(t0) ** alpha`` renormalised: how far the perception prior is trusted. 0 is the uniform-prior ablation; ``guider-viz
+calibrate`` fits alpha on labelled steps, so a prior that does not predict the targets (the simulator's target-agnostic
+footprint prior, F_static's saliency on a table whose objects are all equally likely goals) is discounted, and one that
+does keeps its weight. It acts on p(t0) only, so every invariance below holds with it.
+
 Invariances (tested in tests/test_intent_properties.py):
 
 * the evidence telescopes: without transition, saturation and floor the log-odds of two
@@ -102,7 +107,10 @@ Why it is robust rather than fitted:
   50 cm), so the last centimetres of a slow final approach separate candidates 3-5 cm
   apart, and a far candidate on the same line gains less than the near one; a larger
   ``distance_offset_m`` moves it toward path-length progress (``ln(epsilon + d)`` is
-  about ``d / epsilon`` for d << epsilon), which ``guider-viz calibrate`` can choose;
+  ``ln(epsilon) + d / epsilon`` for d << epsilon: Dragan's rule with ``beta_per_m = beta / epsilon``),
+  which ``guider-viz calibrate`` can choose. (The potential was ``1/2 ln(epsilon^2 + d^2)`` before:
+  quadratic within epsilon, so no offset gave path-length progress and dragan's rule was outside
+  guider's family);
 * lateral_scale models the teleoperated top-down grasp: the operator aligns above the
   target and then descends, so sideways offsets are the expensive ones;
 * at standstill the belief holds exactly (no step is scored);
@@ -137,8 +145,8 @@ def approach_axes(candidates: Sequence[Candidate], axis: ApproachAxis) -> np.nda
     return out
 
 
-def potential_coefficients(anchors: np.ndarray, axes: np.ndarray, lateral_scale: float, offset_m: float) -> np.ndarray:
-    """Coefficients F (N, 10) with ``F @ phi(x) = epsilon^2 + ||M_k (x - c_k)||^2`` (see :func:`features`)."""
+def potential_coefficients(anchors: np.ndarray, axes: np.ndarray, lateral_scale: float) -> np.ndarray:
+    """Coefficients F (N, 10) with ``F @ phi(x) = ||M_k (x - c_k)||^2`` (see :func:`features`)."""
     s2 = lateral_scale**2
     G = s2 * np.eye(3)[None] + (1.0 - s2) * axes[:, :, None] * axes[:, None, :]  # M_k^T M_k, (N, 3, 3)
     Gc = np.einsum("kij,kj->ki", G, anchors)
@@ -151,7 +159,7 @@ def potential_coefficients(anchors: np.ndarray, axes: np.ndarray, lateral_scale:
             2 * G[:, 0, 2],
             2 * G[:, 1, 2],
             -2 * Gc,
-            np.einsum("ki,ki->k", anchors, Gc) + offset_m**2,
+            np.einsum("ki,ki->k", anchors, Gc),
         ]
     )
 
@@ -167,28 +175,26 @@ class GuiderEstimator(GatedEstimator):
     def __init__(self, config: GuiderConfig = GuiderConfig()) -> None:
         super().__init__(config.motion, config.use_prior)
         self.config = config
-        self._half_beta = config.beta / 2
-        self._ratio_log_bound = (
-            2 * config.max_evidence_per_m / config.beta
-        )  # |e_k| <= E L as a bound on ln(ratio) per metre
+        self._beta = config.beta
+        self._ratio_log_bound = config.max_evidence_per_m / config.beta  # |e_k| <= E L as a bound on ln(ratio) per m
         self._rate_per_ns = config.transition_rate_per_s * 1e-9
         self._gap_ns = config.max_transition_gap_s * 1e9
         self._resolution = config.motion.min_step_m  # the saturation acts on pieces of at most this length
         self._kappa = config.heading_gain_per_m
         self._memory = config.heading_memory_m
         self._depth = config.grasp_depth_m
-        self._effort = config.effort_prior * config.beta / 2  # exp(-effort beta V_k) = D_k ** -(effort beta / 2)
+        self._effort = config.effort_prior * config.beta  # exp(-effort beta V_k) = r_k ** -(effort beta)
         self._proximity = config.proximity_per_m
-        self._offset2 = config.distance_offset_m**2  # D_k - epsilon^2 = ||M_k (x - c_k)||^2
+        self._offset = config.distance_offset_m  # epsilon: r_k - epsilon = ||M_k (x - g_k)||
 
     def _prepare(self, candidates: Sequence[Candidate], anchors: np.ndarray) -> None:
         cfg = self.config
         n = len(anchors)
         axes = approach_axes(candidates, cfg.approach_axis)
         goals = anchors + self._depth * axes  # g_k: the bottom of the grasp
-        coef = potential_coefficients(goals, axes, cfg.lateral_scale, cfg.distance_offset_m)
+        coef = potential_coefficients(goals, axes, cfg.lateral_scale)
         if self._kappa > 0:  # and ||x - c_k||^2, for the heading evidence: one product gives all
-            coef = np.vstack([coef, potential_coefficients(anchors, axes, 1.0, 0.0)])
+            coef = np.vstack([coef, potential_coefficients(anchors, axes, 1.0)])
         if self._depth > 0:  # and s_k = a_k . (x - g_k), the offset along the approach (the last N rows)
             along = np.zeros((n, coef.shape[1]))
             along[:, 6:9], along[:, 9] = axes, -np.einsum("ki,ki->k", axes, goals)
@@ -197,16 +203,19 @@ class GuiderEstimator(GatedEstimator):
         self._top = float(goals[:, 2].max()) if cfg.approach_axis is ApproachAxis.VERTICAL and n else math.inf
         self._coef = coef
         self._n = n
-        self._d_ref = np.empty(len(coef))  # epsilon^2 + ||M_k (x - c_k)||^2 (then ||x - c_k||^2) at the anchor
+        self._d_ref = np.empty(len(coef))  # r_k = exp(V_k) (then ||x - c_k||^2, s_k) at the anchor
         self._d = np.empty(len(coef))
         self._floor = min(cfg.min_probability, 0.5 / n)
+        if cfg.prior_weight != 1 and n:  # the prior tempered: p(t0) ** alpha, renormalised (0 ** 0 = 1: uniform)
+            tempered = np.power(self._p, cfg.prior_weight)
+            self._p = frozen(tempered / tempered.sum())
         self._filter = self._p  # the filter's belief; the output adds the heading evidence to it
         self._heading = np.zeros(n)  # H_k: the heading log-likelihood, forgotten over heading_memory_m
 
     def _start(self, gate: MotionGate) -> None:
         self._potential(gate.x, gate.y, gate.z, self._d_ref)
         if self._effort > 0:  # the effort prior, at the step's first sample
-            weight = np.log(self._d_ref[: self._n])
+            weight = np.log(self._d_ref[: self._n])  # V_k(x_s)
             weight *= -self._effort
             weight -= weight.max()
             self._filter = self._floored(self._filter * np.exp(weight, out=weight))
@@ -218,21 +227,26 @@ class GuiderEstimator(GatedEstimator):
         self._potential(gate.x, gate.y, gate.z, self._d_ref)
 
     def _potential(self, x: float, y: float, z: float, out: np.ndarray) -> np.ndarray:
-        """``out`` <- epsilon^2 + ||M_k (x - g_k)||^2 with the offset along the approach past g_k free (then
-        ||x - c_k||^2 for the heading evidence); returns ``out``."""
+        """``out`` <- r_k = exp(V_k(x)) = epsilon + ||M_k (x - g_k)|| with the offset along the approach past g_k
+        free (then ||x - c_k||^2 for the heading evidence, and s_k); returns ``out``."""
         np.dot(self._coef, features(x, y, z), out=out)
+        r = out[: self._n]
         if self._depth > 0 and z < self._top:  # s^2 - min(s, 0)^2 = max(s, 0)^2
             past = np.maximum(out[-self._n :], 0.0)
-            out[: self._n] -= past * past
+            r -= past * past
+        np.maximum(r, 0.0, out=r)  # a square: only rounding makes it negative
+        np.sqrt(r, out=r)
+        r += self._offset
         return out
 
     def _clipped_ratio(self, d_from: np.ndarray, d_to: np.ndarray, length: float) -> np.ndarray:
-        """exp(e_k) of a straight piece of ``length`` metres: the distance ratio clipped at E L, to the power beta/2."""
+        """exp(e_k) of a straight piece of ``length`` metres: the ratio r_k(x) / r_k(x') = exp(V_k(x) - V_k(x'))
+        clipped at exp(E L / beta), to the power beta."""
         ratio = d_from / d_to
         bound = math.exp(min(self._ratio_log_bound * length, 700.0))  # 700: below float overflow
         np.minimum(ratio, bound, out=ratio)
         np.maximum(ratio, 1 / bound, out=ratio)
-        return np.power(ratio, self._half_beta, out=ratio)
+        return np.power(ratio, self._beta, out=ratio)
 
     def _score(self, gate: MotionGate) -> np.ndarray:
         d = self._d
@@ -271,8 +285,7 @@ class GuiderEstimator(GatedEstimator):
         if self._kappa > 0:
             out += self._heading
         if self._proximity > 0:
-            distance = np.maximum(self._d_ref[: self._n] - self._offset2, 0.0)
-            out -= self._proximity * np.sqrt(distance, out=distance)
+            out -= self._proximity * (self._d_ref[: self._n] - self._offset)
         return frozen(self._floored(np.exp(out - out.max(), out=out)))
 
     def _add_heading(self, d2_from: np.ndarray, d2_to: np.ndarray, length: float) -> None:
