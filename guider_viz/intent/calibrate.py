@@ -63,13 +63,12 @@ SPACES: dict[str, tuple[Parameter, ...]] = {
         Parameter("transition_rate_per_s", 0.001, 2.0),
         Parameter("max_evidence_per_m", 10.0, 2000.0),
         Parameter("motion.smoothing_s", 0.005, 0.5),
-        Parameter("lateral_scale", 1.0, 6.0),
-        Parameter("effort_prior", 0.0, 1.0, log=False),
         Parameter("prior_weight", 0.0, 1.0, log=False),
     ),  # not the heading evidence (heading_gain_per_m, heading_memory_m): no measurable gain, two more dimensions;
-    # nor the proximity term (proximity_per_m): as a further dimension it lost more to grid density and selection
-    # noise than it gained (issue 11's goal sets, held-out wins at equal stability 13 vs 18, 8 vs 11, 10 vs 13 of 24
-    # on three seeds; the fits chose 0.3-14 /m there)
+    # nor the proximity term (proximity_per_m), the lateral scale or the effort prior: each further dimension lost
+    # more to grid density and selection noise than it gained (issue 11's goal sets, held-out wins at equal
+    # stability of 24: with the proximity term 13 vs 18, 8 vs 11, 10 vs 13 on three seeds; with lateral_scale and
+    # effort_prior 12 vs 14 on seed 8191)
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
     "javdani": (Parameter("huber_delta_m", 0.005, 0.3), Parameter("cost_per_m", 2.0, 400.0)),
     "vosa": (
