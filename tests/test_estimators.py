@@ -99,6 +99,32 @@ def test_guider_prior_weight_tempers_the_prior(weight):
             np.testing.assert_allclose(est.update(i * 20_000_000, x), ablation.update(i * 20_000_000, x))
 
 
+def test_guider_with_a_large_offset_is_dragans_rule():
+    """ln(epsilon + d) = ln(epsilon) + d / epsilon + O((d / epsilon)^2): with beta = beta_per_m epsilon, a point goal,
+    no lateral scaling, transition, saturation or floor, guider's belief is dragan's along a wandering path."""
+    epsilon, beta_per_m = 1000.0, 40.0
+    guider = GuiderConfig(
+        use_prior=False,
+        beta=beta_per_m * epsilon,
+        distance_offset_m=epsilon,
+        transition_rate_per_s=0.0,
+        min_probability=0.0,
+        max_evidence_per_m=1e9,
+        lateral_scale=1.0,
+        grasp_depth_m=0.0,
+    )
+    intent = replace(IntentConfig(), guider=guider, dragan=replace(IntentConfig().dragan, beta_per_m=beta_per_m))
+    ours, theirs = make_estimator("guider", intent), make_estimator("dragan", intent)
+    ours.reset(candidates(), None, 0)
+    theirs.reset(candidates(), None, 0)
+    rng = np.random.default_rng(3)
+    path = np.linspace([0.3, 0.1, 0.3], [0.5, 0.0, 0.04], 120) + rng.normal(scale=0.01, size=(120, 3))
+    for i, x in enumerate(path):
+        p, q = ours.update(i * 20 * MS, x), theirs.update(i * 20 * MS, x)
+        np.testing.assert_allclose(np.log(p) - np.log(p).mean(), np.log(q) - np.log(q).mean(), atol=0.01)
+    assert np.ptp(np.log(p)) > 0.5  # the path ends on a candidate: not a comparison of two uniform beliefs
+
+
 @pytest.mark.parametrize(
     "prior, message",
     [
