@@ -19,6 +19,7 @@ from guider_viz.intent.calibrate import (
     local_vectors,
     objective_values,
     parameter_vectors,
+    summary_rows,
     toml_fragment,
     with_parameters,
 )
@@ -89,6 +90,22 @@ def test_calibration_improves_on_bad_defaults_and_cross_validates(fast_steps):
     uniform = calibrate_estimator(steps, groups, "guider-uniform", base, count=9, follow=guider)  # one config section
     assert uniform.chosen == guider.chosen and np.array_equal(uniform.picks, guider.picks)
     assert all(m.estimator == "guider-uniform" for m in uniform.cross_validated)
+
+
+def test_a_calibration_says_when_no_parameter_matters(fast_steps):
+    """dragan's TCP and stability with a uniform prior do not depend on beta (the argmax of its belief is the goal
+    with the most progress): the calibration keeps the defaults and says so instead of reporting a fit."""
+    _, steps = fast_steps
+    groups = [s.trial for s in steps]
+    tcp = calibrate_estimator(steps, groups, "dragan", IntentConfig(), objective="tcp", count=9)
+    assert tcp.insensitive and tcp.chosen == 0 and (tcp.picks == 0).all()
+    note = "every vector gave every step the same TCP and stability"
+    assert note in toml_fragment([tcp]) and note in summary_rows([tcp])[0]["parameters"]
+    for sensitive in (
+        calibrate_estimator(steps, groups, "dragan", IntentConfig(), count=9),  # its log-probability does depend
+        calibrate_estimator(steps, groups, "guider", IntentConfig(), objective="tcp", count=9),
+    ):
+        assert not sensitive.insensitive and "no parameter matters" not in toml_fragment([sensitive])
 
 
 def test_toml_fragment_round_trips(fast_steps):

@@ -245,6 +245,16 @@ class Calibration:
         return self.vectors[self.chosen]
 
     @property
+    def insensitive(self) -> bool:
+        """Whether every vector gives every step the same objective ingredients (log-probability; or TCP and
+        stability), so no parameter matters here and the chosen vector is the defaults, not a fit: dragan's TCP and
+        stability with a uniform prior, since the argmax of its belief is the goal with the most progress whatever
+        beta is."""
+        s = self.scores
+        ingredients = (s.log_probability,) if self.objective == "logprob" else (s.tcp_s, s.stability)
+        return all(np.array_equal(m, np.broadcast_to(m[:1], m.shape), equal_nan=True) for m in ingredients)
+
+    @property
     def cross_validated(self) -> list[StepMetrics]:
         """Each step's metrics with the parameters fitted without its trial."""
         return [self.scores.metrics[k][j] for j, k in enumerate(self.picks)]
@@ -458,6 +468,11 @@ def calibrated_intent(base: IntentConfig, calibrations: Sequence[Calibration]) -
     return out
 
 
+def _insensitive_note(c: Calibration) -> str:
+    what = "log-probability" if c.objective == "logprob" else "TCP and stability"
+    return f"every vector gave every step the same {what}: no parameter matters to this objective, defaults kept"
+
+
 def _fmt(figs: dict[str, float]) -> str:
     return f"logprob {figs['logprob']:.3f}, TCP {figs['tcp_s']:.2f} s, stability {100 * figs['stability']:.1f} %"
 
@@ -480,6 +495,8 @@ def toml_fragment(calibrations: Sequence[Calibration], note: str = "") -> str:
             f"# {c.estimator} train:     {_fmt(c.train)}",
             f"# {c.estimator} held-out:  {_fmt(c.held_out)} (leave-one-trial-out)",
         ]
+        if c.insensitive:
+            lines.append(f"# {c.estimator}: {_insensitive_note(c)}")
         plain = {k: v for k, v in c.parameters.items() if not k.startswith("motion.")}
         motion = {k.split(".", 1)[1]: v for k, v in c.parameters.items() if k.startswith("motion.")}
         lines.append(f"[intent.{section}]")
@@ -498,5 +515,7 @@ def summary_rows(calibrations: Sequence[Calibration]) -> list[dict[str, str]]:
         for label, figs in (("default", c.default), ("train", c.train), ("held-out", c.held_out)):
             row[label] = f"{figs['logprob']:7.3f} | {figs['tcp_s']:6.2f} s | {100 * figs['stability']:5.1f} %"
         row["parameters"] = ", ".join(f"{k}={v:.4g}" for k, v in c.parameters.items())
+        if c.insensitive:
+            row["parameters"] += f" ({_insensitive_note(c)})"
         rows.append(row)
     return rows
