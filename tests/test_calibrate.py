@@ -16,6 +16,7 @@ from guider_viz.intent.calibrate import (
     SPACES,
     calibrate_estimator,
     calibrated_intent,
+    edge_parameters,
     local_vectors,
     objective_values,
     parameter_vectors,
@@ -106,6 +107,24 @@ def test_a_calibration_says_when_no_parameter_matters(fast_steps):
         calibrate_estimator(steps, groups, "guider", IntentConfig(), objective="tcp", count=9),
     ):
         assert not sensitive.insensitive and "no parameter matters" not in toml_fragment([sensitive])
+
+
+def test_a_fit_at_an_end_of_a_searched_range_is_flagged(fast_steps):
+    """A scale fitted at an end of its search window may be better outside it: the summary and the fragment say so
+    (a linear parameter spans its domain, so prior_weight at 0 or 1 is no warning)."""
+    _, steps = fast_steps
+    groups = [s.trial for s in steps]
+    cal = calibrate_estimator(steps, groups, "javdani", IntentConfig(), count=5)  # log-probability: sensitive
+    assert not cal.insensitive
+    inside = {"huber_delta_m": 0.05, "cost_per_m": 40.0}
+    assert edge_parameters(replace(cal, vectors=[inside], chosen=0)) == []
+    at_top = replace(cal, vectors=[{"huber_delta_m": 0.05, "cost_per_m": 400.0}], chosen=0)
+    assert edge_parameters(at_top) == ["cost_per_m"]
+    note = "at an end of the searched range, the best value may lie beyond it: cost_per_m"
+    assert note in toml_fragment([at_top]) and note in summary_rows([at_top])[0]["parameters"]
+    guider = calibrate_estimator(steps, groups, "guider", IntentConfig(), count=3)
+    chosen = {**guider.parameters, "prior_weight": 0.0, "beta": 0.5}  # beta at the bottom of 0.5-500
+    assert edge_parameters(replace(guider, vectors=[chosen], chosen=0)) == ["beta"]
 
 
 def test_toml_fragment_round_trips(fast_steps):

@@ -37,7 +37,10 @@ from guider_viz.metrics import StepMetrics, target_log_probability
 
 @dataclass(frozen=True)
 class Parameter:
-    """A free parameter: ``name`` in the estimator's section (``motion.x`` in its motion table), its range and scale."""
+    """A free parameter: ``name`` in the estimator's section (``motion.x`` in its motion table), its range and scale.
+
+    A log-scaled parameter is a scale, and its range a search window rather than its domain: a fit at an end of it is
+    flagged (:func:`edge_parameters`). A linear one here spans its domain (a share, an angle)."""
 
     name: str
     low: float
@@ -468,6 +471,24 @@ def calibrated_intent(base: IntentConfig, calibrations: Sequence[Calibration]) -
     return out
 
 
+def edge_parameters(c: Calibration) -> list[str]:
+    """The log-scaled parameters of ``c``'s chosen vector at an end of their searched range (within 0.1 % of it in
+    the unit cube), where the best value may lie outside the range; none where no parameter matters."""
+    if c.insensitive:
+        return []
+    ends = []
+    for p in _space(c.estimator):
+        u = _to_unit(p, c.parameters[p.name])
+        if p.log and (u <= 1e-3 or u >= 1 - 1e-3):
+            ends.append(p.name)
+    return ends
+
+
+def _edge_note(c: Calibration) -> str:
+    names = ", ".join(edge_parameters(c))
+    return f"at an end of the searched range, the best value may lie beyond it: {names}" if names else ""
+
+
 def _insensitive_note(c: Calibration) -> str:
     what = "log-probability" if c.objective == "logprob" else "TCP and stability"
     return f"every vector gave every step the same {what}: no parameter matters to this objective, defaults kept"
@@ -497,6 +518,8 @@ def toml_fragment(calibrations: Sequence[Calibration], note: str = "") -> str:
         ]
         if c.insensitive:
             lines.append(f"# {c.estimator}: {_insensitive_note(c)}")
+        if _edge_note(c):
+            lines.append(f"# {c.estimator}: {_edge_note(c)}")
         plain = {k: v for k, v in c.parameters.items() if not k.startswith("motion.")}
         motion = {k.split(".", 1)[1]: v for k, v in c.parameters.items() if k.startswith("motion.")}
         lines.append(f"[intent.{section}]")
@@ -517,5 +540,7 @@ def summary_rows(calibrations: Sequence[Calibration]) -> list[dict[str, str]]:
         row["parameters"] = ", ".join(f"{k}={v:.4g}" for k, v in c.parameters.items())
         if c.insensitive:
             row["parameters"] += f" ({_insensitive_note(c)})"
+        if _edge_note(c):
+            row["parameters"] += f" ({_edge_note(c)})"
         rows.append(row)
     return rows
