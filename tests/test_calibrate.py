@@ -118,7 +118,8 @@ def test_a_fit_at_an_end_of_a_searched_range_is_flagged(fast_steps):
     assert not cal.insensitive
     inside = {"huber_delta_m": 0.05, "cost_per_m": 40.0}
     assert edge_parameters(replace(cal, vectors=[inside], chosen=0)) == []
-    at_top = replace(cal, vectors=[{"huber_delta_m": 0.05, "cost_per_m": 400.0}], chosen=0)
+    top = next(p.high for p in SPACES["javdani"] if p.name == "cost_per_m")
+    at_top = replace(cal, vectors=[{"huber_delta_m": 0.05, "cost_per_m": top}], chosen=0)
     assert edge_parameters(at_top) == ["cost_per_m"]
     note = "at an end of the searched range, the best value may lie beyond it: cost_per_m"
     assert note in toml_fragment([at_top]) and note in summary_rows([at_top])[0]["parameters"]

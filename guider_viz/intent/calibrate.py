@@ -73,7 +73,11 @@ SPACES: dict[str, tuple[Parameter, ...]] = {
     # stability of 24: with the proximity term 13 vs 18, 8 vs 11, 10 vs 13 on three seeds; with lateral_scale and
     # effort_prior 12 vs 14 on seed 8191)
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
-    "javdani": (Parameter("huber_delta_m", 0.005, 0.3), Parameter("cost_per_m", 2.0, 400.0)),
+    "javdani": (
+        Parameter("huber_delta_m", 0.0005, 0.3),
+        Parameter("cost_per_m", 2.0, 20000.0),
+    ),  # was 0.005-0.3 m and 2-400 /m: fits sat at both ends (issue 11's goal sets); with these, held-out TCP fell on
+    # all 12 style-seed pairs measured (1234, 9001), at lower held-out stability nearer the bound
     "vosa": (
         Parameter("direction_weight", 0.01, 3.0),
         Parameter("proximity_scale_m", 0.02, 2.0),
