@@ -77,7 +77,7 @@ SPACES: dict[str, tuple[Parameter, ...]] = {
         Parameter("huber_delta_m", 0.0005, 0.3),
         Parameter("cost_per_m", 2.0, 20000.0),
     ),  # was 0.005-0.3 m and 2-400 /m: fits sat at both ends (issue 11's goal sets); with these, held-out TCP fell on
-    # all 12 style-seed pairs measured (1234, 9001), at lower held-out stability nearer the bound
+    # all 18 style-seed pairs measured (seeds 1234, 9001, 4242), at lower held-out stability nearer the bound
     "vosa": (
         Parameter("direction_weight", 0.01, 3.0),
         Parameter("proximity_scale_m", 0.02, 2.0),
@@ -488,14 +488,14 @@ def edge_parameters(c: Calibration) -> list[str]:
     return ends
 
 
-def _edge_note(c: Calibration) -> str:
-    names = ", ".join(edge_parameters(c))
-    return f"at an end of the searched range, the best value may lie beyond it: {names}" if names else ""
-
-
-def _insensitive_note(c: Calibration) -> str:
-    what = "log-probability" if c.objective == "logprob" else "TCP and stability"
-    return f"every vector gave every step the same {what}: no parameter matters to this objective, defaults kept"
+def fit_notes(c: Calibration) -> list[str]:
+    """What the figures alone do not say about ``c``'s chosen vector: that no parameter mattered, or which scales sit
+    at an end of their searched range."""
+    if c.insensitive:
+        what = "log-probability" if c.objective == "logprob" else "TCP and stability"
+        return [f"every vector gave every step the same {what}: no parameter matters to this objective, defaults kept"]
+    ends = edge_parameters(c)
+    return [f"at an end of the searched range, the best value may lie beyond it: {', '.join(ends)}"] if ends else []
 
 
 def _fmt(figs: dict[str, float]) -> str:
@@ -520,10 +520,7 @@ def toml_fragment(calibrations: Sequence[Calibration], note: str = "") -> str:
             f"# {c.estimator} train:     {_fmt(c.train)}",
             f"# {c.estimator} held-out:  {_fmt(c.held_out)} (leave-one-trial-out)",
         ]
-        if c.insensitive:
-            lines.append(f"# {c.estimator}: {_insensitive_note(c)}")
-        if _edge_note(c):
-            lines.append(f"# {c.estimator}: {_edge_note(c)}")
+        lines += [f"# {c.estimator}: {note}" for note in fit_notes(c)]
         plain = {k: v for k, v in c.parameters.items() if not k.startswith("motion.")}
         motion = {k.split(".", 1)[1]: v for k, v in c.parameters.items() if k.startswith("motion.")}
         lines.append(f"[intent.{section}]")
@@ -542,9 +539,6 @@ def summary_rows(calibrations: Sequence[Calibration]) -> list[dict[str, str]]:
         for label, figs in (("default", c.default), ("train", c.train), ("held-out", c.held_out)):
             row[label] = f"{figs['logprob']:7.3f} | {figs['tcp_s']:6.2f} s | {100 * figs['stability']:5.1f} %"
         row["parameters"] = ", ".join(f"{k}={v:.4g}" for k, v in c.parameters.items())
-        if c.insensitive:
-            row["parameters"] += f" ({_insensitive_note(c)})"
-        if _edge_note(c):
-            row["parameters"] += f" ({_edge_note(c)})"
+        row["parameters"] += "".join(f" ({note})" for note in fit_notes(c))
         rows.append(row)
     return rows
