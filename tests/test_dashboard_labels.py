@@ -174,7 +174,7 @@ def test_the_programs_own_widget_updates_never_lose_a_label(dashboard, browser):
     )
 
     browser.set(panel.pick_point, True)
-    wait_for(lambda: panel.pick_point.value is True, what="point picking armed")
+    wait_for(lambda: panel.message.content.startswith("click a point"), what="point picking armed")  # its callback set
     point = browser.tab._scene.points[len(browser.tab._scene.points) // 2]
     browser.click_scene(point + np.array([0.0, 0.0, 0.5]), (0.0, 0.0, -1.0))
     wait_for(lambda: store.step(trial.fingerprint, 0).target.candidate_id is None, what="the picked point")

@@ -503,6 +503,7 @@ class StepPanel:
         scene = self.client.scene
         if self.pick_point.value is not True:
             scene.remove_click_callback()
+            self.message.content = "point picking cancelled"
             return
 
         @scene.on_click()
@@ -528,6 +529,8 @@ class StepPanel:
             set_value(self.pick_point, False)
             scene.remove_click_callback()
             self._edited()
+
+        self.message.content = "click a point of the cloud to make it the true target (untick to cancel)"
 
     def _target_chosen(self) -> None:
         view = self._view
