@@ -257,6 +257,7 @@ def test_steps_are_chosen_moved_added_and_deleted_from_the_dashboard(dashboard, 
     assert " ns" not in panel.message.content
     # Add a step after the last one, then delete it: the trial has its two steps again.
     browser.set(panel.step_choice, FOLLOW)
+    wait_for(lambda: "labels go to the step under the playhead" in panel.message.content, what="the step unpinned")
     t_new = trial.session.recording.end_ns - 10**9
     timeline.seek(t_new)
     wait_for(lambda: timeline.t_ns == t_new, what="the playhead at the end")
