@@ -188,6 +188,14 @@ def test_the_programs_own_widget_updates_never_lose_a_label(dashboard, browser):
     assert store.step(trial.fingerprint, 0) == truth, "the ground truth was not restored"
     assert len(target_changes(store, trial.fingerprint, 0)) == 5  # truth, candidate, point, two undos: no echo
 
+    browser.set(panel.pick_point, True)  # armed, then cancelled: a click in 3D labels nothing
+    wait_for(lambda: panel.message.content.startswith("click a point"), what="point picking armed again")
+    browser.set(panel.pick_point, False)
+    wait_for(lambda: panel.message.content == "point picking cancelled", what="point picking cancelled")
+    browser.click_scene(point + np.array([0.0, 0.0, 0.5]), (0.0, 0.0, -1.0))
+    time.sleep(1.0)
+    assert store.step(trial.fingerprint, 0) == truth and len(target_changes(store, trial.fingerprint, 0)) == 5
+
 
 def test_every_value_from_a_gui_event_is_checked_and_a_bad_one_gets_a_message(dashboard, browser, capfd):
     panel = computed(browser.tab)
