@@ -71,7 +71,7 @@ SPACES: dict[str, tuple[Parameter, ...]] = {
     # nor the proximity term (proximity_per_m), the lateral scale or the effort prior: each further dimension lost
     # more to grid density and selection noise than it gained (issue 11's goal sets, held-out wins at equal
     # stability of 24: with the proximity term 13 vs 18, 8 vs 11, 10 vs 13 on three seeds; with lateral_scale and
-    # effort_prior 12 vs 14 on seed 8191)
+    # effort_prior 12 vs 14 on seed 8191; with lateral_scale alone, 1-6, 27 vs 31 of 48 on seeds 1234 and 9001)
     "dragan": (Parameter("beta_per_m", 2.0, 400.0),),
     "javdani": (
         Parameter("huber_delta_m", 0.0005, 0.3),
