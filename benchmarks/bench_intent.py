@@ -5,7 +5,9 @@ the full belief update each call) and a realistic 50 Hz stream (a 3 cm/s approac
 with 0.5 mm noise and pauses, where most samples only pass the motion gate). Each
 figure is the median over ``REPEAT`` rounds of the mean time per call, and is shown
 as a ratio to the paper's 145 µs per motion-probability step (Table I). Target: guider
-at most 10 µs per scored step for 20 candidates.
+at most 10 µs per scored step for 20 candidates. Last, ``belief_trace`` (what evaluate and
+calibrate run over a whole step, gating it or replaying a gate tape) against ``update`` per
+sample, on the 50 Hz stream.
 
 Run with ``python benchmarks/bench_intent.py``.
 """
@@ -17,7 +19,7 @@ import timeit
 
 import numpy as np
 
-from guider_viz.intent import ESTIMATOR_NAMES, GuiderConfig, IntentConfig, make_estimator
+from guider_viz.intent import ESTIMATOR_NAMES, GateTapes, GuiderConfig, IntentConfig, belief_trace, make_estimator
 from guider_viz.types import Candidate, CandidateKind
 
 PAPER_STEP_US = 145.0
@@ -104,6 +106,37 @@ def per_call_us(
     return statistics.median(rounds)
 
 
+def trace_us_per_sample(
+    name: str, cands: list[Candidate], samples: list[tuple[int, np.ndarray]]
+) -> tuple[float, float, float]:
+    """Median over REPEAT rounds of the µs per sample of a step's belief trace three ways: ``update`` per sample, a row
+    each (the baseline: how belief_trace ran before gate tapes), ``belief_trace`` cutting its own tape, and
+    ``belief_trace`` replaying a tape another estimator or parameter vector cut."""
+    estimator = make_estimator(name, IntentConfig())
+    times = np.array([t for t, _ in samples])
+    points = np.array([x for _, x in samples])
+    rows = np.empty((len(samples), len(cands)))
+    tapes: GateTapes = {}
+    belief_trace(estimator, cands, None, 0, times, points, tapes)
+
+    def per_sample() -> None:
+        estimator.reset(cands, None, 0)
+        for i, (t, x) in enumerate(samples):
+            rows[i] = estimator.update(t, x)
+
+    def own_tape() -> None:
+        belief_trace(estimator, cands, None, 0, times, points)
+
+    def shared_tape() -> None:
+        belief_trace(estimator, cands, None, 0, times, points, tapes)
+
+    baseline, own, shared = (
+        statistics.median(timeit.timeit(run, number=1) / len(samples) * 1e6 for _ in range(REPEAT))
+        for run in (per_sample, own_tape, shared_tape)
+    )
+    return baseline, own, shared
+
+
 def main() -> None:
     rng = np.random.default_rng(0)
     steps, stream = every_sample_a_step(rng), realistic_stream(rng)
@@ -136,6 +169,11 @@ def main() -> None:
     proximity = IntentConfig(guider=GuiderConfig(proximity_per_m=30.0))
     with_proximity = per_call_us("guider", c20, np.full(20, 1 / 20), steps, proximity)
     print(f"guider with the proximity term, 20 candidates, scored step: {with_proximity:.2f} µs")
+    print("a step's belief trace over the 50 Hz stream, 20 candidates, µs per sample (x: speed-up over update())")
+    print(f"{'estimator':16s} {'update()':>9s} {'own tape':>9s} {'x':>5s} {'shared tape':>12s} {'x':>5s}")
+    for name in ESTIMATOR_NAMES:
+        baseline, own, shared = trace_us_per_sample(name, c20, stream)
+        print(f"{name:16s} {baseline:9.2f} {own:9.2f} {baseline / own:5.2f} {shared:12.2f} {baseline / shared:5.2f}")
 
 
 if __name__ == "__main__":

@@ -32,7 +32,7 @@ import numpy as np
 
 from guider_viz.errors import ConfigError, GuiderVizError, LabelError
 from guider_viz.goals import GoalSet, goal_candidates
-from guider_viz.intent import IntentConfig, belief_trace, make_estimator
+from guider_viz.intent import GateTapes, IntentConfig, belief_trace, make_estimator
 from guider_viz.metrics import StepMetrics, step_metrics
 from guider_viz.perception.products import PerceptionMode
 from guider_viz.trajectory_csv import Trajectory, load_trajectory_csv
@@ -68,12 +68,12 @@ class LabelledStep:
         return self.grasp_ns is not None and self.target_object_id is not None and self.grasp_ns >= self.start_ns
 
 
-def run_estimator(step: LabelledStep, name: str, intent: IntentConfig) -> BeliefTrace:
-    """The belief trace of estimator ``name`` over ``step``."""
+def run_estimator(step: LabelledStep, name: str, intent: IntentConfig, tapes: GateTapes | None = None) -> BeliefTrace:
+    """The belief trace of estimator ``name`` over ``step`` (``tapes``: this step's gate tapes, see belief_trace)."""
     if not step.candidates:
         return BeliefTrace((), np.array([step.start_ns], dtype=np.int64), np.zeros((1, 0)))
     return belief_trace(
-        make_estimator(name, intent), step.candidates, step.prior, step.start_ns, step.times_ns, step.positions
+        make_estimator(name, intent), step.candidates, step.prior, step.start_ns, step.times_ns, step.positions, tapes
     )
 
 
@@ -106,8 +106,9 @@ def evaluate_steps(
 
     out = []
     for step in steps:
+        tapes: GateTapes = {}  # estimators with the same motion setting gate the step once
         for name in estimators:
-            trace = run_estimator(step, name, intent)
+            trace = run_estimator(step, name, intent, tapes)
             metrics = labelled_step_metrics(step, trace, name)
             out.append(
                 StepEvaluation(

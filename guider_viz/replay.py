@@ -18,7 +18,7 @@ import numpy as np
 
 from guider_viz.errors import RecordingError
 from guider_viz.evaluation_config import Latency, ReplayConfig
-from guider_viz.intent import IntentConfig, belief_trace, make_estimator
+from guider_viz.intent import GateTapes, IntentConfig, belief_trace, make_estimator
 from guider_viz.kinematics_trace import camera_frame_id, camera_pose
 from guider_viz.perception.cli import WRIST_MOTION_M
 from guider_viz.perception.pipeline import Pipeline
@@ -200,10 +200,11 @@ def replay_step(
     prior = np.array([c.probability for c in candidates]) if candidates else None
     eef = session.tcp.between(start_ns, window.end_ns)
     traces = {}
+    tapes: GateTapes = {}  # estimators with the same motion setting gate the samples once
     for name in estimators:
         if candidates:
             traces[name] = belief_trace(
-                make_estimator(name, intent), candidates, prior, start_ns, eef.times_ns, eef.positions
+                make_estimator(name, intent), candidates, prior, start_ns, eef.times_ns, eef.positions, tapes
             )
         else:
             traces[name] = BeliefTrace((), np.array([start_ns], dtype=np.int64), np.zeros((1, 0)))

@@ -14,6 +14,7 @@ from guider_viz.intent import (
     DraganEstimator,
     Estimator,
     GateEvent,
+    GateTapes,
     GuiderConfig,
     GuiderEstimator,
     IntentConfig,
@@ -203,6 +204,59 @@ def test_belief_trace_starts_with_the_prior_and_skips_earlier_samples():
     assert trace.times_ns[0] == 0 and np.all(np.diff(trace.times_ns) > 0) and len(trace.times_ns) == 100
     np.testing.assert_allclose(trace.probabilities[0], prior)
     assert trace.predictions[-1] == 2
+
+
+FEATURES = {
+    "defaults": IntentConfig(),
+    "heading, proximity, effort prior, no smoothing": IntentConfig(
+        guider=GuiderConfig(
+            heading_gain_per_m=30.0,
+            proximity_per_m=20.0,
+            effort_prior=0.5,
+            motion=MotionConfig(smoothing_s=0.0),
+        )
+    ),
+}
+
+
+@pytest.mark.parametrize("features", FEATURES)
+@pytest.mark.parametrize("name", ESTIMATOR_NAMES)
+def test_belief_trace_is_update_sample_by_sample(name, features):
+    """belief_trace's fast path gives every row exactly as update() does, through pauses, drift, invalid samples and
+    stamps that repeat or go back."""
+    rng = np.random.default_rng(7)
+    n = 400
+    times = np.cumsum(rng.integers(5, 40, n)) * MS
+    times[[50, 120]] = times[[49, 119]]  # repeated
+    times[200] = times[198]  # back in time
+    path = np.linspace([0.4, 0.1, 0.3], ANCHORS[1], n) + rng.normal(0, 0.002, (n, 3))
+    path[100:160] = path[100] + np.cumsum(rng.normal(0, 2e-5, (60, 3)), axis=0)  # a pause with drift
+    path[[30, 31, 250]] = np.nan
+    path[260] = [1e7, 0.0, 0.0]
+    prior, start = np.array([0.2, 0.5, 0.3]), int(times[3])
+    traced = make_estimator(name, FEATURES[features])
+    trace = belief_trace(traced, candidates(), prior, start, times[:300], path[:300])
+    est = make_estimator(name, FEATURES[features])
+    est.reset(candidates(), prior, start)
+    rows = [est.probabilities] + [est.update(int(t), x) for t, x in zip(times[:300], path[:300]) if t > start]
+    assert np.array_equal(trace.probabilities, np.array(rows))
+    assert len(np.unique(trace.probabilities, axis=0)) > 10  # the belief did move
+    # the gate ends as it would: updates after the trace go on alike
+    for t, x in zip(times[300:], path[300:]):
+        assert np.array_equal(traced.update(int(t), x), est.update(int(t), x))
+    # a tape cut for one estimator and replayed by another with the same motion setting: the same rows
+    tapes: GateTapes = {}
+    first = belief_trace(make_estimator("dragan", IntentConfig()), candidates(), prior, start, times, path, tapes)
+    again = belief_trace(make_estimator(name, FEATURES[features]), candidates(), prior, start, times, path, tapes)
+    alone = belief_trace(make_estimator(name, FEATURES[features]), candidates(), prior, start, times, path)
+    assert np.array_equal(again.probabilities, alone.probabilities)
+    shared = est.motion == MotionConfig()  # only guider's motion setting differs among FEATURES
+    assert len(tapes) == (1 if shared else 2) and first.probabilities.shape[0] == n - 3
+
+
+def test_belief_trace_refuses_positions_that_are_not_one_3d_point_per_time():
+    with pytest.raises(ValueError, match=r"one 3D point per time \(4, 3\), got shape \(4, 2\)"):
+        belief_trace(GuiderEstimator(), candidates(), None, 0, np.arange(4) * MS, np.zeros((4, 2)))
 
 
 def test_guider_floor_keeps_every_candidate_alive():

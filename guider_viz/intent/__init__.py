@@ -1,6 +1,6 @@
 """Intent estimators of the evolving phase: GUIDER's filter and published baselines, behind one interface."""
 
-from guider_viz.intent.base import Estimator, GateEvent, MotionGate, belief_trace
+from guider_viz.intent.base import Estimator, GateEvent, GateTape, GateTapes, MotionGate, belief_trace
 from guider_viz.intent.baselines import DraganEstimator, JavdaniEstimator, VelocityAngleEstimator, VosaEstimator
 from guider_viz.intent.config import (
     ESTIMATOR_NAMES,
@@ -25,6 +25,8 @@ __all__ = [
     "DraganEstimator",
     "Estimator",
     "GateEvent",
+    "GateTape",
+    "GateTapes",
     "GuiderConfig",
     "GuiderEstimator",
     "IntentConfig",

@@ -13,6 +13,12 @@ exponential average: the same piecewise-linear path sampled at 20 Hz or at 100 H
 the same smoothed position at every common sample, so the sample rate does not shift
 where steps are cut. (Its lag of about speed x ``smoothing_s`` along the path is the one
 part of the conditioning that depends on speed; ``smoothing_s = 0`` removes it.)
+
+Most samples only pass the gate, and gating costs more than scoring over a recorded step, so
+:func:`belief_trace` gates a step once per motion setting: a :class:`GateTape` keeps the samples
+the gate did not hold with what an estimator reads of it, and every estimator and parameter vector
+with that setting replays it (evaluate's estimators, calibrate's vectors), each seeing exactly what
+:meth:`Estimator.update` per sample would show it.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -145,6 +152,24 @@ class MotionGate:
         self.step_ns = elapsed
         return GateEvent.STEP
 
+    def reading(self) -> tuple[float, float, float, float, float, float, float, int]:
+        """What an estimator reads of the gate after an event (x, y, z, dx, dy, dz, step_length, step_ns), for
+        :meth:`show`."""
+        return (self.x, self.y, self.z, self.dx, self.dy, self.dz, self.step_length, self.step_ns)
+
+    def show(self, reading: tuple[float, float, float, float, float, float, float, int]) -> None:
+        """Set what an estimator reads as :meth:`reading` took it (the smoothing and the anchor stay as they are)."""
+        self.x, self.y, self.z, self.dx, self.dy, self.dz, self.step_length, self.step_ns = reading
+
+    def snapshot(self) -> tuple:
+        """Every field of the gate, for :meth:`restore`."""
+        return tuple(getattr(self, name) for name in self.__slots__)
+
+    def restore(self, snapshot: tuple) -> None:
+        """Set every field as :meth:`snapshot` took it."""
+        for name, value in zip(self.__slots__, snapshot):
+            setattr(self, name, value)
+
     @property
     def position(self) -> np.ndarray:
         """The smoothed position (the anchor) as an array."""
@@ -154,6 +179,35 @@ class MotionGate:
     def step(self) -> np.ndarray:
         """The last step's displacement as an array."""
         return np.array((self.dx, self.dy, self.dz))
+
+
+@dataclass(frozen=True)
+class GateTape:
+    """What a gate made of one step's samples: each sample it did not hold (index, event, what an estimator reads of
+    the gate after it) and every field of the gate after the last sample. Cut once per motion setting, it is replayed
+    by every estimator and parameter vector that shares the setting (:func:`belief_trace`), and each sees exactly
+    what its own gate would show it."""
+
+    marks: tuple[tuple[int, GateEvent, tuple[float, float, float, float, float, float, float, int]], ...]
+    end: tuple
+
+    @classmethod
+    def cut(
+        cls, motion: MotionConfig, start_ns: int, times_ns: Sequence[int], points: Sequence[Sequence[float]]
+    ) -> GateTape:
+        """The tape of a gate reset at ``start_ns`` and given the samples (plain ints; 3 floats each)."""
+        gate = MotionGate(motion)
+        gate.reset(start_ns)
+        push, hold, marks = gate.push, GateEvent.HOLD, []
+        for i, (t_ns, (x0, x1, x2)) in enumerate(zip(times_ns, points)):
+            event = push(t_ns, x0, x1, x2)
+            if event is not hold:
+                marks.append((i, event, gate.reading()))
+        return cls(tuple(marks), gate.snapshot())
+
+
+#: Tapes of one step's samples by (motion setting, start, sample count): see :func:`belief_trace`.
+GateTapes = dict[tuple[MotionConfig, int, int], GateTape]
 
 
 def xyz(x_eef: np.ndarray | Sequence[float]) -> tuple[float, float, float]:
@@ -198,6 +252,7 @@ class GatedEstimator(Estimator):
     """Base of the estimators here: the gate decides when a step is scored; subclasses score it."""
 
     def __init__(self, motion: MotionConfig, use_prior: bool) -> None:
+        self.motion = motion
         self._gate = MotionGate(motion)
         self._use_prior = use_prior
         self._p = frozen(np.ones(0))
@@ -214,14 +269,30 @@ class GatedEstimator(Estimator):
 
     def update(self, t_ns: int, x_eef: np.ndarray) -> np.ndarray:
         x0, x1, x2 = xyz(x_eef)
-        gate = self._gate
-        event = gate.push(t_ns, x0, x1, x2)
+        return self._take(self._gate.push(t_ns, x0, x1, x2))
+
+    def replay(self, tape: GateTape, out: np.ndarray) -> None:
+        """``out[i]`` <- the belief after the tape's sample i, as :meth:`update` per sample would give it after a reset
+        at the tape's start (only the samples the gate did not hold are visited); the gate ends as it would."""
+        gate, take = self._gate, self._take
+        p, since = self._p, 0
+        for i, event, reading in tape.marks:
+            gate.show(reading)
+            q = take(event)
+            if q is not p:
+                out[since:i] = p
+                p, since = q, i
+        out[since:] = p
+        gate.restore(tape.end)
+
+    def _take(self, event: GateEvent) -> np.ndarray:
+        """Act on what the gate made of a sample; return the belief."""
         if event is GateEvent.STEP:
-            self._p = self._score(gate)
+            self._p = self._score(self._gate)
         elif event is GateEvent.START:
-            self._start(gate)
+            self._start(self._gate)
         elif event is GateEvent.REANCHOR:
-            self._reanchor(gate)
+            self._reanchor(self._gate)
         return self._p
 
     @abstractmethod
@@ -248,19 +319,33 @@ def belief_trace(
     start_ns: int,
     times_ns: np.ndarray,
     positions: np.ndarray,
+    tapes: GateTapes | None = None,
 ) -> BeliefTrace:
     """Run ``estimator`` over a step: reset at ``start_ns``, then one row per sample after it.
 
-    Row 0 is the belief at ``start_ns`` (the prior); samples at or before ``start_ns`` are skipped.
+    Row 0 is the belief at ``start_ns`` (the prior); samples at or before ``start_ns`` are skipped. ``tapes`` (one
+    dict per step, for the estimators here): the gate's tapes of these samples, used and filled, so that estimators
+    and parameter vectors with the same motion setting gate the step once.
     """
     times = np.asarray(times_ns, dtype=np.int64)
     xs = np.asarray(positions, dtype=float)
+    if xs.shape != (times.size, 3):
+        raise ValueError(f"positions must be one 3D point per time ({times.size}, 3), got shape {xs.shape}")
     estimator.reset(candidates, prior, start_ns)
     keep = np.flatnonzero(times > start_ns)
     rows = np.empty((keep.size + 1, len(candidates)))
     rows[0] = estimator.probabilities
-    for i, k in enumerate(keep, start=1):
-        rows[i] = estimator.update(int(times[k]), xs[k])
+    if isinstance(estimator, GatedEstimator):
+        key = (estimator.motion, int(start_ns), int(keep.size))
+        tape = tapes.get(key) if tapes is not None else None
+        if tape is None:
+            tape = GateTape.cut(estimator.motion, start_ns, times[keep].tolist(), xs[keep].tolist())
+            if tapes is not None:
+                tapes[key] = tape
+        estimator.replay(tape, rows[1:])
+    else:
+        for i, k in enumerate(keep, start=1):
+            rows[i] = estimator.update(int(times[k]), xs[k])
     return BeliefTrace(
         tuple(c.candidate_id for c in candidates), np.concatenate([[start_ns], times[keep]]).astype(np.int64), rows
     )

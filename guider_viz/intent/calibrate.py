@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from guider_viz.errors import ConfigError
+from guider_viz.intent.base import GateTapes
 from guider_viz.intent.config import IntentConfig
 from guider_viz.metrics import StepMetrics, target_log_probability
 
@@ -169,18 +170,23 @@ def score_steps(
     only: Sequence[int] | None = None,
 ) -> StepScores:
     """Run ``estimator`` with every parameter vector (or the indices ``only``; the rest stay NaN) over every step
-    (labelled steps only: see ``LabelledStep.labelled``)."""
+    (labelled steps only: see ``LabelledStep.labelled``). Where no motion parameter is searched, every vector gates a
+    step the same way, so the gate runs once per step (its tape is replayed); otherwise each vector gates anew (a tape
+    per vector would cost memory for nothing)."""
     from guider_viz.labelled_steps import labelled_step_metrics, run_estimator
 
     m, s = len(vectors), len(steps)
     logp, tcp, stab = np.full((m, s), np.nan), np.full((m, s), np.nan), np.full((m, s), np.nan)
     metrics: list[list[StepMetrics]] = [[] for _ in range(m)]
+    shared_gate = not any(p.name.startswith("motion.") for p in _space(estimator))
+    tapes: list[GateTapes | None] = [{} if shared_gate else None for _ in steps]
+    until_grasp = [_until_grasp(step) for step in steps]
     for i in range(m) if only is None else only:
         values = vectors[i]
         intent = with_parameters(base, estimator, values)
         row = []
         for j, step in enumerate(steps):
-            trace = run_estimator(_until_grasp(step), estimator, intent)
+            trace = run_estimator(until_grasp[j], estimator, intent, tapes[j])
             mt = labelled_step_metrics(step, trace, estimator)
             row.append(mt)
             logp[i, j] = target_log_probability(
