@@ -450,10 +450,14 @@ def test_guider_full_effort_prior_weighs_the_present_position_only(anchors, data
     coef = potential_coefficients(anchors, approach_axes(cands, config.approach_axis), config.lateral_scale)
     p0 = np.ones(len(anchors)) if prior is None else np.asarray(prior)
     for x, p in zip(vertices[1:], beliefs):
-        expected = p0 / p0.sum() * (config.distance_offset_m + np.sqrt(coef @ features(*x))) ** -beta  # exp(-beta V)
-        np.testing.assert_allclose(
-            log_odds(p), log_odds(expected / expected.sum()), atol=2e-3
-        )  # the gate lags <= 0.1 mm
+        d = np.sqrt(coef @ features(*x))
+        expected = p0 / p0.sum() * (config.distance_offset_m + d) ** -beta  # exp(-beta V)
+        # the anchor lags the vertex by < min_step_m, up to lateral_scale times that in the filter's metric: each
+        # beta V_k is off by at most beta ln((epsilon + d_k) / (epsilon + d_k - lag)), centred log-odds by twice that
+        lag = config.lateral_scale * config.motion.min_step_m
+        eps = config.distance_offset_m
+        bound = 2 * beta * np.max(np.log((eps + d) / (eps + np.maximum(d - lag, 0.0))))
+        np.testing.assert_allclose(log_odds(p), log_odds(expected / expected.sum()), atol=bound + 1e-9)
 
 
 @FEW
