@@ -167,6 +167,7 @@ class PerFrameView:
         self._playhead_ns: int | None = None
         self._drawn_frame: int | None = None
         self._nodes: list = []
+        self._scene_lock = threading.RLock()  # either thread draws or removes the 3D nodes: one at a time
         self._closed = False
         self._plotted_at = 0.0
         self._pipeline: Pipeline | None = None
@@ -243,8 +244,9 @@ class PerFrameView:
             self._plot(window, done)
         frame = self._playhead_frame()
         result = self.cache.get(frame) if frame is not None else None
-        if result is not None and frame != self._drawn_frame:
-            self._draw(result)
+        with self._scene_lock:  # two draws at once would each remove the other's nodes and leave a mix
+            if result is not None and frame != self._drawn_frame:
+                self._draw(result)
 
     def _plot(self, window: StepWindow, done: list[FramePerception]) -> None:
         if not done:
@@ -260,6 +262,7 @@ class PerFrameView:
         self.plot.data = (x, count, prior)
 
     def _draw(self, result: FramePerception) -> None:
+        """The candidates of ``result`` in 3D, instead of those drawn before (under the scene lock)."""
         self._clear_nodes()
         scene = self.client.scene
         objects = sorted({c.object_id for c in result.candidates})
@@ -287,10 +290,11 @@ class PerFrameView:
         self._drawn_frame = result.frame_ns
 
     def _clear_nodes(self) -> None:
-        for node in self._nodes:
-            node.remove()
-        self._nodes = []
-        self._drawn_frame = None
+        with self._scene_lock:
+            for node in self._nodes:
+                node.remove()
+            self._nodes = []
+            self._drawn_frame = None
 
     # -- the worker ---------------------------------------------------------------------------
     def _next(self) -> tuple[StepWindow, int] | None:
