@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from guider_viz.geometry import make_transform, rotation_about_axis
 from guider_viz.recording import RecordingWriter
@@ -14,6 +16,12 @@ from guider_viz.types import CameraIntrinsics, StampedTransform
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 REAL_DATA = PROJECT_ROOT.parent / "shared" / "data" / "real"
+
+# CI (.ci/run sets CI) draws the same property-test examples on every run, so what lands is what was tested; a local
+# run draws new ones each time, and a failure prints the seed that reproduces it.
+settings.register_profile("ci", derandomize=True, database=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 def real_data(*parts: str) -> Path:
