@@ -174,7 +174,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         )
     from guider_viz.engines import make_engine
     from guider_viz.evaluation import evaluate
-    from guider_viz.report import write_report
+    from guider_viz.report import figure_count, write_report
     from guider_viz.report.agreement import add_to_report, recording_names, recordings_agreement
 
     paths = _recording_paths(args.paths)
@@ -182,19 +182,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     config = workspace.config
     if args.annotator is not None or args.reviewer is not None:  # whose labels are scored (default: adjudicated)
         config = dataclasses.replace(config, annotator=args.annotator, reviewer=args.reviewer)
-    with (
-        make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine,
-        tqdm(total=len(paths), desc=f"evaluating ({engine.describe()})", unit="recording") as bar,
-    ):
-        evaluations = evaluate(
-            paths,
-            config,
-            workspace.db_path,
-            workspace.cache,
-            engine=engine,
-            progress=lambda p: (bar.set_postfix_str(p.name), bar.update()),
-        )
-    report = write_report(evaluations, args.out, workspace.settings)
+    with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine:
+        with tqdm(total=len(paths), desc=f"evaluating ({engine.describe()})", unit="recording") as bar:
+            evaluations = evaluate(
+                paths,
+                config,
+                workspace.db_path,
+                workspace.cache,
+                engine=engine,
+                progress=lambda p: (bar.set_postfix_str(p.name), bar.update()),
+            )
+        with tqdm(total=figure_count(evaluations), desc="writing the report", unit="figure") as bar:
+            report = write_report(evaluations, args.out, workspace.settings, progress=bar.update, engine=engine)
     agreement = recordings_agreement(workspace.db_path, paths, args.reviewer)
     if agreement is not None:
         add_to_report(args.out, agreement, recording_names(paths))
@@ -311,7 +310,12 @@ def _add_evaluation_options(parser: argparse.ArgumentParser) -> None:
         default="local",
         help="local processes (default) or Ray: one task per recording-step (pip install 'guider-viz[ray]')",
     )
-    parser.add_argument("--jobs", type=int, default=1, help="local engine: recordings evaluated in parallel processes")
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="local engine: recordings evaluated (and report figures drawn) in parallel processes",
+    )
     parser.add_argument("--address", help="Ray engine: join the cluster at this address (default: start a local Ray)")
     parser.add_argument(
         "--ray-cpus", type=int, help="Ray engine without --address: CPUs of the local Ray (default: all)"

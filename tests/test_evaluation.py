@@ -9,17 +9,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
 
 from guider_viz.annotations import LabelStore, Target
 from guider_viz.cache import ResultCache
 from guider_viz.cli import main
+from guider_viz.engines import LocalEngine
 from guider_viz.evaluation import EvaluationConfig, evaluate, resolve_target, windows_for
 from guider_viz.intent import ESTIMATOR_NAMES
 from guider_viz.metrics import StepStatus
 from guider_viz.perception.pipeline import Pipeline
 from guider_viz.perception.products import PerceptionMode
 from guider_viz.replay import Latency, ReplayConfig, replay_step, step_windows
-from guider_viz.report import write_report
+from guider_viz.report import figure_count, write_report
 from guider_viz.session import Session
 
 FIXED = ReplayConfig(Latency.FIXED, 0.5)
@@ -113,8 +115,21 @@ def test_report_files_and_determinism(recording, tmp_path):
     cache = ResultCache(tmp_path / "cache")
     evaluations = evaluate([recording], config, None, cache)
     out_a, out_b = tmp_path / "a", tmp_path / "b"
-    write_report(evaluations, out_a)
-    write_report(evaluate([recording], config, None, ResultCache(tmp_path / "fresh", enabled=False)), out_b)
+    ticks: list[int] = []
+    write_report(evaluations, out_a, progress=lambda: ticks.append(1))
+    pngs = sorted((out_a / "figures").glob("*.png"))
+    assert (
+        len(ticks) == figure_count(evaluations) == len(pngs) == 2 + len(ESTIMATOR_NAMES) + 1
+    )  # steps, distance, runtime
+    assert all(png.with_suffix(".svg").exists() for png in pngs)
+    for png in pngs:  # cropped to what is drawn, with savefig's 0.1 inch pad (10 px at 100 dpi)
+        ink = np.argwhere(np.asarray(Image.open(png).convert("L")) < 250)
+        height, width = np.asarray(Image.open(png).convert("L")).shape
+        (top, left), (bottom, right) = ink.min(axis=0), ink.max(axis=0)
+        assert max(top, left, height - 1 - bottom, width - 1 - right) <= 14, png.name
+    fresh = evaluate([recording], config, None, ResultCache(tmp_path / "fresh", enabled=False))
+    with LocalEngine(2) as engine:  # belief figures drawn in two processes: the same bytes as inline (below)
+        write_report(fresh, out_b, engine=engine)
     for name in (
         "steps.csv",
         "summary.json",

@@ -70,14 +70,19 @@ def _intent_config(args: argparse.Namespace):
 
 def evaluate_goal_set(args: argparse.Namespace) -> int:
     """``evaluate --goals``: every step of the trajectories scored for every estimator, the usual report."""
+    from guider_viz.engines import make_engine
     from guider_viz.labelled_steps import evaluate_steps
-    from guider_viz.report import write_report
+    from guider_viz.report import figure_count, write_report
 
     names = estimator_names(args.estimator)
     steps = _goal_set_steps(args)
     with tqdm(total=len(steps), desc="evaluating goal set", unit="step") as bar:
         evaluations = evaluate_steps(steps, names, _intent_config(args), progress=bar.update)
-    report = write_report(evaluations, args.out)
+    with (
+        make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine,
+        tqdm(total=figure_count(evaluations), desc=f"writing the report ({engine.describe()})", unit="figure") as bar,
+    ):
+        report = write_report(evaluations, args.out, progress=bar.update, engine=engine)
     print((Path(args.out) / "comparison.md").read_text())
     print(f"{len(evaluations)} step evaluations ({len(names)} estimators) -> {report}")
     return 0

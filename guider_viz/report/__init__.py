@@ -1,5 +1,5 @@
 """Evaluation reports: tables (CSV, JSON, Markdown, LaTeX) and figures (PNG, SVG, HTML)."""
 
-from guider_viz.report.writer import write_report
+from guider_viz.report.writer import figure_count, write_report
 
-__all__ = ["write_report"]
+__all__ = ["figure_count", "write_report"]

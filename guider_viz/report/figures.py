@@ -27,12 +27,15 @@ _METADATA = {"png": {"Software": None}, "svg": {"Date": None, "Creator": None}}
 
 
 def save(figure: plt.Figure, stem: Path) -> tuple[Path, Path]:
-    """Write ``stem``.png and ``stem``.svg; returns both paths."""
+    """Write ``stem``.png and ``stem``.svg, cropped to what is drawn (laid out once for both: ``bbox_inches="tight"``
+    would lay the figure out again for each file, a third of the time); returns both paths."""
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = (stem.with_suffix(".png"), stem.with_suffix(".svg"))
     with plt.rc_context(_STYLE):
-        figure.savefig(paths[0], metadata=_METADATA["png"], bbox_inches="tight")
-        figure.savefig(paths[1], metadata=_METADATA["svg"], bbox_inches="tight")
+        figure.draw_without_rendering()
+        drawn = figure.get_tightbbox().padded(plt.rcParams["savefig.pad_inches"])
+        figure.savefig(paths[0], metadata=_METADATA["png"], bbox_inches=drawn)
+        figure.savefig(paths[1], metadata=_METADATA["svg"], bbox_inches=drawn)
     plt.close(figure)
     return paths
 

@@ -16,9 +16,10 @@ import html
 import json
 import re
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 from guider_viz import __version__
+from guider_viz.engines.base import Engine, LocalEngine
 from guider_viz.evaluation import StepEvaluation
 from guider_viz.report import comparison, figures, tables
 
@@ -65,12 +66,33 @@ def summary_json(evaluations: Sequence[StepEvaluation], settings: Settings | Non
     return json.dumps({"settings": settings_document(settings), **tables.summary(evaluations)}, indent=1)
 
 
-def write_report(evaluations: Sequence[StepEvaluation], out: Path, settings: Settings | None = None) -> Path:
+def _belief_figure(evaluations: list[StepEvaluation], stem: Path) -> Path:
+    """One step's belief figure saved; returns its SVG (an engine task: at module level, so that it pickles)."""
+    return figures.save(figures.belief_figure(evaluations), stem)[1]
+
+
+def figure_count(evaluations: Sequence[StepEvaluation]) -> int:
+    """How many figures :func:`write_report` draws for ``evaluations`` (a belief figure per step, a distance figure
+    per estimator, the runtime figure when there are stage timings): the total of its progress."""
+    steps = {(e.recording, e.step_index) for e in evaluations}
+    estimators = {e.estimator for e in evaluations}
+    return len(steps) + len(estimators) + (1 if tables.stage_medians(evaluations) else 0)
+
+
+def write_report(
+    evaluations: Sequence[StepEvaluation],
+    out: Path,
+    settings: Settings | None = None,
+    progress: Callable[[], None] | None = None,
+    engine: Engine | None = None,
+) -> Path:
     """Write every report file into ``out``; returns the path of report.html.
 
     ``settings`` (what produced ``evaluations``) go into summary.json and report.html; without them the
-    report records the guider-viz version only.
+    report records the guider-viz version only. ``progress`` is called after each figure (most of the time
+    goes there: see :func:`figure_count`); ``engine`` draws the steps' belief figures (default: inline).
     """
+    tick = progress or (lambda: None)
     out.mkdir(parents=True, exist_ok=True)
     figure_dir = out / "figures"
     document = settings_document(settings)
@@ -81,23 +103,24 @@ def write_report(evaluations: Sequence[StepEvaluation], out: Path, settings: Set
     accuracy = comparison.comparison_rows([e.metrics for e in evaluations])
     _write(out / "comparison.md", comparison.markdown({"this run": accuracy}))
     estimators = list(dict.fromkeys(e.estimator for e in evaluations))
-    belief_images = []
     steps: dict[tuple[str, int], list[StepEvaluation]] = {}
     for e in evaluations:
         steps.setdefault((e.recording, e.step_index), []).append(e)
-    for (recording, index), mine in steps.items():
-        stem = figure_dir / f"belief_{_slug(recording)}_step{index + 1}"
-        figures.save(figures.belief_figure(mine), stem)
-        belief_images.append((mine[0], stem.with_suffix(".svg").relative_to(out)))
-    distance = [
-        figures.save(figures.distance_figure(evaluations, name), figure_dir / f"distance_{_slug(name)}")[1]
-        for name in estimators
+    tasks = [
+        (mine, figure_dir / f"belief_{_slug(recording)}_step{index + 1}") for (recording, index), mine in steps.items()
     ]
-    runtime = (
-        figures.save(figures.runtime_figure(evaluations), figure_dir / "runtime_per_stage")[1]
-        if tables.stage_medians(evaluations)
-        else None
-    )
+    svgs = (engine or LocalEngine()).map(_belief_figure, tasks, done=lambda _: tick())
+    belief_images = [(mine[0], svg.relative_to(out)) for (mine, _), svg in zip(tasks, svgs)]
+    distance = []
+    for name in estimators:
+        distance.append(
+            figures.save(figures.distance_figure(evaluations, name), figure_dir / f"distance_{_slug(name)}")[1]
+        )
+        tick()
+    runtime = None
+    if tables.stage_medians(evaluations):
+        runtime = figures.save(figures.runtime_figure(evaluations), figure_dir / "runtime_per_stage")[1]
+        tick()
     sections = [
         f"<p><strong>{html.escape(tables.NO_STEPS)}</strong></p>" if not evaluations else "",
         "<h2>Comparison</h2><p>Cells are mean / median over the scored steps.</p>",
