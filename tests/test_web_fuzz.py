@@ -39,8 +39,14 @@ negative_data_rejection.expected-statuses = [
 ]
 """)
 # The list's only input is a free-text filter that every string passes, so "negative" values (nulls) are valid
-# once serialised; its other checks (no 5xx, documented responses) still run.
-LENIENT = {("GET", "/api/recordings"): [negative_data_rejection]}
+# once serialised. The same holds for the agreement's optional reviewer (a name): a "negative" array of one name
+# serialises to the valid query ``reviewer=name`` (seen with another draw of examples, when the other mutation was
+# the Authorization header's, which the fixed token replaces). Their other checks (no 5xx, documented responses)
+# still run.
+LENIENT = {
+    ("GET", "/api/recordings"): [negative_data_rejection],
+    ("GET", "/api/recordings/{rid}/agreement"): [negative_data_rejection],
+}
 
 
 @pytest.fixture(scope="module")
