@@ -192,7 +192,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                 engine=engine,
                 progress=lambda p: (bar.set_postfix_str(p.name), bar.update()),
             )
-        with tqdm(total=figure_count(evaluations), desc="writing the report", unit="figure") as bar:
+        with tqdm(
+            total=figure_count(evaluations), desc=f"writing the report ({engine.describe()})", unit="figure"
+        ) as bar:
             report = write_report(evaluations, args.out, workspace.settings, progress=bar.update, engine=engine)
     agreement = recordings_agreement(workspace.db_path, paths, args.reviewer)
     if agreement is not None:
