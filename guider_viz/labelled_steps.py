@@ -26,7 +26,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,6 +37,9 @@ from guider_viz.metrics import StepMetrics, step_metrics
 from guider_viz.perception.products import PerceptionMode
 from guider_viz.trajectory_csv import Trajectory, load_trajectory_csv
 from guider_viz.types import BeliefTrace, Candidate, StageTiming
+
+if TYPE_CHECKING:
+    from guider_viz.engines import Engine
 
 #: A labels file larger than this is refused.
 MAX_LABELS_BYTES = 64 * 1024 * 1024
@@ -269,10 +272,25 @@ def goal_set_dataset(
 
 
 def recorded_steps(
-    paths: Sequence[Path], config, db_path: Path | None, cache, progress: Callable[[Path], None] | None = None
+    paths: Sequence[Path],
+    config,
+    db_path: Path | None,
+    cache,
+    progress: Callable[[Path], None] | None = None,
+    engine: Engine | None = None,
 ) -> list[LabelledStep]:
-    """The labelled steps of recordings: F_static replayed (cached) once per step, labels from the store or ground
-    truth."""
+    """The labelled steps of recordings, in the order of ``paths``: F_static replayed (cached) once per step, labels
+    from the store or ground truth. ``engine`` (default: inline) gets a task per recording."""
+    from guider_viz.engines import LocalEngine
+
+    tasks = [(path, config, db_path, cache) for path in paths]
+    done = (lambda i: progress(paths[i])) if progress else None
+    per_recording = (engine or LocalEngine()).map(recording_steps, tasks, done=done)
+    return [step for steps in per_recording for step in steps]
+
+
+def recording_steps(path: Path, config, db_path: Path | None, cache) -> list[LabelledStep]:
+    """The labelled steps of one recording (see :func:`recorded_steps`)."""
     from guider_viz.annotations import LabelStore
     from guider_viz.evaluation import (
         NO_OBJECT,
@@ -287,47 +305,44 @@ def recorded_steps(
     from guider_viz.session import Session
 
     out: list[LabelledStep] = []
-    for path in paths:
-        session = Session(path, config.recording)
-        store = LabelStore(db_path) if db_path is not None and Path(db_path).exists() else None
-        try:
-            labels = recording_labels(session, store)
-            scenario, trial = recording_scenario(session, labels), recording_trial(session, labels)
-            pipeline = scenario_pipeline(config, scenario)
-            by_index = {s.index: s for s in labels.steps} if labels else {}
-            for window in windows_for(session, labels):
-                replay = replay_cached(session, window, pipeline, config, cache)
-                step_labels = by_index.get(window.index)
-                target = step_labels.target if step_labels else None
-                target_object = resolve_target(replay.candidates, target, config.target_radius_m)
-                if target is not None and target_object is None:
-                    target_object = NO_OBJECT
-                eef = session.tcp.between(window.trigger_ns, window.end_ns)
-                prior = np.array([c.probability for c in replay.candidates]) if replay.candidates else None
-                out.append(
-                    LabelledStep(
-                        recording=session.name,
-                        scenario=scenario,
-                        trial=trial,
-                        step_index=window.index,
-                        step=(step_labels.name if step_labels and step_labels.name else f"step {window.index + 1}"),
-                        mode=replay.mode,
-                        candidates=replay.candidates,
-                        prior=prior,
-                        trigger_ns=window.trigger_ns,
-                        start_ns=replay.start_ns,
-                        grasp_ns=step_labels.first_grasp_ns if step_labels else None,
-                        target_object_id=target_object,
-                        target_point=None if target is None else np.asarray(target.point_base, dtype=float),
-                        times_ns=eef.times_ns,
-                        positions=eef.positions,
-                        timings=replay.timings,
-                    )
+    session = Session(path, config.recording)
+    store = LabelStore(db_path) if db_path is not None and Path(db_path).exists() else None
+    try:
+        labels = recording_labels(session, store)
+        scenario, trial = recording_scenario(session, labels), recording_trial(session, labels)
+        pipeline = scenario_pipeline(config, scenario)
+        by_index = {s.index: s for s in labels.steps} if labels else {}
+        for window in windows_for(session, labels):
+            replay = replay_cached(session, window, pipeline, config, cache)
+            step_labels = by_index.get(window.index)
+            target = step_labels.target if step_labels else None
+            target_object = resolve_target(replay.candidates, target, config.target_radius_m)
+            if target is not None and target_object is None:
+                target_object = NO_OBJECT
+            eef = session.tcp.between(window.trigger_ns, window.end_ns)
+            prior = np.array([c.probability for c in replay.candidates]) if replay.candidates else None
+            out.append(
+                LabelledStep(
+                    recording=session.name,
+                    scenario=scenario,
+                    trial=trial,
+                    step_index=window.index,
+                    step=(step_labels.name if step_labels and step_labels.name else f"step {window.index + 1}"),
+                    mode=replay.mode,
+                    candidates=replay.candidates,
+                    prior=prior,
+                    trigger_ns=window.trigger_ns,
+                    start_ns=replay.start_ns,
+                    grasp_ns=step_labels.first_grasp_ns if step_labels else None,
+                    target_object_id=target_object,
+                    target_point=None if target is None else np.asarray(target.point_base, dtype=float),
+                    times_ns=eef.times_ns,
+                    positions=eef.positions,
+                    timings=replay.timings,
                 )
-        finally:
-            if store is not None:
-                store.close()
-            session.close()
-        if progress:
-            progress(path)
+            )
+    finally:
+        if store is not None:
+            store.close()
+        session.close()
     return out

@@ -320,3 +320,43 @@ def test_calibrate_command_refines_every_estimator_alike(fast_steps, tmp_path, c
     text = (tmp_path / "intent.toml").read_text()
     assert "[intent.dragan]" in text and "[intent.vosa]" in text
     load_intent_config(tmp_path / "intent.toml")  # a fragment evaluate takes
+
+
+def test_calibrate_jobs_gives_the_same_fits_as_inline(fast_steps, tmp_path, capsys):
+    """--jobs N: an estimator per process, and guider-uniform following guider's fit (wherever it is listed)."""
+    folder, _ = fast_steps
+    args = ["calibrate", str(folder / "trajectories"), "--goals", str(folder / "goals.json")]
+    args += ["--labels", str(folder / "labels.json"), "--estimator", "guider-uniform,dragan,guider", "--samples", "5"]
+    printed = {}
+    for jobs in ("1", "2"):
+        assert main([*args, "--jobs", jobs, "--out", str(tmp_path / f"intent{jobs}.toml")]) == 0
+        out, err = capsys.readouterr()
+        printed[jobs] = out.replace(str(tmp_path / f"intent{jobs}.toml"), "FRAGMENT")
+        assert ("calibrating (local, 2 processes)" in err) == (jobs == "2")
+        assert "calibrating guider-uniform (guider's fit)" in err
+    assert (tmp_path / "intent1.toml").read_text() == (tmp_path / "intent2.toml").read_text()
+    assert printed["1"] == printed["2"] and "guider-uniform" in printed["1"]
+    assert main([*args, "--jobs", "0", "--out", str(tmp_path / "intent0.toml")]) == 2
+    assert "--jobs must be >= 1" in capsys.readouterr().err
+
+
+def test_recordings_are_replayed_alike_in_parallel_processes(sample_dir, tmp_path):
+    from guider_viz.cache import ResultCache
+    from guider_viz.engines import LocalEngine
+    from guider_viz.evaluation_config import EvaluationConfig, Latency, ReplayConfig
+    from guider_viz.labelled_steps import recorded_steps
+
+    paths = [sample_dir / "making_tea_trial2", sample_dir / "fetching_medicine_trial1"]
+    cache, config = ResultCache(tmp_path / "cache"), EvaluationConfig(replay=ReplayConfig(Latency.FIXED))
+    done: list = []
+    with LocalEngine(2) as engine:
+        parallel = recorded_steps(paths, config, sample_dir / "labels.sqlite", cache, done.append, engine)
+    assert sorted(done) == sorted(paths) and any((tmp_path / "cache").rglob("*.pkl.z"))  # the workers' replays
+    inline = recorded_steps(paths, config, sample_dir / "labels.sqlite", cache)  # read back from the cache
+    assert [(s.recording, s.step_index) for s in parallel] == [(s.recording, s.step_index) for s in inline]
+    assert [s.recording for s in parallel][0] == "making_tea_trial2"  # in the order of the paths
+    for a, b in zip(parallel, inline):
+        assert [c.candidate_id for c in a.candidates] == [c.candidate_id for c in b.candidates] and a.candidates
+        assert all(np.array_equal(c.anchor_base, d.anchor_base) for c, d in zip(a.candidates, b.candidates))
+        assert a.target_object_id == b.target_object_id and np.array_equal(a.prior, b.prior)
+        assert np.array_equal(a.positions, b.positions) and np.array_equal(a.times_ns, b.times_ns)

@@ -17,11 +17,17 @@ from __future__ import annotations
 
 import argparse
 import sys
+from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tqdm import tqdm
 
 from guider_viz.errors import ConfigError
+
+if TYPE_CHECKING:
+    from guider_viz.intent.calibrate import Calibration
+    from guider_viz.intent.config import IntentConfig
 
 
 def estimator_names(text: str) -> tuple[str, ...]:
@@ -118,10 +124,41 @@ def view_goal_set(args: argparse.Namespace) -> int:
     dashboard.serve_until_interrupted()
 
 
+def _calibrations(
+    labelled: list, groups: list[str], names: tuple[str, ...], base: IntentConfig, args: argparse.Namespace
+) -> list[Calibration]:
+    """Each estimator's fit, in the order of ``names``: inline with a bar per estimator, or with ``--jobs N`` in N
+    processes, an estimator each (the same fits: each is deterministic for its seed). guider-uniform follows guider's
+    fit when both are asked for (they share a config section), which scores only the vectors guider chose."""
+    from guider_viz.engines import LocalEngine
+    from guider_viz.intent.calibrate import calibrate_estimator
+
+    follows = "guider" in names and "guider-uniform" in names
+    own = [n for n in names if not (follows and n == "guider-uniform")]
+    fit = partial(calibrate_estimator, refine=args.refine, rounds=args.rounds)
+    settings = (base, args.objective, args.min_stability, args.samples, args.seed)  # one budget for every estimator
+    fits: dict[str, Calibration] = {}
+    if args.jobs == 1:
+        for name in own:
+            with tqdm(total=None if args.refine else args.samples, desc=f"calibrating {name}", unit="vector") as bar:
+                fits[name] = fit(labelled, groups, name, *settings, progress=bar.update)
+    else:
+        with (
+            LocalEngine(args.jobs) as engine,
+            tqdm(total=len(own), desc=f"calibrating ({engine.describe()})", unit="estimator") as bar,
+        ):
+            results = engine.map(fit, [(labelled, groups, n, *settings) for n in own], done=lambda i: bar.update())
+        fits = dict(zip(own, results))
+    if follows:
+        with tqdm(total=None, desc="calibrating guider-uniform (guider's fit)", unit="vector") as bar:
+            fits["guider-uniform"] = fit(
+                labelled, groups, "guider-uniform", *settings, progress=bar.update, follow=fits["guider"]
+            )
+    return [fits[n] for n in names]
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from guider_viz.intent.calibrate import (
-        Calibration,
-        calibrate_estimator,
         equal_stability_markdown,
         equal_stability_rows,
         summary_rows,
@@ -137,14 +174,18 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         from guider_viz.annotations.location import default_db_path
         from guider_viz.cache import ResultCache, default_cache_dir
         from guider_viz.cli import _evaluation_config, _recording_paths
+        from guider_viz.engines import LocalEngine
         from guider_viz.labelled_steps import recorded_steps
 
         paths = _recording_paths(args.paths)
         config = _evaluation_config(args, paths)
         cache = ResultCache(default_cache_dir(), enabled=not args.no_cache)
         db = args.db if args.db is not None else default_db_path(paths)
-        with tqdm(total=len(paths), desc="replaying", unit="recording") as bar:
-            steps = recorded_steps(paths, config, db, cache, progress=lambda p: bar.update())
+        with (
+            LocalEngine(args.jobs) as engine,
+            tqdm(total=len(paths), desc=f"replaying ({engine.describe()})", unit="recording") as bar,
+        ):
+            steps = recorded_steps(paths, config, db, cache, progress=lambda p: bar.update(), engine=engine)
         base = config.intent
     labelled = [s for s in steps if s.labelled]
     if not labelled:
@@ -154,27 +195,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     groups = [f"{s.scenario}/{s.trial}" for s in labelled]
     if len(set(groups)) < 2:
         print("guider-viz: warning: one trial only: the held-out figures equal the defaults", file=sys.stderr)
-    calibrations: list[Calibration] = []
-    for name in names:
-        follow = next((c for c in calibrations if c.estimator == "guider"), None) if name == "guider-uniform" else None
-        count = args.samples  # one budget for every estimator: a fair comparison
-        with tqdm(total=None if args.refine else count, desc=f"calibrating {name}", unit="vector") as bar:  # + search
-            calibrations.append(
-                calibrate_estimator(
-                    labelled,
-                    groups,
-                    name,
-                    base,
-                    args.objective,
-                    args.min_stability,
-                    count,
-                    args.seed,
-                    progress=bar.update,
-                    follow=follow,
-                    refine=args.refine,
-                    rounds=args.rounds,
-                )
-            )
+    calibrations = _calibrations(labelled, groups, names, base, args)
     note = f"{len(labelled)} labelled steps in {len(set(groups))} trials from {', '.join(map(str, args.paths))}"
     Path(args.out).write_text(toml_fragment(calibrations, note))
     print(f"objective {args.objective}; figures: mean log P(target) | mean TCP | mean stability ({note})")
@@ -250,6 +271,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     calibrate.add_argument("--rounds", type=int, default=2, help="with --refine: rounds of local search (default 2)")
     calibrate.add_argument("--seed", type=int, default=0, help="of the Sobol sample")
+    calibrate.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="recordings replayed and estimators calibrated in this many parallel processes (the same fits; default 1: "
+        "inline, a bar per estimator)",
+    )
     calibrate.add_argument("--comparison", type=Path, help="also write the default-vs-calibrated table (markdown) here")
     _add_replay_options(calibrate)
     add_goal_set_options(calibrate)
