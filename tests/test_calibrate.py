@@ -360,3 +360,44 @@ def test_recordings_are_replayed_alike_in_parallel_processes(sample_dir, tmp_pat
         assert all(np.array_equal(c.anchor_base, d.anchor_base) for c, d in zip(a.candidates, b.candidates))
         assert a.target_object_id == b.target_object_id and np.array_equal(a.prior, b.prior)
         assert np.array_equal(a.positions, b.positions) and np.array_equal(a.times_ns, b.times_ns)
+
+
+def test_the_trade_off_is_the_estimators_held_out_figures_refitted_at_each_bound(fast_steps, tmp_path, capsys):
+    from guider_viz.errors import ConfigError
+    from guider_viz.intent.calibrate import TRADE_OFF_BOUNDS, at_stability, trade_off
+    from guider_viz.report.figures import trade_off_figure
+
+    _, steps = fast_steps
+    groups = [s.trial for s in steps]
+    vosa = calibrate_estimator(steps, groups, "vosa", IntentConfig(), objective="tcp", min_stability=0.95, count=8)
+    curve = trade_off(vosa)
+    assert curve[0] == {"bound": 0.5, **{k: at_stability(vosa, 0.5)[k] for k in ("tcp_s", "stability")}}
+    assert all((a["tcp_s"], a["stability"]) != (b["tcp_s"], b["stability"]) for a, b in zip(curve, curve[1:]))
+    assert [p["bound"] for p in curve] == sorted(p["bound"] for p in curve) and curve[-1]["bound"] <= 1.0
+    assert {(p["tcp_s"], p["stability"]) for p in curve} == {
+        (f["tcp_s"], f["stability"]) for f in (at_stability(vosa, b) for b in TRADE_OFF_BOUNDS)
+    }
+    assert (vosa.held_out["tcp_s"], vosa.held_out["stability"]) in {(p["tcp_s"], p["stability"]) for p in curve}
+
+    guider = calibrate_estimator(steps, groups, "guider", IntentConfig(), objective="tcp", count=4)
+    uniform = calibrate_estimator(steps, groups, "guider-uniform", IntentConfig(), objective="tcp", follow=guider)
+    assert uniform.follows == "guider" and guider.follows is None
+    with pytest.raises(ConfigError, match="takes guider's fit"):
+        trade_off(uniform)
+
+    fits = {c.estimator: c.held_out for c in (vosa, guider, uniform)}
+    figure = trade_off_figure({"vosa": curve, "guider": trade_off(guider)}, fits, 0.95)
+    ax = figure.axes[0]
+    assert ax.get_legend_handles_labels()[1] == ["vosa", "guider", "guider-uniform (fit only)"]
+    assert len(ax.lines) == 2 * 2 + 1 + 1  # a curve and a star each, the follower's star, the bound
+    assert [tuple(x) for x in ax.lines[0].get_xydata()] == [(100 * p["stability"], p["tcp_s"]) for p in curve]
+
+
+def test_calibrate_draws_the_trade_off_when_asked(fast_steps, tmp_path, capsys):
+    folder, _ = fast_steps
+    args = ["calibrate", str(folder / "trajectories"), "--goals", str(folder / "goals.json")]
+    args += ["--labels", str(folder / "labels.json"), "--estimator", "guider,guider-uniform,dragan", "--samples", "4"]
+    assert main([*args, "--out", str(tmp_path / "intent.toml"), "--trade-off", str(tmp_path / "trade_off.png")]) == 0
+    assert "trade-off figure ->" in capsys.readouterr().out
+    png, svg = tmp_path / "trade_off.png", tmp_path / "trade_off.svg"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and svg.read_text().lstrip().startswith("<?xml")

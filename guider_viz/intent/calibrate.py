@@ -213,12 +213,9 @@ def objective_values(scores: StepScores, columns: np.ndarray, objective: str, mi
     if objective == "logprob":
         return scores.log_probability[:, columns].mean(axis=1)
     tcp = scores.tcp_s[:, columns].mean(axis=1)
-    with np.errstate(invalid="ignore"):
-        stability = (
-            np.nan_to_num(np.nanmean(scores.stability[:, columns], axis=1), nan=0.0)
-            if len(columns)
-            else np.zeros(len(tcp))
-        )
+    stabilities = scores.stability[:, columns]
+    counted = np.isfinite(stabilities).sum(axis=1)  # a vector with no stability on these steps has 0
+    stability = np.where(counted > 0, np.nansum(stabilities, axis=1) / np.maximum(counted, 1), 0.0)
     feasible = stability >= min_stability
     if not feasible.any():
         return stability
@@ -252,6 +249,7 @@ class Calibration:
     held_out: dict[str, float]  # figures of each step with its fold's vector (out-of-sample)
     groups: tuple[str, ...] = ()  # each step's trial (the folds)
     allowed: np.ndarray | None = field(default=None, repr=False)  # (1 + trials, M): the vectors each fit may choose
+    follows: str | None = None  # the estimator whose fit this one takes (guider-uniform: guider), or None: its own
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -333,6 +331,7 @@ def calibrate_estimator(
         held_out=figures(scores, picks),
         groups=tuple(groups),
         allowed=allowed,
+        follows=follow.estimator if follow else None,
     )
 
 
@@ -426,6 +425,24 @@ def at_stability(calibration: Calibration, min_stability: float) -> dict[str, fl
     at mean stability >= ``min_stability`` on each fold's training steps: its TCP at another estimator's stability."""
     _, picks = cross_validated_choice(calibration.scores, calibration.groups, "tcp", min_stability, calibration.allowed)
     return figures(calibration.scores, picks)
+
+
+#: The stability bounds of :func:`trade_off`: 0.50, 0.51, ..., 1.00.
+TRADE_OFF_BOUNDS = tuple(round(0.5 + 0.01 * i, 2) for i in range(51))
+
+
+def trade_off(calibration: Calibration, bounds: Sequence[float] = TRADE_OFF_BOUNDS) -> list[dict[str, float]]:
+    """The estimator's speed-stability trade-off, out-of-sample: its held-out TCP and stability when refitted at each
+    bound (:func:`at_stability`), each distinct point once, in the order of the bounds (``bound``: the first that gave
+    it). Only for an estimator with its own fit: one that follows another's scored only the vectors that one chose."""
+    if calibration.follows is not None:
+        raise ConfigError(f"{calibration.estimator} takes {calibration.follows}'s fit: it has no trade-off of its own")
+    points: list[dict[str, float]] = []
+    for bound in bounds:
+        figs = at_stability(calibration, bound)
+        if not points or (points[-1]["tcp_s"], points[-1]["stability"]) != (figs["tcp_s"], figs["stability"]):
+            points.append({"bound": bound, "tcp_s": figs["tcp_s"], "stability": figs["stability"]})
+    return points
 
 
 def equal_stability_rows(reference: Calibration, others: Sequence[Calibration]) -> list[dict[str, object]]:

@@ -163,6 +163,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         equal_stability_rows,
         summary_rows,
         toml_fragment,
+        trade_off,
     )
     from guider_viz.report.comparison import comparison_rows, markdown
 
@@ -221,6 +222,15 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     print(table)
     if args.comparison is not None:
         Path(args.comparison).write_text(table)
+    if args.trade_off is not None:
+        from guider_viz.report.figures import save, trade_off_figure
+
+        curves = {c.estimator: trade_off(c) for c in calibrations if c.follows is None}
+        bound = args.min_stability if args.objective == "tcp" else None
+        png, svg = save(
+            trade_off_figure(curves, {c.estimator: c.held_out for c in calibrations}, bound), args.trade_off
+        )
+        print(f"trade-off figure -> {png}, {svg}")
     print(f"-> {args.out} (pass it as --config to evaluate, view or serve)")
     return 0
 
@@ -279,6 +289,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "inline, a bar per estimator)",
     )
     calibrate.add_argument("--comparison", type=Path, help="also write the default-vs-calibrated table (markdown) here")
+    calibrate.add_argument(
+        "--trade-off",
+        type=Path,
+        help="also draw each estimator's held-out TCP against held-out stability, refitted at bounds 0.50-1.00, to "
+        "this PNG (and an SVG beside it)",
+    )
     _add_replay_options(calibrate)
     add_goal_set_options(calibrate)
     calibrate.set_defaults(func=cmd_calibrate, estimator="all")

@@ -1,12 +1,12 @@
 """Report figures with matplotlib (Agg): belief over time per step, the distance figure of the
-paper's Fig. 5, runtime per stage. Each is saved as PNG and SVG without timestamps, so the same
-inputs give the same files.
+paper's Fig. 5, runtime per stage, and calibration's speed-stability trade-off. Each is saved as
+PNG and SVG without timestamps, so the same inputs give the same files.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import matplotlib
 
@@ -123,4 +123,38 @@ def runtime_figure(evaluations: Sequence[StepEvaluation]) -> plt.Figure:
     ax.set_xscale("log")
     ax.set_xlabel("seconds (log scale)")
     ax.legend(fontsize=7)
+    return figure
+
+
+def trade_off_figure(
+    curves: Mapping[str, Sequence[Mapping[str, float]]],
+    fits: Mapping[str, Mapping[str, float]],
+    min_stability: float | None = None,
+) -> plt.Figure:
+    """Held-out mean TCP against held-out mean stability: per estimator of ``curves`` a line through its points
+    refitted at rising stability bounds (:func:`guider_viz.intent.calibrate.trade_off`), and a star at each
+    estimator's calibrated fit (``fits``: its held-out figures). Lower and further right is better; the dotted line is
+    the calibration's stability bound."""
+    figure, ax = plt.subplots(figsize=(6.4, 4.2))
+    colours = plt.get_cmap("tab10")
+    for i, name in enumerate(dict.fromkeys([*curves, *fits])):
+        colour = colours(i % 10)
+        points = [p for p in curves.get(name, ()) if np.isfinite(p["stability"]) and np.isfinite(p["tcp_s"])]
+        if points:
+            x, y = [100 * p["stability"] for p in points], [p["tcp_s"] for p in points]
+            ax.plot(x, y, "-o", color=colour, markersize=3, linewidth=1, alpha=0.8, label=name)
+        fit = fits.get(name)
+        if fit is not None and np.isfinite(fit["stability"]) and np.isfinite(fit["tcp_s"]):
+            label = None if points else f"{name} (fit only)"
+            ax.plot(100 * fit["stability"], fit["tcp_s"], "*", color=colour, markersize=11, label=label)
+    if not ax.lines:
+        _no_data(ax, "no held-out figures")
+        return figure
+    if min_stability is not None:
+        ax.axvline(100 * min_stability, color="0.5", linestyle=":", linewidth=1)
+    ax.set_xlabel("held-out mean stability (%)")
+    ax.set_ylabel("held-out mean TCP (s; never confident: its human time)")
+    ax.set_title("speed-stability trade-off, leave-one-trial-out (star: the calibrated fit)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the axes: the curves fill them
     return figure
