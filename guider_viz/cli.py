@@ -442,6 +442,11 @@ def main(argv: list[str] | None = None) -> int:
     except GuiderVizError as exc:
         print(f"guider-viz: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a path given that cannot be written or read (an unwritable --out, a full disk)
+        if exc.filename is None:
+            raise
+        print(f"guider-viz: error: {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:  # e.g. `guider-viz info DIR | head`

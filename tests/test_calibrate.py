@@ -401,3 +401,17 @@ def test_calibrate_draws_the_trade_off_when_asked(fast_steps, tmp_path, capsys):
     assert "trade-off figure ->" in capsys.readouterr().out
     png, svg = tmp_path / "trade_off.png", tmp_path / "trade_off.svg"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and svg.read_text().lstrip().startswith("<?xml")
+
+
+def test_calibrate_refuses_an_output_it_could_not_write_before_fitting(fast_steps, tmp_path, capsys):
+    folder, _ = fast_steps
+    args = ["calibrate", str(folder / "trajectories"), "--goals", str(folder / "goals.json")]
+    args += ["--labels", str(folder / "labels.json"), "--estimator", "dragan", "--samples", "2"]
+    fragment = tmp_path / "new" / "folder" / "intent.toml"
+    for bad, message in ((tmp_path, "is a folder"), (tmp_path / "t.pdf", "ends in .png or .svg")):
+        assert main([*args, "--out", str(fragment), "--trade-off", str(bad)]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "calibrating" not in err  # refused before the fit
+    assert not fragment.exists()
+    assert main([*args, "--out", str(fragment), "--comparison", str(tmp_path / "other" / "cmp.md")]) == 0
+    assert fragment.is_file() and (tmp_path / "other" / "cmp.md").is_file()  # their folders made

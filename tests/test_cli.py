@@ -38,6 +38,14 @@ def test_errors_are_one_line_with_exit_code_2(tmp_path, capsys):
     assert "unknown topic roles" in capsys.readouterr().err
 
 
+def test_an_output_path_that_cannot_be_written_is_one_line_naming_it(tmp_path, capsys):
+    (tmp_path / "a_file").write_text("not a folder")
+    out = tmp_path / "a_file" / "goalsets"  # under a file: no folder can be made there (whoever runs it)
+    assert main(["simulate-goals", str(out), "--trials", "1", "--style", "fast"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("guider-viz: error: ") and str(tmp_path / "a_file") in err and "Traceback" not in err
+
+
 def test_info_on_real_talker_recordings(capsys):
     folder = real_data("rosbag2_talker")
     assert main(["info", str(folder)]) == 0

@@ -157,6 +157,18 @@ def _calibrations(
     return [fits[n] for n in names]
 
 
+def _output_file(path: Path | None, what: str, suffixes: tuple[str, ...] | None = None) -> None:
+    """Refuse an output path that cannot take a file (a folder; a name not ending in one of ``suffixes``), and make
+    its folder: before the fit, not after it."""
+    if path is None:
+        return
+    if path.is_dir():
+        raise ConfigError(f"{what} {path} is a folder; give a file name")
+    if suffixes is not None and path.suffix.lower() not in suffixes:
+        raise ConfigError(f"{what} {path}: the file name ends in {' or '.join(s for s in suffixes if s)}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from guider_viz.intent.calibrate import (
         equal_stability_markdown,
@@ -168,6 +180,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from guider_viz.report.comparison import comparison_rows, markdown
 
     names = estimator_names(args.estimator)
+    _output_file(args.out, "--out")
+    _output_file(args.comparison, "--comparison")
+    _output_file(args.trade_off, "--trade-off", (".png", ".svg", ""))  # a PNG and an SVG beside it either way
     if args.goals is not None:
         steps = _goal_set_steps(args)
         base = _intent_config(args)
