@@ -165,6 +165,13 @@ def _workspace(args: argparse.Namespace, paths: list[Path]) -> Workspace:
     )
 
 
+def _output_folder(path: Path) -> None:
+    """Make the ``--out`` folder, or refuse a path that cannot be one: before the work, not after it."""
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"--out {path} is a file; give a folder")
+    path.mkdir(parents=True, exist_ok=True)
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.goals is not None:  # goal sets: candidates from a goal file, trajectories from CSV (guider_viz.intent.cli)
         from guider_viz.intent.cli import evaluate_goal_set
@@ -178,6 +185,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from guider_viz.report.agreement import add_to_report, recording_names, recordings_agreement
 
     paths = _recording_paths(args.paths)
+    _output_folder(Path(args.out))
     workspace = _workspace(args, paths)
     config = workspace.config
     if args.annotator is not None or args.reviewer is not None:  # whose labels are scored (default: adjudicated)
@@ -229,6 +237,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from guider_viz.sweep import check_ranking, is_setting, overridden, parse_axis, points, run_sweep, write_sweep
 
     paths = _recording_paths([Path(w) for w in args.items if not is_setting(w)])
+    _output_folder(Path(args.out))
     workspace = _workspace(args, paths)
     base, db, cache = workspace.config, workspace.db_path, workspace.cache
     settings = points([parse_axis(w, base) for w in args.items if is_setting(w)], args.search, args.samples, args.seed)

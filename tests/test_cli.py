@@ -44,6 +44,9 @@ def test_an_output_path_that_cannot_be_written_is_one_line_naming_it(tmp_path, c
     assert main(["simulate-goals", str(out), "--trials", "1", "--style", "fast"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("guider-viz: error: ") and str(tmp_path / "a_file") in err and "Traceback" not in err
+    write_small_recording(tmp_path / "bag", n=2)
+    assert main(["evaluate", str(tmp_path / "bag"), "--out", str(tmp_path / "a_file")]) == 2  # before evaluating
+    assert "is a file; give a folder" in capsys.readouterr().err
 
 
 def test_info_on_real_talker_recordings(capsys):

@@ -76,12 +76,14 @@ def _intent_config(args: argparse.Namespace):
 
 def evaluate_goal_set(args: argparse.Namespace) -> int:
     """``evaluate --goals``: every step of the trajectories scored for every estimator, the usual report."""
+    from guider_viz.cli import _output_folder
     from guider_viz.engines import make_engine
     from guider_viz.labelled_steps import evaluate_steps
     from guider_viz.report import figure_count, write_report
 
     names = estimator_names(args.estimator)
     steps = _goal_set_steps(args)
+    _output_folder(Path(args.out))
     with tqdm(total=len(steps), desc="evaluating goal set", unit="step") as bar:
         evaluations = evaluate_steps(steps, names, _intent_config(args), progress=bar.update)
     with (
