@@ -185,11 +185,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from guider_viz.report.agreement import add_to_report, recording_names, recordings_agreement
 
     paths = _recording_paths(args.paths)
-    _output_folder(Path(args.out))
     workspace = _workspace(args, paths)
     config = workspace.config
     if args.annotator is not None or args.reviewer is not None:  # whose labels are scored (default: adjudicated)
         config = dataclasses.replace(config, annotator=args.annotator, reviewer=args.reviewer)
+    _output_folder(Path(args.out))
     with make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine:
         with tqdm(total=len(paths), desc=f"evaluating ({engine.describe()})", unit="recording") as bar:
             evaluations = evaluate(
@@ -237,13 +237,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from guider_viz.sweep import check_ranking, is_setting, overridden, parse_axis, points, run_sweep, write_sweep
 
     paths = _recording_paths([Path(w) for w in args.items if not is_setting(w)])
-    _output_folder(Path(args.out))
     workspace = _workspace(args, paths)
     base, db, cache = workspace.config, workspace.db_path, workspace.cache
     settings = points([parse_axis(w, base) for w in args.items if is_setting(w)], args.search, args.samples, args.seed)
     estimator = args.best_for or base.estimators[0]
     check_ranking(args.objective, estimator, base)
     notes = overridden(base, list(settings[0]))
+    _output_folder(Path(args.out))
     with (
         make_engine(args.engine, args.jobs, args.address, args.ray_cpus, args.ray_tasks) as engine,
         tqdm(

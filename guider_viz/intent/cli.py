@@ -182,9 +182,6 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from guider_viz.report.comparison import comparison_rows, markdown
 
     names = estimator_names(args.estimator)
-    _output_file(args.out, "--out")
-    _output_file(args.comparison, "--comparison")
-    _output_file(args.trade_off, "--trade-off", (".png", ".svg", ""))  # a PNG and an SVG beside it either way
     if args.goals is not None:
         steps = _goal_set_steps(args)
         base = _intent_config(args)
@@ -211,6 +208,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             f"no labelled steps in {', '.join(map(str, args.paths))} (each needs a first grasp and a target)"
         )
     groups = [f"{s.scenario}/{s.trial}" for s in labelled]
+    _output_file(args.out, "--out")
+    _output_file(args.comparison, "--comparison")
+    _output_file(args.trade_off, "--trade-off", (".png", ".svg", ""))  # a PNG and an SVG beside it either way
     if len(set(groups)) < 2:
         print("guider-viz: warning: one trial only: the held-out figures equal the defaults", file=sys.stderr)
     calibrations = _calibrations(labelled, groups, names, base, args)
