@@ -7,7 +7,8 @@ Examples::
     guider-viz evaluate out/goalsets/fast/trajectories --goals out/goalsets/fast/goals.json \\
         --labels out/goalsets/fast/labels.json --estimator all --out out/report_fast
     guider-viz calibrate out/goalsets/fast/trajectories --goals out/goalsets/fast/goals.json \\
-        --labels out/goalsets/fast/labels.json --estimator all --out fast_intent.toml
+        --labels out/goalsets/fast/labels.json --estimator all --out fast_intent.toml \\
+        --jobs 2 --trade-off out/fast_trade_off.png              # two processes; the speed-stability figure
     guider-viz calibrate sample_data/generated --estimator all --latency fixed --out sample_intent.toml
     guider-viz view out/goalsets/fast/trajectories --goals out/goalsets/fast/goals.json \\
         --labels out/goalsets/fast/labels.json                     # the goal-set dashboard

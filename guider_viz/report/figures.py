@@ -133,8 +133,8 @@ def trade_off_figure(
 ) -> plt.Figure:
     """Held-out mean TCP against held-out mean stability: per estimator of ``curves`` a line through its points
     refitted at rising stability bounds (:func:`guider_viz.intent.calibrate.trade_off`), and a star at each
-    estimator's calibrated fit (``fits``: its held-out figures). Lower and further right is better; the dotted line is
-    the calibration's stability bound."""
+    estimator's calibrated fit (``fits``: its held-out figures; a diamond for a fit without a curve). Lower and further
+    right is better; the dotted line is the calibration's stability bound."""
     figure, ax = plt.subplots(figsize=(6.4, 4.2))
     colours = plt.get_cmap("tab10")
     for i, name in enumerate(dict.fromkeys([*curves, *fits])):
@@ -145,8 +145,9 @@ def trade_off_figure(
             ax.plot(x, y, "-o", color=colour, markersize=3, linewidth=1, alpha=0.8, label=name)
         fit = fits.get(name)
         if fit is not None and np.isfinite(fit["stability"]) and np.isfinite(fit["tcp_s"]):
-            label = None if points else f"{name} (fit only)"
-            ax.plot(100 * fit["stability"], fit["tcp_s"], "*", color=colour, markersize=11, label=label)
+            # a fit without a curve (guider-uniform: guider's fit) is a smaller diamond, so it shows on a star it hides
+            marker, size, label = ("*", 12, None) if points else ("D", 5, f"{name} (fit only)")
+            ax.plot(100 * fit["stability"], fit["tcp_s"], marker, color=colour, markersize=size, label=label, zorder=3)
     if not ax.lines:
         _no_data(ax, "no held-out figures")
         return figure
@@ -154,7 +155,7 @@ def trade_off_figure(
         ax.axvline(100 * min_stability, color="0.5", linestyle=":", linewidth=1)
     ax.set_xlabel("held-out mean stability (%)")
     ax.set_ylabel("held-out mean TCP (s; never confident: its human time)")
-    ax.set_title("speed-stability trade-off, leave-one-trial-out (star: the calibrated fit)", fontsize=9)
+    ax.set_title("speed-stability trade-off, leave-one-trial-out (star, diamond: the calibrated fit)", fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the axes: the curves fill them
     return figure
